@@ -1,0 +1,12 @@
+//! # ridegym-baselines
+//!
+//! What learned policies are compared with, and the paper's suspension study: speed
+//! controllers (constant speed, PID, LQR with its Riccati solver), design of experiments
+//! ([`doe`]: Latin hypercubes, full factorials), response surfaces ([`rsm`]) and NLPQL
+//! ([`nlpql`], an SQP method on the clarabel QP solver).
+#![warn(missing_docs)]
+
+pub mod doe;
+pub mod nlpql;
+pub mod riccati;
+pub mod rsm;

@@ -1,0 +1,4 @@
+//! The `ridegym` command line.
+fn main() {
+    println!("ridegym: (being written)");
+}
