@@ -174,7 +174,7 @@ pub struct TyreForce {
     /// Total force on the wheel, applied at `point` (N).
     pub force: Vector3<f64>,
     /// Point of application: the contact point with y = the centre's y (m); the centre when
-    /// out of contact.
+    /// the disc does not reach the road (the force is zero then, so the point is immaterial).
     pub point: Vector3<f64>,
     /// Normal force F_n (N), >= 0.
     pub normal_load: f64,
