@@ -7,6 +7,8 @@
 #![warn(missing_docs)]
 
 pub mod doe;
+pub mod lqr;
 pub mod nlpql;
+pub mod pid;
 pub mod riccati;
 pub mod rsm;
