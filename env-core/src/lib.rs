@@ -15,6 +15,8 @@ pub mod driveline;
 pub mod error;
 pub mod multibody;
 pub mod road;
+pub mod sim;
 pub mod tyre;
+pub mod vehicle;
 
 pub use error::CoreError;

@@ -166,6 +166,12 @@ pub struct TyreInput {
     pub spin_axis: Vector3<f64>,
     /// Angular velocity of the wheel body (rad/s).
     pub angular_velocity: Vector3<f64>,
+    /// Stability floor of the slip reference speed per newton of normal load (m/s per N; 0 to
+    /// disable): the slip denominator is max(|v_r|, v_low, this x F_n). The vehicle sets it
+    /// from its integration step so that the wheel-spin mode keeps h lambda bounded under the
+    /// load peaks of a bump impact (see [`spin_mode_eigenvalue`]); it then softens the slip
+    /// stiffness as a tyre's relaxation length does at high frequency.
+    pub slip_floor_per_newton: f64,
 }
 
 /// The tyre's force on the wheel.
@@ -185,7 +191,8 @@ pub struct TyreForce {
 }
 
 impl TyreForce {
-    fn free(point: Vector3<f64>) -> Self {
+    /// No force: the tyre is off the ground at `point`.
+    pub fn free(point: Vector3<f64>) -> Self {
         TyreForce {
             force: Vector3::zeros(),
             point,
@@ -245,7 +252,10 @@ pub fn tyre_force(p: &TyreParams, road: &Road, input: &TyreInput) -> TyreForce {
 
     let v_contact = input.centre_velocity + input.angular_velocity.cross(&(point - input.centre));
     let v_r = input.centre_velocity.dot(&t);
-    let denom = v_r.abs().max(p.low_speed_limit_m_per_s);
+    let denom = v_r
+        .abs()
+        .max(p.low_speed_limit_m_per_s)
+        .max(input.slip_floor_per_newton * f_n);
     let kappa = -v_contact.dot(&t) / denom;
     let lateral_slip = -v_contact.dot(&l) / denom;
 
@@ -306,6 +316,7 @@ mod tests {
             centre_velocity: Vector3::new(v, 0.0, 0.0),
             spin_axis: Vector3::y(),
             angular_velocity: Vector3::new(0.0, omega, 0.0),
+            slip_floor_per_newton: 0.0,
         }
     }
 

@@ -325,7 +325,14 @@ pub struct ModelBuilder {
     bodies: Vec<BodyKin>,
     n: usize,
     elements: Vec<ForceElement>,
-    constraints: Vec<(ConKind, Option<f64>, Option<usize>, Vec3, Option<usize>, Vec3)>,
+    constraints: Vec<(
+        ConKind,
+        Option<f64>,
+        Option<usize>,
+        Vec3,
+        Option<usize>,
+        Vec3,
+    )>,
     preferred: Vec<usize>,
 }
 
@@ -370,7 +377,11 @@ impl ModelBuilder {
             }
         };
         if !(def.mass.is_finite() && def.mass >= 0.0) {
-            return Err(CoreError::invalid(field("mass"), def.mass, "finite, >= 0 kg"));
+            return Err(CoreError::invalid(
+                field("mass"),
+                def.mass,
+                "finite, >= 0 kg",
+            ));
         }
         if !finite3(&def.placement) {
             return Err(CoreError::invalid(
@@ -1342,7 +1353,11 @@ impl Model {
     /// Index in z of the `k`-th coordinate of `body`'s joint. Panics if out of range.
     pub fn coord_index(&self, body: BodyId, k: usize) -> usize {
         let b = &self.bodies[body.0];
-        assert!(k < b.nq, "coordinate {k} of a joint with {} coordinates", b.nq);
+        assert!(
+            k < b.nq,
+            "coordinate {k} of a joint with {} coordinates",
+            b.nq
+        );
         b.q0 + k
     }
     /// Number of bodies.
@@ -1857,7 +1872,11 @@ impl Model {
         let (l, ld, ..) = self.element_kinematics(&el);
         match el {
             ForceElement::Joint {
-                k, c, rest, preload, ..
+                k,
+                c,
+                rest,
+                preload,
+                ..
             } => -k * (l - rest) - c * ld + preload,
             ForceElement::Point {
                 k, c, l0, preload, ..
@@ -1892,9 +1911,7 @@ impl Model {
                 ForceElement::Joint {
                     k, rest, preload, ..
                 } => (k, rest, preload),
-                ForceElement::Point {
-                    k, l0, preload, ..
-                } => (k, l0, preload),
+                ForceElement::Point { k, l0, preload, .. } => (k, l0, preload),
             };
             v += 0.5 * k * (l - x0) * (l - x0) - pre * (l - x0);
         }
