@@ -89,9 +89,10 @@ pub enum FiniteDiff {
 pub struct NlpqlOptions {
     /// Maximum number of SQP iterations (QP solves with a step).
     pub max_iter: usize,
-    /// Optimality tolerance: the Lagrangian's stationarity `||grad_x L||_inf` must be below
-    /// `tol * max(1, ||grad f||_inf)` and the complementarity `sum |u_j g_j|` (bounds included)
-    /// below `tol * max(1, |f|)`.
+    /// Optimality tolerance, relative to `max(1, |f|)`: the scaled stationarity
+    /// `max_i |dL/dx_i| max(1, |x_i|)` (the change of the Lagrangian under a relative change of
+    /// each variable, so that the test does not depend on the variables' units) and the
+    /// complementarity `sum |u_j g_j|` (bounds included) must both be below `tol * max(1, |f|)`.
     pub tol: f64,
     /// Feasibility tolerance on the largest constraint violation (in the constraints' units).
     pub feas_tol: f64,
@@ -419,6 +420,7 @@ fn check_bounds<P: NlpProblem + ?Sized>(problem: &P) -> Result<(Vec<f64>, Vec<f6
 /// KKT measures at a point with the multipliers of a QP solution.
 struct Kkt {
     stationarity: f64,
+    scaled_stationarity: f64,
     complementarity: f64,
     violation: f64,
 }
@@ -453,10 +455,12 @@ fn kkt_measures(
     let u = DVector::from_column_slice(&sol.u);
     let jtu = jac.tr_mul(&u);
     let mut stationarity = 0.0f64;
+    let mut scaled_stationarity = 0.0f64;
     let mut complementarity = 0.0;
     for i in 0..n {
         let r = grad[i] - jtu[i] - sol.lam_lower[i] + sol.lam_upper[i];
         stationarity = stationarity.max(r.abs());
+        scaled_stationarity = scaled_stationarity.max(r.abs() * x[i].abs().max(1.0));
         if lower[i].is_finite() {
             complementarity += sol.lam_lower[i] * (x[i] - lower[i]).abs();
         }
@@ -469,6 +473,7 @@ fn kkt_measures(
     }
     Kkt {
         stationarity,
+        scaled_stationarity,
         complementarity,
         violation: max_violation(g, n_ineq),
     }
@@ -642,6 +647,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
     let mut last_sol: Option<QpSolution> = None;
     let mut last_kkt = Kkt {
         stationarity: f64::INFINITY,
+        scaled_stationarity: f64::INFINITY,
         complementarity: 0.0,
         violation: max_violation(&g, n_ineq),
     };
@@ -684,9 +690,8 @@ pub fn solve<P: NlpProblem + ?Sized>(
             }
         };
         let kkt = kkt_measures(&x, &grad, &g, &jac, &lower, &upper, &sol, n_ineq);
-        let grad_scale = grad.iter().fold(1.0f64, |a, b| a.max(b.abs()));
         let converged = !elastic
-            && kkt.stationarity <= options.tol * grad_scale
+            && kkt.scaled_stationarity <= options.tol * f.abs().max(1.0)
             && kkt.complementarity <= options.tol * f.abs().max(1.0)
             && kkt.violation <= options.feas_tol;
         let mut record = IterationRecord {

@@ -133,9 +133,23 @@ def hs118():
     return f, df, ineq, [], bounds, [float(v) for v in x0]
 
 
+def surrogate_nonconvex():
+    """The nonconvex quadratic surrogate of nlpql_surrogate.rs in scaled factors xi in [-1, 1]:
+    a(xi) = a0 + b^T xi + xi^T Q xi, constraint 0.053 - z_c(xi) >= 0."""
+    a0, b = 1.2, np.array([-0.10, 0.05, -0.08])
+    Q = np.array([[0.06, 0.03, 0.0], [0.03, -0.04, 0.01], [0.0, 0.01, 0.05]])
+    z0, e = 0.052, np.array([0.004, -0.003, 0.002])
+    R = np.array([[5e-4, 0.0, -1.5e-4], [0.0, 3e-4, 0.0], [-1.5e-4, 0.0, 4e-4]])
+    f = lambda x: a0 + b @ x + x @ Q @ x
+    df = lambda x: b + (Q + Q.T) @ x
+    ineq = [(lambda x: 0.053 - (z0 + e @ x + x @ R @ x), lambda x: -(e + (R + R.T) @ x))]
+    return f, df, ineq, [], [(-1, 1)] * 3, [0.0, 0.0, 0.0]
+
+
 PROBLEMS = {
     "hs006": hs006, "hs021": hs021, "hs023": hs023, "hs035": hs035,
     "hs044": hs044, "hs071": hs071, "hs076": hs076, "hs118": hs118,
+    "surrogate_nonconvex": surrogate_nonconvex,
 }
 
 
