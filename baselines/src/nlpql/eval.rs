@@ -24,6 +24,8 @@ pub(crate) struct Evaluator<'a, P: NlpProblem + ?Sized> {
     pub fd: FiniteDiff,
     pub fd_rel_step: f64,
     pub force_fd: bool,
+    /// Whether finite differences have been used for any derivative.
+    pub used_fd: bool,
     pub counters: Counters,
 }
 
@@ -70,6 +72,7 @@ impl<P: NlpProblem + ?Sized> Evaluator<'_, P> {
             jac.fill(0.0);
         }
         if need_grad || need_jac {
+            self.used_fd = true;
             self.finite_differences(x, f0, g0, need_grad, need_jac, grad, jac);
         }
     }

@@ -41,7 +41,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use eval::{Counters, Evaluator};
-use qp::{QpData, QpSolution, solve_qp};
+use qp::{QpData, QpFailure, QpSolution, solve_qp};
 
 /// A smooth nonlinear program `min f(x)` s.t. `g_j(x) >= 0`, `h_k(x) = 0`, `lower <= x <= upper`.
 ///
@@ -93,6 +93,8 @@ pub struct NlpqlOptions {
     /// `max_i |dL/dx_i| max(1, |x_i|)` (the change of the Lagrangian under a relative change of
     /// each variable, so that the test does not depend on the variables' units) and the
     /// complementarity `sum |u_j g_j|` (bounds included) must both be below `tol * max(1, |f|)`.
+    /// Where finite differences are in use the stationarity tolerance is raised to ten times
+    /// their relative error (`10 h` forward, `10 h^2` central), which no iteration can resolve.
     pub tol: f64,
     /// Feasibility tolerance on the largest constraint violation (in the constraints' units).
     pub feas_tol: f64,
@@ -405,8 +407,8 @@ fn check_bounds<P: NlpProblem + ?Sized>(problem: &P) -> Result<(Vec<f64>, Vec<f6
     }
     for i in 0..n {
         let (l, u) = (lower[i], upper[i]);
-        // `!(l <= u)` also catches NaN; equal infinite bounds leave no finite point.
-        if !(l <= u) || l == f64::INFINITY || u == f64::NEG_INFINITY {
+        // Equal infinite bounds leave no finite point either.
+        if l.is_nan() || u.is_nan() || l > u || l == f64::INFINITY || u == f64::NEG_INFINITY {
             return Err(NlpqlError::InvalidBounds {
                 index: i,
                 lower: l,
@@ -415,6 +417,21 @@ fn check_bounds<P: NlpProblem + ?Sized>(problem: &P) -> Result<(Vec<f64>, Vec<f6
         }
     }
     Ok((lower, upper))
+}
+
+/// The stationarity tolerance: `tol`, but not below ten times the relative error of the
+/// finite-difference derivatives where they are in use (`h` forward, `h^2` central), which no
+/// iteration could resolve.
+fn stationarity_tol<P: NlpProblem + ?Sized>(ev: &Evaluator<'_, P>, options: &NlpqlOptions) -> f64 {
+    if !ev.used_fd {
+        return options.tol;
+    }
+    let h = ev.fd_rel_step;
+    let fd_error = match ev.fd {
+        FiniteDiff::Forward => h,
+        FiniteDiff::Central => h * h,
+    };
+    options.tol.max(10.0 * fd_error)
 }
 
 /// KKT measures at a point with the multipliers of a QP solution.
@@ -438,6 +455,22 @@ fn max_violation(g: &[f64], n_ineq: usize) -> f64 {
         .enumerate()
         .map(|(j, &v)| if j < n_ineq { (-v).max(0.0) } else { v.abs() })
         .fold(0.0, f64::max)
+}
+
+/// The l1 constraint violation `sum max(0, -g_j) + sum |h_k|`.
+fn l1_violation(g: &[f64], n_ineq: usize) -> f64 {
+    g.iter()
+        .enumerate()
+        .map(|(j, &v)| if j < n_ineq { (-v).max(0.0) } else { v.abs() })
+        .sum()
+}
+
+/// The l1 violation of the linearised constraints `g + J d`.
+fn linearised_l1_violation(g: &[f64], jac: &DMatrix<f64>, d: &[f64], n_ineq: usize) -> f64 {
+    let lin: Vec<f64> = (0..g.len())
+        .map(|j| g[j] + (0..d.len()).map(|i| jac[(j, i)] * d[i]).sum::<f64>())
+        .collect();
+    l1_violation(&lin, n_ineq)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -547,7 +580,7 @@ fn damped_bfgs(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>, first: 
     };
     let eta = y * theta + &bs * (1.0 - theta);
     let seta = s.dot(&eta);
-    if !(seta > 0.0) || !seta.is_finite() {
+    if seta.is_nan() || seta <= 0.0 || !seta.is_finite() {
         return false;
     }
     let upd = &*b - &bs * bs.transpose() / sbs + &eta * eta.transpose() / seta;
@@ -558,6 +591,8 @@ fn damped_bfgs(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>, first: 
     true
 }
 
+/// Above this relaxation the restoration step follows the pure feasibility QP.
+const RESTORATION_DELTA: f64 = 0.9;
 /// A relaxation variable this close to 1 means the linearisation admits no reduction of the
 /// violation at all.
 const INFEASIBLE_DELTA: f64 = 1.0 - 1e-6;
@@ -608,6 +643,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
         fd: options.fd,
         fd_rel_step: options.fd_rel_step.unwrap_or(default_step),
         force_fd: options.force_finite_differences,
+        used_fd: false,
         counters: Counters::default(),
     };
 
@@ -670,6 +706,13 @@ pub fn solve<P: NlpProblem + ?Sized>(
         let mut elastic = false;
         let sol = match solve_qp(&data, None, options.qp_max_iter, options.qp_tol) {
             Ok(s) => s,
+            Err(QpFailure::Solver(_)) if !fresh_hessian => {
+                // Clarabel stalled, typically on an ill-conditioned quasi-Newton matrix:
+                // restart this iteration from the identity.
+                hess = DMatrix::identity(n, n);
+                fresh_hessian = true;
+                continue;
+            }
             Err(_) if m > 0 => {
                 // Inconsistent linearisation (or a clarabel failure on it): NLPQL's relaxed QP.
                 elastic = true;
@@ -691,7 +734,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
         };
         let kkt = kkt_measures(&x, &grad, &g, &jac, &lower, &upper, &sol, n_ineq);
         let converged = !elastic
-            && kkt.scaled_stationarity <= options.tol * f.abs().max(1.0)
+            && kkt.scaled_stationarity <= stationarity_tol(&ev, options) * f.abs().max(1.0)
             && kkt.complementarity <= options.tol * f.abs().max(1.0)
             && kkt.violation <= options.feas_tol;
         let mut record = IterationRecord {
@@ -712,32 +755,89 @@ pub fn solve<P: NlpProblem + ?Sized>(
             status = NlpqlStatus::Converged;
             break;
         }
-        if elastic && sol.delta >= INFEASIBLE_DELTA && last_kkt.violation > options.feas_tol {
-            // Confirm with the pure feasibility QP, min delta (objective and curvature
-            // dropped), so that a large step the elastic QP merely found too costly is not
-            // mistaken for infeasibility.
-            let eye = DMatrix::<f64>::identity(n, n) * 1e-10;
-            let zero = vec![0.0; n];
-            let feas = QpData {
-                hessian: &eye,
-                grad: &zero,
-                ..data
-            };
-            if let Ok(fs) = solve_qp(&feas, Some(1.0), options.qp_max_iter, options.qp_tol)
-                && fs.delta >= INFEASIBLE_DELTA
-            {
-                last_sol = Some(sol);
-                history.push(record);
-                status = NlpqlStatus::Infeasible;
-                break;
-            }
-        }
         if k == options.max_iter {
             last_sol = Some(sol);
             history.push(record);
             break;
         }
         iterations += 1;
+
+        if elastic {
+            // Inconsistent linearisation: a restoration step that reduces the l1 violation
+            // theta, along the elastic QP's step or, where that barely relaxes (delta near 1),
+            // along the pure feasibility QP's (min delta, objective and curvature dropped), so
+            // that a long step the elastic QP merely found too costly is still taken. The
+            // huge elastic multipliers are kept out of v and of B.
+            let mut dir = sol.d.clone();
+            if sol.delta >= RESTORATION_DELTA {
+                let eye = DMatrix::<f64>::identity(n, n) * 1e-10;
+                let zero = vec![0.0; n];
+                let feas = QpData {
+                    hessian: &eye,
+                    grad: &zero,
+                    ..data
+                };
+                match solve_qp(&feas, Some(1.0), options.qp_max_iter, options.qp_tol) {
+                    Ok(fs) if fs.delta >= INFEASIBLE_DELTA => {
+                        last_sol = Some(sol);
+                        history.push(record);
+                        status = NlpqlStatus::Infeasible;
+                        break;
+                    }
+                    Ok(fs) => dir = fs.d,
+                    Err(_) => {}
+                }
+            }
+            let theta0 = l1_violation(&g, n_ineq);
+            let pred = theta0 - linearised_l1_violation(&g, &jac, &dir, n_ineq);
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            let mut xt = vec![0.0; n];
+            let mut gt = vec![0.0; m];
+            if pred > 1e-12 * theta0.max(1.0) {
+                for _ in 0..options.max_line_search {
+                    for i in 0..n {
+                        xt[i] = x[i] + alpha * dir[i];
+                    }
+                    project(&mut xt);
+                    let ft = ev.objective(&xt);
+                    ev.constraints(&xt, &mut gt);
+                    if ft.is_finite()
+                        && gt.iter().all(|v| v.is_finite())
+                        && l1_violation(&gt, n_ineq) <= theta0 - options.armijo * alpha * pred
+                    {
+                        accepted = Some(ft);
+                        break;
+                    }
+                    alpha *= 0.5;
+                }
+            }
+            let Some(ft) = accepted else {
+                // Not even the violation can be reduced along the linearisation's best
+                // direction: a stationary point of the violation, to the accuracy reached.
+                last_sol = Some(sol);
+                history.push(record);
+                status = NlpqlStatus::Infeasible;
+                break;
+            };
+            record.step_length = alpha;
+            history.push(record);
+            let mut grad_t = vec![0.0; n];
+            let mut jac_t = DMatrix::zeros(m, n);
+            ev.derivatives(&xt, ft, &gt, &mut grad_t, &mut jac_t);
+            if grad_t.iter().chain(jac_t.iter()).any(|v| !v.is_finite()) {
+                last_sol = Some(sol);
+                status = NlpqlStatus::NonFiniteValue;
+                break;
+            }
+            x.copy_from_slice(&xt);
+            f = ft;
+            g.copy_from_slice(&gt);
+            grad = grad_t;
+            jac = jac_t;
+            last_sol = Some(sol);
+            continue;
+        }
 
         // Penalty update (Schittkowski 1983), then make sure (d, u - v) descends.
         let d = DVector::from_column_slice(&sol.d);
@@ -760,7 +860,8 @@ pub fn solve<P: NlpProblem + ?Sized>(
         record.merit = phi0;
 
         // Armijo backtracking with safeguarded quadratic interpolation.
-        let roundoff = 1e-13 * (1.0 + phi0.abs());
+        // Rounding of the merit itself, so that a step at the accuracy floor is not refused.
+        let roundoff = 8.0 * f64::EPSILON * (1.0 + phi0.abs());
         let mut alpha = 1.0;
         let mut accepted = None;
         let mut xt = vec![0.0; n];
@@ -824,7 +925,9 @@ pub fn solve<P: NlpProblem + ?Sized>(
         let lag_grad_old = DVector::from_column_slice(&grad) - jac.tr_mul(&u);
         let s = DVector::from_iterator(n, (0..n).map(|i| xt[i] - x[i]));
         let y = lag_grad_new - lag_grad_old;
-        if damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
+        // A step at the rounding level of x carries no curvature information, only noise.
+        let negligible = s.amax() <= 1e-13 * x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        if !negligible && damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
             fresh_hessian = false;
         }
         x.copy_from_slice(&xt);

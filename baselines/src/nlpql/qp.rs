@@ -98,11 +98,27 @@ enum BoundRow {
     Row(usize),
 }
 
-/// Solves the QP subproblem; `elastic = Some(rho)` adds NLPQL's relaxation variable delta in
+/// Solves the QP subproblem at the tolerance `qp_tol`, and once more at the looser `1e-8`
+/// (clarabel's default accuracy) if clarabel stalls at the tight one.
+pub(crate) fn solve_qp(
+    data: &QpData<'_>,
+    elastic: Option<f64>,
+    qp_max_iter: u32,
+    qp_tol: f64,
+) -> Result<QpSolution, QpFailure> {
+    match solve_qp_once(data, elastic, qp_max_iter, qp_tol) {
+        Err(QpFailure::Solver(_)) if qp_tol < 1e-8 => {
+            solve_qp_once(data, elastic, qp_max_iter, 1e-8)
+        }
+        r => r,
+    }
+}
+
+/// One clarabel solve of the QP subproblem; `elastic = Some(rho)` adds NLPQL's relaxation variable delta in
 /// [0, 1] with the penalty `1/2 rho delta^2`, which relaxes the equalities and the violated
 /// inequalities to `(1 - delta) g_j + grad g_j^T d (>=, =) 0` and so is always feasible
 /// (d = 0, delta = 1).
-pub(crate) fn solve_qp(
+fn solve_qp_once(
     data: &QpData<'_>,
     elastic: Option<f64>,
     qp_max_iter: u32,
