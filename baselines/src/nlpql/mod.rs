@@ -25,13 +25,20 @@
 //! - The elastic QP (when the linearisation is inconsistent) relaxes the equalities and the
 //!   currently violated inequalities only, `(1 - delta) g_j + grad g_j^T d (>=, =) 0`,
 //!   `0 <= delta <= 1`, with the penalty `1/2 rho delta^2`; `rho` grows tenfold each time the
-//!   elastic QP is needed. A point where even `min delta` over the linearisation gives
-//!   `delta = 1` is a stationary point of the constraint violation: status `Infeasible`.
+//!   elastic QP is needed. Its step is taken as a restoration step: an Armijo search on the
+//!   l1 violation (not on the merit function, whose multiplier estimates the elastic QP's
+//!   large duals would spoil), keeping `v` and `B`. Where the elastic QP barely relaxes
+//!   (`delta > 0.9`) the pure feasibility QP (`min delta`, objective dropped) gives the
+//!   direction. If that QP has `delta = 1` (to 1e-6), or the violation cannot be reduced
+//!   along its direction, the point is a stationary point of the violation: `Infeasible`.
 //! - Penalty parameters follow Schittkowski (1983): `r_j <- max(sigma_j r_j,
 //!   2 m (u_j - v_j)^2 / ((1 - delta) d^T B d))`, `sigma_j = min(1, k / sqrt(r_j))`, kept in
 //!   [1, 1e12], and raised tenfold (at most 8 times) if rounding still leaves the merit slope
 //!   non-negative.
-//! - After a failed line search `B` is reset to the identity once before giving up.
+//! - After a failed line search, or when clarabel stalls on the QP, `B` is reset to the
+//!   identity once before giving up.
+//! - The stopping test is on the KKT conditions with the QP's multipliers at the current
+//!   point (see [`NlpqlOptions::tol`]), not on NLPQL's `d^T B d` and multiplier sums.
 //! - Start points outside the box are projected onto it, as the Fortran code does.
 
 mod eval;
@@ -975,4 +982,75 @@ pub fn solve<P: NlpProblem + ?Sized>(
         n_gradient_evals: c.sweeps,
         history,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // With sufficient curvature (theta = 1) the damped update is plain BFGS and satisfies the
+    // secant condition B+ s = y exactly (to rounding); with negative curvature the damping
+    // keeps B+ positive definite (Powell 1978).
+    #[test]
+    fn damped_bfgs_secant_and_positive_definite() {
+        let mut b = DMatrix::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
+        let s = DVector::from_column_slice(&[0.3, -0.2]);
+        let y = DVector::from_column_slice(&[0.9, -0.1]);
+        assert!(s.dot(&y) >= 0.2 * s.dot(&(&b * &s)));
+        assert!(damped_bfgs(&mut b, &s, &y, false));
+        assert!((&b * &s - &y).amax() < 1e-14);
+        let y_neg = DVector::from_column_slice(&[-0.5, 0.4]);
+        assert!(damped_bfgs(&mut b, &s, &y_neg, false));
+        let eig = b.clone().symmetric_eigen().eigenvalues;
+        assert!(eig.iter().all(|&l| l > 0.0), "{eig:?}");
+    }
+
+    // The analytic directional derivative of the merit function along (d, u - v) against a
+    // central difference of phi(x + t d, v + t (u - v)) for a quadratic f and constraints;
+    // both the J branch (g_j <= v_j / r_j) and the K branch occur. Tolerance: the central
+    // difference's O(t^2) error with t = 1e-6 on a function of unit size, ~1e-9.
+    #[test]
+    fn merit_slope_matches_finite_difference() {
+        let f = |x: &[f64]| x[0] * x[0] + 2.0 * x[1] * x[1] - x[0] * x[1];
+        let gfun = |x: &[f64]| {
+            vec![
+                x[0] + x[1] - 0.5,
+                3.0 - x[0] * x[0] - x[1] * x[1],
+                x[0] - x[1] * x[1],
+            ]
+        };
+        let x = [0.4, 0.7];
+        let grad = [2.0 * x[0] - x[1], 4.0 * x[1] - x[0]];
+        let jac = DMatrix::from_row_slice(
+            3,
+            2,
+            &[1.0, 1.0, -2.0 * x[0], -2.0 * x[1], 1.0, -2.0 * x[1]],
+        );
+        let g = gfun(&x);
+        let v = [0.3, 0.1, 0.0];
+        let u = [0.8, 0.0, 0.5];
+        let r = [2.0, 1.5, 4.0];
+        let d = [0.2, -0.1];
+        let n_ineq = 2; // the third constraint is an equality
+        // g_0 = 0.6 > v_0/r_0 = 0.15: K branch; g_1 = 2.35 > 0.067: K; equality: J.
+        let phi = |t: f64| {
+            let xt = [x[0] + t * d[0], x[1] + t * d[1]];
+            let vt: Vec<f64> = (0..3).map(|j| v[j] + t * (u[j] - v[j])).collect();
+            merit(f(&xt), &gfun(&xt), &vt, &r, n_ineq)
+        };
+        let t = 1e-6;
+        let fd = (phi(t) - phi(-t)) / (2.0 * t);
+        let slope = merit_slope(&grad, &g, &jac, &v, &r, &d, &u, n_ineq);
+        assert!((fd - slope).abs() < 1e-8, "fd {fd} vs analytic {slope}");
+        // Same with multipliers large enough to put the inequalities in the J branch.
+        let v2 = [2.0, 5.0, 0.0];
+        let phi2 = |t: f64| {
+            let xt = [x[0] + t * d[0], x[1] + t * d[1]];
+            let vt: Vec<f64> = (0..3).map(|j| v2[j] + t * (u[j] - v2[j])).collect();
+            merit(f(&xt), &gfun(&xt), &vt, &r, n_ineq)
+        };
+        let fd2 = (phi2(t) - phi2(-t)) / (2.0 * t);
+        let slope2 = merit_slope(&grad, &g, &jac, &v2, &r, &d, &u, n_ineq);
+        assert!((fd2 - slope2).abs() < 1e-8, "fd {fd2} vs analytic {slope2}");
+    }
 }
