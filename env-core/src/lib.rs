@@ -12,6 +12,7 @@
 
 pub mod comfort;
 pub mod driveline;
+pub mod env;
 pub mod error;
 pub mod multibody;
 pub mod road;

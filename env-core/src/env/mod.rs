@@ -1,0 +1,448 @@
+//! Reinforcement-learning environments: [`Env`] (one vehicle-on-bumps episode at a time) and
+//! [`VecEnv`] (N of them, stepped in parallel, writing into caller buffers).
+//!
+//! - Action: one float32 in [-1, 1] (clipped), mapped linearly to the commanded longitudinal
+//!   acceleration a_cmd in [-a_brake_max, a_drive_max] (defaults -4 and +2 m/s^2), held for one
+//!   control step (default 0.1 s = 100 physics steps). A non-finite action is an error
+//!   (`CoreError::InvalidValue { field: "action" }`) and leaves the env unchanged.
+//! - Observation: [`OBSERVATION_FIELDS`], float32.
+//! - Reward per control step: `-(measure + time_weight) * dt_step`, where `measure` is the
+//!   [`RewardMeasure`] of the CG vertical acceleration over the step's physics samples and
+//!   `dt_step` the simulated time of the step (the control period, or less on the step that
+//!   terminates).
+//! - Termination: the rear axle passes the last bump's end plus `run_out_m`; or the simulation
+//!   fails (non-finite state), then [`EpisodeSummary::error`] holds the message and the last
+//!   finite observation is returned. Truncation: the time limit.
+//! - Seeding: an env owns a ChaCha8 RNG seeded from its seed; sub-env `i` of a vector env seeded
+//!   with `s` is seeded with `s + i` (gymnasium's convention), so it equals a single env seeded
+//!   with `s + i`, bit for bit, whatever the thread count.
+
+mod observation;
+mod settings;
+mod vec_env;
+
+pub use observation::{OBS_DIM, OBSERVATION_FIELDS, SPEED_BOUND_M_PER_S, observation_bounds};
+pub use settings::{
+    ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, BUMP_SPACING_RANGE_M, BUMP_WIDTH_RANGE_M, C_F_PATH,
+    C_R_PATH, CONTROL_PERIOD_RANGE_S, DAMPER_RANGE, EpisodeDraw, EpisodeSettings,
+    FIRST_BUMP_X_RANGE_M, INITIAL_SPEED_RANGE_KMH, K_F_PATH, K_F_RANGE, N_BUMPS_RANGE,
+    PHYSICS_STEP_RANGE_S, PREVIEW_HORIZON_RANGE_M, RUN_OUT_RANGE_M, RewardMeasure,
+    TIME_LIMIT_RANGE_S, TIME_WEIGHT_RANGE,
+};
+pub use vec_env::VecEnv;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::CoreError;
+use crate::comfort::{BumpPeakTracker, ComfortAccumulator, WkFilter};
+use crate::road::Road;
+use crate::sim::{Outputs, Simulation};
+use settings::BuildKey;
+
+/// What one control step returned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepResult {
+    /// Reward of the step (see the module docs).
+    pub reward: f32,
+    /// The episode ended by reaching the road's end, or by a simulation error.
+    pub terminated: bool,
+    /// The episode reached its time limit.
+    pub truncated: bool,
+}
+
+/// The paper's metrics of a finished episode, and how it ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeSummary {
+    /// Peak |a_z| of the CG while the front axle is over each bump's section (m/s^2).
+    pub bump_accel_peaks_m_per_s2: Vec<f64>,
+    /// Mean of [`Self::bump_accel_peaks_m_per_s2`] (m/s^2).
+    pub mean_bump_accel_peak_m_per_s2: f64,
+    /// Peak |z| of the CG per bump (m).
+    pub bump_displacement_peaks_m: Vec<f64>,
+    /// Mean of [`Self::bump_displacement_peaks_m`] (m).
+    pub mean_bump_displacement_peak_m: f64,
+    /// Time from the front axle reaching the first bump to the rear axle passing the road's
+    /// end (s); `None` if the episode did not get there.
+    pub traverse_time_s: Option<f64>,
+    /// Simulated time of the whole episode (s).
+    pub episode_time_s: f64,
+    /// Speed at the episode's end (m/s).
+    pub final_speed_m_per_s: f64,
+    /// ISO 2631-1 frequency-weighted (Wk) RMS of a_z over the episode (m/s^2).
+    pub weighted_rms_m_per_s2: f64,
+    /// ISO 2631-1 vibration dose value of a_z (m/s^1.75).
+    pub vdv_m_per_s1_75: f64,
+    /// ISO 2631-1 crest factor (-).
+    pub crest_factor: f64,
+    /// Sum of the episode's rewards.
+    pub episode_return: f64,
+    /// Number of control steps of the episode.
+    pub episode_length: u64,
+    /// The episode's values drawn from the randomisation ranges.
+    pub draw: EpisodeDraw,
+    /// The simulation's error message if the episode ended on one.
+    pub error: Option<String>,
+}
+
+/// One vehicle-on-bumps episode at a time (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Env {
+    base: EpisodeSettings,
+    episode: EpisodeSettings,
+    draw: EpisodeDraw,
+    key: BuildKey,
+    sim: Simulation,
+    rng: ChaCha8Rng,
+    wk: WkFilter,
+    comfort: ComfortAccumulator,
+    peaks: BumpPeakTracker,
+    bump_start: Vec<f64>,
+    bump_height: Vec<f64>,
+    last_bump_end: f64,
+    road_end: f64,
+    next_bump: usize,
+    steps_per_control: usize,
+    max_control_steps: u64,
+    control_steps: u64,
+    last_a_cmd: f64,
+    first_bump_time: Option<f64>,
+    episode_return: f64,
+    obs: [f32; OBS_DIM],
+    ended: bool,
+    summary: Option<EpisodeSummary>,
+}
+
+fn outputs_finite(o: &Outputs) -> bool {
+    [
+        o.time,
+        o.x,
+        o.speed,
+        o.accel_x,
+        o.cg_accel_z,
+        o.cg_disp_z,
+        o.cg_vel_z,
+        o.pitch,
+        o.pitch_rate,
+        o.front_axle_x,
+        o.rear_axle_x,
+    ]
+    .iter()
+    .all(|v| v.is_finite())
+}
+
+impl Env {
+    /// A new env with `settings` as the settings of every episode without reset options, its
+    /// RNG seeded with `seed`, reset to the start of its first episode.
+    pub fn new(settings: EpisodeSettings, seed: u64) -> Result<Self, CoreError> {
+        settings.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let draw = settings.draw(&mut rng);
+        let key = settings.build_key(&draw);
+        let sim = Self::build(&settings, &draw)?;
+        let fs = 1.0 / settings.physics_step_s;
+        let mut env = Env {
+            episode: settings.clone(),
+            base: settings,
+            draw,
+            key,
+            wk: WkFilter::new(fs)?,
+            comfort: ComfortAccumulator::new(fs)?,
+            peaks: BumpPeakTracker::new(sim.road()),
+            sim,
+            rng,
+            bump_start: Vec::new(),
+            bump_height: Vec::new(),
+            last_bump_end: 0.0,
+            road_end: 0.0,
+            next_bump: 0,
+            steps_per_control: 1,
+            max_control_steps: 1,
+            control_steps: 0,
+            last_a_cmd: 0.0,
+            first_bump_time: None,
+            episode_return: 0.0,
+            obs: [0.0; OBS_DIM],
+            ended: false,
+            summary: None,
+        };
+        env.start_episode()?;
+        Ok(env)
+    }
+
+    fn build(settings: &EpisodeSettings, draw: &EpisodeDraw) -> Result<Simulation, CoreError> {
+        let vehicle = settings.vehicle_config()?;
+        let road = Road::from_config(&settings.road_config(draw))?;
+        Simulation::new(&vehicle, &road, &settings.sim_settings(draw))
+    }
+
+    /// Starts a new episode: reseeds the RNG if `seed` is given, uses `options` as this
+    /// episode's settings (else the env's own), and returns the first observation. On an error
+    /// (bad options, a vehicle that cannot be built) the env is left exactly as it was.
+    pub fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&EpisodeSettings>,
+    ) -> Result<[f32; OBS_DIM], CoreError> {
+        let settings = options.unwrap_or(&self.base);
+        if options.is_some() {
+            settings.validate()?;
+        }
+        // Draw on a copy so that a failed reset leaves the RNG untouched.
+        let mut rng = match seed {
+            Some(s) => ChaCha8Rng::seed_from_u64(s),
+            None => self.rng.clone(),
+        };
+        let draw = settings.draw(&mut rng);
+        let key = settings.build_key(&draw);
+        let fs = 1.0 / settings.physics_step_s;
+        let wk = WkFilter::new(fs)?;
+        let comfort = ComfortAccumulator::new(fs)?;
+        if key != self.key {
+            self.sim = Self::build(settings, &draw)?;
+            self.key = key;
+        } else {
+            self.sim.reset();
+        }
+        if options.is_some() {
+            self.episode = settings.clone();
+        } else if self.episode != self.base {
+            self.episode = self.base.clone();
+        }
+        self.rng = rng;
+        self.draw = draw;
+        self.wk = wk;
+        self.comfort = comfort;
+        self.start_episode()?;
+        Ok(self.obs)
+    }
+
+    /// Resets the per-episode state of an already built or reset simulation.
+    fn start_episode(&mut self) -> Result<(), CoreError> {
+        let road = self.sim.road();
+        self.peaks = BumpPeakTracker::new(road);
+        self.bump_start.clear();
+        self.bump_height.clear();
+        for b in road.bumps() {
+            self.bump_start.push(b.start_x());
+            self.bump_height.push(b.height);
+        }
+        self.last_bump_end = road.bumps().last().map_or(road.end_x(), |b| b.end_x());
+        self.road_end = self.last_bump_end + self.episode.run_out_m;
+        self.next_bump = 0;
+        self.steps_per_control = self.episode.physics_steps_per_control();
+        self.max_control_steps = self.episode.max_control_steps();
+        self.control_steps = 0;
+        self.last_a_cmd = 0.0;
+        self.first_bump_time = None;
+        self.episode_return = 0.0;
+        self.ended = false;
+        self.summary = None;
+        if !outputs_finite(self.sim.outputs()) {
+            return Err(CoreError::NonFinite {
+                time: 0.0,
+                what: "initial state".into(),
+            });
+        }
+        self.write_obs();
+        Ok(())
+    }
+
+    fn write_obs(&mut self) {
+        let o = self.sim.outputs();
+        let horizon = self.episode.preview_horizon_m;
+        // `next_bump` is the first bump whose end is still ahead of the front axle.
+        let front = o.front_axle_x;
+        let dist = |i: usize| -> f64 {
+            self.bump_start
+                .get(i)
+                .map_or(horizon, |s| (s - front).clamp(0.0, horizon))
+        };
+        let n = self.next_bump;
+        let time_left = 1.0 - self.control_steps as f64 / self.max_control_steps as f64;
+        self.obs = [
+            o.speed as f32,
+            o.cg_disp_z as f32,
+            o.cg_vel_z as f32,
+            o.pitch as f32,
+            o.pitch_rate as f32,
+            dist(n) as f32,
+            dist(n + 1) as f32,
+            self.bump_height.get(n).copied().unwrap_or(0.0) as f32,
+            o.accel_x as f32,
+            self.last_a_cmd as f32,
+            time_left.clamp(0.0, 1.0) as f32,
+        ];
+    }
+
+    /// Runs one control step with the normalised `action` (clipped to [-1, 1]). A non-finite
+    /// action, or a step after the episode ended, is an error and changes nothing.
+    pub fn step(&mut self, action: f32) -> Result<StepResult, CoreError> {
+        if !action.is_finite() {
+            return Err(CoreError::invalid(
+                "action",
+                action,
+                "finite, in [-1, 1] (clipped)",
+            ));
+        }
+        if self.ended {
+            return Err(CoreError::invalid(
+                "step",
+                "called after the episode ended",
+                "reset() before stepping again",
+            ));
+        }
+        let a_cmd = self.episode.accel_of_action(action);
+        let dt = self.episode.physics_step_s;
+        let measure_kind = self.episode.reward_measure;
+        let (mut sum_abs, mut sum_sq, mut sum_wsq) = (0.0, 0.0, 0.0);
+        let mut samples = 0usize;
+        let mut error = None;
+        let mut reached_end = false;
+        for _ in 0..self.steps_per_control {
+            if let Err(e) = self.sim.step(a_cmd) {
+                error = Some(e.to_string());
+                break;
+            }
+            let o = self.sim.outputs();
+            if !outputs_finite(o) {
+                error = Some(
+                    CoreError::NonFinite {
+                        time: o.time,
+                        what: "simulation outputs".into(),
+                    }
+                    .to_string(),
+                );
+                break;
+            }
+            let az = o.cg_accel_z;
+            samples += 1;
+            sum_abs += az.abs();
+            sum_sq += az * az;
+            if measure_kind == RewardMeasure::WkRms {
+                let w = self.wk.filter(az);
+                sum_wsq += w * w;
+            }
+            self.comfort.push(az);
+            self.peaks.record(o.front_axle_x, az, o.cg_disp_z);
+            if self.first_bump_time.is_none()
+                && self
+                    .bump_start
+                    .first()
+                    .is_some_and(|s| o.front_axle_x >= *s)
+            {
+                self.first_bump_time = Some(o.time);
+            }
+            while self.next_bump < self.bump_start.len()
+                && o.front_axle_x >= self.bump_end(self.next_bump)
+            {
+                self.next_bump += 1;
+            }
+            if o.rear_axle_x > self.road_end {
+                reached_end = true;
+                break;
+            }
+        }
+        self.control_steps += 1;
+        self.last_a_cmd = a_cmd;
+        let n = samples.max(1) as f64;
+        let measure = match measure_kind {
+            RewardMeasure::MeanAbs => sum_abs / n,
+            RewardMeasure::Rms => (sum_sq / n).sqrt(),
+            RewardMeasure::WkRms => (sum_wsq / n).sqrt(),
+        };
+        let elapsed = samples as f64 * dt;
+        let mut reward = -(measure + self.episode.time_weight) * elapsed;
+        if !reward.is_finite() {
+            // Cannot happen with finite samples; kept so no NaN ever leaves the env.
+            reward = -self.episode.time_weight * elapsed;
+        }
+        self.episode_return += reward;
+        if error.is_none() {
+            self.write_obs();
+        }
+        let terminated = reached_end || error.is_some();
+        let truncated = !terminated && self.control_steps >= self.max_control_steps;
+        if terminated || truncated {
+            self.ended = true;
+            self.summary = Some(self.summarise(reached_end, error));
+        }
+        Ok(StepResult {
+            reward: reward as f32,
+            terminated,
+            truncated,
+        })
+    }
+
+    fn bump_end(&self, i: usize) -> f64 {
+        self.sim.road().bumps()[i].end_x()
+    }
+
+    fn summarise(&self, reached_end: bool, error: Option<String>) -> EpisodeSummary {
+        let o = self.sim.outputs();
+        let peaks = self.peaks.peaks();
+        let metrics = self.comfort.metrics();
+        EpisodeSummary {
+            bump_accel_peaks_m_per_s2: peaks.accel,
+            mean_bump_accel_peak_m_per_s2: peaks.mean_accel,
+            bump_displacement_peaks_m: peaks.displacement,
+            mean_bump_displacement_peak_m: peaks.mean_displacement,
+            traverse_time_s: if reached_end {
+                self.first_bump_time.map(|t0| o.time - t0)
+            } else {
+                None
+            },
+            episode_time_s: o.time,
+            final_speed_m_per_s: o.speed,
+            weighted_rms_m_per_s2: metrics.weighted_rms,
+            vdv_m_per_s1_75: metrics.vdv,
+            crest_factor: metrics.crest_factor,
+            episode_return: self.episode_return,
+            episode_length: self.control_steps,
+            draw: self.draw,
+            error,
+        }
+    }
+
+    /// The observation of the current state (the last finite one after a simulation error).
+    pub fn observation(&self) -> &[f32; OBS_DIM] {
+        &self.obs
+    }
+
+    /// Whether the current episode has ended (terminated or truncated).
+    pub fn is_ended(&self) -> bool {
+        self.ended
+    }
+
+    /// The summary of the episode that ended, until the next reset.
+    pub fn summary(&self) -> Option<&EpisodeSummary> {
+        self.summary.as_ref()
+    }
+
+    /// The env's own settings (used by episodes reset without options).
+    pub fn settings(&self) -> &EpisodeSettings {
+        &self.base
+    }
+
+    /// The settings of the running episode.
+    pub fn episode_settings(&self) -> &EpisodeSettings {
+        &self.episode
+    }
+
+    /// Replaces the env's own settings (validated); they apply from the next reset.
+    pub fn set_settings(&mut self, settings: EpisodeSettings) -> Result<(), CoreError> {
+        settings.validate()?;
+        self.base = settings;
+        Ok(())
+    }
+
+    /// The values drawn for the running episode.
+    pub fn draw(&self) -> &EpisodeDraw {
+        &self.draw
+    }
+
+    /// The simulation (read-only), e.g. for its full outputs.
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+}

@@ -1,0 +1,421 @@
+//! Episode settings: everything an episode can vary, validated field by field.
+
+use std::collections::BTreeMap;
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::CoreError;
+use crate::error::check_range;
+use crate::road::{BumpSeries, RoadConfig};
+use crate::sim::SimSettings;
+use crate::vehicle::VehicleConfig;
+
+/// Dotted vehicle path of the front torsion-bar stiffness, the paper's k_f (N m/rad).
+pub const K_F_PATH: &str = "front.torsion_bar_stiffness_n_m_per_rad";
+/// Dotted vehicle path of the front damper coefficient, the paper's c_f (N s/m).
+pub const C_F_PATH: &str = "front.damper_n_s_per_m";
+/// Dotted vehicle path of the rear damper coefficient, the paper's c_r (N s/m).
+pub const C_R_PATH: &str = "rear.damper_n_s_per_m";
+
+/// Allowed range of k_f (N m/rad).
+pub const K_F_RANGE: [f64; 2] = [1000.0, 20000.0];
+/// Allowed range of c_f and c_r (N s/m).
+pub const DAMPER_RANGE: [f64; 2] = [0.0, 50000.0];
+/// Allowed range of the initial speed (km/h).
+pub const INITIAL_SPEED_RANGE_KMH: [f64; 2] = [1.0, 80.0];
+/// Allowed range of the number of bumps.
+pub const N_BUMPS_RANGE: [usize; 2] = [1, 50];
+/// Allowed range of a bump height (m): from a rumble strip to a tall hump.
+pub const BUMP_HEIGHT_RANGE_M: [f64; 2] = [0.005, 0.15];
+/// Allowed range of a bump chord width (m).
+pub const BUMP_WIDTH_RANGE_M: [f64; 2] = [0.1, 5.0];
+/// Allowed range of the centre-to-centre bump spacing (m); it must also exceed the width.
+pub const BUMP_SPACING_RANGE_M: [f64; 2] = [0.5, 100.0];
+/// Allowed range of the x of the first bump's start (m); the vehicle's CG starts at x = 0.
+pub const FIRST_BUMP_X_RANGE_M: [f64; 2] = [3.0, 200.0];
+/// Allowed range of the run-out after the last bump (m).
+pub const RUN_OUT_RANGE_M: [f64; 2] = [0.0, 100.0];
+/// Allowed range of the control period (s).
+pub const CONTROL_PERIOD_RANGE_S: [f64; 2] = [1e-3, 1.0];
+/// Allowed range of the physics step (s).
+pub const PHYSICS_STEP_RANGE_S: [f64; 2] = [1e-4, 1e-2];
+/// Allowed range of the time limit (s).
+pub const TIME_LIMIT_RANGE_S: [f64; 2] = [1.0, 3600.0];
+/// Allowed range of the time weight (m/s^2).
+pub const TIME_WEIGHT_RANGE: [f64; 2] = [0.0, 100.0];
+/// Allowed range of the braking and driving acceleration limits (m/s^2).
+pub const ACCEL_LIMIT_RANGE: [f64; 2] = [0.1, 10.0];
+/// Allowed range of the preview horizon (m).
+pub const PREVIEW_HORIZON_RANGE_M: [f64; 2] = [1.0, 1000.0];
+
+/// Which measure of the CG vertical acceleration a_z the reward penalises over a control step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardMeasure {
+    /// Mean of |a_z| over the physics steps of the control step (m/s^2).
+    #[default]
+    MeanAbs,
+    /// Root mean square of a_z over the control step (m/s^2).
+    Rms,
+    /// RMS of the ISO 2631-1 Wk-weighted a_z over the control step (m/s^2); the Wk filter runs
+    /// through the whole episode, so its state carries over between control steps.
+    WkRms,
+}
+
+/// Settings of one episode. Every field has a default (the paper's 25 km/h run over five
+/// 60 mm x 400 mm arc bumps); unknown fields are rejected when deserialised.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeSettings {
+    /// Front torsion-bar stiffness k_f (N m/rad), in [1000, 20000]; `None`: the vehicle's own
+    /// (4901 for the paper's vehicle).
+    pub k_f: Option<f64>,
+    /// Front damper coefficient c_f (N s/m), in [0, 50000]; `None`: the vehicle's own (4400).
+    pub c_f: Option<f64>,
+    /// Rear damper coefficient c_r (N s/m), in [0, 50000]; `None`: the vehicle's own (7400).
+    pub c_r: Option<f64>,
+    /// A whole vehicle file (TOML text) to start from instead of the paper's vehicle.
+    pub vehicle_toml: Option<String>,
+    /// Vehicle parameter overrides, dotted path -> value (see `VehicleConfig::set`); applied
+    /// after `vehicle_toml` and before k_f, c_f, c_r.
+    pub vehicle: BTreeMap<String, f64>,
+    /// Initial speed (km/h), in [1, 80].
+    pub initial_speed_kmh: f64,
+    /// If set, the initial speed (km/h) is drawn uniformly from `[lo, hi]` each episode.
+    pub initial_speed_range_kmh: Option<[f64; 2]>,
+    /// Number of bumps, in [1, 50].
+    pub n_bumps: usize,
+    /// Bump height (m), in [0.005, 0.15].
+    pub bump_height_m: f64,
+    /// If set, the bump height (m) is drawn uniformly from `[lo, hi]` each episode (one height
+    /// for all bumps of the episode).
+    pub bump_height_range_m: Option<[f64; 2]>,
+    /// Bump chord width (m), in [0.1, 5].
+    pub bump_width_m: f64,
+    /// Centre-to-centre bump spacing (m), in [0.5, 100] and larger than the width.
+    pub bump_spacing_m: f64,
+    /// If set, the spacing (m) is drawn uniformly from `[lo, hi]` each episode.
+    pub bump_spacing_range_m: Option<[f64; 2]>,
+    /// x of the first bump's start (m), in [3, 200]; the CG starts at x = 0.
+    pub first_bump_x_m: f64,
+    /// Road left after the last bump's end (m), in [0, 100]: the episode terminates when the
+    /// rear axle passes `last bump end + run_out_m`, so the body has settled a little.
+    pub run_out_m: f64,
+    /// Control period (s), in [0.001, 1], an integer multiple of `physics_step_s`.
+    pub control_period_s: f64,
+    /// Physics step (s), in [1e-4, 1e-2].
+    pub physics_step_s: f64,
+    /// Time limit (s), in [1, 3600]: the episode is truncated when it is reached.
+    pub time_limit_s: f64,
+    /// Acceleration measure of the reward.
+    pub reward_measure: RewardMeasure,
+    /// Time weight w (m/s^2), in [0, 100]: the reward per control step is
+    /// `-(measure + w) * dt_step`. The default, 1 m/s^2, prices one second of travel as one
+    /// second of 1 m/s^2 mean |a_z|; it makes standing still for 60 s (-60) worse than driving
+    /// through the paper's road at 25 km/h (about -(10 s + integral of |a_z|)).
+    pub time_weight: f64,
+    /// Largest braking deceleration (m/s^2, positive), in [0.1, 10]: action -1. Default 4.0,
+    /// a firm but comfortable service braking.
+    pub a_brake_max_m_per_s2: f64,
+    /// Largest driving acceleration (m/s^2), in [0.1, 10]: action +1. Default 2.0, a
+    /// comfortable acceleration of a passenger car.
+    pub a_drive_max_m_per_s2: f64,
+    /// Road preview horizon (m), in [1, 1000]: bump distances beyond it (or of no bump) read as
+    /// the horizon.
+    pub preview_horizon_m: f64,
+}
+
+impl Default for EpisodeSettings {
+    fn default() -> Self {
+        EpisodeSettings {
+            k_f: None,
+            c_f: None,
+            c_r: None,
+            vehicle_toml: None,
+            vehicle: BTreeMap::new(),
+            initial_speed_kmh: 25.0,
+            initial_speed_range_kmh: None,
+            n_bumps: 5,
+            bump_height_m: 0.06,
+            bump_height_range_m: None,
+            bump_width_m: 0.4,
+            bump_spacing_m: 10.0,
+            bump_spacing_range_m: None,
+            first_bump_x_m: 10.0,
+            run_out_m: 10.0,
+            control_period_s: 0.1,
+            physics_step_s: 1e-3,
+            time_limit_s: 60.0,
+            reward_measure: RewardMeasure::MeanAbs,
+            time_weight: 1.0,
+            a_brake_max_m_per_s2: 4.0,
+            a_drive_max_m_per_s2: 2.0,
+            preview_horizon_m: 50.0,
+        }
+    }
+}
+
+fn check_pair(field: &str, pair: [f64; 2], lo: f64, hi: f64) -> Result<(), CoreError> {
+    check_range(field, pair[0], lo, hi)?;
+    check_range(field, pair[1], lo, hi)?;
+    if pair[0] > pair[1] {
+        return Err(CoreError::invalid(
+            field,
+            format!("[{}, {}]", pair[0], pair[1]),
+            format!("[lo, hi] with lo <= hi, both in [{lo}, {hi}]"),
+        ));
+    }
+    Ok(())
+}
+
+impl EpisodeSettings {
+    /// Checks every field, naming the first bad one and its allowed range; also builds the
+    /// vehicle configuration, so unknown vehicle paths are reported here.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        if let Some(k) = self.k_f {
+            check_range("k_f", k, K_F_RANGE[0], K_F_RANGE[1])?;
+        }
+        if let Some(c) = self.c_f {
+            check_range("c_f", c, DAMPER_RANGE[0], DAMPER_RANGE[1])?;
+        }
+        if let Some(c) = self.c_r {
+            check_range("c_r", c, DAMPER_RANGE[0], DAMPER_RANGE[1])?;
+        }
+        let [slo, shi] = INITIAL_SPEED_RANGE_KMH;
+        check_range("initial_speed_kmh", self.initial_speed_kmh, slo, shi)?;
+        if let Some(r) = self.initial_speed_range_kmh {
+            check_pair("initial_speed_range_kmh", r, slo, shi)?;
+        }
+        if self.n_bumps < N_BUMPS_RANGE[0] || self.n_bumps > N_BUMPS_RANGE[1] {
+            return Err(CoreError::invalid(
+                "n_bumps",
+                self.n_bumps,
+                format!("integer in [{}, {}]", N_BUMPS_RANGE[0], N_BUMPS_RANGE[1]),
+            ));
+        }
+        let [hlo, hhi] = BUMP_HEIGHT_RANGE_M;
+        check_range("bump_height_m", self.bump_height_m, hlo, hhi)?;
+        if let Some(r) = self.bump_height_range_m {
+            check_pair("bump_height_range_m", r, hlo, hhi)?;
+        }
+        let [wlo, whi] = BUMP_WIDTH_RANGE_M;
+        check_range("bump_width_m", self.bump_width_m, wlo, whi)?;
+        // Spacing must exceed the width so that bumps do not overlap.
+        let slo = BUMP_SPACING_RANGE_M[0].max(self.bump_width_m);
+        let shi = BUMP_SPACING_RANGE_M[1];
+        let spacing_allowed = format!(
+            "finite, in [{}, {shi}] and > bump_width_m",
+            BUMP_SPACING_RANGE_M[0]
+        );
+        let spacing_ok =
+            |v: f64| v.is_finite() && v > slo && v >= BUMP_SPACING_RANGE_M[0] && v <= shi;
+        if !spacing_ok(self.bump_spacing_m) {
+            return Err(CoreError::invalid(
+                "bump_spacing_m",
+                self.bump_spacing_m,
+                spacing_allowed,
+            ));
+        }
+        if let Some(r) = self.bump_spacing_range_m {
+            if !(spacing_ok(r[0]) && spacing_ok(r[1]) && r[0] <= r[1]) {
+                return Err(CoreError::invalid(
+                    "bump_spacing_range_m",
+                    format!("[{}, {}]", r[0], r[1]),
+                    format!("[lo, hi] with lo <= hi, both {spacing_allowed}"),
+                ));
+            }
+        }
+        let [flo, fhi] = FIRST_BUMP_X_RANGE_M;
+        check_range("first_bump_x_m", self.first_bump_x_m, flo, fhi)?;
+        check_range(
+            "run_out_m",
+            self.run_out_m,
+            RUN_OUT_RANGE_M[0],
+            RUN_OUT_RANGE_M[1],
+        )?;
+        let [plo, phi] = PHYSICS_STEP_RANGE_S;
+        check_range("physics_step_s", self.physics_step_s, plo, phi)?;
+        let [clo, chi] = CONTROL_PERIOD_RANGE_S;
+        check_range("control_period_s", self.control_period_s, clo, chi)?;
+        let ratio = self.control_period_s / self.physics_step_s;
+        if ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+            return Err(CoreError::invalid(
+                "control_period_s",
+                self.control_period_s,
+                format!(
+                    "an integer multiple of physics_step_s = {}",
+                    self.physics_step_s
+                ),
+            ));
+        }
+        let [tlo, thi] = TIME_LIMIT_RANGE_S;
+        check_range("time_limit_s", self.time_limit_s, tlo, thi)?;
+        if self.time_limit_s < self.control_period_s {
+            return Err(CoreError::invalid(
+                "time_limit_s",
+                self.time_limit_s,
+                "at least control_period_s",
+            ));
+        }
+        check_range(
+            "time_weight",
+            self.time_weight,
+            TIME_WEIGHT_RANGE[0],
+            TIME_WEIGHT_RANGE[1],
+        )?;
+        let [alo, ahi] = ACCEL_LIMIT_RANGE;
+        check_range("a_brake_max_m_per_s2", self.a_brake_max_m_per_s2, alo, ahi)?;
+        check_range("a_drive_max_m_per_s2", self.a_drive_max_m_per_s2, alo, ahi)?;
+        let [vlo, vhi] = PREVIEW_HORIZON_RANGE_M;
+        check_range("preview_horizon_m", self.preview_horizon_m, vlo, vhi)?;
+        self.vehicle_config()?;
+        Ok(())
+    }
+
+    /// The vehicle of these settings: `vehicle_toml` (or the paper's vehicle), then the
+    /// `vehicle` overrides, then k_f, c_f, c_r; validated.
+    pub fn vehicle_config(&self) -> Result<VehicleConfig, CoreError> {
+        let mut v = match &self.vehicle_toml {
+            Some(text) => VehicleConfig::from_toml_str(text)?,
+            None => VehicleConfig::paper_default(),
+        };
+        for (path, value) in &self.vehicle {
+            v.set(path, *value).map_err(|e| match e {
+                // Say where the bad path came from.
+                CoreError::InvalidValue {
+                    field,
+                    value,
+                    allowed,
+                } => CoreError::InvalidValue {
+                    field: format!("vehicle.{field}"),
+                    value,
+                    allowed,
+                },
+                other => other,
+            })?;
+        }
+        for (path, value) in [
+            (K_F_PATH, self.k_f),
+            (C_F_PATH, self.c_f),
+            (C_R_PATH, self.c_r),
+        ] {
+            if let Some(value) = value {
+                v.set(path, value)?;
+            }
+        }
+        v.validate()?;
+        Ok(v)
+    }
+
+    /// Number of physics steps per control step.
+    pub fn physics_steps_per_control(&self) -> usize {
+        (self.control_period_s / self.physics_step_s)
+            .round()
+            .max(1.0) as usize
+    }
+
+    /// Number of control steps before truncation (the time limit rounded up to whole steps).
+    pub fn max_control_steps(&self) -> u64 {
+        let n = self.time_limit_s / self.control_period_s;
+        // Tolerate round-off so that 60 s / 0.1 s gives 600, not 601.
+        (n - 1e-9 * n).ceil().max(1.0) as u64
+    }
+
+    /// Commanded acceleration (m/s^2) of a normalised action in [-1, 1] (clipped):
+    /// `-a_brake_max + (a + 1) / 2 * (a_drive_max + a_brake_max)`.
+    pub fn accel_of_action(&self, action: f32) -> f64 {
+        let a = f64::from(action.clamp(-1.0, 1.0));
+        let span = self.a_drive_max_m_per_s2 + self.a_brake_max_m_per_s2;
+        -self.a_brake_max_m_per_s2 + 0.5 * (a + 1.0) * span
+    }
+
+    /// The normalised action that commands `a_cmd` (m/s^2), clipped to [-1, 1]; e.g. 1/3 for
+    /// a_cmd = 0 with the default limits.
+    pub fn action_of_accel(&self, a_cmd_m_per_s2: f64) -> f32 {
+        let span = self.a_drive_max_m_per_s2 + self.a_brake_max_m_per_s2;
+        let a = 2.0 * (a_cmd_m_per_s2 + self.a_brake_max_m_per_s2) / span - 1.0;
+        a.clamp(-1.0, 1.0) as f32
+    }
+
+    /// Draws this episode's randomised values (in a fixed order: height, spacing, speed; each
+    /// only if its range is set) from `rng`.
+    pub(crate) fn draw(&self, rng: &mut ChaCha8Rng) -> EpisodeDraw {
+        let mut pick = |fixed: f64, range: Option<[f64; 2]>| match range {
+            Some([lo, hi]) if hi > lo => rng.random_range(lo..=hi),
+            Some([lo, _]) => lo,
+            None => fixed,
+        };
+        let bump_height_m = pick(self.bump_height_m, self.bump_height_range_m);
+        let bump_spacing_m = pick(self.bump_spacing_m, self.bump_spacing_range_m);
+        let initial_speed_kmh = pick(self.initial_speed_kmh, self.initial_speed_range_kmh);
+        EpisodeDraw {
+            bump_height_m,
+            bump_spacing_m,
+            initial_speed_kmh,
+        }
+    }
+
+    /// The inputs of `Simulation::new` for these settings and draw: two episodes whose keys are
+    /// equal share one built simulation.
+    pub(crate) fn build_key(&self, draw: &EpisodeDraw) -> BuildKey {
+        BuildKey {
+            vehicle_toml: self.vehicle_toml.clone(),
+            vehicle: self.vehicle.clone(),
+            suspension: [self.k_f, self.c_f, self.c_r],
+            road: [
+                self.n_bumps as f64,
+                draw.bump_height_m,
+                self.bump_width_m,
+                draw.bump_spacing_m,
+                self.first_bump_x_m,
+            ],
+            physics_step_s: self.physics_step_s,
+            initial_speed_kmh: draw.initial_speed_kmh,
+        }
+    }
+
+    /// The road of these settings and draw. (The one place that knows `RoadConfig`'s shape.)
+    pub(crate) fn road_config(&self, draw: &EpisodeDraw) -> RoadConfig {
+        RoadConfig {
+            series: BumpSeries {
+                count: self.n_bumps,
+                height_m: draw.bump_height_m,
+                width_m: self.bump_width_m,
+                spacing_m: draw.bump_spacing_m,
+                first_bump_x_m: self.first_bump_x_m,
+            },
+        }
+    }
+
+    /// The simulation settings of this draw.
+    pub(crate) fn sim_settings(&self, draw: &EpisodeDraw) -> SimSettings {
+        SimSettings {
+            physics_step_s: self.physics_step_s,
+            initial_speed_m_per_s: draw.initial_speed_kmh / 3.6,
+        }
+    }
+}
+
+/// The values drawn for one episode from the randomisation ranges.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeDraw {
+    /// Bump height of the episode (m).
+    pub bump_height_m: f64,
+    /// Bump spacing of the episode (m).
+    pub bump_spacing_m: f64,
+    /// Initial speed of the episode (km/h).
+    pub initial_speed_kmh: f64,
+}
+
+/// Everything `Simulation::new` depends on, compared to decide whether to rebuild.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct BuildKey {
+    vehicle_toml: Option<String>,
+    vehicle: BTreeMap<String, f64>,
+    suspension: [Option<f64>; 3],
+    road: [f64; 5],
+    physics_step_s: f64,
+    initial_speed_kmh: f64,
+}

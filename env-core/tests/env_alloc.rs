@@ -1,0 +1,66 @@
+//! No heap allocation per control step (mid-episode), counted by a wrapping allocator.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use ridegym_core::env::{Env, EpisodeSettings, OBS_DIM, VecEnv};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator, only counting calls.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn env_and_serial_vec_env_steps_do_not_allocate() {
+    let mut env = Env::new(EpisodeSettings::default(), 0).expect("valid");
+    env.step(0.3).expect("warm-up");
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..20 {
+        env.step(0.3).expect("step");
+    }
+    assert_eq!(
+        ALLOCS.load(Ordering::Relaxed) - before,
+        0,
+        "Env::step allocated"
+    );
+
+    let n = 4;
+    let mut v = VecEnv::uniform(EpisodeSettings::default(), n, 0).expect("valid");
+    // One thread on a local pool: rayon's job queue may allocate on the multi-thread path.
+    v.set_num_threads(1).expect("pool");
+    let (mut obs, mut r, mut te, mut tr) = (
+        vec![0.0; n * OBS_DIM],
+        vec![0.0; n],
+        vec![false; n],
+        vec![false; n],
+    );
+    let acts = vec![0.3; n];
+    v.step(&acts, &mut obs, &mut r, &mut te, &mut tr)
+        .expect("warm-up");
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..20 {
+        v.step(&acts, &mut obs, &mut r, &mut te, &mut tr)
+            .expect("step");
+    }
+    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    // rayon's pool.install may box the job; bound it at a couple per call, not per sub-env.
+    assert!(
+        allocs <= 2 * 20,
+        "VecEnv::step allocated {allocs} times in 20 steps"
+    );
+}

@@ -1,0 +1,258 @@
+//! Validation of episode settings and actions: the error names the field, the env is unchanged.
+
+use ridegym_core::CoreError;
+use ridegym_core::env::{Env, EpisodeSettings};
+
+fn field_of(e: CoreError) -> String {
+    match e {
+        CoreError::InvalidValue { field, .. } => field,
+        other => panic!("expected InvalidValue, got {other:?}"),
+    }
+}
+
+#[test]
+fn each_out_of_range_field_is_named() {
+    let d = EpisodeSettings::default;
+    let cases: Vec<(&str, EpisodeSettings)> = vec![
+        (
+            "k_f",
+            EpisodeSettings {
+                k_f: Some(999.0),
+                ..d()
+            },
+        ),
+        (
+            "k_f",
+            EpisodeSettings {
+                k_f: Some(f64::NAN),
+                ..d()
+            },
+        ),
+        (
+            "c_f",
+            EpisodeSettings {
+                c_f: Some(-1.0),
+                ..d()
+            },
+        ),
+        (
+            "c_r",
+            EpisodeSettings {
+                c_r: Some(50001.0),
+                ..d()
+            },
+        ),
+        (
+            "initial_speed_kmh",
+            EpisodeSettings {
+                initial_speed_kmh: 81.0,
+                ..d()
+            },
+        ),
+        (
+            "initial_speed_range_kmh",
+            EpisodeSettings {
+                initial_speed_range_kmh: Some([30.0, 20.0]),
+                ..d()
+            },
+        ),
+        ("n_bumps", EpisodeSettings { n_bumps: 0, ..d() }),
+        (
+            "bump_height_m",
+            EpisodeSettings {
+                bump_height_m: 0.5,
+                ..d()
+            },
+        ),
+        (
+            "bump_height_range_m",
+            EpisodeSettings {
+                bump_height_range_m: Some([0.01, 0.9]),
+                ..d()
+            },
+        ),
+        (
+            "bump_width_m",
+            EpisodeSettings {
+                bump_width_m: 0.0,
+                ..d()
+            },
+        ),
+        (
+            "bump_spacing_m",
+            EpisodeSettings {
+                bump_spacing_m: 0.3,
+                ..d()
+            },
+        ),
+        (
+            "bump_spacing_range_m",
+            EpisodeSettings {
+                bump_spacing_range_m: Some([5.0, 1000.0]),
+                ..d()
+            },
+        ),
+        (
+            "first_bump_x_m",
+            EpisodeSettings {
+                first_bump_x_m: 1.0,
+                ..d()
+            },
+        ),
+        (
+            "run_out_m",
+            EpisodeSettings {
+                run_out_m: -1.0,
+                ..d()
+            },
+        ),
+        (
+            "physics_step_s",
+            EpisodeSettings {
+                physics_step_s: 0.1,
+                ..d()
+            },
+        ),
+        (
+            "control_period_s",
+            EpisodeSettings {
+                control_period_s: 0.1005,
+                ..d()
+            },
+        ),
+        (
+            "time_limit_s",
+            EpisodeSettings {
+                time_limit_s: 0.0,
+                ..d()
+            },
+        ),
+        (
+            "time_weight",
+            EpisodeSettings {
+                time_weight: -1.0,
+                ..d()
+            },
+        ),
+        (
+            "a_brake_max_m_per_s2",
+            EpisodeSettings {
+                a_brake_max_m_per_s2: 0.0,
+                ..d()
+            },
+        ),
+        (
+            "a_drive_max_m_per_s2",
+            EpisodeSettings {
+                a_drive_max_m_per_s2: f64::INFINITY,
+                ..d()
+            },
+        ),
+        (
+            "preview_horizon_m",
+            EpisodeSettings {
+                preview_horizon_m: 0.0,
+                ..d()
+            },
+        ),
+        (
+            "vehicle.no.such.path",
+            EpisodeSettings {
+                vehicle: [("no.such.path".to_string(), 1.0)].into(),
+                ..d()
+            },
+        ),
+    ];
+    for (field, s) in cases {
+        let err = s.validate().expect_err(field);
+        assert_eq!(field_of(err.clone()), field, "{err}");
+        assert!(Env::new(s, 0).is_err(), "{field}: Env::new must refuse");
+    }
+    assert!(EpisodeSettings::default().validate().is_ok());
+}
+
+#[test]
+fn bad_reset_options_and_bad_actions_leave_the_env_unchanged() {
+    let mut env = Env::new(EpisodeSettings::default(), 5).expect("valid");
+    let mut twin = env.clone();
+    for _ in 0..3 {
+        env.step(0.5).expect("step");
+        twin.step(0.5).expect("step");
+    }
+    let bad = EpisodeSettings {
+        bump_height_m: -1.0,
+        ..EpisodeSettings::default()
+    };
+    assert_eq!(
+        field_of(env.reset(None, Some(&bad)).expect_err("bad")),
+        "bump_height_m"
+    );
+    assert_eq!(field_of(env.step(f32::NAN).expect_err("NaN")), "action");
+    assert_eq!(
+        field_of(env.step(f32::INFINITY).expect_err("inf")),
+        "action"
+    );
+    // The untouched twin is the reference: same observation and same next step, bit for bit.
+    assert_eq!(env.observation(), twin.observation());
+    for _ in 0..5 {
+        assert_eq!(env.step(0.2).expect("step"), twin.step(0.2).expect("step"));
+    }
+    assert_eq!(env.observation(), twin.observation());
+}
+
+#[test]
+fn out_of_range_actions_are_clipped() {
+    let mut a = Env::new(EpisodeSettings::default(), 0).expect("valid");
+    let mut b = a.clone();
+    assert_eq!(a.step(7.0).expect("step"), b.step(1.0).expect("step"));
+    assert_eq!(a.step(-3.0).expect("step"), b.step(-1.0).expect("step"));
+    assert_eq!(a.observation(), b.observation());
+    // Observation 9 is the last a_cmd: -a_brake_max at action -1.
+    assert_eq!(a.observation()[9], -4.0);
+}
+
+#[test]
+fn action_mapping_is_the_documented_affine_map() {
+    let s = EpisodeSettings::default();
+    assert_eq!(s.accel_of_action(-1.0), -4.0);
+    assert_eq!(s.accel_of_action(1.0), 2.0);
+    // Midpoint of [-4, 2].
+    assert_eq!(s.accel_of_action(0.0), -1.0);
+    assert!(s.accel_of_action(s.action_of_accel(0.0)).abs() < 1e-6);
+}
+
+#[test]
+fn road_preview_matches_the_road() {
+    let s = EpisodeSettings::default();
+    let env = Env::new(s.clone(), 0).expect("valid");
+    let o = env.observation();
+    let front = env.simulation().outputs().front_axle_x;
+    let first_start = env.simulation().road().bumps()[0].start_x();
+    assert!((f64::from(o[5]) - (first_start - front)).abs() < 1e-5);
+    // The series is regular, so the second start is one spacing further.
+    assert!((f64::from(o[6]) - (first_start - front + s.bump_spacing_m)).abs() < 1e-5);
+    assert_eq!(o[10], 1.0);
+    // Beyond the horizon the distance reads as the horizon.
+    let far = Env::new(
+        EpisodeSettings {
+            first_bump_x_m: 150.0,
+            ..s
+        },
+        0,
+    )
+    .expect("valid");
+    assert_eq!(far.observation()[5], 50.0);
+}
+
+#[test]
+fn settings_round_trip_through_serde_and_reject_unknown_fields() {
+    let s = EpisodeSettings {
+        k_f: Some(6000.0),
+        n_bumps: 3,
+        ..EpisodeSettings::default()
+    };
+    let text = toml::to_string(&s).expect("serialises");
+    let back: EpisodeSettings = toml::from_str(&text).expect("parses");
+    assert_eq!(back, s);
+    assert!(toml::from_str::<EpisodeSettings>("no_such_setting = 1.0").is_err());
+}
