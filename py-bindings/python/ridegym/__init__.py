@@ -1,0 +1,45 @@
+"""ridegym: vehicle-on-speed-bumps reinforcement-learning environments on a Rust multibody
+engine.
+
+`import ridegym` registers ``ridegym/SpeedBumps-v0``: ``gymnasium.make`` gives a
+:class:`SpeedBumpsEnv`, ``gymnasium.make_vec`` the Rust-vectorised
+:class:`SpeedBumpsVectorEnv`; :mod:`ridegym.sb3` has a stable-baselines3 ``VecEnv``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from ._ridegym import (
+    InvalidActionError,
+    InvalidSettingError,
+    RideGymError,
+    SimulationError,
+    __version__,
+)
+from ._settings import default_settings
+from .envs import OBS_DIM, OBSERVATION_FIELDS, SpeedBumpsEnv, SpeedBumpsVectorEnv
+
+ENV_ID = "ridegym/SpeedBumps-v0"
+
+if ENV_ID not in gym.registry:
+    gym.register(
+        id=ENV_ID,
+        entry_point="ridegym.envs:SpeedBumpsEnv",
+        vector_entry_point="ridegym.envs:make_vector_env",
+        disable_env_checker=False,
+    )
+
+__all__ = [
+    "ENV_ID",
+    "OBS_DIM",
+    "OBSERVATION_FIELDS",
+    "InvalidActionError",
+    "InvalidSettingError",
+    "RideGymError",
+    "SimulationError",
+    "SpeedBumpsEnv",
+    "SpeedBumpsVectorEnv",
+    "__version__",
+    "default_settings",
+]

@@ -1,0 +1,502 @@
+//! # ridegym-py
+//!
+//! The private native module `ridegym._ridegym` of the Python package `ridegym`: thin pyo3
+//! classes over [`ridegym_core::env::Env`] and [`ridegym_core::env::VecEnv`] that write into
+//! numpy arrays owned by the Python wrappers, with the GIL released while Rust steps.
+//! Settings cross the boundary as JSON text (the Python side calls `json.dumps`), so serde's
+//! messages name unknown or mistyped fields.
+#![warn(missing_docs)]
+
+use std::time::Instant;
+
+use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
+use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyTuple, PyType};
+use ridegym_core::CoreError;
+use ridegym_core::env::{
+    Env, EpisodeSettings, EpisodeSummary, OBS_DIM, OBSERVATION_FIELDS, VecEnv,
+    observation_bounds,
+};
+
+/// A core error on its way to Python; `From<CoreErrorWrapper> for PyErr` is the one mapping.
+#[derive(Debug)]
+pub struct CoreErrorWrapper(pub CoreError);
+
+impl From<CoreError> for CoreErrorWrapper {
+    fn from(e: CoreError) -> Self {
+        CoreErrorWrapper(e)
+    }
+}
+
+static RIDEGYM_ERROR: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+static INVALID_SETTING_ERROR: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+static INVALID_ACTION_ERROR: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+static SIMULATION_ERROR: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+
+/// Creates the exception tree: `RideGymError(Exception)`, `InvalidSettingError(RideGymError,
+/// ValueError)`, `InvalidActionError(RideGymError, ValueError)`, `SimulationError(RideGymError)`.
+/// Made with `type(...)` because a Rust-defined exception has a single base.
+fn make_exceptions(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    let type_ = py.import("builtins")?.getattr("type")?;
+    let make = |name: &str, bases: Bound<'_, PyTuple>, doc: &str| -> PyResult<Py<PyType>> {
+        let ns = PyDict::new(py);
+        ns.set_item("__module__", "ridegym")?;
+        ns.set_item("__doc__", doc)?;
+        let t = type_.call1((name, bases, ns))?.cast_into::<PyType>()?;
+        m.add(name, &t)?;
+        Ok(t.unbind())
+    };
+    let base = make(
+        "RideGymError",
+        PyTuple::new(py, [py.get_type::<PyException>()])?,
+        "Base class of every ridegym error.",
+    )?;
+    let base_b = base.bind(py).clone();
+    let value_error = py.get_type::<PyValueError>();
+    let setting = make(
+        "InvalidSettingError",
+        PyTuple::new(py, [base_b.clone(), value_error.clone()])?,
+        "A setting or reset option is unknown or out of its allowed range (the message names it).",
+    )?;
+    let action = make(
+        "InvalidActionError",
+        PyTuple::new(py, [base_b.clone(), value_error])?,
+        "An action is not finite (or has the wrong shape).",
+    )?;
+    let sim = make(
+        "SimulationError",
+        PyTuple::new(py, [base_b])?,
+        "The simulation could not be built or went on.",
+    )?;
+    // A second import of the module (subinterpreters aside) keeps the first types.
+    let _ = RIDEGYM_ERROR.set(py, base);
+    let _ = INVALID_SETTING_ERROR.set(py, setting);
+    let _ = INVALID_ACTION_ERROR.set(py, action);
+    let _ = SIMULATION_ERROR.set(py, sim);
+    Ok(())
+}
+
+impl From<CoreErrorWrapper> for PyErr {
+    fn from(e: CoreErrorWrapper) -> PyErr {
+        let message = e.0.to_string();
+        let cell = match &e.0 {
+            CoreError::InvalidValue { field, .. } if field == "action" => &INVALID_ACTION_ERROR,
+            CoreError::InvalidValue { field, .. } if field == "step" => &RIDEGYM_ERROR,
+            CoreError::InvalidValue { .. } | CoreError::Parse { .. } | CoreError::Model(_) => {
+                &INVALID_SETTING_ERROR
+            }
+            CoreError::ConstraintsNotConverged { .. }
+            | CoreError::Singular(_)
+            | CoreError::NonFinite { .. } => &SIMULATION_ERROR,
+        };
+        Python::attach(|py| match cell.get(py) {
+            Some(t) => PyErr::from_type(t.bind(py).clone(), message),
+            // Only before module init, which cannot raise these.
+            None => PyValueError::new_err(message),
+        })
+    }
+}
+
+type CoreResult<T> = Result<T, CoreErrorWrapper>;
+
+fn parse_error(what: &str, e: serde_json::Error) -> CoreErrorWrapper {
+    CoreErrorWrapper(CoreError::Parse {
+        what: what.to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// Settings from a JSON object (fields not given take their defaults).
+fn settings_from_json(json: &str) -> CoreResult<EpisodeSettings> {
+    let s: EpisodeSettings =
+        serde_json::from_str(json).map_err(|e| parse_error("episode settings", e))?;
+    s.validate()?;
+    Ok(s)
+}
+
+/// `base` with the fields of the JSON object `overrides` replaced; the `vehicle` map is merged
+/// key by key rather than replaced.
+fn merge_settings(base: &EpisodeSettings, overrides: &str) -> CoreResult<EpisodeSettings> {
+    let over: serde_json::Value =
+        serde_json::from_str(overrides).map_err(|e| parse_error("reset options", e))?;
+    let serde_json::Value::Object(over) = over else {
+        return Err(CoreErrorWrapper(CoreError::invalid(
+            "options",
+            over,
+            "a dict of episode settings",
+        )));
+    };
+    let mut merged = serde_json::to_value(base).map_err(|e| parse_error("episode settings", e))?;
+    if let serde_json::Value::Object(m) = &mut merged {
+        for (k, v) in over {
+            match (k.as_str(), m.get_mut(&k), v) {
+                ("vehicle", Some(serde_json::Value::Object(dst)), serde_json::Value::Object(src)) => {
+                    dst.extend(src);
+                }
+                (_, _, v) => {
+                    m.insert(k, v);
+                }
+            }
+        }
+    }
+    let s: EpisodeSettings =
+        serde_json::from_value(merged).map_err(|e| parse_error("reset options", e))?;
+    s.validate()?;
+    Ok(s)
+}
+
+fn settings_to_json(s: &EpisodeSettings) -> String {
+    // Serialising plain data to a string cannot fail.
+    serde_json::to_string(s).unwrap_or_default()
+}
+
+fn slice_err(name: &str) -> PyErr {
+    PyValueError::new_err(format!("`{name}` must be a C-contiguous, writeable numpy array"))
+}
+
+fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item(
+        "bump_accel_peaks_m_per_s2",
+        PyArray1::from_slice(py, &s.bump_accel_peaks_m_per_s2),
+    )?;
+    d.set_item("mean_bump_accel_peak_m_per_s2", s.mean_bump_accel_peak_m_per_s2)?;
+    d.set_item(
+        "bump_displacement_peaks_m",
+        PyArray1::from_slice(py, &s.bump_displacement_peaks_m),
+    )?;
+    d.set_item("mean_bump_displacement_peak_m", s.mean_bump_displacement_peak_m)?;
+    if let Some(t) = s.traverse_time_s {
+        d.set_item("traverse_time_s", t)?;
+    }
+    d.set_item("episode_time_s", s.episode_time_s)?;
+    d.set_item("final_speed_m_per_s", s.final_speed_m_per_s)?;
+    d.set_item("weighted_rms_m_per_s2", s.weighted_rms_m_per_s2)?;
+    d.set_item("vdv_m_per_s1_75", s.vdv_m_per_s1_75)?;
+    d.set_item("crest_factor", s.crest_factor)?;
+    d.set_item("episode_return", s.episode_return)?;
+    d.set_item("episode_length", s.episode_length)?;
+    d.set_item("bump_height_m", s.draw.bump_height_m)?;
+    d.set_item("bump_spacing_m", s.draw.bump_spacing_m)?;
+    d.set_item("initial_speed_kmh", s.draw.initial_speed_kmh)?;
+    d.set_item("error", s.error.is_some())?;
+    if let Some(msg) = &s.error {
+        d.set_item("error_message", msg)?;
+    }
+    Ok(d)
+}
+
+/// One environment (see `ridegym.SpeedBumpsEnv` for the gymnasium wrapper).
+#[pyclass(module = "ridegym._ridegym", name = "Env")]
+pub struct PyEnv {
+    inner: Env,
+}
+
+#[pymethods]
+impl PyEnv {
+    /// A new env from JSON settings, seeded with `seed`.
+    #[new]
+    fn new(settings_json: &str, seed: u64) -> PyResult<Self> {
+        let settings = settings_from_json(settings_json)?;
+        Ok(PyEnv {
+            inner: Env::new(settings, seed).map_err(CoreErrorWrapper)?,
+        })
+    }
+
+    /// Resets (reseeded if `seed`; `options_json` overrides the settings for this episode) and
+    /// writes the first observation into `obs_out` (float32, length OBS_DIM).
+    #[pyo3(signature = (obs_out, seed=None, options_json=None))]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        mut obs_out: PyReadwriteArray1<'_, f32>,
+        seed: Option<u64>,
+        options_json: Option<&str>,
+    ) -> PyResult<()> {
+        let options = options_json
+            .map(|j| merge_settings(self.inner.settings(), j))
+            .transpose()?;
+        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
+        if obs.len() != OBS_DIM {
+            return Err(PyValueError::new_err(format!("obs_out must have length {OBS_DIM}")));
+        }
+        let inner = &mut self.inner;
+        let o = py
+            .detach(|| inner.reset(seed, options.as_ref()))
+            .map_err(CoreErrorWrapper)?;
+        obs.copy_from_slice(&o);
+        Ok(())
+    }
+
+    /// One control step: writes the observation into `obs_out`, returns
+    /// `(reward, terminated, truncated)`.
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        action: f32,
+        mut obs_out: PyReadwriteArray1<'_, f32>,
+    ) -> PyResult<(f32, bool, bool)> {
+        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
+        if obs.len() != OBS_DIM {
+            return Err(PyValueError::new_err(format!("obs_out must have length {OBS_DIM}")));
+        }
+        let inner = &mut self.inner;
+        let r = py
+            .detach(|| {
+                let r = inner.step(action)?;
+                obs.copy_from_slice(inner.observation());
+                Ok::<_, CoreError>(r)
+            })
+            .map_err(CoreErrorWrapper)?;
+        Ok((r.reward, r.terminated, r.truncated))
+    }
+
+    /// The finished episode's summary as a dict, or None while it runs.
+    fn episode_info<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.inner.summary().map(|s| summary_dict(py, s)).transpose()
+    }
+
+    /// The env's own settings as JSON.
+    fn settings_json(&self) -> String {
+        settings_to_json(self.inner.settings())
+    }
+
+    /// The running episode's settings as JSON.
+    fn episode_settings_json(&self) -> String {
+        settings_to_json(self.inner.episode_settings())
+    }
+
+    /// Replaces fields of the env's own settings (from the next reset).
+    fn update_settings_json(&mut self, overrides_json: &str) -> PyResult<()> {
+        let s = merge_settings(self.inner.settings(), overrides_json)?;
+        self.inner.set_settings(s).map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+}
+
+/// N environments stepped in Rust (see `ridegym.SpeedBumpsVectorEnv`).
+#[pyclass(module = "ridegym._ridegym", name = "VecEnv")]
+pub struct PyVecEnv {
+    inner: VecEnv,
+}
+
+#[pymethods]
+impl PyVecEnv {
+    /// One sub-env per JSON settings string, sub-env `i` seeded `seed + i`; `num_threads` 0
+    /// steps on rayon's global pool, else on a local pool of that many threads.
+    #[new]
+    #[pyo3(signature = (settings_json, seed, num_threads=0))]
+    fn new(settings_json: Vec<String>, seed: u64, num_threads: usize) -> PyResult<Self> {
+        let settings = settings_json
+            .iter()
+            .map(|j| settings_from_json(j))
+            .collect::<CoreResult<Vec<_>>>()?;
+        let mut inner = VecEnv::new(settings, seed).map_err(CoreErrorWrapper)?;
+        inner.set_num_threads(num_threads).map_err(CoreErrorWrapper)?;
+        Ok(PyVecEnv { inner })
+    }
+
+    /// Number of sub-envs.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+
+    /// Resets all sub-envs into `obs_out` (float32, shape (N, OBS_DIM)); `options_json` (one
+    /// JSON object for all, or a JSON list of N objects/nulls) overrides each sub-env's settings
+    /// for this episode.
+    #[pyo3(signature = (obs_out, seed=None, options_json=None))]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        mut obs_out: PyReadwriteArray2<'_, f32>,
+        seed: Option<u64>,
+        options_json: Option<&str>,
+    ) -> PyResult<()> {
+        let n = self.inner.num_envs();
+        let options = match options_json {
+            None => None,
+            Some(j) => {
+                let v: serde_json::Value =
+                    serde_json::from_str(j).map_err(|e| parse_error("reset options", e))?;
+                let per_env: Vec<Option<String>> = match v {
+                    serde_json::Value::Array(items) => {
+                        if items.len() != n {
+                            return Err(CoreErrorWrapper(CoreError::invalid(
+                                "options",
+                                format!("a list of {} entries", items.len()),
+                                format!("a dict, or a list of {n} dicts"),
+                            ))
+                            .into());
+                        }
+                        items
+                            .into_iter()
+                            .map(|x| (!x.is_null()).then(|| x.to_string()))
+                            .collect()
+                    }
+                    other => vec![Some(other.to_string()); n],
+                };
+                let mut all = Vec::with_capacity(n);
+                for (i, o) in per_env.iter().enumerate() {
+                    let base = self.inner.env(i).map(Env::settings).cloned().unwrap_or_default();
+                    all.push(match o {
+                        Some(o) => merge_settings(&base, o)?,
+                        None => base,
+                    });
+                }
+                Some(all)
+            }
+        };
+        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.reset(seed, options.as_deref(), obs))
+            .map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+
+    /// Steps all sub-envs (NEXT_STEP autoreset) with `actions` (float32, shape (N,)), writing
+    /// into the given arrays.
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: PyReadonlyArray1<'_, f32>,
+        mut obs_out: PyReadwriteArray2<'_, f32>,
+        mut reward_out: PyReadwriteArray1<'_, f32>,
+        mut terminated_out: PyReadwriteArray1<'_, bool>,
+        mut truncated_out: PyReadwriteArray1<'_, bool>,
+    ) -> PyResult<()> {
+        let actions = actions
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("`actions` must be C-contiguous"))?;
+        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
+        let rew = reward_out.as_slice_mut().map_err(|_| slice_err("reward_out"))?;
+        let te = terminated_out.as_slice_mut().map_err(|_| slice_err("terminated_out"))?;
+        let tr = truncated_out.as_slice_mut().map_err(|_| slice_err("truncated_out"))?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.step(actions, obs, rew, te, tr))
+            .map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+
+    /// Resets now the sub-envs whose episode just ended (stable-baselines3's convention),
+    /// writing their rows of `obs_out`; returns how many.
+    fn reset_ended(&mut self, py: Python<'_>, mut obs_out: PyReadwriteArray2<'_, f32>) -> PyResult<usize> {
+        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
+        let inner = &mut self.inner;
+        Ok(py.detach(|| inner.reset_ended(obs)).map_err(CoreErrorWrapper)?)
+    }
+
+    /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
+    fn episode_infos<'py>(&self, py: Python<'py>) -> PyResult<Vec<(usize, Bound<'py, PyDict>)>> {
+        (0..self.inner.num_envs())
+            .filter_map(|i| self.inner.summary(i).map(|s| (i, s)))
+            .map(|(i, s)| Ok((i, summary_dict(py, s)?)))
+            .collect()
+    }
+
+    /// Sub-env `index`'s own settings as JSON.
+    fn env_settings_json(&self, index: usize) -> PyResult<String> {
+        let e = self.inner.env(index).ok_or_else(|| index_err(index, self.inner.num_envs()))?;
+        Ok(settings_to_json(e.settings()))
+    }
+
+    /// Sub-env `index`'s running-episode settings as JSON.
+    fn env_episode_settings_json(&self, index: usize) -> PyResult<String> {
+        let e = self.inner.env(index).ok_or_else(|| index_err(index, self.inner.num_envs()))?;
+        Ok(settings_to_json(e.episode_settings()))
+    }
+
+    /// Replaces fields of sub-env `index`'s own settings (from its next reset).
+    fn update_env_settings_json(&mut self, index: usize, overrides_json: &str) -> PyResult<()> {
+        let n = self.inner.num_envs();
+        let e = self.inner.env_mut(index).ok_or_else(|| index_err(index, n))?;
+        let s = merge_settings(e.settings(), overrides_json)?;
+        e.set_settings(s).map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+
+    /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
+    fn set_num_threads(&mut self, num_threads: usize) -> PyResult<()> {
+        self.inner.set_num_threads(num_threads).map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+}
+
+fn index_err(index: usize, n: usize) -> PyErr {
+    pyo3::exceptions::PyIndexError::new_err(format!("sub-env index {index} out of range 0..{n}"))
+}
+
+/// The default settings as JSON.
+#[pyfunction]
+fn default_settings_json() -> String {
+    settings_to_json(&EpisodeSettings::default())
+}
+
+/// Validates JSON settings (fields not given take their defaults) and returns them complete.
+#[pyfunction]
+fn resolve_settings_json(settings_json: &str) -> PyResult<String> {
+    Ok(settings_to_json(&settings_from_json(settings_json)?))
+}
+
+/// `(low, high)` of the observation space for JSON settings, as lists of OBS_DIM floats.
+#[pyfunction]
+fn observation_bounds_of(settings_json: &str) -> PyResult<(Vec<f32>, Vec<f32>)> {
+    let s = settings_from_json(settings_json)?;
+    let (lo, hi) = observation_bounds(&s);
+    Ok((lo.to_vec(), hi.to_vec()))
+}
+
+/// Env steps per second of a pure-Rust loop: a VecEnv of `num_envs` sub-envs on `threads`
+/// threads (0: the global pool) stepped `steps` times with a constant action (the GIL is
+/// released). The denominator of the Python binding's overhead ratio.
+#[pyfunction]
+#[pyo3(signature = (num_envs, steps, threads, settings_json=None, action=0.3, seed=0))]
+fn bench_rust_loop(
+    py: Python<'_>,
+    num_envs: usize,
+    steps: usize,
+    threads: usize,
+    settings_json: Option<&str>,
+    action: f32,
+    seed: u64,
+) -> PyResult<f64> {
+    let settings = match settings_json {
+        Some(j) => settings_from_json(j)?,
+        None => EpisodeSettings::default(),
+    };
+    let mut v = VecEnv::uniform(settings, num_envs, seed).map_err(CoreErrorWrapper)?;
+    v.set_num_threads(threads).map_err(CoreErrorWrapper)?;
+    let elapsed = py
+        .detach(|| {
+            let mut obs = vec![0.0; num_envs * OBS_DIM];
+            let (mut r, mut te, mut tr) = (vec![0.0; num_envs], vec![false; num_envs], vec![false; num_envs]);
+            let actions = vec![action; num_envs];
+            v.reset(Some(seed), None, &mut obs)?;
+            let t0 = Instant::now();
+            for _ in 0..steps {
+                v.step(&actions, &mut obs, &mut r, &mut te, &mut tr)?;
+            }
+            Ok::<_, CoreError>(t0.elapsed().as_secs_f64())
+        })
+        .map_err(CoreErrorWrapper)?;
+    Ok((num_envs * steps) as f64 / elapsed.max(1e-12))
+}
+
+/// The native module.
+#[pymodule]
+fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    make_exceptions(m)?;
+    m.add_class::<PyEnv>()?;
+    m.add_class::<PyVecEnv>()?;
+    m.add_function(wrap_pyfunction!(default_settings_json, m)?)?;
+    m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;
+    m.add_function(wrap_pyfunction!(observation_bounds_of, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_rust_loop, m)?)?;
+    m.add("OBSERVATION_FIELDS", OBSERVATION_FIELDS.to_vec())?;
+    m.add("OBS_DIM", OBS_DIM)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
