@@ -1,0 +1,17 @@
+"""Shared helpers of the ridegym Python tests."""
+
+import numpy as np
+import pytest
+
+# Short episodes (few bumps, short limit) so the suite stays quick and autoresets happen.
+SHORT = dict(n_bumps=2, first_bump_x_m=4.0, bump_spacing_m=3.0, run_out_m=1.0, time_limit_s=3.0)
+
+
+@pytest.fixture
+def short():
+    return dict(SHORT)
+
+
+def action_stream(steps, n, seed=123):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, size=(steps, n)).astype(np.float32)
