@@ -18,7 +18,9 @@ fn short_settings(i: usize) -> EpisodeSettings {
     }
 }
 
-type Trace = Vec<(Vec<f32>, Vec<f32>, Vec<bool>, Vec<bool>)>;
+/// One step of all sub-envs: observations, rewards, terminated, truncated.
+type Row<T> = (Vec<T>, Vec<T>, Vec<bool>, Vec<bool>);
+type Trace = Vec<Row<f32>>;
 
 fn actions(steps: usize, n: usize) -> Vec<Vec<f32>> {
     let mut rng = ChaCha8Rng::seed_from_u64(99);
@@ -71,7 +73,7 @@ fn run_singles(n: usize, acts: &[Vec<f32>]) -> Trace {
     trace
 }
 
-fn bits(t: &Trace) -> Vec<(Vec<u32>, Vec<u32>, Vec<bool>, Vec<bool>)> {
+fn bits(t: &Trace) -> Vec<Row<u32>> {
     t.iter()
         .map(|(o, r, te, tr)| {
             (

@@ -218,14 +218,14 @@ impl EpisodeSettings {
                 spacing_allowed,
             ));
         }
-        if let Some(r) = self.bump_spacing_range_m {
-            if !(spacing_ok(r[0]) && spacing_ok(r[1]) && r[0] <= r[1]) {
-                return Err(CoreError::invalid(
-                    "bump_spacing_range_m",
-                    format!("[{}, {}]", r[0], r[1]),
-                    format!("[lo, hi] with lo <= hi, both {spacing_allowed}"),
-                ));
-            }
+        if let Some(r) = self.bump_spacing_range_m
+            && !(spacing_ok(r[0]) && spacing_ok(r[1]) && r[0] <= r[1])
+        {
+            return Err(CoreError::invalid(
+                "bump_spacing_range_m",
+                format!("[{}, {}]", r[0], r[1]),
+                format!("[lo, hi] with lo <= hi, both {spacing_allowed}"),
+            ));
         }
         let [flo, fhi] = FIRST_BUMP_X_RANGE_M;
         check_range("first_bump_x_m", self.first_bump_x_m, flo, fhi)?;
