@@ -16,8 +16,7 @@ use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
 use ridegym_core::CoreError;
 use ridegym_core::env::{
-    Env, EpisodeSettings, EpisodeSummary, OBS_DIM, OBSERVATION_FIELDS, VecEnv,
-    observation_bounds,
+    Env, EpisodeSettings, EpisodeSummary, OBS_DIM, OBSERVATION_FIELDS, VecEnv, observation_bounds,
 };
 
 /// A core error on its way to Python; `From<CoreErrorWrapper> for PyErr` is the one mapping.
@@ -133,7 +132,11 @@ fn merge_settings(base: &EpisodeSettings, overrides: &str) -> CoreResult<Episode
     if let serde_json::Value::Object(m) = &mut merged {
         for (k, v) in over {
             match (k.as_str(), m.get_mut(&k), v) {
-                ("vehicle", Some(serde_json::Value::Object(dst)), serde_json::Value::Object(src)) => {
+                (
+                    "vehicle",
+                    Some(serde_json::Value::Object(dst)),
+                    serde_json::Value::Object(src),
+                ) => {
                     dst.extend(src);
                 }
                 (_, _, v) => {
@@ -154,7 +157,9 @@ fn settings_to_json(s: &EpisodeSettings) -> String {
 }
 
 fn slice_err(name: &str) -> PyErr {
-    PyValueError::new_err(format!("`{name}` must be a C-contiguous, writeable numpy array"))
+    PyValueError::new_err(format!(
+        "`{name}` must be a C-contiguous, writeable numpy array"
+    ))
 }
 
 fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py, PyDict>> {
@@ -163,12 +168,18 @@ fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py,
         "bump_accel_peaks_m_per_s2",
         PyArray1::from_slice(py, &s.bump_accel_peaks_m_per_s2),
     )?;
-    d.set_item("mean_bump_accel_peak_m_per_s2", s.mean_bump_accel_peak_m_per_s2)?;
+    d.set_item(
+        "mean_bump_accel_peak_m_per_s2",
+        s.mean_bump_accel_peak_m_per_s2,
+    )?;
     d.set_item(
         "bump_displacement_peaks_m",
         PyArray1::from_slice(py, &s.bump_displacement_peaks_m),
     )?;
-    d.set_item("mean_bump_displacement_peak_m", s.mean_bump_displacement_peak_m)?;
+    d.set_item(
+        "mean_bump_displacement_peak_m",
+        s.mean_bump_displacement_peak_m,
+    )?;
     if let Some(t) = s.traverse_time_s {
         d.set_item("traverse_time_s", t)?;
     }
@@ -221,7 +232,9 @@ impl PyEnv {
             .transpose()?;
         let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
         if obs.len() != OBS_DIM {
-            return Err(PyValueError::new_err(format!("obs_out must have length {OBS_DIM}")));
+            return Err(PyValueError::new_err(format!(
+                "obs_out must have length {OBS_DIM}"
+            )));
         }
         let inner = &mut self.inner;
         let o = py
@@ -241,7 +254,9 @@ impl PyEnv {
     ) -> PyResult<(f32, bool, bool)> {
         let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
         if obs.len() != OBS_DIM {
-            return Err(PyValueError::new_err(format!("obs_out must have length {OBS_DIM}")));
+            return Err(PyValueError::new_err(format!(
+                "obs_out must have length {OBS_DIM}"
+            )));
         }
         let inner = &mut self.inner;
         let r = py
@@ -256,7 +271,10 @@ impl PyEnv {
 
     /// The finished episode's summary as a dict, or None while it runs.
     fn episode_info<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.inner.summary().map(|s| summary_dict(py, s)).transpose()
+        self.inner
+            .summary()
+            .map(|s| summary_dict(py, s))
+            .transpose()
     }
 
     /// The env's own settings as JSON.
@@ -295,7 +313,9 @@ impl PyVecEnv {
             .map(|j| settings_from_json(j))
             .collect::<CoreResult<Vec<_>>>()?;
         let mut inner = VecEnv::new(settings, seed).map_err(CoreErrorWrapper)?;
-        inner.set_num_threads(num_threads).map_err(CoreErrorWrapper)?;
+        inner
+            .set_num_threads(num_threads)
+            .map_err(CoreErrorWrapper)?;
         Ok(PyVecEnv { inner })
     }
 
@@ -341,7 +361,12 @@ impl PyVecEnv {
                 };
                 let mut all = Vec::with_capacity(n);
                 for (i, o) in per_env.iter().enumerate() {
-                    let base = self.inner.env(i).map(Env::settings).cloned().unwrap_or_default();
+                    let base = self
+                        .inner
+                        .env(i)
+                        .map(Env::settings)
+                        .cloned()
+                        .unwrap_or_default();
                     all.push(match o {
                         Some(o) => merge_settings(&base, o)?,
                         None => base,
@@ -372,9 +397,15 @@ impl PyVecEnv {
             .as_slice()
             .map_err(|_| PyValueError::new_err("`actions` must be C-contiguous"))?;
         let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let rew = reward_out.as_slice_mut().map_err(|_| slice_err("reward_out"))?;
-        let te = terminated_out.as_slice_mut().map_err(|_| slice_err("terminated_out"))?;
-        let tr = truncated_out.as_slice_mut().map_err(|_| slice_err("truncated_out"))?;
+        let rew = reward_out
+            .as_slice_mut()
+            .map_err(|_| slice_err("reward_out"))?;
+        let te = terminated_out
+            .as_slice_mut()
+            .map_err(|_| slice_err("terminated_out"))?;
+        let tr = truncated_out
+            .as_slice_mut()
+            .map_err(|_| slice_err("truncated_out"))?;
         let inner = &mut self.inner;
         py.detach(|| inner.step(actions, obs, rew, te, tr))
             .map_err(CoreErrorWrapper)?;
@@ -383,10 +414,16 @@ impl PyVecEnv {
 
     /// Resets now the sub-envs whose episode just ended (stable-baselines3's convention),
     /// writing their rows of `obs_out`; returns how many.
-    fn reset_ended(&mut self, py: Python<'_>, mut obs_out: PyReadwriteArray2<'_, f32>) -> PyResult<usize> {
+    fn reset_ended(
+        &mut self,
+        py: Python<'_>,
+        mut obs_out: PyReadwriteArray2<'_, f32>,
+    ) -> PyResult<usize> {
         let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
         let inner = &mut self.inner;
-        Ok(py.detach(|| inner.reset_ended(obs)).map_err(CoreErrorWrapper)?)
+        Ok(py
+            .detach(|| inner.reset_ended(obs))
+            .map_err(CoreErrorWrapper)?)
     }
 
     /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
@@ -399,20 +436,29 @@ impl PyVecEnv {
 
     /// Sub-env `index`'s own settings as JSON.
     fn env_settings_json(&self, index: usize) -> PyResult<String> {
-        let e = self.inner.env(index).ok_or_else(|| index_err(index, self.inner.num_envs()))?;
+        let e = self
+            .inner
+            .env(index)
+            .ok_or_else(|| index_err(index, self.inner.num_envs()))?;
         Ok(settings_to_json(e.settings()))
     }
 
     /// Sub-env `index`'s running-episode settings as JSON.
     fn env_episode_settings_json(&self, index: usize) -> PyResult<String> {
-        let e = self.inner.env(index).ok_or_else(|| index_err(index, self.inner.num_envs()))?;
+        let e = self
+            .inner
+            .env(index)
+            .ok_or_else(|| index_err(index, self.inner.num_envs()))?;
         Ok(settings_to_json(e.episode_settings()))
     }
 
     /// Replaces fields of sub-env `index`'s own settings (from its next reset).
     fn update_env_settings_json(&mut self, index: usize, overrides_json: &str) -> PyResult<()> {
         let n = self.inner.num_envs();
-        let e = self.inner.env_mut(index).ok_or_else(|| index_err(index, n))?;
+        let e = self
+            .inner
+            .env_mut(index)
+            .ok_or_else(|| index_err(index, n))?;
         let s = merge_settings(e.settings(), overrides_json)?;
         e.set_settings(s).map_err(CoreErrorWrapper)?;
         Ok(())
@@ -420,7 +466,9 @@ impl PyVecEnv {
 
     /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
     fn set_num_threads(&mut self, num_threads: usize) -> PyResult<()> {
-        self.inner.set_num_threads(num_threads).map_err(CoreErrorWrapper)?;
+        self.inner
+            .set_num_threads(num_threads)
+            .map_err(CoreErrorWrapper)?;
         Ok(())
     }
 }
@@ -472,7 +520,11 @@ fn bench_rust_loop(
     let elapsed = py
         .detach(|| {
             let mut obs = vec![0.0; num_envs * OBS_DIM];
-            let (mut r, mut te, mut tr) = (vec![0.0; num_envs], vec![false; num_envs], vec![false; num_envs]);
+            let (mut r, mut te, mut tr) = (
+                vec![0.0; num_envs],
+                vec![false; num_envs],
+                vec![false; num_envs],
+            );
             let actions = vec![action; num_envs];
             v.reset(Some(seed), None, &mut obs)?;
             let t0 = Instant::now();
