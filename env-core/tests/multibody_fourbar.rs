@@ -12,7 +12,13 @@ const B: f64 = 0.7; // coupler
 const C: f64 = 0.5; // rocker
 const D: f64 = 0.6; // ground pivots O2 = 0, O4 = (D, 0, 0)
 
-fn rk4_step(model: &mut Model, q: &mut [f64], v: &mut [f64], h: f64, check: &mut dyn FnMut(&Model)) {
+fn rk4_step(
+    model: &mut Model,
+    q: &mut [f64],
+    v: &mut [f64],
+    h: f64,
+    check: &mut dyn FnMut(&Model),
+) {
     let n = q.len();
     let mut acc = vec![0.0; n];
     let mut kq = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
@@ -59,7 +65,11 @@ fn bar(mass: f64, len: f64) -> (f64, Vec3, Mat3) {
     // slender bar about its CG, axis x along the bar (small polar term keeps J definite)
     let i = mass * len * len / 12.0;
     let e = 1e-4 * mass;
-    (mass, Vec3::new(len / 2.0, 0.0, 0.0), Mat3::from_diagonal(&Vec3::new(e, i, i + e)))
+    (
+        mass,
+        Vec3::new(len / 2.0, 0.0, 0.0),
+        Mat3::from_diagonal(&Vec3::new(e, i, i + e)),
+    )
 }
 
 fn body(name: &str, parent: Option<BodyId>, at: Vec3, mass: f64, len: f64) -> BodyDef {
@@ -80,11 +90,28 @@ const M4: f64 = 1.5;
 /// Cut at the coupler-rocker joint: crank, coupler on crank, rocker on ground; z = [t2, t3 - t2, t4].
 fn model_cut_at_b(t2: f64, coupler_mass: f64) -> Model {
     let mut b = ModelBuilder::new(Vec3::new(0.0, -G, 0.0));
-    let crank = b.add_body(body("crank", GROUND, Vec3::zeros(), M2, A)).unwrap();
-    let coupler = b.add_body(body("coupler", Some(crank), Vec3::new(A, 0.0, 0.0), coupler_mass, B)).unwrap();
-    let rocker = b.add_body(body("rocker", GROUND, Vec3::new(D, 0.0, 0.0), M4, C)).unwrap();
-    b.add_point_constraint(Some(coupler), Vec3::new(B, 0.0, 0.0), Some(rocker), Vec3::new(C, 0.0, 0.0))
+    let crank = b
+        .add_body(body("crank", GROUND, Vec3::zeros(), M2, A))
         .unwrap();
+    let coupler = b
+        .add_body(body(
+            "coupler",
+            Some(crank),
+            Vec3::new(A, 0.0, 0.0),
+            coupler_mass,
+            B,
+        ))
+        .unwrap();
+    let rocker = b
+        .add_body(body("rocker", GROUND, Vec3::new(D, 0.0, 0.0), M4, C))
+        .unwrap();
+    b.add_point_constraint(
+        Some(coupler),
+        Vec3::new(B, 0.0, 0.0),
+        Some(rocker),
+        Vec3::new(C, 0.0, 0.0),
+    )
+    .unwrap();
     b.prefer_independent(crank, 0).unwrap();
     let (t3, t4) = freudenstein(t2);
     // deliberately rough initial guess for the dependent angles
@@ -95,11 +122,22 @@ fn model_cut_at_b(t2: f64, coupler_mass: f64) -> Model {
 /// coupler joint towards O4); z = [t2, t3 - t2, t4 + pi - t3].
 fn model_cut_at_o4(t2: f64) -> Model {
     let mut b = ModelBuilder::new(Vec3::new(0.0, -G, 0.0));
-    let crank = b.add_body(body("crank", GROUND, Vec3::zeros(), M2, A)).unwrap();
-    let coupler = b.add_body(body("coupler", Some(crank), Vec3::new(A, 0.0, 0.0), M3, B)).unwrap();
-    let rocker = b.add_body(body("rocker", Some(coupler), Vec3::new(B, 0.0, 0.0), M4, C)).unwrap();
-    b.add_point_constraint(Some(rocker), Vec3::new(C, 0.0, 0.0), GROUND, Vec3::new(D, 0.0, 0.0))
+    let crank = b
+        .add_body(body("crank", GROUND, Vec3::zeros(), M2, A))
         .unwrap();
+    let coupler = b
+        .add_body(body("coupler", Some(crank), Vec3::new(A, 0.0, 0.0), M3, B))
+        .unwrap();
+    let rocker = b
+        .add_body(body("rocker", Some(coupler), Vec3::new(B, 0.0, 0.0), M4, C))
+        .unwrap();
+    b.add_point_constraint(
+        Some(rocker),
+        Vec3::new(C, 0.0, 0.0),
+        GROUND,
+        Vec3::new(D, 0.0, 0.0),
+    )
+    .unwrap();
     b.prefer_independent(crank, 0).unwrap();
     let (t3, t4) = freudenstein(t2);
     b.build(&[t2, t3 - t2 - 0.03, t4 + PI - t3 + 0.04]).unwrap()
@@ -108,10 +146,20 @@ fn model_cut_at_o4(t2: f64) -> Model {
 /// Coupler removed as a rod between the crank tip and the rocker tip; z = [t2, t4].
 fn model_rod(t2: f64) -> Model {
     let mut b = ModelBuilder::new(Vec3::new(0.0, -G, 0.0));
-    let crank = b.add_body(body("crank", GROUND, Vec3::zeros(), M2, A)).unwrap();
-    let rocker = b.add_body(body("rocker", GROUND, Vec3::new(D, 0.0, 0.0), M4, C)).unwrap();
-    b.add_distance_constraint(Some(crank), Vec3::new(A, 0.0, 0.0), Some(rocker), Vec3::new(C, 0.0, 0.0), Some(B))
+    let crank = b
+        .add_body(body("crank", GROUND, Vec3::zeros(), M2, A))
         .unwrap();
+    let rocker = b
+        .add_body(body("rocker", GROUND, Vec3::new(D, 0.0, 0.0), M4, C))
+        .unwrap();
+    b.add_distance_constraint(
+        Some(crank),
+        Vec3::new(A, 0.0, 0.0),
+        Some(rocker),
+        Vec3::new(C, 0.0, 0.0),
+        Some(B),
+    )
+    .unwrap();
     b.prefer_independent(crank, 0).unwrap();
     let (_, t4) = freudenstein(t2);
     b.build(&[t2, t4 + 0.1]).unwrap()
@@ -141,7 +189,10 @@ fn fourbar_dependent_positions_equal_freudenstein() {
         // NR converges to |Phi| < 1e-12 m; angle error = residual / lever arm (~0.5 m).
         assert!(wrap(z[0] + z[1] - t3).abs() < 1e-9, "t3 at t2={t2}");
         assert!(wrap(z[2] - t4).abs() < 1e-9, "t4 at t2={t2}");
-        assert!(wrap(rod.coordinates()[1] - t4).abs() < 1e-9, "rod t4 at t2={t2}");
+        assert!(
+            wrap(rod.coordinates()[1] - t4).abs() < 1e-9,
+            "rod t4 at t2={t2}"
+        );
         assert!(cut.constraint_residual() < 1e-10);
         assert!(rod.constraint_residual() < 1e-10);
     }
@@ -158,11 +209,19 @@ fn fourbar_same_motion_whichever_joint_is_cut() {
     let (mut qb, mut vb) = ([t2], [4.0]);
     let h = 1e-3;
     let mut worst = 0.0_f64;
-    let mut check = |m: &Model| assert!(m.constraint_residual() < 1e-10, "residual {}", m.constraint_residual());
+    let mut check = |m: &Model| {
+        assert!(
+            m.constraint_residual() < 1e-10,
+            "residual {}",
+            m.constraint_residual()
+        )
+    };
     for _ in 0..2000 {
         rk4_step(&mut ma, &mut qa, &mut va, h, &mut check);
         rk4_step(&mut mb, &mut qb, &mut vb, h, &mut check);
-        worst = worst.max((qa[0] - qb[0]).abs()).max((va[0] - vb[0]).abs() * 1e-1);
+        worst = worst
+            .max((qa[0] - qb[0]).abs())
+            .max((va[0] - vb[0]).abs() * 1e-1);
         // rocker angle from both
         ma.update(&qa, &va).unwrap();
         mb.update(&qb, &vb).unwrap();
@@ -200,14 +259,35 @@ fn fourbar_rod_equals_cut_joint_with_massless_coupler() {
 #[test]
 fn fourbar_with_springs_conserves_energy() {
     let mut b = ModelBuilder::new(Vec3::new(0.0, -G, 0.0));
-    let crank = b.add_body(body("crank", GROUND, Vec3::zeros(), M2, A)).unwrap();
-    let coupler = b.add_body(body("coupler", Some(crank), Vec3::new(A, 0.0, 0.0), M3, B)).unwrap();
-    let rocker = b.add_body(body("rocker", GROUND, Vec3::new(D, 0.0, 0.0), M4, C)).unwrap();
-    b.add_point_constraint(Some(coupler), Vec3::new(B, 0.0, 0.0), Some(rocker), Vec3::new(C, 0.0, 0.0))
+    let crank = b
+        .add_body(body("crank", GROUND, Vec3::zeros(), M2, A))
         .unwrap();
-    b.add_joint_spring_damper(crank, 0, 3.0, 0.0, 0.5, 0.7).unwrap();
-    b.add_point_spring_damper(GROUND, Vec3::new(0.2, -0.4, 0.05), Some(coupler), Vec3::new(0.35, 0.0, 0.0), 80.0, 0.0, 0.5, 5.0)
+    let coupler = b
+        .add_body(body("coupler", Some(crank), Vec3::new(A, 0.0, 0.0), M3, B))
         .unwrap();
+    let rocker = b
+        .add_body(body("rocker", GROUND, Vec3::new(D, 0.0, 0.0), M4, C))
+        .unwrap();
+    b.add_point_constraint(
+        Some(coupler),
+        Vec3::new(B, 0.0, 0.0),
+        Some(rocker),
+        Vec3::new(C, 0.0, 0.0),
+    )
+    .unwrap();
+    b.add_joint_spring_damper(crank, 0, 3.0, 0.0, 0.5, 0.7)
+        .unwrap();
+    b.add_point_spring_damper(
+        GROUND,
+        Vec3::new(0.2, -0.4, 0.05),
+        Some(coupler),
+        Vec3::new(0.35, 0.0, 0.0),
+        80.0,
+        0.0,
+        0.5,
+        5.0,
+    )
+    .unwrap();
     b.prefer_independent(crank, 0).unwrap();
     let (t3, t4) = freudenstein(0.3);
     let mut m = b.build(&[0.3, t3 - 0.3, t4]).unwrap();
@@ -216,13 +296,22 @@ fn fourbar_with_springs_conserves_energy() {
     let e0 = m.kinetic_energy() + m.potential_energy();
     let mut err = 0.0_f64;
     let mut kmax = 0.0_f64;
-    let mut check = |m: &Model| assert!(m.constraint_residual() < 1e-10, "residual {}", m.constraint_residual());
+    let mut check = |m: &Model| {
+        assert!(
+            m.constraint_residual() < 1e-10,
+            "residual {}",
+            m.constraint_residual()
+        )
+    };
     for _ in 0..10_000 {
         rk4_step(&mut m, &mut q, &mut v, 1e-3, &mut check);
         m.update(&q, &v).unwrap();
         err = err.max((m.kinetic_energy() + m.potential_energy() - e0).abs());
         kmax = kmax.max(m.kinetic_energy());
     }
-    eprintln!("four-bar with springs: relative energy drift {:e}", err / kmax);
+    eprintln!(
+        "four-bar with springs: relative energy drift {:e}",
+        err / kmax
+    );
     assert!(err / kmax < 1e-6, "{}", err / kmax);
 }

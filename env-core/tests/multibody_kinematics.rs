@@ -3,7 +3,9 @@
 //! kinetic energy; momentum of a free-floating system; R_z of a closed loop.
 
 use nalgebra::{DMatrix, Unit};
-use ridegym_core::multibody::{BodyDef, BodyId, GROUND, Joint, Mat3, Model, ModelBuilder, Rot3, Vec3};
+use ridegym_core::multibody::{
+    BodyDef, BodyId, GROUND, Joint, Mat3, Model, ModelBuilder, Rot3, Vec3,
+};
 
 struct Rng(u64);
 impl Rng {
@@ -17,7 +19,9 @@ impl Rng {
 }
 
 fn spd(d: [f64; 3], off: [f64; 3]) -> Mat3 {
-    Mat3::new(d[0], off[0], off[1], off[0], d[1], off[2], off[1], off[2], d[2])
+    Mat3::new(
+        d[0], off[0], off[1], off[0], d[1], off[2], off[1], off[2], d[2],
+    )
 }
 
 /// The body definitions, kept to compute reference quantities independently of the engine.
@@ -38,7 +42,13 @@ fn tree_defs() -> Vec<BodyDef> {
             mass: 1.2,
             com: Vec3::new(0.2, 0.0, 0.01),
             inertia: spd([0.01, 0.05, 0.06], [0.001, 0.0, -0.002]),
-            ..BodyDef::new("arm1", Some(BodyId(0)), Joint::Revolute { axis: Vec3::new(1.0, 1.0, 0.3) })
+            ..BodyDef::new(
+                "arm1",
+                Some(BodyId(0)),
+                Joint::Revolute {
+                    axis: Vec3::new(1.0, 1.0, 0.3),
+                },
+            )
         },
         BodyDef {
             placement: Vec3::new(0.4, 0.0, 0.0),
@@ -50,7 +60,13 @@ fn tree_defs() -> Vec<BodyDef> {
         BodyDef {
             placement: Vec3::new(-0.2, 0.3, 0.1),
             mass: 0.0, // massless intermediate link
-            ..BodyDef::new("slider", Some(BodyId(0)), Joint::Prismatic { axis: Vec3::new(0.0, 0.2, 1.0) })
+            ..BodyDef::new(
+                "slider",
+                Some(BodyId(0)),
+                Joint::Prismatic {
+                    axis: Vec3::new(0.0, 0.2, 1.0),
+                },
+            )
         },
         BodyDef {
             placement: Vec3::new(0.0, 0.1, 0.05),
@@ -65,7 +81,13 @@ fn tree_defs() -> Vec<BodyDef> {
             mass: 0.5,
             com: Vec3::new(0.1, 0.0, 0.0),
             inertia: spd([0.001, 0.004, 0.004], [0.0, 0.0, 0.0]),
-            ..BodyDef::new("arm3", Some(BodyId(2)), Joint::Revolute { axis: Vec3::new(0.0, 0.0, 1.0) })
+            ..BodyDef::new(
+                "arm3",
+                Some(BodyId(2)),
+                Joint::Revolute {
+                    axis: Vec3::new(0.0, 0.0, 1.0),
+                },
+            )
         },
         BodyDef {
             placement: Vec3::new(0.0, 0.0, 0.2),
@@ -103,7 +125,11 @@ fn axpy(z: &[f64], t: f64, v: &[f64]) -> Vec<f64> {
 }
 
 fn vee(s: &Mat3) -> Vec3 {
-    Vec3::new(s[(2, 1)] - s[(1, 2)], s[(0, 2)] - s[(2, 0)], s[(1, 0)] - s[(0, 1)]) * 0.5
+    Vec3::new(
+        s[(2, 1)] - s[(1, 2)],
+        s[(0, 2)] - s[(2, 0)],
+        s[(1, 0)] - s[(0, 1)],
+    ) * 0.5
 }
 
 /// Point velocities and angular velocities from Z = T R_d z' equal central differences of
@@ -121,13 +147,25 @@ fn velocities_match_finite_differences_of_positions() {
         let mut pos = Vec::new();
         for s in [1.0, -1.0] {
             at(&mut m, &axpy(&z, s * h, &v), &zero);
-            pos.push((0..defs.len()).map(|i| (m.point_position(BodyId(i), defs[i].com), m.body_rotation(BodyId(i)).into_inner())).collect::<Vec<_>>());
+            pos.push(
+                (0..defs.len())
+                    .map(|i| {
+                        (
+                            m.point_position(BodyId(i), defs[i].com),
+                            m.body_rotation(BodyId(i)).into_inner(),
+                        )
+                    })
+                    .collect::<Vec<_>>(),
+            );
         }
         at(&mut m, &z, &v);
         for i in 0..defs.len() {
             let b = BodyId(i);
             let vfd = (pos[0][i].0 - pos[1][i].0) / (2.0 * h);
-            assert!((m.point_velocity(b, defs[i].com) - vfd).norm() < 1e-8, "body {i}");
+            assert!(
+                (m.point_velocity(b, defs[i].com) - vfd).norm() < 1e-8,
+                "body {i}"
+            );
             let rdot = (pos[0][i].1 - pos[1][i].1) / (2.0 * h);
             let wfd = vee(&(rdot * m.body_rotation(b).into_inner().transpose()));
             assert!((m.angular_velocity(b) - wfd).norm() < 1e-8, "body {i} w");
@@ -160,7 +198,10 @@ fn joint_velocity_products_match_finite_differences_of_columns() {
                 dfd += (bp[c] - bm[c]) / (2.0 * h) * v[c];
             }
             let d = m.joint_velocity_product(b);
-            assert!((d - dfd).norm() < 1e-7 * (1.0 + d.norm()), "body {i}: {d} vs {dfd}");
+            assert!(
+                (d - dfd).norm() < 1e-7 * (1.0 + d.norm()),
+                "body {i}: {d} vs {dfd}"
+            );
         }
     }
 }
@@ -179,21 +220,42 @@ fn accelerations_match_finite_differences_of_velocities() {
         let mut acc = vec![0.0; n];
         m.accelerations(&mut acc).unwrap();
         assert_eq!(&acc[..], m.full_accelerations());
-        let a_pt: Vec<_> = (0..defs.len()).map(|i| m.point_acceleration(BodyId(i), defs[i].com)).collect();
-        let a_w: Vec<_> = (0..defs.len()).map(|i| m.angular_acceleration(BodyId(i))).collect();
+        let a_pt: Vec<_> = (0..defs.len())
+            .map(|i| m.point_acceleration(BodyId(i), defs[i].com))
+            .collect();
+        let a_w: Vec<_> = (0..defs.len())
+            .map(|i| m.angular_acceleration(BodyId(i)))
+            .collect();
         let mut vel = Vec::new();
         for s in [1.0, -1.0] {
             let t = s * h;
-            let zt: Vec<f64> = (0..n).map(|k| z[k] + t * v[k] + 0.5 * t * t * acc[k]).collect();
+            let zt: Vec<f64> = (0..n)
+                .map(|k| z[k] + t * v[k] + 0.5 * t * t * acc[k])
+                .collect();
             let vt = axpy(&v, t, &acc);
             at(&mut m, &zt, &vt);
-            vel.push((0..defs.len()).map(|i| (m.point_velocity(BodyId(i), defs[i].com), m.angular_velocity(BodyId(i)))).collect::<Vec<_>>());
+            vel.push(
+                (0..defs.len())
+                    .map(|i| {
+                        (
+                            m.point_velocity(BodyId(i), defs[i].com),
+                            m.angular_velocity(BodyId(i)),
+                        )
+                    })
+                    .collect::<Vec<_>>(),
+            );
         }
         for i in 0..defs.len() {
             let afd = (vel[0][i].0 - vel[1][i].0) / (2.0 * h);
             let wfd = (vel[0][i].1 - vel[1][i].1) / (2.0 * h);
-            assert!((a_pt[i] - afd).norm() < 1e-6 * (1.0 + afd.norm()), "body {i}");
-            assert!((a_w[i] - wfd).norm() < 1e-6 * (1.0 + wfd.norm()), "body {i} w");
+            assert!(
+                (a_pt[i] - afd).norm() < 1e-6 * (1.0 + afd.norm()),
+                "body {i}"
+            );
+            assert!(
+                (a_w[i] - wfd).norm() < 1e-6 * (1.0 + wfd.norm()),
+                "body {i} w"
+            );
         }
     }
 }
@@ -240,7 +302,11 @@ fn mass_matrix_equals_brute_force_and_kinetic_energy() {
         at(&mut m, &z, &v);
         let mm = m.mass_matrix();
         let scale = mm.abs().max();
-        assert!((&mm - &mb).abs().max() < 1e-12 * scale, "diff {}", (&mm - &mb).abs().max());
+        assert!(
+            (&mm - &mb).abs().max() < 1e-12 * scale,
+            "diff {}",
+            (&mm - &mb).abs().max()
+        );
         assert_eq!(mm, mm.transpose());
         assert!(mm.clone().cholesky().is_some(), "not positive definite");
         let vv = DMatrix::from_column_slice(n, 1, &v);
@@ -252,9 +318,13 @@ fn mass_matrix_equals_brute_force_and_kinetic_energy() {
             let a = m.body_rotation(b).into_inner();
             let w = m.angular_velocity(b);
             let vg = m.point_velocity(b, defs[i].com);
-            t_sum += 0.5 * defs[i].mass * vg.norm_squared() + 0.5 * w.dot(&(a * defs[i].inertia * a.transpose() * w));
+            t_sum += 0.5 * defs[i].mass * vg.norm_squared()
+                + 0.5 * w.dot(&(a * defs[i].inertia * a.transpose() * w));
         }
-        assert!((t_quad - t_sum).abs() < 1e-12 * t_sum, "{t_quad} vs {t_sum}");
+        assert!(
+            (t_quad - t_sum).abs() < 1e-12 * t_sum,
+            "{t_quad} vs {t_sum}"
+        );
         assert!((m.kinetic_energy() - t_sum).abs() < 1e-12 * t_sum);
     }
 }
@@ -270,10 +340,21 @@ fn free_floating_tree_conserves_momentum() {
     for d in &defs {
         b.add_body(d.clone()).unwrap();
     }
-    b.add_joint_spring_damper(BodyId(1), 0, 2.0, 0.0, 0.1, 0.0).unwrap();
-    b.add_joint_spring_damper(BodyId(3), 0, 50.0, 0.0, 0.0, 1.0).unwrap();
-    b.add_point_spring_damper(Some(BodyId(0)), Vec3::new(0.0, 0.2, 0.0), Some(BodyId(5)), Vec3::new(0.1, 0.0, 0.0), 20.0, 0.0, 0.3, 0.0)
+    b.add_joint_spring_damper(BodyId(1), 0, 2.0, 0.0, 0.1, 0.0)
         .unwrap();
+    b.add_joint_spring_damper(BodyId(3), 0, 50.0, 0.0, 0.0, 1.0)
+        .unwrap();
+    b.add_point_spring_damper(
+        Some(BodyId(0)),
+        Vec3::new(0.0, 0.2, 0.0),
+        Some(BodyId(5)),
+        Vec3::new(0.1, 0.0, 0.0),
+        20.0,
+        0.0,
+        0.3,
+        0.0,
+    )
+    .unwrap();
     let n = b.n_coords();
     let mut m = b.build(&vec![0.0; n]).unwrap();
     let mut rng = Rng(2024);
@@ -289,7 +370,11 @@ fn free_floating_tree_conserves_momentum() {
         let mut kv: Vec<Vec<f64>> = Vec::new();
         for s in 0..4 {
             let c = [0.0, 0.5, 0.5, 1.0][s] * h;
-            let (qs, vs) = if s == 0 { (q.clone(), v.clone()) } else { (axpy(&q, c, &kq[s - 1]), axpy(&v, c, &kv[s - 1])) };
+            let (qs, vs) = if s == 0 {
+                (q.clone(), v.clone())
+            } else {
+                (axpy(&q, c, &kq[s - 1]), axpy(&v, c, &kv[s - 1]))
+            };
             m.update(&qs, &vs).unwrap();
             m.accelerations(&mut acc).unwrap();
             kq.push(vs);
@@ -303,7 +388,11 @@ fn free_floating_tree_conserves_momentum() {
     m.update(&q, &v).unwrap();
     let p1 = m.linear_momentum();
     let h1 = m.angular_momentum(Vec3::new(0.3, -0.1, 0.2));
-    eprintln!("momentum drift: linear {:e}, angular {:e}", (p1 - p0).norm() / p0.norm(), (h1 - h0).norm() / h0.norm());
+    eprintln!(
+        "momentum drift: linear {:e}, angular {:e}",
+        (p1 - p0).norm() / p0.norm(),
+        (h1 - h0).norm() / h0.norm()
+    );
     assert!((p1 - p0).norm() < 1e-9 * p0.norm());
     assert!((h1 - h0).norm() < 1e-9 * h0.norm());
 }
@@ -318,9 +407,19 @@ fn free_floating_tree_momentum_rates_vanish() {
     for d in &defs {
         b.add_body(d.clone()).unwrap();
     }
-    b.add_joint_spring_damper(BodyId(2), 1, 7.0, 0.3, 0.1, 0.2).unwrap();
-    b.add_point_spring_damper(Some(BodyId(6)), Vec3::new(0.0, 0.2, 0.0), Some(BodyId(1)), Vec3::new(0.1, 0.0, 0.0), 20.0, 1.5, 0.3, 4.0)
+    b.add_joint_spring_damper(BodyId(2), 1, 7.0, 0.3, 0.1, 0.2)
         .unwrap();
+    b.add_point_spring_damper(
+        Some(BodyId(6)),
+        Vec3::new(0.0, 0.2, 0.0),
+        Some(BodyId(1)),
+        Vec3::new(0.1, 0.0, 0.0),
+        20.0,
+        1.5,
+        0.3,
+        4.0,
+    )
+    .unwrap();
     let n = b.n_coords();
     let mut m = b.build(&vec![0.0; n]).unwrap();
     let mut rng = Rng(4242);
@@ -363,21 +462,36 @@ fn closed_loop_velocity_transform_is_consistent() {
     }
     let pa = Vec3::new(0.0, 0.3, 0.0);
     let pb = Vec3::new(0.2, 0.0, 0.0);
-    b.add_distance_constraint(Some(BodyId(0)), pa, Some(BodyId(5)), pb, None).unwrap();
-    b.add_point_constraint(Some(BodyId(4)), Vec3::new(0.0, 0.0, 0.2), Some(BodyId(6)), Vec3::zeros()).unwrap();
+    b.add_distance_constraint(Some(BodyId(0)), pa, Some(BodyId(5)), pb, None)
+        .unwrap();
+    b.add_point_constraint(
+        Some(BodyId(4)),
+        Vec3::new(0.0, 0.0, 0.2),
+        Some(BodyId(6)),
+        Vec3::zeros(),
+    )
+    .unwrap();
     let n = b.n_coords();
     let mut m = b.build(&vec![0.1; n]).unwrap();
     assert_eq!(m.n_independent(), n - 4);
     let ni = m.n_independent();
     let mut rng = Rng(8);
-    let zi: Vec<f64> = m.independent().iter().map(|&k| m.coordinates()[k] + rng.uniform(-0.05, 0.05)).collect();
+    let zi: Vec<f64> = m
+        .independent()
+        .iter()
+        .map(|&k| m.coordinates()[k] + rng.uniform(-0.05, 0.05))
+        .collect();
     let vi: Vec<f64> = (0..ni).map(|_| rng.uniform(-1.0, 1.0)).collect();
     m.update(&zi, &vi).unwrap();
     assert!(m.constraint_residual() < 1e-10);
     let z = m.coordinates().to_vec();
     let v = m.velocities().to_vec();
-    let len = |m: &Model| (m.point_position(BodyId(5), pb) - m.point_position(BodyId(0), pa)).norm();
-    let gap = |m: &Model| m.point_position(BodyId(6), Vec3::zeros()) - m.point_position(BodyId(4), Vec3::new(0.0, 0.0, 0.2));
+    let len =
+        |m: &Model| (m.point_position(BodyId(5), pb) - m.point_position(BodyId(0), pa)).norm();
+    let gap = |m: &Model| {
+        m.point_position(BodyId(6), Vec3::zeros())
+            - m.point_position(BodyId(4), Vec3::new(0.0, 0.0, 0.2))
+    };
     let h = 1e-6;
     let mut probe = m.clone();
     let mut vals = Vec::new();
@@ -401,5 +515,9 @@ fn closed_loop_velocity_transform_is_consistent() {
     assert!(mr.clone().cholesky().is_some());
     let vv = DMatrix::from_column_slice(ni, 1, &vi);
     let t = 0.5 * (vv.transpose() * &mr * &vv)[(0, 0)];
-    assert!((t - probe.kinetic_energy()).abs() < 1e-12 * t, "{t} vs {}", probe.kinetic_energy());
+    assert!(
+        (t - probe.kinetic_energy()).abs() < 1e-12 * t,
+        "{t} vs {}",
+        probe.kinetic_energy()
+    );
 }

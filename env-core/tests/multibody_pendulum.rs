@@ -17,7 +17,13 @@ impl Rng {
 }
 
 /// One classical RK4 step of the independent coordinates; `check` runs after every update.
-fn rk4_step(model: &mut Model, q: &mut [f64], v: &mut [f64], h: f64, check: &mut dyn FnMut(&Model)) {
+fn rk4_step(
+    model: &mut Model,
+    q: &mut [f64],
+    v: &mut [f64],
+    h: f64,
+    check: &mut dyn FnMut(&Model),
+) {
     let n = q.len();
     let mut acc = vec![0.0; n];
     let mut kq = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
@@ -74,12 +80,22 @@ fn simple_pendulum_acceleration_equals_closed_form() {
     let l = 0.8;
     let (mut model, _) = simple_pendulum(l, 2.5);
     let mut acc = [0.0];
-    for &(th, om) in &[(0.0, 0.0), (0.3, 1.0), (-1.2, -3.0), (2.9, 0.5), (-3.1, 7.0)] {
+    for &(th, om) in &[
+        (0.0, 0.0),
+        (0.3, 1.0),
+        (-1.2, -3.0),
+        (2.9, 0.5),
+        (-3.1, 7.0),
+    ] {
         model.update(&[th], &[om]).unwrap();
         model.accelerations(&mut acc).unwrap();
         let exact = -G / l * f64::sin(th);
         // Roundoff of a handful of operations on O(10) numbers.
-        assert!((acc[0] - exact).abs() < 1e-12, "theta={th}: {} vs {exact}", acc[0]);
+        assert!(
+            (acc[0] - exact).abs() < 1e-12,
+            "theta={th}: {} vs {exact}",
+            acc[0]
+        );
     }
 }
 
@@ -112,9 +128,15 @@ fn simple_pendulum_period_matches_exact_values() {
     let small = measure_period(l, 0.01, 1e-3, 5);
     let t_small = 2.0 * std::f64::consts::PI / w0 * (1.0 + 0.01_f64.powi(2) / 16.0);
     // RK4 phase error at h w0 = 2.7e-3 is ~ (h w0)^4 / 120 per radian: ~1e-12.
-    assert!(((small - t_small) / t_small).abs() < 1e-9, "{small} vs {t_small}");
+    assert!(
+        ((small - t_small) / t_small).abs() < 1e-9,
+        "{small} vs {t_small}"
+    );
     let amp = 2.0;
-    eprintln!("small-amplitude period error {:e}", (small - t_small) / t_small);
+    eprintln!(
+        "small-amplitude period error {:e}",
+        (small - t_small) / t_small
+    );
     let big = measure_period(l, amp, 1e-3, 3);
     let t_big = 4.0 / w0 * ellip_k((amp / 2.0).sin());
     eprintln!("large-amplitude period error {:e}", (big - t_big) / t_big);
@@ -151,7 +173,13 @@ fn double_pendulum(p: &Dp) -> Model {
         mass: p.m2,
         com: Vec3::new(0.0, 0.0, -p.c2),
         inertia: j2,
-        ..BodyDef::new("lower", Some(a), Joint::Revolute { axis: Vec3::y() * 3.0 })
+        ..BodyDef::new(
+            "lower",
+            Some(a),
+            Joint::Revolute {
+                axis: Vec3::y() * 3.0,
+            },
+        )
     })
     .unwrap();
     b.build(&[0.0, 0.0]).unwrap()
@@ -168,7 +196,10 @@ fn dp_closed_form(p: &Dp, t1: f64, t2: f64, w1: f64, w2: f64) -> (f64, f64) {
     let r1 = -a12 * s * w2 * w2 - (p.m1 * p.c1 + p.m2 * p.l1) * G * t1.sin();
     let r2 = a12 * s * w1 * w1 - p.m2 * p.c2 * G * t2.sin();
     let det = a11 * a22 - a12 * a12 * c * c;
-    ((r1 * a22 - a12 * c * r2) / det, (a11 * r2 - a12 * c * r1) / det)
+    (
+        (r1 * a22 - a12 * c * r2) / det,
+        (a11 * r2 - a12 * c * r1) / det,
+    )
 }
 
 const DP: Dp = Dp {
@@ -196,7 +227,11 @@ fn double_pendulum_accelerations_equal_lagrange() {
         // Accelerations are O(100) rad/s^2; 1e-10 leaves room for the ill-conditioned 2x2
         // solve near det -> small while still catching any modelling error.
         assert!((acc[0] - e1).abs() < 1e-10, "{} vs {e1}", acc[0]);
-        assert!((acc[0] + acc[1] - e2).abs() < 1e-10, "{} vs {e2}", acc[0] + acc[1]);
+        assert!(
+            (acc[0] + acc[1] - e2).abs() < 1e-10,
+            "{} vs {e2}",
+            acc[0] + acc[1]
+        );
     }
 }
 
@@ -240,5 +275,8 @@ fn double_pendulum_rk4_energy_error_order_four() {
     let (e2, _) = dp_energy_error(0.01, 2.0);
     let ratio = e1 / e2;
     eprintln!("double pendulum: RK4 energy error ratio {ratio} ({e1:e}, {e2:e})");
-    assert!((12.0..=20.0).contains(&ratio), "ratio {ratio} ({e1:e}, {e2:e})");
+    assert!(
+        (12.0..=20.0).contains(&ratio),
+        "ratio {ratio} ({e1:e}, {e2:e})"
+    );
 }

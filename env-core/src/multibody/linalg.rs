@@ -144,7 +144,9 @@ mod tests {
     fn lu_solves_system_needing_pivoting() {
         let a = DMatrix::from_row_slice(3, 3, &[0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0]);
         let x = [1.0, -2.0, 0.5];
-        let b: Vec<f64> = (0..3).map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum()).collect();
+        let b: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum())
+            .collect();
         let mut f = a.clone();
         let mut piv = [0; 3];
         let (mn, _) = lu_factor(&mut f, 3, &mut piv);
@@ -161,7 +163,9 @@ mod tests {
     fn cholesky_solves_spd_and_rejects_indefinite() {
         let a = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0]);
         let x = [0.3, -1.0, 2.0];
-        let b: Vec<f64> = (0..3).map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum()).collect();
+        let b: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum())
+            .collect();
         let mut f = a.clone();
         assert!(cholesky_factor(&mut f, 3));
         let mut y = b.clone();

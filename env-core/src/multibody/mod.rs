@@ -317,6 +317,16 @@ fn finite3(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// A constraint as added: kind, optional rod length, bodies and local points.
+type PendingConstraint = (
+    ConKind,
+    Option<f64>,
+    Option<usize>,
+    Vec3,
+    Option<usize>,
+    Vec3,
+);
+
 /// Builds a [`Model`]: bodies (parents first), force elements, loop-closure constraints.
 #[derive(Clone, Debug)]
 pub struct ModelBuilder {
@@ -325,7 +335,7 @@ pub struct ModelBuilder {
     bodies: Vec<BodyKin>,
     n: usize,
     elements: Vec<ForceElement>,
-    constraints: Vec<(ConKind, Option<f64>, Option<usize>, Vec3, Option<usize>, Vec3)>,
+    constraints: Vec<PendingConstraint>,
     preferred: Vec<usize>,
 }
 
@@ -370,7 +380,11 @@ impl ModelBuilder {
             }
         };
         if !(def.mass.is_finite() && def.mass >= 0.0) {
-            return Err(CoreError::invalid(field("mass"), def.mass, "finite, >= 0 kg"));
+            return Err(CoreError::invalid(
+                field("mass"),
+                def.mass,
+                "finite, >= 0 kg",
+            ));
         }
         if !finite3(&def.placement) {
             return Err(CoreError::invalid(
@@ -426,7 +440,7 @@ impl ModelBuilder {
         let (kind, axis) = match def.joint {
             Joint::Revolute { axis } | Joint::Prismatic { axis } => {
                 let nrm = axis.norm();
-                if !finite3(&axis) || !(nrm > 1e-12) {
+                if !finite3(&axis) || nrm <= 1e-12 {
                     return Err(CoreError::invalid(
                         field("joint.axis"),
                         format!("{:?}", axis.as_slice()),
@@ -762,7 +776,7 @@ impl ModelBuilder {
                         let c = &model.constraints[ci];
                         let d = model.point_pos(c.b, &c.pb) - model.point_pos(c.a, &c.pa);
                         let l2 = d.norm_squared();
-                        if !(l2 > 1e-18) {
+                        if l2.is_nan() || l2 <= 1e-18 {
                             return Err(CoreError::Model(format!(
                                 "distance constraint {ci}: zero length at the reference configuration"
                             )));
@@ -1170,7 +1184,7 @@ impl Model {
             } else {
                 best
             };
-            if !(v > tol) {
+            if v.is_nan() || v <= tol {
                 break;
             }
             self.row_used[r] = true;
@@ -1342,7 +1356,11 @@ impl Model {
     /// Index in z of the `k`-th coordinate of `body`'s joint. Panics if out of range.
     pub fn coord_index(&self, body: BodyId, k: usize) -> usize {
         let b = &self.bodies[body.0];
-        assert!(k < b.nq, "coordinate {k} of a joint with {} coordinates", b.nq);
+        assert!(
+            k < b.nq,
+            "coordinate {k} of a joint with {} coordinates",
+            b.nq
+        );
         b.q0 + k
     }
     /// Number of bodies.
@@ -1857,7 +1875,11 @@ impl Model {
         let (l, ld, ..) = self.element_kinematics(&el);
         match el {
             ForceElement::Joint {
-                k, c, rest, preload, ..
+                k,
+                c,
+                rest,
+                preload,
+                ..
             } => -k * (l - rest) - c * ld + preload,
             ForceElement::Point {
                 k, c, l0, preload, ..
@@ -1892,9 +1914,7 @@ impl Model {
                 ForceElement::Joint {
                     k, rest, preload, ..
                 } => (k, rest, preload),
-                ForceElement::Point {
-                    k, l0, preload, ..
-                } => (k, l0, preload),
+                ForceElement::Point { k, l0, preload, .. } => (k, l0, preload),
             };
             v += 0.5 * k * (l - x0) * (l - x0) - pre * (l - x0);
         }
