@@ -51,14 +51,26 @@ fn vehicle_like_timing() {
     let mut v = vehicle();
     let (mut q, mut qd) = initial_state(&v, 10.0);
     let mut rk = Rk4::new(q.len());
-    let steps = 20_000;
+    let steps: usize = std::env::var("MB_TIMING_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(20_000);
+    // on-CPU time of this thread (Linux), robust to other processes sharing the cores
+    let cpu_ns = || {
+        std::fs::read_to_string("/proc/thread-self/schedstat")
+            .ok()
+            .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse::<f64>().ok()))
+    };
+    let c0 = cpu_ns();
     let t = std::time::Instant::now();
     for _ in 0..steps {
         rk.step(&mut v, &mut q, &mut qd, 1e-3, &mut |_| {});
     }
     let dt = t.elapsed().as_secs_f64();
+    let evals = 4.0 * steps as f64;
+    let cpu = match (c0, cpu_ns()) {
+        (Some(a), Some(b)) => format!("{:.3}", (b - a) * 1e-3 / evals),
+        _ => "n/a".into(),
+    };
     eprintln!(
-        "vehicle-like: {:.3} us per evaluation (update + tyres + accelerations)",
-        dt / (4.0 * steps as f64) * 1e6
+        "vehicle-like: {:.3} us wall, {cpu} us on-CPU per evaluation (update + tyres + accelerations)",
+        dt / evals * 1e6
     );
 }

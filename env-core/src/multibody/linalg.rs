@@ -13,14 +13,16 @@ pub(crate) fn lu_factor(a: &mut DMatrix<f64>, n: usize, piv: &mut [usize]) -> (f
     let s = a.as_mut_slice();
     let mut min_p = f64::INFINITY;
     let mut max_p = 0.0_f64;
+    if n == 0 {
+        return (0.0, 0.0);
+    }
     for k in 0..n {
-        // pivot search in column k
+        let colk = &s[k * ld..k * ld + n];
         let mut p = k;
-        let mut best = s[k + k * ld].abs();
-        for i in k + 1..n {
-            let v = s[i + k * ld].abs();
-            if v > best {
-                best = v;
+        let mut best = colk[k].abs();
+        for (i, v) in colk.iter().enumerate().skip(k + 1) {
+            if v.abs() > best {
+                best = v.abs();
                 p = i;
             }
         }
@@ -35,21 +37,22 @@ pub(crate) fn lu_factor(a: &mut DMatrix<f64>, n: usize, piv: &mut [usize]) -> (f
                 s.swap(k + j * ld, p + j * ld);
             }
         }
-        let inv = 1.0 / s[k + k * ld];
-        for i in k + 1..n {
-            s[i + k * ld] *= inv;
+        let (left, right) = s.split_at_mut((k + 1) * ld);
+        let colk = &mut left[k * ld..k * ld + n];
+        let inv = 1.0 / colk[k];
+        for x in &mut colk[k + 1..] {
+            *x *= inv;
         }
+        let lk = &colk[k + 1..];
         for j in k + 1..n {
-            let ukj = s[k + j * ld];
+            let colj = &mut right[(j - k - 1) * ld..(j - k - 1) * ld + n];
+            let ukj = colj[k];
             if ukj != 0.0 {
-                for i in k + 1..n {
-                    s[i + j * ld] -= s[i + k * ld] * ukj;
+                for (x, l) in colj[k + 1..].iter_mut().zip(lk) {
+                    *x -= l * ukj;
                 }
             }
         }
-    }
-    if n == 0 {
-        min_p = 0.0;
     }
     (min_p, max_p)
 }
@@ -58,6 +61,7 @@ pub(crate) fn lu_factor(a: &mut DMatrix<f64>, n: usize, piv: &mut [usize]) -> (f
 pub(crate) fn lu_solve(a: &DMatrix<f64>, n: usize, piv: &[usize], b: &mut [f64]) {
     let ld = a.nrows();
     let s = a.as_slice();
+    let b = &mut b[..n];
     for k in 0..n {
         let p = piv[k];
         if p != k {
@@ -68,70 +72,77 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, n: usize, piv: &[usize], b: &mut [f64])
     for j in 0..n {
         let bj = b[j];
         if bj != 0.0 {
-            for i in j + 1..n {
-                b[i] -= s[i + j * ld] * bj;
+            let col = &s[j * ld + j + 1..j * ld + n];
+            for (x, l) in b[j + 1..].iter_mut().zip(col) {
+                *x -= l * bj;
             }
         }
     }
     // backward, upper
     for j in (0..n).rev() {
-        b[j] /= s[j + j * ld];
+        let col = &s[j * ld..j * ld + j + 1];
+        b[j] /= col[j];
         let bj = b[j];
         if bj != 0.0 {
-            for i in 0..j {
-                b[i] -= s[i + j * ld] * bj;
+            for (x, u) in b[..j].iter_mut().zip(col) {
+                *x -= u * bj;
             }
         }
     }
 }
 
-/// Cholesky `A = L L^T` of the leading `n x n` block of the symmetric `a` (lower triangle
-/// used), in place, right-looking by columns. Returns `false` if `A` is not positive
+/// Cholesky `A = U^T U` of the leading `n x n` block of the symmetric `a`, in place, by
+/// columns of U (up-looking): every inner product runs over two contiguous column segments.
+/// Only the upper triangle is read and written. Returns `false` if `A` is not positive
 /// definite (a non-positive or non-finite pivot).
 pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize) -> bool {
     let ld = a.nrows();
     let s = a.as_mut_slice();
-    for j in 0..n {
-        let d = s[j + j * ld];
+    for i in 0..n {
+        let (done, rest) = s.split_at_mut(i * ld);
+        let ci = &mut rest[..i + 1];
+        for j in 0..i {
+            let cj = &done[j * ld..j * ld + j + 1];
+            let mut acc = ci[j];
+            for (x, y) in ci[..j].iter().zip(&cj[..j]) {
+                acc -= x * y;
+            }
+            ci[j] = acc / cj[j];
+        }
+        let mut d = ci[i];
+        for x in &ci[..i] {
+            d -= x * x;
+        }
         if d <= 0.0 || !d.is_finite() {
             return false;
         }
-        let l = d.sqrt();
-        s[j + j * ld] = l;
-        let inv = 1.0 / l;
-        for i in j + 1..n {
-            s[i + j * ld] *= inv;
-        }
-        // trailing update of the lower triangle: A[i,k] -= L[i,j] L[k,j], k > j, i >= k
-        for k in j + 1..n {
-            let lkj = s[k + j * ld];
-            if lkj != 0.0 {
-                for i in k..n {
-                    s[i + k * ld] -= s[i + j * ld] * lkj;
-                }
-            }
-        }
+        ci[i] = d.sqrt();
     }
     true
 }
 
-/// Solves `L L^T x = b` in place with the factor of [`cholesky_factor`].
+/// Solves `U^T U x = b` in place with the factor of [`cholesky_factor`].
 pub(crate) fn cholesky_solve(a: &DMatrix<f64>, n: usize, b: &mut [f64]) {
     let ld = a.nrows();
     let s = a.as_slice();
+    let b = &mut b[..n];
+    // U^T y = b: row j of U^T is column j of U
     for j in 0..n {
-        b[j] /= s[j + j * ld];
-        let bj = b[j];
-        for i in j + 1..n {
-            b[i] -= s[i + j * ld] * bj;
-        }
-    }
-    for j in (0..n).rev() {
+        let col = &s[j * ld..j * ld + j + 1];
         let mut acc = b[j];
-        for i in j + 1..n {
-            acc -= s[i + j * ld] * b[i];
+        for (x, u) in b[..j].iter().zip(col) {
+            acc -= x * u;
         }
-        b[j] = acc / s[j + j * ld];
+        b[j] = acc / col[j];
+    }
+    // U x = y
+    for j in (0..n).rev() {
+        let col = &s[j * ld..j * ld + j + 1];
+        b[j] /= col[j];
+        let bj = b[j];
+        for (x, u) in b[..j].iter_mut().zip(col) {
+            *x -= u * bj;
+        }
     }
 }
 
@@ -173,6 +184,14 @@ mod tests {
         for i in 0..3 {
             assert!((y[i] - x[i]).abs() < 1e-14);
         }
+        // only the upper triangle is read
+        let mut g = a.clone();
+        g[(1, 0)] = f64::NAN;
+        g[(2, 0)] = 1e300;
+        assert!(cholesky_factor(&mut g, 3));
+        let mut z = b.clone();
+        cholesky_solve(&g, 3, &mut z);
+        assert_eq!(y, z);
         let mut bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
         assert!(!cholesky_factor(&mut bad, 2));
     }

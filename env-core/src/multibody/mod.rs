@@ -289,25 +289,32 @@ fn cardan(a: f64, b: f64, c: f64) -> (Mat3, [Vec3; 3]) {
 
 /// Fills M (pattern entries only) from M^S and the b columns:
 /// M_kl = b_k^T M^S_l b_l for k on the path to l (k's body an ancestor of l's, or l's own).
+/// Ancestors' coordinates have smaller indices, so k <= l.
 fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+    let n = out.nrows();
+    let o = out.as_mut_slice();
     for l in 0..bodies.len() {
         let bl = bodies[l];
         for cl in bl.q0..bl.q0 + bl.nq {
             let x = ms[l].mul(&bcol[cl]);
-            for ck in bl.q0..=cl {
-                let v = bcol[ck].dot(&x);
-                out[(ck, cl)] = v;
-                out[(cl, ck)] = v;
-            }
+            let mut k0 = bl.q0;
+            let mut k1 = cl + 1;
             let mut j = bl.parent;
-            while let Some(jj) = j {
-                let bj = &bodies[jj];
-                for ck in bj.q0..bj.q0 + bj.nq {
+            loop {
+                for ck in k0..k1 {
                     let v = bcol[ck].dot(&x);
-                    out[(ck, cl)] = v;
-                    out[(cl, ck)] = v;
+                    o[ck + cl * n] = v;
+                    o[cl + ck * n] = v;
                 }
-                j = bj.parent;
+                match j {
+                    Some(jj) => {
+                        let bj = &bodies[jj];
+                        k0 = bj.q0;
+                        k1 = bj.q0 + bj.nq;
+                        j = bj.parent;
+                    }
+                    None => break,
+                }
             }
         }
     }
@@ -756,8 +763,7 @@ impl ModelBuilder {
             frhs: vec![0.0; n],
             mr: DMatrix::zeros(0, 0),
             fr: Vec::new(),
-            ywork: DMatrix::zeros(0, 0),
-            twork: DMatrix::zeros(0, 0),
+            zwork: DMatrix::zeros(0, 0),
             generation: 0,
             accelerations_valid: false,
         };
@@ -800,8 +806,7 @@ impl ModelBuilder {
         model.rdc = DMatrix::zeros(m, ni);
         model.mr = DMatrix::zeros(ni, ni);
         model.fr = vec![0.0; ni];
-        model.ywork = DMatrix::zeros(ni, ni);
-        model.twork = DMatrix::zeros(m, ni);
+        model.zwork = DMatrix::zeros(n, ni);
         model.solve_positions(false)?;
         // Redundant rows must be satisfied too, else the model is inconsistent.
         let worst = model.constraint_residual();
@@ -884,8 +889,8 @@ pub struct Model {
     frhs: Vec<f64>,
     mr: DMatrix<f64>,
     fr: Vec<f64>,
-    ywork: DMatrix<f64>,
-    twork: DMatrix<f64>,
+    /// M[:, dep] R_dC (n x |cset|).
+    zwork: DMatrix<f64>,
     generation: u64,
     accelerations_valid: bool,
 }
@@ -1642,6 +1647,91 @@ impl Model {
         }
     }
 
+    /// Forms the upper triangle of `R_z^T M R_z` in `mr` and `R_z^T (rhs - M S_c)` in `fr`,
+    /// using that the independent rows of R_z are unit rows and the dependent rows are non-zero
+    /// only in the coupled columns `cset`.
+    fn form_reduced(&mut self) {
+        let n = self.n;
+        let m = self.m;
+        let ni = n - m;
+        let mf = self.mfull.as_slice();
+        let mr = self.mr.as_mut_slice();
+        if m == 0 {
+            for b in 0..n {
+                mr[b * ni..b * ni + b + 1].copy_from_slice(&mf[b * n..b * n + b + 1]);
+            }
+            self.fr.copy_from_slice(&self.rhs);
+            return;
+        }
+        // f = rhs - M S_c (S_c is non-zero on the dependent rows only; M symmetric, so the
+        // columns of M serve as its rows)
+        self.frhs.copy_from_slice(&self.rhs);
+        for r in 0..m {
+            let sr = self.s[r];
+            let col = &mf[self.dep[r] * n..(self.dep[r] + 1) * n];
+            for (f, x) in self.frhs.iter_mut().zip(col) {
+                *f -= x * sr;
+            }
+        }
+        // M_ii, upper triangle
+        for b in 0..ni {
+            let col = &mf[self.indep[b] * n..(self.indep[b] + 1) * n];
+            let dst = &mut mr[b * ni..b * ni + b + 1];
+            for (d, &k) in dst.iter_mut().zip(&self.indep[..b + 1]) {
+                *d = col[k];
+            }
+            self.fr[b] = self.frhs[self.indep[b]];
+        }
+        let nc = self.cset.len();
+        // Z = M[:, dep] R_dC (n x nc), column by column (contiguous axpys)
+        let rdc = self.rdc.as_slice();
+        let ldr = self.rdc.nrows();
+        let z = self.zwork.as_mut_slice();
+        for c in 0..nc {
+            let zc = &mut z[c * n..(c + 1) * n];
+            zc.fill(0.0);
+            for r in 0..m {
+                let coef = rdc[r + c * ldr];
+                if coef != 0.0 {
+                    let col = &mf[self.dep[r] * n..(self.dep[r] + 1) * n];
+                    for (x, y) in zc.iter_mut().zip(col) {
+                        *x += y * coef;
+                    }
+                }
+            }
+        }
+        for c in 0..nc {
+            let jc = self.cset[c];
+            let zc = &z[c * n..(c + 1) * n];
+            // upper triangle (p <= q) of Y E_C^T + E_C Y^T, Y = Z[indep, :]:
+            // column jc gets Y[p, c] for p <= jc; row jc gets Y[q, c] for q >= jc
+            for p in 0..=jc {
+                mr[p + jc * ni] += zc[self.indep[p]];
+            }
+            for q in jc..ni {
+                mr[jc + q * ni] += zc[self.indep[q]];
+            }
+            // W = R_dC^T M_dd R_dC, upper triangle
+            for d in 0..nc {
+                let jd = self.cset[d];
+                if jd < jc {
+                    continue;
+                }
+                let zd = &z[d * n..(d + 1) * n];
+                let mut v = 0.0;
+                for r in 0..m {
+                    v += rdc[r + c * ldr] * zd[self.dep[r]];
+                }
+                mr[jc + jd * ni] += v;
+            }
+            let mut v = 0.0;
+            for r in 0..m {
+                v += rdc[r + c * ldr] * self.frhs[self.dep[r]];
+            }
+            self.fr[jc] += v;
+        }
+    }
+
     /// Gravity + force elements + applied forces; backward pass; reduced equations; Cholesky.
     /// Writes `z''_i` (ordered as [`Model::independent`]). No heap allocation.
     pub fn accelerations(&mut self, zi_ddot: &mut [f64]) -> Result<(), CoreError> {
@@ -1726,72 +1816,7 @@ impl Model {
         }
         assemble_mass(&self.bodies, &self.bcol, &self.ms, &mut self.mfull);
 
-        // Reduced system.
-        if m == 0 {
-            for a in 0..n {
-                for b in 0..n {
-                    self.mr[(a, b)] = self.mfull[(a, b)];
-                }
-                self.fr[a] = self.rhs[a];
-            }
-        } else {
-            // f = rhs - M S_c (S_c non-zero on the dependent rows only)
-            for k in 0..n {
-                let mut v = self.rhs[k];
-                for r in 0..m {
-                    v -= self.mfull[(k, self.dep[r])] * self.s[r];
-                }
-                self.frhs[k] = v;
-            }
-            for b in 0..ni {
-                let kb = self.indep[b];
-                for a in 0..ni {
-                    self.mr[(a, b)] = self.mfull[(self.indep[a], kb)];
-                }
-                self.fr[b] = self.frhs[kb];
-            }
-            let nc = self.cset.len();
-            // Y = M_{i,d} R_dC (ni x nc); T = M_dd R_dC (m x nc)
-            for c in 0..nc {
-                for a in 0..ni {
-                    let ka = self.indep[a];
-                    let mut v = 0.0;
-                    for r in 0..m {
-                        v += self.mfull[(ka, self.dep[r])] * self.rdc[(r, c)];
-                    }
-                    self.ywork[(a, c)] = v;
-                }
-                for r1 in 0..m {
-                    let k1 = self.dep[r1];
-                    let mut v = 0.0;
-                    for r in 0..m {
-                        v += self.mfull[(k1, self.dep[r])] * self.rdc[(r, c)];
-                    }
-                    self.twork[(r1, c)] = v;
-                }
-            }
-            for c in 0..nc {
-                let jc = self.cset[c];
-                for a in 0..ni {
-                    let y = self.ywork[(a, c)];
-                    self.mr[(a, jc)] += y;
-                    self.mr[(jc, a)] += y;
-                }
-                for d in 0..nc {
-                    let jd = self.cset[d];
-                    let mut v = 0.0;
-                    for r in 0..m {
-                        v += self.rdc[(r, c)] * self.twork[(r, d)];
-                    }
-                    self.mr[(jc, jd)] += v;
-                }
-                let mut v = 0.0;
-                for r in 0..m {
-                    v += self.rdc[(r, c)] * self.frhs[self.dep[r]];
-                }
-                self.fr[jc] += v;
-            }
-        }
+        self.form_reduced();
         if !linalg::cholesky_factor(&mut self.mr, ni) {
             return Err(CoreError::Singular(
                 "reduced mass matrix is not positive definite (a massless leaf body?)".into(),
