@@ -51,12 +51,19 @@ fn vehicle_like_timing() {
     let mut v = vehicle();
     let (mut q, mut qd) = initial_state(&v, 10.0);
     let mut rk = Rk4::new(q.len());
-    let steps: usize = std::env::var("MB_TIMING_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(20_000);
+    let steps: usize = std::env::var("MB_TIMING_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20_000);
     // on-CPU time of this thread (Linux), robust to other processes sharing the cores
     let cpu_ns = || {
         std::fs::read_to_string("/proc/thread-self/schedstat")
             .ok()
-            .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse::<f64>().ok()))
+            .and_then(|s| {
+                s.split_whitespace()
+                    .next()
+                    .and_then(|x| x.parse::<f64>().ok())
+            })
     };
     let c0 = cpu_ns();
     let t = std::time::Instant::now();

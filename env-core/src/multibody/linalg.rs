@@ -97,6 +97,19 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, n: usize, piv: &[usize], b: &mut [f64])
 /// definite (a non-positive or non-finite pivot).
 pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize) -> bool {
     let ld = a.nrows();
+    if ld == n && a.ncols() == n {
+        // Fixed-size instances for the usual sizes: known loop bounds let the compiler drop
+        // the bounds checks and unroll the short inner products.
+        macro_rules! fixed {
+            ($($k:literal)*) => {
+                match n {
+                    $($k => return cholesky_fixed::<$k>(a.as_mut_slice()),)*
+                    _ => {}
+                }
+            };
+        }
+        fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24);
+    }
     let s = a.as_mut_slice();
     for i in 0..n {
         let (done, rest) = s.split_at_mut(i * ld);
@@ -112,6 +125,31 @@ pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize) -> bool {
         let mut d = ci[i];
         for x in &ci[..i] {
             d -= x * x;
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        ci[i] = d.sqrt();
+    }
+    true
+}
+
+fn cholesky_fixed<const N: usize>(s: &mut [f64]) -> bool {
+    let (cols, _) = s.as_chunks_mut::<N>();
+    for i in 0..N {
+        let (done, rest) = cols.split_at_mut(i);
+        let ci = &mut rest[0];
+        for j in 0..i {
+            let cj = &done[j];
+            let mut acc = ci[j];
+            for k in 0..j {
+                acc -= ci[k] * cj[k];
+            }
+            ci[j] = acc / cj[j];
+        }
+        let mut d = ci[i];
+        for k in 0..i {
+            d -= ci[k] * ci[k];
         }
         if d <= 0.0 || !d.is_finite() {
             return false;
@@ -194,5 +232,38 @@ mod tests {
         assert_eq!(y, z);
         let mut bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
         assert!(!cholesky_factor(&mut bad, 2));
+    }
+
+    /// The fixed-size (n = 16) and generic (n = 30) Cholesky paths agree with nalgebra's
+    /// Cholesky on random SPD matrices to 1e-12 relative.
+    #[test]
+    fn cholesky_fixed_and_generic_paths_match_nalgebra() {
+        for n in [16usize, 30] {
+            let mut seed = 12345u64;
+            let mut rnd = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
+            let g = DMatrix::from_fn(n, n, |_, _| rnd());
+            let a = &g * g.transpose() + DMatrix::identity(n, n) * n as f64;
+            let b: Vec<f64> = (0..n).map(|_| rnd()).collect();
+            let reference = a
+                .clone()
+                .cholesky()
+                .unwrap()
+                .solve(&nalgebra::DVector::from_column_slice(&b));
+            let mut f = a.clone();
+            assert!(cholesky_factor(&mut f, n));
+            let mut x = b.clone();
+            cholesky_solve(&f, n, &mut x);
+            for i in 0..n {
+                assert!(
+                    (x[i] - reference[i]).abs() < 1e-12 * reference.amax(),
+                    "n={n}"
+                );
+            }
+        }
     }
 }

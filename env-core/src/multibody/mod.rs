@@ -23,6 +23,17 @@
 //! angles `phi = (a, b, c)` of a spherical or floating joint give the relative rotation
 //! `R = Rx(a) Ry(b) Rz(c)` about the parent's axes: the child orientation is
 //! `A_child = A_parent R(phi) R_placement`; `R` is singular at `b = ±90°`.
+//!
+//! Notes:
+//! - Constraint Jacobians leave out the coordinates of the bodies common to both endpoint
+//!   paths (they move both points rigidly): exact for a rod, O(residual) for a cut ball joint,
+//!   and it keeps each loop local (a suspension loop does not touch the chassis coordinates).
+//! - For a planar mechanism a cut ball joint has a structurally redundant equation; rows
+//!   without a pivot at build are dropped (and must stay satisfied, which is checked).
+//! - If the partition is re-chosen inside [`Model::update`], [`Model::partition_generation`]
+//!   changes and the integrator must restart from the full state.
+//! - Query methods taking a [`BodyId`] or coordinate index panic on ids not of this model
+//!   (like slice indexing); everything built from user data returns [`CoreError`].
 
 mod linalg;
 
@@ -142,6 +153,12 @@ struct BodyKin {
     inertia: Mat3,
     q0: usize,
     nq: usize,
+    /// placement_rotation is the identity (skip a 3x3 product).
+    pl_identity: bool,
+    /// Revolute axis along a parent axis: 0 = x, 1 = y, 2 = z (cheaper rotation), 3 = general.
+    axis_kind: u8,
+    /// No mass and no inertia: contributes nothing to M and Q.
+    inert: bool,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -287,37 +304,38 @@ fn cardan(a: f64, b: f64, c: f64) -> (Mat3, [Vec3; 3]) {
     (r, g)
 }
 
-/// Fills M (pattern entries only) from M^S and the b columns:
+/// Fills the upper triangle of M (pattern entries only) from M^S and the b columns:
 /// M_kl = b_k^T M^S_l b_l for k on the path to l (k's body an ancestor of l's, or l's own).
-/// Ancestors' coordinates have smaller indices, so k <= l.
-fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+/// Ancestors' coordinates have smaller indices, so k <= l and each (ancestor body, l) pair is
+/// one contiguous segment of column l.
+fn assemble_mass_upper(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
     let n = out.nrows();
     let o = out.as_mut_slice();
     for l in 0..bodies.len() {
         let bl = bodies[l];
         for cl in bl.q0..bl.q0 + bl.nq {
             let x = ms[l].mul(&bcol[cl]);
-            let mut k0 = bl.q0;
-            let mut k1 = cl + 1;
+            let col = &mut o[cl * n..cl * n + cl + 1];
+            for (v, b) in col[bl.q0..].iter_mut().zip(&bcol[bl.q0..=cl]) {
+                *v = b.dot(&x);
+            }
             let mut j = bl.parent;
-            loop {
-                for ck in k0..k1 {
-                    let v = bcol[ck].dot(&x);
-                    o[ck + cl * n] = v;
-                    o[cl + ck * n] = v;
+            while let Some(jj) = j {
+                let bj = &bodies[jj];
+                let r = bj.q0..bj.q0 + bj.nq;
+                for (v, b) in col[r.clone()].iter_mut().zip(&bcol[r]) {
+                    *v = b.dot(&x);
                 }
-                match j {
-                    Some(jj) => {
-                        let bj = &bodies[jj];
-                        k0 = bj.q0;
-                        k1 = bj.q0 + bj.nq;
-                        j = bj.parent;
-                    }
-                    None => break,
-                }
+                j = bj.parent;
             }
         }
     }
+}
+
+/// Full symmetric M: the upper triangle, then mirrored (diagnostics).
+fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+    assemble_mass_upper(bodies, bcol, ms, out);
+    out.fill_lower_triangle_with_upper_triangle();
 }
 
 fn finite3(v: &Vec3) -> bool {
@@ -466,7 +484,21 @@ impl ModelBuilder {
             Joint::Fixed => (Kind::Fixed, Vec3::zeros()),
         };
         let nq = def.joint.n_coords();
+        let axis_kind = if kind != Kind::Revolute {
+            3
+        } else if axis == Vec3::x() {
+            0
+        } else if axis == Vec3::y() {
+            1
+        } else if axis == Vec3::z() {
+            2
+        } else {
+            3
+        };
         self.bodies.push(BodyKin {
+            pl_identity: rp == Mat3::identity(),
+            axis_kind,
+            inert: def.mass == 0.0 && j == Mat3::zeros(),
             parent,
             kind,
             axis,
@@ -766,6 +798,7 @@ impl ModelBuilder {
             zwork: DMatrix::zeros(0, 0),
             generation: 0,
             accelerations_valid: false,
+            lu_valid: false,
         };
         for c in &model.constraints {
             for &(k, _) in &c.cols {
@@ -893,6 +926,8 @@ pub struct Model {
     zwork: DMatrix<f64>,
     generation: u64,
     accelerations_valid: bool,
+    /// `lu` holds the factors of Phi_zd at the last converged configuration (chord NR).
+    lu_valid: bool,
 }
 
 impl Model {
@@ -910,20 +945,37 @@ impl Model {
         let q0 = bk.q0;
         match bk.kind {
             Kind::Revolute => {
-                let u = ap * bk.axis;
-                self.rot[i] = ap * axis_rotation(&bk.axis, self.z[q0]) * bk.rot_pl;
+                let t = self.z[q0];
+                let (u, a) = if bk.axis_kind < 3 {
+                    // rotation about parent axis e_k: column k unchanged, the other two turn
+                    let (sn, cs) = t.sin_cos();
+                    let k = bk.axis_kind as usize;
+                    let (k1, k2) = ((k + 1) % 3, (k + 2) % 3);
+                    let c0: Vec3 = ap.column(k).into_owned();
+                    let c1: Vec3 = ap.column(k1).into_owned();
+                    let c2: Vec3 = ap.column(k2).into_owned();
+                    let mut a = Mat3::zeros();
+                    a.set_column(k, &c0);
+                    a.set_column(k1, &(c1 * cs + c2 * sn));
+                    a.set_column(k2, &(c2 * cs - c1 * sn));
+                    (c0, a)
+                } else {
+                    (ap * bk.axis, ap * axis_rotation(&bk.axis, t))
+                };
+                self.rot[i] = if bk.pl_identity { a } else { a * bk.rot_pl };
                 self.pos[i] = rj;
                 self.bcol[q0] = six(rj.cross(&u), u);
             }
             Kind::Prismatic => {
                 let u = ap * bk.axis;
-                self.rot[i] = ap * bk.rot_pl;
+                self.rot[i] = if bk.pl_identity { ap } else { ap * bk.rot_pl };
                 self.pos[i] = rj + u * self.z[q0];
                 self.bcol[q0] = six(u, Vec3::zeros());
             }
             Kind::Spherical => {
                 let (r, g) = cardan(self.z[q0], self.z[q0 + 1], self.z[q0 + 2]);
-                self.rot[i] = ap * r * bk.rot_pl;
+                let a = ap * r;
+                self.rot[i] = if bk.pl_identity { a } else { a * bk.rot_pl };
                 self.pos[i] = rj;
                 for k in 0..3 {
                     let gk = ap * g[k];
@@ -938,7 +990,8 @@ impl Model {
                     self.bcol[q0 + k] = six(e, Vec3::zeros());
                 }
                 let (r, g) = cardan(self.z[q0 + 3], self.z[q0 + 4], self.z[q0 + 5]);
-                self.rot[i] = ap * r * bk.rot_pl;
+                let a = ap * r;
+                self.rot[i] = if bk.pl_identity { a } else { a * bk.rot_pl };
                 self.pos[i] = r_i;
                 for k in 0..3 {
                     let gk = ap * g[k];
@@ -946,7 +999,7 @@ impl Model {
                 }
             }
             Kind::Fixed => {
-                self.rot[i] = ap * bk.rot_pl;
+                self.rot[i] = if bk.pl_identity { ap } else { ap * bk.rot_pl };
                 self.pos[i] = rj;
             }
         }
@@ -1247,6 +1300,7 @@ impl Model {
             }
         }
         self.generation += 1;
+        self.lu_valid = false;
         Ok(())
     }
 
@@ -1273,14 +1327,17 @@ impl Model {
         linalg::lu_factor(&mut self.lu, m, &mut self.piv)
     }
 
-    /// Newton-Raphson on the dependent coordinates; `fk_all` first unless `skip_fk`.
-    fn solve_positions(&mut self, skip_fk: bool) -> Result<usize, CoreError> {
-        if !skip_fk {
-            self.fk_all();
-        }
+    /// Newton-Raphson on the dependent coordinates after a full forward kinematics. With
+    /// `chord`, the steps first reuse the LU of Phi_zd from the previous converged
+    /// configuration (its error is O(step), so it contracts by about that factor per
+    /// iteration); a fresh Jacobian is taken as soon as the residual stops falling fast.
+    fn solve_positions(&mut self, chord: bool) -> Result<usize, CoreError> {
+        self.fk_all();
         if self.m_all == 0 {
             return Ok(0);
         }
+        let mut use_chord = chord && self.lu_valid;
+        let mut prev = f64::INFINITY;
         let mut res = f64::INFINITY;
         for iter in 0..=self.max_iter {
             self.eval_phi();
@@ -1291,11 +1348,18 @@ impl Model {
             if !res.is_finite() || iter == self.max_iter {
                 break;
             }
-            self.eval_phiz();
-            let (mn, _) = self.factor_phizd();
-            if mn == 0.0 {
-                break;
+            if use_chord && res > 0.1 * prev {
+                use_chord = false;
             }
+            if !use_chord {
+                self.lu_valid = false;
+                self.eval_phiz();
+                let (mn, _) = self.factor_phizd();
+                if mn == 0.0 {
+                    break;
+                }
+            }
+            prev = res;
             for (a, &r) in self.active_rows.iter().enumerate() {
                 self.tmp_m[a] = self.phi[r];
             }
@@ -1481,7 +1545,7 @@ impl Model {
             self.z[k] = zi[j];
             self.zd[k] = zi_dot[j];
         }
-        if let Err(e) = self.solve_positions(false) {
+        if let Err(e) = self.solve_positions(true) {
             // retry from the previous dependent coordinates without the predictor
             for &k in &self.dep {
                 self.z[k] = self.z_save[k];
@@ -1495,6 +1559,7 @@ impl Model {
         }
         if self.m > 0 {
             self.eval_phiz();
+            self.lu_valid = false;
             let (mn, mx) = self.factor_phizd();
             if mn == 0.0 {
                 self.z.copy_from_slice(&self.z_save);
@@ -1504,6 +1569,7 @@ impl Model {
                     "Phi_zd is singular at the solved configuration".into(),
                 ));
             }
+            self.lu_valid = true;
             self.compute_rdc();
             for a in 0..self.m {
                 let mut v = 0.0;
@@ -1516,6 +1582,7 @@ impl Model {
                 // Degenerating partition: the full z, z' are consistent; choose anew here.
                 self.choose_partition(false)?;
                 let (mn2, _) = self.factor_phizd();
+                self.lu_valid = mn2 > 0.0;
                 if mn2 == 0.0 {
                     return Err(CoreError::Singular(
                         "Phi_zd singular after re-partition".into(),
@@ -1748,6 +1815,11 @@ impl Model {
         // Body inertias and velocity-dependent forces, Q-bar - M-bar P.
         let grav = self.gravity;
         for i in 0..self.bodies.len() {
+            if self.bodies[i].inert {
+                self.qs[i] = Vec6::zeros();
+                self.ms[i] = Inertia6::zero();
+                continue;
+            }
             let (i6, g, jg) = self.body_inertia(i);
             let z = self.vel[i];
             let s = top(&z);
@@ -1814,7 +1886,14 @@ impl Model {
                 self.rhs[coord] += -k * (self.z[coord] - rest) - c * self.zd[coord] + preload;
             }
         }
-        assemble_mass(&self.bodies, &self.bcol, &self.ms, &mut self.mfull);
+        assemble_mass_upper(&self.bodies, &self.bcol, &self.ms, &mut self.mfull);
+        // form_reduced reads whole columns of M for the dependent coordinates: mirror those
+        for r in 0..self.m {
+            let d = self.dep[r];
+            for k in d + 1..n {
+                self.mfull[(k, d)] = self.mfull[(d, k)];
+            }
+        }
 
         self.form_reduced();
         if !linalg::cholesky_factor(&mut self.mr, ni) {
