@@ -23,6 +23,17 @@
 //! angles `phi = (a, b, c)` of a spherical or floating joint give the relative rotation
 //! `R = Rx(a) Ry(b) Rz(c)` about the parent's axes: the child orientation is
 //! `A_child = A_parent R(phi) R_placement`; `R` is singular at `b = ±90°`.
+//!
+//! Notes:
+//! - Constraint Jacobians leave out the coordinates of the bodies common to both endpoint
+//!   paths (they move both points rigidly): exact for a rod, O(residual) for a cut ball joint,
+//!   and it keeps each loop local (a suspension loop does not touch the chassis coordinates).
+//! - For a planar mechanism a cut ball joint has a structurally redundant equation; rows
+//!   without a pivot at build are dropped (and must stay satisfied, which is checked).
+//! - If the partition is re-chosen inside [`Model::update`], [`Model::partition_generation`]
+//!   changes and the integrator must restart from the full state.
+//! - Query methods taking a [`BodyId`] or coordinate index panic on ids not of this model
+//!   (like slice indexing); everything built from user data returns [`CoreError`].
 
 mod linalg;
 
@@ -142,6 +153,12 @@ struct BodyKin {
     inertia: Mat3,
     q0: usize,
     nq: usize,
+    /// placement_rotation is the identity (skip a 3x3 product).
+    pl_identity: bool,
+    /// Revolute axis along a parent axis: 0 = x, 1 = y, 2 = z (cheaper rotation), 3 = general.
+    axis_kind: u8,
+    /// No mass and no inertia: contributes nothing to M and Q.
+    inert: bool,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -287,25 +304,27 @@ fn cardan(a: f64, b: f64, c: f64) -> (Mat3, [Vec3; 3]) {
     (r, g)
 }
 
-/// Fills M (pattern entries only) from M^S and the b columns:
+/// Fills the upper triangle of M (pattern entries only) from M^S and the b columns:
 /// M_kl = b_k^T M^S_l b_l for k on the path to l (k's body an ancestor of l's, or l's own).
-fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+/// Ancestors' coordinates have smaller indices, so k <= l and each (ancestor body, l) pair is
+/// one contiguous segment of column l.
+fn assemble_mass_upper(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+    let n = out.nrows();
+    let o = out.as_mut_slice();
     for l in 0..bodies.len() {
         let bl = bodies[l];
         for cl in bl.q0..bl.q0 + bl.nq {
             let x = ms[l].mul(&bcol[cl]);
-            for ck in bl.q0..=cl {
-                let v = bcol[ck].dot(&x);
-                out[(ck, cl)] = v;
-                out[(cl, ck)] = v;
+            let col = &mut o[cl * n..cl * n + cl + 1];
+            for (v, b) in col[bl.q0..].iter_mut().zip(&bcol[bl.q0..=cl]) {
+                *v = b.dot(&x);
             }
             let mut j = bl.parent;
             while let Some(jj) = j {
                 let bj = &bodies[jj];
-                for ck in bj.q0..bj.q0 + bj.nq {
-                    let v = bcol[ck].dot(&x);
-                    out[(ck, cl)] = v;
-                    out[(cl, ck)] = v;
+                let r = bj.q0..bj.q0 + bj.nq;
+                for (v, b) in col[r.clone()].iter_mut().zip(&bcol[r]) {
+                    *v = b.dot(&x);
                 }
                 j = bj.parent;
             }
@@ -313,9 +332,25 @@ fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut D
     }
 }
 
+/// Full symmetric M: the upper triangle, then mirrored (diagnostics).
+fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+    assemble_mass_upper(bodies, bcol, ms, out);
+    out.fill_lower_triangle_with_upper_triangle();
+}
+
 fn finite3(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
+
+/// A constraint as added: kind, optional rod length, bodies and local points.
+type PendingConstraint = (
+    ConKind,
+    Option<f64>,
+    Option<usize>,
+    Vec3,
+    Option<usize>,
+    Vec3,
+);
 
 /// Builds a [`Model`]: bodies (parents first), force elements, loop-closure constraints.
 #[derive(Clone, Debug)]
@@ -325,14 +360,7 @@ pub struct ModelBuilder {
     bodies: Vec<BodyKin>,
     n: usize,
     elements: Vec<ForceElement>,
-    constraints: Vec<(
-        ConKind,
-        Option<f64>,
-        Option<usize>,
-        Vec3,
-        Option<usize>,
-        Vec3,
-    )>,
+    constraints: Vec<PendingConstraint>,
     preferred: Vec<usize>,
 }
 
@@ -437,7 +465,7 @@ impl ModelBuilder {
         let (kind, axis) = match def.joint {
             Joint::Revolute { axis } | Joint::Prismatic { axis } => {
                 let nrm = axis.norm();
-                if !finite3(&axis) || !(nrm > 1e-12) {
+                if !finite3(&axis) || nrm <= 1e-12 {
                     return Err(CoreError::invalid(
                         field("joint.axis"),
                         format!("{:?}", axis.as_slice()),
@@ -456,7 +484,21 @@ impl ModelBuilder {
             Joint::Fixed => (Kind::Fixed, Vec3::zeros()),
         };
         let nq = def.joint.n_coords();
+        let axis_kind = if kind != Kind::Revolute {
+            3
+        } else if axis == Vec3::x() {
+            0
+        } else if axis == Vec3::y() {
+            1
+        } else if axis == Vec3::z() {
+            2
+        } else {
+            3
+        };
         self.bodies.push(BodyKin {
+            pl_identity: rp == Mat3::identity(),
+            axis_kind,
+            inert: def.mass == 0.0 && j == Mat3::zeros(),
             parent,
             kind,
             axis,
@@ -753,10 +795,10 @@ impl ModelBuilder {
             frhs: vec![0.0; n],
             mr: DMatrix::zeros(0, 0),
             fr: Vec::new(),
-            ywork: DMatrix::zeros(0, 0),
-            twork: DMatrix::zeros(0, 0),
+            zwork: DMatrix::zeros(0, 0),
             generation: 0,
             accelerations_valid: false,
+            lu_valid: false,
         };
         for c in &model.constraints {
             for &(k, _) in &c.cols {
@@ -773,7 +815,7 @@ impl ModelBuilder {
                         let c = &model.constraints[ci];
                         let d = model.point_pos(c.b, &c.pb) - model.point_pos(c.a, &c.pa);
                         let l2 = d.norm_squared();
-                        if !(l2 > 1e-18) {
+                        if l2.is_nan() || l2 <= 1e-18 {
                             return Err(CoreError::Model(format!(
                                 "distance constraint {ci}: zero length at the reference configuration"
                             )));
@@ -797,8 +839,7 @@ impl ModelBuilder {
         model.rdc = DMatrix::zeros(m, ni);
         model.mr = DMatrix::zeros(ni, ni);
         model.fr = vec![0.0; ni];
-        model.ywork = DMatrix::zeros(ni, ni);
-        model.twork = DMatrix::zeros(m, ni);
+        model.zwork = DMatrix::zeros(n, ni);
         model.solve_positions(false)?;
         // Redundant rows must be satisfied too, else the model is inconsistent.
         let worst = model.constraint_residual();
@@ -881,10 +922,12 @@ pub struct Model {
     frhs: Vec<f64>,
     mr: DMatrix<f64>,
     fr: Vec<f64>,
-    ywork: DMatrix<f64>,
-    twork: DMatrix<f64>,
+    /// M[:, dep] R_dC (n x |cset|).
+    zwork: DMatrix<f64>,
     generation: u64,
     accelerations_valid: bool,
+    /// `lu` holds the factors of Phi_zd at the last converged configuration (chord NR).
+    lu_valid: bool,
 }
 
 impl Model {
@@ -902,20 +945,37 @@ impl Model {
         let q0 = bk.q0;
         match bk.kind {
             Kind::Revolute => {
-                let u = ap * bk.axis;
-                self.rot[i] = ap * axis_rotation(&bk.axis, self.z[q0]) * bk.rot_pl;
+                let t = self.z[q0];
+                let (u, a) = if bk.axis_kind < 3 {
+                    // rotation about parent axis e_k: column k unchanged, the other two turn
+                    let (sn, cs) = t.sin_cos();
+                    let k = bk.axis_kind as usize;
+                    let (k1, k2) = ((k + 1) % 3, (k + 2) % 3);
+                    let c0: Vec3 = ap.column(k).into_owned();
+                    let c1: Vec3 = ap.column(k1).into_owned();
+                    let c2: Vec3 = ap.column(k2).into_owned();
+                    let mut a = Mat3::zeros();
+                    a.set_column(k, &c0);
+                    a.set_column(k1, &(c1 * cs + c2 * sn));
+                    a.set_column(k2, &(c2 * cs - c1 * sn));
+                    (c0, a)
+                } else {
+                    (ap * bk.axis, ap * axis_rotation(&bk.axis, t))
+                };
+                self.rot[i] = if bk.pl_identity { a } else { a * bk.rot_pl };
                 self.pos[i] = rj;
                 self.bcol[q0] = six(rj.cross(&u), u);
             }
             Kind::Prismatic => {
                 let u = ap * bk.axis;
-                self.rot[i] = ap * bk.rot_pl;
+                self.rot[i] = if bk.pl_identity { ap } else { ap * bk.rot_pl };
                 self.pos[i] = rj + u * self.z[q0];
                 self.bcol[q0] = six(u, Vec3::zeros());
             }
             Kind::Spherical => {
                 let (r, g) = cardan(self.z[q0], self.z[q0 + 1], self.z[q0 + 2]);
-                self.rot[i] = ap * r * bk.rot_pl;
+                let a = ap * r;
+                self.rot[i] = if bk.pl_identity { a } else { a * bk.rot_pl };
                 self.pos[i] = rj;
                 for k in 0..3 {
                     let gk = ap * g[k];
@@ -930,7 +990,8 @@ impl Model {
                     self.bcol[q0 + k] = six(e, Vec3::zeros());
                 }
                 let (r, g) = cardan(self.z[q0 + 3], self.z[q0 + 4], self.z[q0 + 5]);
-                self.rot[i] = ap * r * bk.rot_pl;
+                let a = ap * r;
+                self.rot[i] = if bk.pl_identity { a } else { a * bk.rot_pl };
                 self.pos[i] = r_i;
                 for k in 0..3 {
                     let gk = ap * g[k];
@@ -938,7 +999,7 @@ impl Model {
                 }
             }
             Kind::Fixed => {
-                self.rot[i] = ap * bk.rot_pl;
+                self.rot[i] = if bk.pl_identity { ap } else { ap * bk.rot_pl };
                 self.pos[i] = rj;
             }
         }
@@ -1181,7 +1242,7 @@ impl Model {
             } else {
                 best
             };
-            if !(v > tol) {
+            if v.is_nan() || v <= tol {
                 break;
             }
             self.row_used[r] = true;
@@ -1239,6 +1300,7 @@ impl Model {
             }
         }
         self.generation += 1;
+        self.lu_valid = false;
         Ok(())
     }
 
@@ -1265,14 +1327,17 @@ impl Model {
         linalg::lu_factor(&mut self.lu, m, &mut self.piv)
     }
 
-    /// Newton-Raphson on the dependent coordinates; `fk_all` first unless `skip_fk`.
-    fn solve_positions(&mut self, skip_fk: bool) -> Result<usize, CoreError> {
-        if !skip_fk {
-            self.fk_all();
-        }
+    /// Newton-Raphson on the dependent coordinates after a full forward kinematics. With
+    /// `chord`, the steps first reuse the LU of Phi_zd from the previous converged
+    /// configuration (its error is O(step), so it contracts by about that factor per
+    /// iteration); a fresh Jacobian is taken as soon as the residual stops falling fast.
+    fn solve_positions(&mut self, chord: bool) -> Result<usize, CoreError> {
+        self.fk_all();
         if self.m_all == 0 {
             return Ok(0);
         }
+        let mut use_chord = chord && self.lu_valid;
+        let mut prev = f64::INFINITY;
         let mut res = f64::INFINITY;
         for iter in 0..=self.max_iter {
             self.eval_phi();
@@ -1283,11 +1348,18 @@ impl Model {
             if !res.is_finite() || iter == self.max_iter {
                 break;
             }
-            self.eval_phiz();
-            let (mn, _) = self.factor_phizd();
-            if mn == 0.0 {
-                break;
+            if use_chord && res > 0.1 * prev {
+                use_chord = false;
             }
+            if !use_chord {
+                self.lu_valid = false;
+                self.eval_phiz();
+                let (mn, _) = self.factor_phizd();
+                if mn == 0.0 {
+                    break;
+                }
+            }
+            prev = res;
             for (a, &r) in self.active_rows.iter().enumerate() {
                 self.tmp_m[a] = self.phi[r];
             }
@@ -1473,7 +1545,7 @@ impl Model {
             self.z[k] = zi[j];
             self.zd[k] = zi_dot[j];
         }
-        if let Err(e) = self.solve_positions(false) {
+        if let Err(e) = self.solve_positions(true) {
             // retry from the previous dependent coordinates without the predictor
             for &k in &self.dep {
                 self.z[k] = self.z_save[k];
@@ -1487,6 +1559,7 @@ impl Model {
         }
         if self.m > 0 {
             self.eval_phiz();
+            self.lu_valid = false;
             let (mn, mx) = self.factor_phizd();
             if mn == 0.0 {
                 self.z.copy_from_slice(&self.z_save);
@@ -1496,6 +1569,7 @@ impl Model {
                     "Phi_zd is singular at the solved configuration".into(),
                 ));
             }
+            self.lu_valid = true;
             self.compute_rdc();
             for a in 0..self.m {
                 let mut v = 0.0;
@@ -1508,6 +1582,7 @@ impl Model {
                 // Degenerating partition: the full z, z' are consistent; choose anew here.
                 self.choose_partition(false)?;
                 let (mn2, _) = self.factor_phizd();
+                self.lu_valid = mn2 > 0.0;
                 if mn2 == 0.0 {
                     return Err(CoreError::Singular(
                         "Phi_zd singular after re-partition".into(),
@@ -1639,6 +1714,91 @@ impl Model {
         }
     }
 
+    /// Forms the upper triangle of `R_z^T M R_z` in `mr` and `R_z^T (rhs - M S_c)` in `fr`,
+    /// using that the independent rows of R_z are unit rows and the dependent rows are non-zero
+    /// only in the coupled columns `cset`.
+    fn form_reduced(&mut self) {
+        let n = self.n;
+        let m = self.m;
+        let ni = n - m;
+        let mf = self.mfull.as_slice();
+        let mr = self.mr.as_mut_slice();
+        if m == 0 {
+            for b in 0..n {
+                mr[b * ni..b * ni + b + 1].copy_from_slice(&mf[b * n..b * n + b + 1]);
+            }
+            self.fr.copy_from_slice(&self.rhs);
+            return;
+        }
+        // f = rhs - M S_c (S_c is non-zero on the dependent rows only; M symmetric, so the
+        // columns of M serve as its rows)
+        self.frhs.copy_from_slice(&self.rhs);
+        for r in 0..m {
+            let sr = self.s[r];
+            let col = &mf[self.dep[r] * n..(self.dep[r] + 1) * n];
+            for (f, x) in self.frhs.iter_mut().zip(col) {
+                *f -= x * sr;
+            }
+        }
+        // M_ii, upper triangle
+        for b in 0..ni {
+            let col = &mf[self.indep[b] * n..(self.indep[b] + 1) * n];
+            let dst = &mut mr[b * ni..b * ni + b + 1];
+            for (d, &k) in dst.iter_mut().zip(&self.indep[..b + 1]) {
+                *d = col[k];
+            }
+            self.fr[b] = self.frhs[self.indep[b]];
+        }
+        let nc = self.cset.len();
+        // Z = M[:, dep] R_dC (n x nc), column by column (contiguous axpys)
+        let rdc = self.rdc.as_slice();
+        let ldr = self.rdc.nrows();
+        let z = self.zwork.as_mut_slice();
+        for c in 0..nc {
+            let zc = &mut z[c * n..(c + 1) * n];
+            zc.fill(0.0);
+            for r in 0..m {
+                let coef = rdc[r + c * ldr];
+                if coef != 0.0 {
+                    let col = &mf[self.dep[r] * n..(self.dep[r] + 1) * n];
+                    for (x, y) in zc.iter_mut().zip(col) {
+                        *x += y * coef;
+                    }
+                }
+            }
+        }
+        for c in 0..nc {
+            let jc = self.cset[c];
+            let zc = &z[c * n..(c + 1) * n];
+            // upper triangle (p <= q) of Y E_C^T + E_C Y^T, Y = Z[indep, :]:
+            // column jc gets Y[p, c] for p <= jc; row jc gets Y[q, c] for q >= jc
+            for p in 0..=jc {
+                mr[p + jc * ni] += zc[self.indep[p]];
+            }
+            for q in jc..ni {
+                mr[jc + q * ni] += zc[self.indep[q]];
+            }
+            // W = R_dC^T M_dd R_dC, upper triangle
+            for d in 0..nc {
+                let jd = self.cset[d];
+                if jd < jc {
+                    continue;
+                }
+                let zd = &z[d * n..(d + 1) * n];
+                let mut v = 0.0;
+                for r in 0..m {
+                    v += rdc[r + c * ldr] * zd[self.dep[r]];
+                }
+                mr[jc + jd * ni] += v;
+            }
+            let mut v = 0.0;
+            for r in 0..m {
+                v += rdc[r + c * ldr] * self.frhs[self.dep[r]];
+            }
+            self.fr[jc] += v;
+        }
+    }
+
     /// Gravity + force elements + applied forces; backward pass; reduced equations; Cholesky.
     /// Writes `z''_i` (ordered as [`Model::independent`]). No heap allocation.
     pub fn accelerations(&mut self, zi_ddot: &mut [f64]) -> Result<(), CoreError> {
@@ -1655,6 +1815,11 @@ impl Model {
         // Body inertias and velocity-dependent forces, Q-bar - M-bar P.
         let grav = self.gravity;
         for i in 0..self.bodies.len() {
+            if self.bodies[i].inert {
+                self.qs[i] = Vec6::zeros();
+                self.ms[i] = Inertia6::zero();
+                continue;
+            }
             let (i6, g, jg) = self.body_inertia(i);
             let z = self.vel[i];
             let s = top(&z);
@@ -1721,74 +1886,16 @@ impl Model {
                 self.rhs[coord] += -k * (self.z[coord] - rest) - c * self.zd[coord] + preload;
             }
         }
-        assemble_mass(&self.bodies, &self.bcol, &self.ms, &mut self.mfull);
-
-        // Reduced system.
-        if m == 0 {
-            for a in 0..n {
-                for b in 0..n {
-                    self.mr[(a, b)] = self.mfull[(a, b)];
-                }
-                self.fr[a] = self.rhs[a];
-            }
-        } else {
-            // f = rhs - M S_c (S_c non-zero on the dependent rows only)
-            for k in 0..n {
-                let mut v = self.rhs[k];
-                for r in 0..m {
-                    v -= self.mfull[(k, self.dep[r])] * self.s[r];
-                }
-                self.frhs[k] = v;
-            }
-            for b in 0..ni {
-                let kb = self.indep[b];
-                for a in 0..ni {
-                    self.mr[(a, b)] = self.mfull[(self.indep[a], kb)];
-                }
-                self.fr[b] = self.frhs[kb];
-            }
-            let nc = self.cset.len();
-            // Y = M_{i,d} R_dC (ni x nc); T = M_dd R_dC (m x nc)
-            for c in 0..nc {
-                for a in 0..ni {
-                    let ka = self.indep[a];
-                    let mut v = 0.0;
-                    for r in 0..m {
-                        v += self.mfull[(ka, self.dep[r])] * self.rdc[(r, c)];
-                    }
-                    self.ywork[(a, c)] = v;
-                }
-                for r1 in 0..m {
-                    let k1 = self.dep[r1];
-                    let mut v = 0.0;
-                    for r in 0..m {
-                        v += self.mfull[(k1, self.dep[r])] * self.rdc[(r, c)];
-                    }
-                    self.twork[(r1, c)] = v;
-                }
-            }
-            for c in 0..nc {
-                let jc = self.cset[c];
-                for a in 0..ni {
-                    let y = self.ywork[(a, c)];
-                    self.mr[(a, jc)] += y;
-                    self.mr[(jc, a)] += y;
-                }
-                for d in 0..nc {
-                    let jd = self.cset[d];
-                    let mut v = 0.0;
-                    for r in 0..m {
-                        v += self.rdc[(r, c)] * self.twork[(r, d)];
-                    }
-                    self.mr[(jc, jd)] += v;
-                }
-                let mut v = 0.0;
-                for r in 0..m {
-                    v += self.rdc[(r, c)] * self.frhs[self.dep[r]];
-                }
-                self.fr[jc] += v;
+        assemble_mass_upper(&self.bodies, &self.bcol, &self.ms, &mut self.mfull);
+        // form_reduced reads whole columns of M for the dependent coordinates: mirror those
+        for r in 0..self.m {
+            let d = self.dep[r];
+            for k in d + 1..n {
+                self.mfull[(k, d)] = self.mfull[(d, k)];
             }
         }
+
+        self.form_reduced();
         if !linalg::cholesky_factor(&mut self.mr, ni) {
             return Err(CoreError::Singular(
                 "reduced mass matrix is not positive definite (a massless leaf body?)".into(),
