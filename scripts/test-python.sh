@@ -1,16 +1,16 @@
 #!/usr/bin/env bash
 # Builds the Python package into a venv and runs its tests (py-bindings/tests).
 # The venv is RIDEGYM_VENV (default .venv at the repository root); it is created if missing.
-# Note: stable-baselines3 pulls in torch (several GB with its CUDA wheels).
+# Dependencies are pinned in py-bindings/requirements-test.txt; stable-baselines3 pulls in
+# torch (several GB with its CUDA wheels), so the first run takes a while.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv="${RIDEGYM_VENV:-.venv}"
 if [ ! -x "$venv/bin/python" ]; then
     python3 -m venv "$venv"
 fi
-"$venv/bin/python" -m pip install --quiet --upgrade pip
-"$venv/bin/python" -m pip install --quiet maturin gymnasium stable-baselines3 pytest numpy
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r py-bindings/requirements-test.txt
 # maturin develop installs into the active venv.
 VIRTUAL_ENV="$(cd "$venv" && pwd)" PATH="$(cd "$venv" && pwd)/bin:$PATH" \
-    "$venv/bin/maturin" develop --release -m py-bindings/Cargo.toml
+    "$venv/bin/maturin" develop --release --quiet -m py-bindings/Cargo.toml
 "$venv/bin/python" -m pytest -q py-bindings/tests "$@"

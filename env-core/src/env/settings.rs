@@ -33,7 +33,7 @@ pub const BUMP_HEIGHT_RANGE_M: [f64; 2] = [0.005, 0.15];
 pub const BUMP_WIDTH_RANGE_M: [f64; 2] = [0.1, 5.0];
 /// Allowed range of the centre-to-centre bump spacing (m); it must also exceed the width.
 pub const BUMP_SPACING_RANGE_M: [f64; 2] = [0.5, 100.0];
-/// Allowed range of the x of the first bump's start (m); the vehicle's CG starts at x = 0.
+/// Allowed range of the run-in from the front axle's start (x = 0) to the first bump's start (m).
 pub const FIRST_BUMP_X_RANGE_M: [f64; 2] = [3.0, 200.0];
 /// Allowed range of the run-out after the last bump (m).
 pub const RUN_OUT_RANGE_M: [f64; 2] = [0.0, 100.0];
