@@ -123,3 +123,38 @@ fn same_seed_same_randomised_episode() {
     assert_eq!(a.draw(), b.draw());
     assert_ne!(a.draw().bump_height_m, c.draw().bump_height_m);
 }
+
+#[test]
+fn episode_summary_agrees_with_the_cli_run_of_the_same_road() {
+    // The env's episode-end info and `Simulation::run` (what `ridegym simulate` prints) measure
+    // the same quantities by the same definitions; the roads sit at different absolute x, so
+    // the trajectories agree to rounding, not bit for bit: 1e-6 relative on the peaks, and the
+    // traverse time to one physics step.
+    use ridegym_core::road::Road;
+    use ridegym_core::sim::{SimSettings, Simulation};
+    use ridegym_core::vehicle::VehicleConfig;
+    let (_, terminated, env) = run(EpisodeSettings::default(), 0.0);
+    assert!(terminated);
+    let ep = env.summary().expect("summary at the end").clone();
+    let mut sim = Simulation::new(
+        &VehicleConfig::paper_default(),
+        &Road::paper_default(),
+        &SimSettings::default(),
+    )
+    .expect("builds");
+    let cli = sim.run(|_| 0.0, 0.1, 60.0, 0).expect("runs").summary;
+    let rel = |a: f64, b: f64| ((a - b) / b).abs();
+    assert!(
+        rel(ep.mean_bump_accel_peak_m_per_s2, cli.mean_accel_peak) < 1e-6,
+        "{} vs {}",
+        ep.mean_bump_accel_peak_m_per_s2,
+        cli.mean_accel_peak
+    );
+    assert!(rel(ep.mean_bump_displacement_peak_m, cli.mean_displacement_peak) < 1e-6);
+    let t = ep.traverse_time_s.expect("traversed");
+    assert!(
+        (t - cli.traverse_time_s).abs() <= 1.5e-3,
+        "{t} vs {}",
+        cli.traverse_time_s
+    );
+}

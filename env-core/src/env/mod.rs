@@ -62,8 +62,8 @@ pub struct EpisodeSummary {
     pub bump_displacement_peaks_m: Vec<f64>,
     /// Mean of [`Self::bump_displacement_peaks_m`] (m).
     pub mean_bump_displacement_peak_m: f64,
-    /// Time from the front axle reaching the first bump to the rear axle passing the road's
-    /// end (s); `None` if the episode did not get there.
+    /// Time from the front axle reaching the first bump's start to the rear axle leaving the
+    /// last bump's end (s), as `RunSummary::traverse_time_s`; `None` if it did not get there.
     pub traverse_time_s: Option<f64>,
     /// Simulated time of the whole episode (s).
     pub episode_time_s: f64,
@@ -107,6 +107,8 @@ pub struct Env {
     control_steps: u64,
     last_a_cmd: f64,
     first_bump_time: Option<f64>,
+    /// When the rear axle left the last bump (s).
+    last_bump_time: Option<f64>,
     episode_return: f64,
     obs: [f32; OBS_DIM],
     ended: bool,
@@ -161,6 +163,7 @@ impl Env {
             control_steps: 0,
             last_a_cmd: 0.0,
             first_bump_time: None,
+            last_bump_time: None,
             episode_return: 0.0,
             obs: [0.0; OBS_DIM],
             ended: false,
@@ -235,6 +238,7 @@ impl Env {
         self.control_steps = 0;
         self.last_a_cmd = 0.0;
         self.first_bump_time = None;
+        self.last_bump_time = None;
         self.episode_return = 0.0;
         self.ended = false;
         self.summary = None;
@@ -333,6 +337,9 @@ impl Env {
             {
                 self.first_bump_time = Some(o.time);
             }
+            if self.last_bump_time.is_none() && o.rear_axle_x >= self.last_bump_end {
+                self.last_bump_time = Some(o.time);
+            }
             while self.next_bump < self.bump_start.len()
                 && o.front_axle_x >= self.bump_end(self.next_bump)
             {
@@ -365,7 +372,7 @@ impl Env {
         let truncated = !terminated && self.control_steps >= self.max_control_steps;
         if terminated || truncated {
             self.ended = true;
-            self.summary = Some(self.summarise(reached_end, error));
+            self.summary = Some(self.summarise(error));
         }
         Ok(StepResult {
             reward: reward as f32,
@@ -378,7 +385,7 @@ impl Env {
         self.sim.road().bumps()[i].end_x()
     }
 
-    fn summarise(&self, reached_end: bool, error: Option<String>) -> EpisodeSummary {
+    fn summarise(&self, error: Option<String>) -> EpisodeSummary {
         let o = self.sim.outputs();
         let peaks = self.peaks.peaks();
         let metrics = self.comfort.metrics();
@@ -387,10 +394,9 @@ impl Env {
             mean_bump_accel_peak_m_per_s2: peaks.mean_accel,
             bump_displacement_peaks_m: peaks.displacement,
             mean_bump_displacement_peak_m: peaks.mean_displacement,
-            traverse_time_s: if reached_end {
-                self.first_bump_time.map(|t0| o.time - t0)
-            } else {
-                None
+            traverse_time_s: match (self.first_bump_time, self.last_bump_time) {
+                (Some(t0), Some(t1)) => Some(t1 - t0),
+                _ => None,
             },
             episode_time_s: o.time,
             final_speed_m_per_s: o.speed,
