@@ -1,0 +1,2 @@
+//! ridegym as a library: the environment server.
+pub mod server;
