@@ -7,6 +7,7 @@
 //! queue, so replies to one client come in request order. See PROTOCOL.md.
 
 pub mod backend;
+pub mod client;
 pub mod protocol;
 pub mod toy;
 pub mod transport;
@@ -723,6 +724,22 @@ impl<T: Transport> Server<T> {
     }
 
     async fn shutdown(&mut self, done_rx: &mut mpsc::UnboundedReceiver<JobDone>) {
+        // Running jobs first, so each client's replies stay in request order.
+        let deadline = tokio::time::Instant::now() + self.limits.shutdown_grace;
+        while self.jobs_running > 0 {
+            match tokio::time::timeout_at(deadline, done_rx.recv()).await {
+                Ok(Some(done)) => {
+                    self.jobs_running -= 1;
+                    if let Some(c) = self.clients.get(&done.peer)
+                        && c.serial == done.serial
+                    {
+                        let d = c.delimiter;
+                        self.reply(&done.peer, d, done.reply);
+                    }
+                }
+                _ => break,
+            }
+        }
         let refusal = ProtocolError::new(ErrorCode::ShuttingDown, "the server is shutting down");
         let queued: Vec<(PeerId, bool, Vec<u64>)> = self
             .clients
@@ -738,21 +755,6 @@ impl<T: Transport> Server<T> {
         for (peer, delimiter, rids) in queued {
             for rid in rids {
                 self.reply_error(&peer, delimiter, rid, &refusal);
-            }
-        }
-        let deadline = tokio::time::Instant::now() + self.limits.shutdown_grace;
-        while self.jobs_running > 0 {
-            match tokio::time::timeout_at(deadline, done_rx.recv()).await {
-                Ok(Some(done)) => {
-                    self.jobs_running -= 1;
-                    if let Some(c) = self.clients.get(&done.peer)
-                        && c.serial == done.serial
-                    {
-                        let d = c.delimiter;
-                        self.reply(&done.peer, d, done.reply);
-                    }
-                }
-                _ => break,
             }
         }
         self.flush().await;

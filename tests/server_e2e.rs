@@ -1,0 +1,651 @@
+//! End-to-end tests of `ridegym serve` over loopback TCP (ZeroMQ ROUTER/DEALER), against the
+//! deterministic toy backend. References: the same toy env stepped in-process (bit-identical
+//! trajectories), and the error codes of PROTOCOL.md.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use ridegym::server::client::RemoteClient;
+use ridegym::server::protocol::{
+    self, DType, ErrorCode, HelloRequest, Infos, MakeRequest, NdArray, Reply, Request,
+    ResetRequest, Settings, StepRequest,
+};
+use ridegym::server::toy::{TOY_ENV_ID, ToyFactory, ToyVecEnv};
+use ridegym::server::{EnvBackend, Limits, ServeOptions, ServerHandle, StepBuffers, spawn};
+
+const T: Duration = Duration::from_secs(10);
+
+fn start(limits: Limits) -> ServerHandle {
+    let mut opts = ServeOptions::new(Arc::new(ToyFactory));
+    opts.bind = "tcp://127.0.0.1:0".into();
+    opts.limits = limits;
+    spawn(opts).expect("server starts")
+}
+
+async fn connect(server: &ServerHandle) -> RemoteClient {
+    RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connects")
+}
+
+fn settings(pairs: &[(&str, serde_json::Value)]) -> Settings {
+    Settings(
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect(),
+    )
+}
+
+fn hello() -> Request {
+    Request::Hello(HelloRequest {
+        client: "test".into(),
+    })
+}
+
+fn make(n: u64, s: Vec<Settings>) -> Request {
+    Request::Make(MakeRequest {
+        env_id: TOY_ENV_ID.into(),
+        num_envs: n,
+        settings: s,
+    })
+}
+
+fn reset(seed: u64) -> Request {
+    Request::Reset(ResetRequest {
+        seed: Some(seed),
+        options: None,
+    })
+}
+
+fn step(n: usize, actions: &[f32]) -> Request {
+    Request::Step(StepRequest {
+        actions: NdArray::from_f32(vec![n as u64, 1], actions),
+    })
+}
+
+fn expect_error(reply: Reply, code: ErrorCode) -> String {
+    match reply {
+        Reply::Error(e) if e.code == code => e.message,
+        other => panic!("expected error {code:?}, got {other:?}"),
+    }
+}
+
+async fn ready(c: &mut RemoteClient, n: u64, s: Vec<Settings>, seed: u64) {
+    assert!(matches!(
+        c.request(&hello()).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    let made = c.request(&make(n, s)).await.expect("make");
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    assert!(matches!(
+        c.request(&reset(seed)).await.expect("reset"),
+        Reply::Reset(_)
+    ));
+}
+
+fn action(t: usize, i: usize) -> f32 {
+    // Deterministic, varied, partly out of [-1, 1] to exercise clipping.
+    (((t * 7 + i * 13) % 17) as f32 - 6.0) / 5.0
+}
+
+type Trajectory = Vec<(Vec<u32>, Vec<u32>, Vec<bool>, Vec<bool>, Infos)>;
+
+fn in_process(n: usize, s: &Settings, seed: u64, steps: usize) -> (Vec<u32>, Trajectory) {
+    let mut env = ToyVecEnv::new(&vec![s.clone(); n]).expect("toy");
+    let mut obs = vec![0.0f32; n * 4];
+    env.reset(Some(seed), None, &mut obs).expect("reset");
+    let first = obs.iter().map(|x| x.to_bits()).collect();
+    let mut out = Vec::new();
+    for t in 0..steps {
+        let actions: Vec<f32> = (0..n).map(|i| action(t, i)).collect();
+        let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+        let infos = env
+            .step(
+                &actions,
+                StepBuffers {
+                    obs: &mut obs,
+                    reward: &mut r,
+                    terminated: &mut te,
+                    truncated: &mut tr,
+                },
+            )
+            .expect("step");
+        out.push((
+            obs.iter().map(|x| x.to_bits()).collect(),
+            r.iter().map(|x| x.to_bits()).collect(),
+            te,
+            tr,
+            infos,
+        ));
+    }
+    (first, out)
+}
+
+async fn remote(
+    c: &mut RemoteClient,
+    n: usize,
+    s: &Settings,
+    seed: u64,
+    steps: usize,
+) -> (Vec<u32>, Trajectory) {
+    assert!(matches!(
+        c.request(&hello()).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    let made = c
+        .request(&make(n as u64, vec![s.clone()]))
+        .await
+        .expect("make");
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    let Reply::Reset(r) = c.request(&reset(seed)).await.expect("reset") else {
+        panic!("reset failed")
+    };
+    assert_eq!(r.obs.shape, vec![n as u64, 4]);
+    let first = r
+        .obs
+        .to_f32()
+        .expect("f32")
+        .iter()
+        .map(|x| x.to_bits())
+        .collect();
+    let mut out = Vec::new();
+    for t in 0..steps {
+        let actions: Vec<f32> = (0..n).map(|i| action(t, i)).collect();
+        let Reply::Step(s) = c.request(&step(n, &actions)).await.expect("step") else {
+            panic!("step failed")
+        };
+        out.push((
+            s.obs
+                .to_f32()
+                .expect("obs")
+                .iter()
+                .map(|x| x.to_bits())
+                .collect(),
+            s.reward
+                .to_f32()
+                .expect("rew")
+                .iter()
+                .map(|x| x.to_bits())
+                .collect(),
+            s.terminated.to_bool().expect("term"),
+            s.truncated.to_bool().expect("trunc"),
+            s.infos,
+        ));
+    }
+    (first, out)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn remote_trajectory_is_bit_identical_to_in_process() {
+    let server = start(Limits::default());
+    let mut c = connect(&server).await;
+    // Short episodes so that terminations, truncations, autoresets and infos all occur.
+    let s = settings(&[("target", 1.5.into()), ("max_steps", 12.into())]);
+    let (first, traj) = remote(&mut c, 5, &s, 7, 60).await;
+    let (first_ref, traj_ref) = in_process(5, &s, 7, 60);
+    assert_eq!(first, first_ref);
+    assert_eq!(traj, traj_ref);
+    assert!(
+        traj.iter().any(|t| t.2.iter().any(|&d| d)),
+        "some episode terminated"
+    );
+    assert!(
+        traj.iter().any(|t| t.3.iter().any(|&d| d)),
+        "some episode truncated"
+    );
+    assert!(traj.iter().any(|t| t.4.contains_key("_episode_return")));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn several_clients_at_once_each_get_their_own_envs() {
+    let server = start(Limits::default());
+    let endpoint = server.endpoint().to_owned();
+    let mut tasks = Vec::new();
+    for k in 0..6u64 {
+        let endpoint = endpoint.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut c = RemoteClient::connect(&endpoint, T).await.expect("connect");
+            let s = settings(&[("max_steps", (5 + k).into())]);
+            let n = 1 + k as usize * 3;
+            let got = remote(&mut c, n, &s, 100 + k, 40).await;
+            assert_eq!(got, in_process(n, &s, 100 + k, 40), "client {k}");
+        }));
+    }
+    for t in tasks {
+        t.await.expect("client task");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn version_mismatch_is_refused_naming_both_versions() {
+    let server = start(Limits::default());
+    let mut c = connect(&server).await;
+    let mut bytes = protocol::encode_request(3, &hello());
+    // protocol_version [1, 0] is encoded 0x92 0x01 0x00 right after its key.
+    let at = bytes
+        .windows(3)
+        .position(|w| w == [0x92, 0x01, 0x00])
+        .expect("version");
+    bytes[at + 1] = 0x02;
+    let (rid, reply) = c.raw(bytes).await.expect("reply");
+    assert_eq!(rid, 3);
+    let msg = expect_error(reply, ErrorCode::VersionMismatch);
+    assert!(msg.contains("2.0") && msg.contains("1.0"), "{msg}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
+    let limits = Limits {
+        max_message_bytes: 64 << 10,
+        max_envs_per_client: 16,
+        ..Limits::default()
+    };
+    let server = start(limits);
+    let mut c = connect(&server).await;
+
+    // Before hello.
+    let r = c.request(&make(2, vec![])).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::OutOfOrder).contains("hello"));
+    // Not msgpack / truncated / trailing garbage / not a map.
+    let (_, r) = c.raw(vec![0xc1, 0x00, 0x17]).await.expect("reply");
+    expect_error(r, ErrorCode::Malformed);
+    let hello_bytes = protocol::encode_request(9, &hello());
+    let (rid, r) = c
+        .raw(hello_bytes[..hello_bytes.len() - 3].to_vec())
+        .await
+        .expect("reply");
+    expect_error(r, ErrorCode::Malformed);
+    assert_eq!(rid, 0, "no request id can be read from a truncated map");
+    let (_, r) = c.raw(vec![0x2a]).await.expect("reply");
+    expect_error(r, ErrorCode::Malformed);
+    // Oversized.
+    let (_, r) = c.raw(vec![0u8; 100 << 10]).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::TooLarge).contains("65536"));
+    // Unknown kind, with its request id echoed.
+    let bytes = protocol::encode("teleport", 77, &protocol::Empty {});
+    let (rid, r) = c.raw(bytes).await.expect("reply");
+    assert_eq!(rid, 77);
+    assert!(expect_error(r, ErrorCode::UnknownKind).contains("teleport"));
+    // Missing body field.
+    let bytes = protocol::encode("make", 5, &serde_json::json!({"num_envs": 2}));
+    let (rid, r) = c.raw(bytes).await.expect("reply");
+    assert_eq!(rid, 5);
+    assert!(expect_error(r, ErrorCode::Malformed).contains("env_id"));
+    // Two payload frames.
+    c.send_frames(vec![protocol::encode_request(1, &Request::Ping), vec![1]])
+        .await
+        .expect("send");
+    let f = c.recv_frames().await.expect("reply");
+    expect_error(
+        protocol::decode_reply(&f[0]).expect("decodes").1,
+        ErrorCode::Malformed,
+    );
+
+    assert!(matches!(
+        c.request(&hello()).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    // Out of order after hello.
+    let r = c.request(&step(2, &[0.0, 0.0])).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::OutOfOrder).contains("make"));
+    let r = c.request(&reset(1)).await.expect("reply");
+    expect_error(r, ErrorCode::OutOfOrder);
+    let r = c.request(&Request::Spaces).await.expect("reply");
+    expect_error(r, ErrorCode::OutOfOrder);
+    // Bad make arguments.
+    let r = c.request(&make(0, vec![])).await.expect("reply");
+    expect_error(r, ErrorCode::InvalidArgument);
+    let r = c.request(&make(17, vec![])).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::LimitExceeded).contains("16"));
+    let r = c
+        .request(&Request::Make(MakeRequest {
+            env_id: "ridegym/Nope-v9".into(),
+            num_envs: 2,
+            settings: vec![],
+        }))
+        .await
+        .expect("reply");
+    assert!(expect_error(r, ErrorCode::InvalidArgument).contains("Nope"));
+    let r = c
+        .request(&make(2, vec![Settings::default(); 3]))
+        .await
+        .expect("reply");
+    expect_error(r, ErrorCode::InvalidArgument);
+    let r = c
+        .request(&make(2, vec![settings(&[("wheels", 3.into())])]))
+        .await
+        .expect("reply");
+    assert!(expect_error(r, ErrorCode::BadSettings).contains("wheels"));
+    let r = c
+        .request(&make(2, vec![settings(&[("target", (-1.0).into())])]))
+        .await
+        .expect("reply");
+    assert!(expect_error(r, ErrorCode::BadSettings).contains("target"));
+    // NaN in settings (written by hand: serde_json cannot hold NaN).
+    let nan_make = protocol::encode(
+        "make",
+        6,
+        &NanMake {
+            env_id: TOY_ENV_ID,
+            num_envs: 2,
+            settings: vec![[("target", f64::NAN)].into_iter().collect()],
+        },
+    );
+    let (_, r) = c.raw(nan_make).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::Malformed).contains("non-finite"));
+
+    // A good env; then step before reset.
+    assert!(matches!(
+        c.request(&make(2, vec![])).await.expect("make"),
+        Reply::Make(_)
+    ));
+    let r = c.request(&step(2, &[0.0, 0.0])).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::OutOfOrder).contains("reset"));
+    assert!(matches!(
+        c.request(&reset(3)).await.expect("reset"),
+        Reply::Reset(_)
+    ));
+    // Bad reset options.
+    let r = c
+        .request(&Request::Reset(ResetRequest {
+            seed: None,
+            options: Some(vec![settings(&[("max_steps", 0.into())])]),
+        }))
+        .await
+        .expect("reply");
+    assert!(expect_error(r, ErrorCode::BadSettings).contains("max_steps"));
+    assert!(matches!(
+        c.request(&reset(3)).await.expect("reset"),
+        Reply::Reset(_)
+    ));
+    // Wrong dtype, shape, byte count, bool bytes, non-finite action.
+    let f64_actions = Request::Step(StepRequest {
+        actions: NdArray::from_f64(vec![2, 1], &[0.0, 0.0]),
+    });
+    let r = c.request(&f64_actions).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::InvalidArgument).contains("float64"));
+    let r = c
+        .request(&Request::Step(StepRequest {
+            actions: NdArray::from_f32(vec![1, 2], &[0.0, 0.0]),
+        }))
+        .await
+        .expect("reply");
+    assert!(expect_error(r, ErrorCode::InvalidArgument).contains("shape"));
+    let mut short = NdArray::from_f32(vec![2, 1], &[0.0, 0.0]);
+    short.data.pop();
+    let r = c
+        .request(&Request::Step(StepRequest { actions: short }))
+        .await
+        .expect("reply");
+    assert!(expect_error(r, ErrorCode::InvalidArgument).contains("bytes"));
+    let r = c.request(&step(2, &[f32::NAN, 0.0])).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::InvalidArgument).contains("finite"));
+    let unknown_dtype = protocol::encode(
+        "step",
+        8,
+        &serde_json::json!({"actions": {"dtype": "float16", "shape": [2, 1], "data": []}}),
+    );
+    let (_, r) = c.raw(unknown_dtype).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::Malformed).contains("float16"));
+
+    // Still serving this client, with its env intact after all of that.
+    assert!(matches!(
+        c.request(&Request::Ping).await.expect("ping"),
+        Reply::Ping
+    ));
+    let Reply::Step(s) = c.request(&step(2, &[1.0, -1.0])).await.expect("step") else {
+        panic!("step after errors failed")
+    };
+    assert_eq!(s.obs.dtype, DType::Float32);
+    let Reply::Spaces(sp) = c.request(&Request::Spaces).await.expect("spaces") else {
+        panic!("spaces failed")
+    };
+    assert_eq!((sp.num_envs, sp.action.shape.clone()), (2, vec![1]));
+    assert!(matches!(
+        c.request(&Request::Close).await.expect("close"),
+        Reply::Close
+    ));
+    let r = c.request(&step(2, &[0.0, 0.0])).await.expect("reply");
+    expect_error(r, ErrorCode::OutOfOrder);
+}
+
+#[derive(serde::Serialize)]
+struct NanMake {
+    env_id: &'static str,
+    num_envs: u64,
+    settings: Vec<std::collections::BTreeMap<&'static str, f64>>,
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn client_killed_mid_step_frees_its_envs_and_others_carry_on() {
+    let server = start(Limits {
+        max_total_envs: 8,
+        ..Limits::default()
+    });
+    let mut b = connect(&server).await;
+    ready(&mut b, 2, vec![], 1).await;
+    {
+        let mut a = connect(&server).await;
+        // 6 envs of 20 ms each: a step takes >= 20 ms, so it is in flight when A dies.
+        ready(
+            &mut a,
+            6,
+            vec![settings(&[("spin_ns", 20_000_000.into())])],
+            2,
+        )
+        .await;
+        let bytes = protocol::encode_request(99, &step(6, &[0.5; 6]));
+        a.send_frames(vec![bytes]).await.expect("send");
+        a.send_frames(vec![protocol::encode_request(100, &Request::Ping)])
+            .await
+            .expect("send");
+    } // A's socket dropped with two requests in flight.
+    // B keeps stepping, and A's 6 envs come free (B can grow to 8 = the server total).
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut grown = false;
+    while Instant::now() < deadline {
+        let Reply::Step(_) = b.request(&step(2, &[0.1, 0.2])).await.expect("step") else {
+            panic!("B's step failed")
+        };
+        if !grown {
+            match b.request(&make(8, vec![])).await.expect("make") {
+                Reply::Make(_) => grown = true,
+                Reply::Error(e) if e.code == ErrorCode::LimitExceeded => {
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    continue;
+                }
+                other => panic!("{other:?}"),
+            }
+            assert!(matches!(
+                b.request(&reset(5)).await.expect("reset"),
+                Reply::Reset(_)
+            ));
+            let actions = [0.0; 8];
+            let Reply::Step(s) = b.request(&step(8, &actions)).await.expect("step8") else {
+                panic!("B's 8-env step failed")
+            };
+            assert_eq!(s.obs.shape, vec![8, 4]);
+            break;
+        }
+    }
+    assert!(grown, "the killed client's envs were not freed within 5 s");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_client_is_dropped_and_its_envs_freed() {
+    let server = start(Limits {
+        max_total_envs: 4,
+        idle_timeout: Duration::from_millis(200),
+        ..Limits::default()
+    });
+    let mut a = connect(&server).await;
+    ready(&mut a, 4, vec![], 1).await;
+    let mut b = connect(&server).await;
+    assert!(matches!(
+        b.request(&hello()).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    let r = b.request(&make(1, vec![])).await.expect("reply");
+    expect_error(r, ErrorCode::LimitExceeded);
+    // B stays active (pings) while A is silent past the timeout.
+    for _ in 0..10 {
+        tokio::time::sleep(Duration::from_millis(60)).await;
+        assert!(matches!(
+            b.request(&Request::Ping).await.expect("ping"),
+            Reply::Ping
+        ));
+    }
+    assert!(matches!(
+        b.request(&make(4, vec![])).await.expect("make"),
+        Reply::Make(_)
+    ));
+    // A's state is gone: it must start over with hello.
+    let r = a.request(&step(4, &[0.0; 4])).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::OutOfOrder).contains("hello"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn client_limit_refuses_extra_clients_only() {
+    let server = start(Limits {
+        max_clients: 2,
+        ..Limits::default()
+    });
+    let mut a = connect(&server).await;
+    let mut b = connect(&server).await;
+    let mut c = connect(&server).await;
+    assert!(matches!(
+        a.request(&hello()).await.expect("a"),
+        Reply::Hello(_)
+    ));
+    assert!(matches!(
+        b.request(&hello()).await.expect("b"),
+        Reply::Hello(_)
+    ));
+    expect_error(
+        c.request(&hello()).await.expect("c"),
+        ErrorCode::LimitExceeded,
+    );
+    assert!(matches!(
+        a.request(&Request::Ping).await.expect("a"),
+        Reply::Ping
+    ));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pipelined_requests_are_answered_in_order() {
+    let server = start(Limits::default());
+    let mut c = connect(&server).await;
+    ready(&mut c, 3, vec![], 4).await;
+    for id in 10..20u64 {
+        let r = if id % 3 == 0 {
+            Request::Ping
+        } else {
+            step(3, &[0.2; 3])
+        };
+        c.send_frames(vec![protocol::encode_request(id, &r)])
+            .await
+            .expect("send");
+    }
+    for id in 10..20u64 {
+        let f = c.recv_frames().await.expect("reply");
+        let (rid, reply) = protocol::decode_reply(&f[0]).expect("decodes");
+        assert_eq!(rid, id);
+        if id % 3 == 0 {
+            assert_eq!(reply, Reply::Ping);
+        } else {
+            assert!(matches!(reply, Reply::Step(_)), "{reply:?}");
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn req_style_empty_delimiter_is_echoed() {
+    let server = start(Limits::default());
+    let mut c = connect(&server).await;
+    c.send_frames(vec![
+        Vec::new(),
+        protocol::encode_request(4, &Request::Ping),
+    ])
+    .await
+    .expect("send");
+    let f = c.recv_frames().await.expect("reply");
+    assert_eq!(f.len(), 2);
+    assert!(f[0].is_empty());
+    assert_eq!(
+        protocol::decode_reply(&f[1]).expect("decodes"),
+        (4, Reply::Ping)
+    );
+}
+
+#[test]
+fn shutdown_with_a_step_in_flight_finishes_promptly() {
+    let server = start(Limits::default());
+    let endpoint = server.endpoint().to_owned();
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    let mut c = rt.block_on(async {
+        let mut c = RemoteClient::connect(&endpoint, T).await.expect("connect");
+        ready(
+            &mut c,
+            2,
+            vec![settings(&[("spin_ns", 200_000_000.into())])],
+            1,
+        )
+        .await;
+        c.send_frames(vec![protocol::encode_request(50, &step(2, &[0.0; 2]))])
+            .await
+            .expect("send");
+        c.send_frames(vec![protocol::encode_request(51, &Request::Ping)])
+            .await
+            .expect("send");
+        c
+    });
+    std::thread::sleep(Duration::from_millis(50));
+    let t0 = Instant::now();
+    server.shutdown();
+    // The running 200 ms step is waited for (grace 5 s), nothing longer.
+    assert!(t0.elapsed() < Duration::from_secs(3), "{:?}", t0.elapsed());
+    rt.block_on(async {
+        let f = c.recv_frames().await.expect("step reply before shutdown");
+        let (rid, reply) = protocol::decode_reply(&f[0]).expect("decodes");
+        assert_eq!(rid, 50);
+        assert!(matches!(reply, Reply::Step(_)), "{reply:?}");
+        let f = c.recv_frames().await.expect("refusal of the queued ping");
+        let (rid, reply) = protocol::decode_reply(&f[0]).expect("decodes");
+        assert_eq!(rid, 51);
+        expect_error(reply, ErrorCode::ShuttingDown);
+    });
+}
+
+#[test]
+fn bind_is_loopback_only_unless_allowed() {
+    use ridegym::server::{ServerError, check_bind};
+    for ok in [
+        "tcp://127.0.0.1:5555",
+        "tcp://localhost:1",
+        "tcp://[::1]:0",
+        "ipc:///tmp/x",
+    ] {
+        assert!(check_bind(ok, false).is_ok(), "{ok}");
+    }
+    for remote in ["tcp://0.0.0.0:5555", "tcp://*:5555", "tcp://10.1.2.3:80"] {
+        assert!(
+            matches!(
+                check_bind(remote, false),
+                Err(ServerError::RemoteBindRefused(_))
+            ),
+            "{remote}"
+        );
+        assert!(check_bind(remote, true).is_ok(), "{remote}");
+    }
+    for bad in [
+        "udp://127.0.0.1:1",
+        "tcp://127.0.0.1",
+        "tcp://127.0.0.1:99999",
+    ] {
+        assert!(
+            matches!(check_bind(bad, true), Err(ServerError::BadEndpoint { .. })),
+            "{bad}"
+        );
+    }
+}
