@@ -649,3 +649,37 @@ fn bind_is_loopback_only_unless_allowed() {
         );
     }
 }
+
+/// A raw ZMTP peer that announces a 1 TiB frame (and never sends it) must not take the
+/// server down: other clients are still served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn peer_announcing_a_huge_frame_does_not_crash_the_server() {
+    use std::io::Write;
+    let server = start(Limits::default());
+    let addr = server.endpoint().trim_start_matches("tcp://").to_owned();
+    let mut raw = std::net::TcpStream::connect(&addr).expect("tcp connect");
+    let mut greeting = vec![0xff, 0, 0, 0, 0, 0, 0, 0, 0, 0x7f, 3, 0];
+    greeting.extend_from_slice(b"NULL");
+    greeting.resize(64, 0);
+    raw.write_all(&greeting).expect("greeting");
+    let mut ready = vec![0x04, 0];
+    ready.push(5);
+    ready.extend_from_slice(b"READY");
+    ready.push(11);
+    ready.extend_from_slice(b"Socket-Type");
+    ready.extend_from_slice(&6u32.to_be_bytes());
+    ready.extend_from_slice(b"DEALER");
+    ready[1] = (ready.len() - 2) as u8;
+    raw.write_all(&ready).expect("ready");
+    let mut huge = vec![0x02];
+    huge.extend_from_slice(&(1u64 << 40).to_be_bytes());
+    huge.extend_from_slice(&[0u8; 1024]);
+    raw.write_all(&huge).expect("frame header");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut c = connect(&server).await;
+    assert!(matches!(
+        c.request(&Request::Ping).await.expect("ping"),
+        Reply::Ping
+    ));
+    drop(raw);
+}

@@ -153,7 +153,8 @@ pub fn serve(opts: ServeOptions) -> Result<(), ServerError> {
         .build()
         .map_err(|e| ServerError::Runtime(e.to_string()))?;
     runtime.block_on(async move {
-        let transport = ZmqTransport::bind(&opts.bind).await?;
+        let transport =
+            ZmqTransport::bind_guarded(&opts.bind, opts.limits.max_message_bytes).await?;
         eprintln!("ridegym serve: listening on {}", transport.endpoint());
         let shutdown = shutdown_signal()?;
         run(transport, opts.limits, opts.backend, shutdown).await;
@@ -238,13 +239,16 @@ pub fn spawn(opts: ServeOptions) -> Result<ServerHandle, ServerError> {
                 }
             };
             runtime.block_on(async move {
-                let transport = match ZmqTransport::bind(&opts.bind).await {
-                    Ok(t) => t,
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(e.into()));
-                        return;
-                    }
-                };
+                let transport =
+                    match ZmqTransport::bind_guarded(&opts.bind, opts.limits.max_message_bytes)
+                        .await
+                    {
+                        Ok(t) => t,
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e.into()));
+                            return;
+                        }
+                    };
                 let _ = ready_tx.send(Ok(transport.endpoint().to_owned()));
                 run(transport, opts.limits, opts.backend, async {
                     let _ = stop_rx.await;

@@ -667,11 +667,12 @@ pub fn decode_request(bytes: &[u8], max_bytes: usize) -> Result<RequestEnvelope,
             ),
         });
     }
-    let loose: LooseHead = decode_exact(bytes)
-        .map_err(|e| malformed(0, format!("not a msgpack envelope map: {e}")))?;
-    let request_id = decode_exact::<RequestIdOnly>(bytes)
+    // Read leniently (trailing bytes allowed) so that refusals can echo the id.
+    let request_id = rmp_serde::from_slice::<RequestIdOnly>(bytes)
         .map(|r| r.request_id)
         .unwrap_or(0);
+    let loose: LooseHead = decode_exact(bytes)
+        .map_err(|e| malformed(request_id, format!("not a msgpack envelope map: {e}")))?;
     for (present, name) in [
         (loose.protocol_version.is_some(), "protocol_version"),
         (loose.kind.is_some(), "kind"),

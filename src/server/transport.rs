@@ -98,6 +98,160 @@ impl ZmqTransport {
     }
 }
 
+impl ZmqTransport {
+    /// Binds `endpoint` behind a frame-size guard: a TCP relay on the public address that
+    /// follows the ZMTP framing of what peers send and closes a connection whose frame or
+    /// multipart message announces more than `max_message_bytes` (+64 KiB for the envelope
+    /// of commands), before zeromq would reserve memory for it. zeromq 0.7 has no
+    /// ZMQ_MAXMSGSIZE and reserves an announced frame's length up front, so without this a
+    /// 10-byte header announcing 1 TiB aborts the process. The ROUTER socket itself listens
+    /// on an ephemeral loopback port. `ipc://` endpoints are bound directly (local peers).
+    pub async fn bind_guarded(
+        endpoint: &str,
+        max_message_bytes: usize,
+    ) -> Result<Self, TransportError> {
+        let Some(addr) = endpoint.strip_prefix("tcp://") else {
+            return Self::bind(endpoint).await;
+        };
+        let listener = tokio::net::TcpListener::bind(addr.replace(['[', ']'], ""))
+            .await
+            .map_err(|e| TransportError(format!("cannot bind {endpoint}: {e}")))?;
+        let public = listener
+            .local_addr()
+            .map_err(|e| TransportError(e.to_string()))?;
+        let mut inner = Self::bind("tcp://127.0.0.1:0").await?;
+        let internal = inner
+            .endpoint
+            .strip_prefix("tcp://")
+            .unwrap_or(&inner.endpoint)
+            .to_owned();
+        let limit = max_message_bytes.saturating_add(64 << 10) as u64;
+        tokio::spawn(async move {
+            loop {
+                let Ok((client, _)) = listener.accept().await else {
+                    // Out of file descriptors or similar: back off instead of spinning.
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                };
+                let internal = internal.clone();
+                tokio::spawn(async move {
+                    if let Ok(upstream) = tokio::net::TcpStream::connect(&internal).await {
+                        relay(client, upstream, limit).await;
+                    }
+                });
+            }
+        });
+        inner.endpoint = match public {
+            std::net::SocketAddr::V4(a) => format!("tcp://{a}"),
+            std::net::SocketAddr::V6(a) => format!("tcp://[{}]:{}", a.ip(), a.port()),
+        };
+        Ok(inner)
+    }
+}
+
+/// Follows the ZMTP 3 framing of a byte stream: a 64-byte greeting, then frames of a flags
+/// byte (0x01 more, 0x02 long, 0x04 command), a 1- or 8-byte big-endian size and the body.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameGuard {
+    limit: u64,
+    greeting_left: u64,
+    header: Vec<u8>,
+    body_left: u64,
+    message_bytes: u64,
+}
+
+impl FrameGuard {
+    /// A guard refusing frames and multipart messages over `limit` bytes.
+    pub fn new(limit: u64) -> Self {
+        Self {
+            limit,
+            greeting_left: 64,
+            header: Vec::with_capacity(9),
+            body_left: 0,
+            message_bytes: 0,
+        }
+    }
+
+    /// Feeds the next bytes of the stream; `Err` names the violation (close the connection).
+    pub fn feed(&mut self, mut bytes: &[u8]) -> Result<(), String> {
+        while !bytes.is_empty() {
+            if self.greeting_left > 0 {
+                let take = (self.greeting_left as usize).min(bytes.len());
+                if self.greeting_left == 64 && bytes[0] != 0xff {
+                    return Err("not a ZMTP greeting".into());
+                }
+                self.greeting_left -= take as u64;
+                bytes = &bytes[take..];
+            } else if self.body_left > 0 {
+                let take = (self.body_left.min(bytes.len() as u64)) as usize;
+                self.body_left -= take as u64;
+                bytes = &bytes[take..];
+            } else {
+                self.header.push(bytes[0]);
+                bytes = &bytes[1..];
+                let flags = self.header[0];
+                let need = if flags & 0x02 != 0 { 9 } else { 2 };
+                if self.header.len() < need {
+                    continue;
+                }
+                let size = if need == 9 {
+                    let mut b = [0u8; 8];
+                    b.copy_from_slice(&self.header[1..9]);
+                    u64::from_be_bytes(b)
+                } else {
+                    u64::from(self.header[1])
+                };
+                self.header.clear();
+                if flags & 0x04 == 0 {
+                    self.message_bytes = self.message_bytes.saturating_add(size);
+                    if self.message_bytes > self.limit {
+                        return Err(format!(
+                            "message of at least {} bytes exceeds {}",
+                            self.message_bytes, self.limit
+                        ));
+                    }
+                    if flags & 0x01 == 0 {
+                        self.message_bytes = 0;
+                    }
+                } else if size > self.limit {
+                    return Err(format!("command of {size} bytes exceeds {}", self.limit));
+                }
+                self.body_left = size;
+            }
+        }
+        Ok(())
+    }
+}
+
+async fn relay(client: tokio::net::TcpStream, upstream: tokio::net::TcpStream, limit: u64) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let _ = client.set_nodelay(true);
+    let _ = upstream.set_nodelay(true);
+    let (mut client_read, mut client_write) = client.into_split();
+    let (mut up_read, mut up_write) = upstream.into_split();
+    let inbound = async {
+        let mut guard = FrameGuard::new(limit);
+        let mut buf = vec![0u8; 64 << 10];
+        loop {
+            let n = match client_read.read(&mut buf).await {
+                Ok(0) | Err(_) => break,
+                Ok(n) => n,
+            };
+            if guard.feed(&buf[..n]).is_err() || up_write.write_all(&buf[..n]).await.is_err() {
+                break;
+            }
+        }
+    };
+    let outbound = async {
+        let _ = tokio::io::copy(&mut up_read, &mut client_write).await;
+    };
+    // Either side ending closes both: the ROUTER then sees the peer disconnect.
+    tokio::select! {
+        _ = inbound => {},
+        _ = outbound => {},
+    }
+}
+
 impl Transport for ZmqTransport {
     async fn recv(&mut self) -> Result<Incoming, TransportError> {
         tokio::select! {
@@ -232,5 +386,48 @@ impl Transport for MemoryTransport {
                 .map_err(|_| TransportError("peer gone".into())),
             None => Err(TransportError("peer not found".into())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FrameGuard;
+
+    fn greeting() -> Vec<u8> {
+        let mut g = vec![0xff, 0, 0, 0, 0, 0, 0, 0, 0, 0x7f, 3, 0];
+        g.resize(64, 0);
+        g
+    }
+
+    #[test]
+    fn guard_passes_small_frames_split_anywhere() {
+        let mut stream = greeting();
+        stream.extend_from_slice(&[0x04, 3, b'a', b'b', b'c']); // command
+        stream.extend_from_slice(&[0x01, 2, 1, 2]); // more
+        stream.extend_from_slice(&[0x02, 0, 0, 0, 0, 0, 0, 1, 0]); // long, 256 bytes
+        stream.extend_from_slice(&[7u8; 256]);
+        for split in [1, 3, 9, 64, 65, 70, 500] {
+            let mut g = FrameGuard::new(1000);
+            for chunk in stream.chunks(split) {
+                g.feed(chunk).expect("within limit");
+            }
+        }
+    }
+
+    #[test]
+    fn guard_refuses_announced_huge_frame_and_large_multipart_sum() {
+        let mut g = FrameGuard::new(1000);
+        g.feed(&greeting()).expect("greeting");
+        let mut huge = vec![0x02];
+        huge.extend_from_slice(&(1u64 << 40).to_be_bytes());
+        assert!(g.feed(&huge).is_err());
+        let mut g = FrameGuard::new(1000);
+        g.feed(&greeting()).expect("greeting");
+        for _ in 0..3 {
+            g.feed(&[0x01, 255]).expect("frame header");
+            g.feed(&[0u8; 255]).expect("body");
+        }
+        assert!(g.feed(&[0x01, 255]).is_err(), "4 x 255 > 1000");
+        assert!(FrameGuard::new(10).feed(&[0x00]).is_err(), "not a greeting");
     }
 }
