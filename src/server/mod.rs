@@ -7,6 +7,7 @@
 //! queue, so replies to one client come in request order. See PROTOCOL.md.
 
 pub mod backend;
+pub mod bench;
 pub mod client;
 pub mod protocol;
 pub mod toy;

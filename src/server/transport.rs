@@ -243,7 +243,16 @@ async fn relay(client: tokio::net::TcpStream, upstream: tokio::net::TcpStream, l
         }
     };
     let outbound = async {
-        let _ = tokio::io::copy(&mut up_read, &mut client_write).await;
+        let mut buf = vec![0u8; 64 << 10];
+        loop {
+            let n = match up_read.read(&mut buf).await {
+                Ok(0) | Err(_) => break,
+                Ok(n) => n,
+            };
+            if client_write.write_all(&buf[..n]).await.is_err() {
+                break;
+            }
+        }
     };
     // Either side ending closes both: the ROUTER then sees the peer disconnect.
     tokio::select! {

@@ -1,0 +1,259 @@
+"""Tests of ridegym.remote (the pyzmq client of `ridegym serve`).
+
+The encoding tests need only msgpack and pyzmq and compare the client's bytes with the
+golden fixtures of the Rust test suite (tests/fixtures/protocol). The end-to-end tests start
+a server: `$RIDEGYM_SERVER_CMD` (a command to which `--bind ADDR` is appended) or else
+`target/{release,debug}/ridegym serve`; they skip when no server binary serves.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import shlex
+import socket
+import subprocess
+import time
+
+import pytest
+
+np = pytest.importorskip("numpy")
+msgpack = pytest.importorskip("msgpack")
+zmq = pytest.importorskip("zmq")
+pytest.importorskip("gymnasium")
+remote = pytest.importorskip("ridegym.remote")
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+FIXTURES = ROOT / "tests" / "fixtures" / "protocol"
+
+
+def fixture(name: str) -> bytes:
+    path = FIXTURES / f"{name}.bin"
+    if not path.exists():
+        pytest.skip(f"fixture {path} not found")
+    return path.read_bytes()
+
+
+# -- encoding, against the Rust golden fixtures ------------------------------------------
+
+
+def test_ping_request_bytes_match_fixture():
+    assert remote.encode_message("ping", 6, {}) == fixture("ping_request")
+
+
+def test_step_request_bytes_match_fixture():
+    body = {"actions": remote.encode_array(np.array([[0.5], [-1.0]]))}
+    assert remote.encode_message("step", 4, body) == fixture("step_request")
+
+
+def test_make_request_bytes_match_fixture():
+    body = {
+        "env_id": "ridegym/Toy-v0",
+        "num_envs": 2,
+        "settings": [{"max_steps": 50, "target": 2.5}],
+    }
+    assert remote.encode_message("make", 2, body) == fixture("make_request")
+
+
+def test_step_reply_fixture_decodes_to_arrays_with_masks():
+    m = remote.decode_message(fixture("step_reply"))
+    body = m["body"]
+    obs = remote.decode_array(body["obs"])
+    assert obs.dtype == np.float32 and obs.shape == (2, 4)
+    assert remote.decode_array(body["terminated"]).tolist() == [False, True]
+    infos = {k: remote.decode_array(v) for k, v in body["infos"].items()}
+    assert infos["_episode_return"].tolist() == [False, True]
+    assert infos["episode_return"][1] == np.float32(-3.25)
+
+
+def test_spaces_fixture_bounds_are_infinite_float32():
+    body = remote.decode_message(fixture("spaces_reply"))["body"]
+    low = remote.decode_array(body["observation"]["low"])
+    assert low.dtype == np.float32 and np.all(np.isneginf(low))
+
+
+def test_error_class_carries_code():
+    e = remote.RemoteError("bad_settings", "k_f out of range")
+    assert e.code == "bad_settings" and "k_f" in str(e)
+    assert isinstance(remote.RemoteTimeoutError("timeout", "x"), remote.RemoteError)
+
+
+# -- timeouts without a server ------------------------------------------------------------
+
+
+def test_silent_server_raises_timeout_instead_of_hanging():
+    ctx = zmq.Context.instance()
+    router = ctx.socket(zmq.ROUTER)  # accepts, never answers
+    port = router.bind_to_random_port("tcp://127.0.0.1")
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(remote.RemoteTimeoutError, match="no reply"):
+            remote.RemoteVectorEnv(f"tcp://127.0.0.1:{port}", 2, timeout_s=0.3)
+        assert time.monotonic() - t0 < 3.0
+    finally:
+        router.close(linger=0)
+
+
+# -- end to end ----------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def server_command() -> list[str] | None:
+    cmd = os.environ.get("RIDEGYM_SERVER_CMD")
+    if cmd:
+        return shlex.split(cmd)
+    for profile in ("release", "debug"):
+        exe = ROOT / "target" / profile / "ridegym"
+        if exe.exists():
+            return [str(exe), "serve"]
+    return None
+
+
+@pytest.fixture(scope="module")
+def server():
+    cmd = server_command()
+    if cmd is None:
+        pytest.skip("no ridegym server binary (build it or set RIDEGYM_SERVER_CMD)")
+    address = f"tcp://127.0.0.1:{free_port()}"
+    proc = subprocess.Popen(
+        [*cmd, "--bind", address], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    ctx = zmq.Context.instance()
+    info = None
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and proc.poll() is None:
+        s = ctx.socket(zmq.DEALER)
+        s.setsockopt(zmq.LINGER, 0)
+        s.connect(address)
+        s.send(remote.encode_message("hello", 1, {"client": "pytest"}))
+        if s.poll(300):
+            info = remote.decode_message(s.recv())["body"]
+        s.close(linger=0)
+        if info is not None:
+            break
+    if info is None:
+        proc.kill()
+        pytest.skip(f"{' '.join(cmd)} does not serve (not wired yet?)")
+    env_ids = info["env_ids"]
+    env_id = "ridegym/Toy-v0" if "ridegym/Toy-v0" in env_ids else env_ids[0]
+    yield address, env_id
+    proc.terminate()  # SIGTERM: the server must shut down cleanly and promptly
+    try:
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def rollout(env, seed: int, steps: int):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        actions = rng.uniform(-1.2, 1.2, size=env.action_space.shape).astype(np.float32)
+        obs, reward, terminated, truncated, infos = env.step(actions)
+        out.append((obs, reward, terminated, truncated, sorted(infos)))
+    return out
+
+
+def same(a, b) -> bool:
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def test_spaces_and_shapes_are_gymnasium_vector(server):
+    address, env_id = server
+    env = remote.RemoteVectorEnv(address, 4, timeout_s=10, env_id=env_id)
+    try:
+        assert env.metadata["autoreset_mode"] == remote._NEXT_STEP
+        assert env.num_envs == 4
+        assert env.single_observation_space.dtype == np.float32
+        obs, infos = env.reset(seed=1)
+        assert obs.shape == (4, *env.single_observation_space.shape)
+        assert isinstance(infos, dict)
+        obs, reward, terminated, truncated, infos = env.step(env.action_space.sample())
+        assert reward.shape == (4,) and terminated.dtype == np.bool_
+        for key in infos:
+            if not key.startswith("_"):
+                assert infos[f"_{key}"].shape == (4,)
+    finally:
+        env.close()
+
+
+def test_same_seed_gives_bit_identical_trajectories(server):
+    address, env_id = server
+    a = remote.RemoteVectorEnv(address, 3, timeout_s=10, env_id=env_id)
+    b = remote.RemoteVectorEnv(address, 3, timeout_s=10, env_id=env_id)
+    try:
+        assert same(rollout(a, 11, 30), rollout(b, 11, 30))
+    finally:
+        a.close()
+        b.close()
+
+
+def test_remote_matches_in_process_make_vec(server):
+    address, env_id = server
+    gym = pytest.importorskip("gymnasium")
+    try:
+        import ridegym  # noqa: F401  (registers the envs)
+
+        local = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    except Exception as e:  # native module not built, or env not registered in-process
+        pytest.skip(f"in-process {env_id} unavailable: {e}")
+    far = remote.RemoteVectorEnv(address, 3, timeout_s=30, env_id=env_id)
+    try:
+        assert same(rollout(local, 5, 20), rollout(far, 5, 20))
+    finally:
+        local.close()
+        far.close()
+
+
+def test_bad_settings_and_misuse_raise_remote_error(server):
+    address, env_id = server
+    with pytest.raises(remote.RemoteError) as info:
+        remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id, no_such_setting=1.0)
+    assert info.value.code == "bad_settings"
+    with pytest.raises(remote.RemoteError) as info:
+        remote.RemoteVectorEnv(address, 0, timeout_s=10, env_id=env_id)
+    assert info.value.code == "invalid_argument"
+    env = remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id)
+    try:
+        with pytest.raises(remote.RemoteError) as info:
+            env.step(env.action_space.sample())  # before reset
+        assert info.value.code == "out_of_order"
+        env.reset(seed=0)
+        with pytest.raises(remote.RemoteError) as info:
+            env.step(np.full(env.action_space.shape, np.nan, dtype=np.float32))
+        assert info.value.code == "invalid_argument"
+        env.step(env.action_space.sample())  # still usable
+    finally:
+        env.close()
+    with pytest.raises(remote.RemoteError):
+        env.step(env.action_space.sample())  # closed
+
+
+def test_client_killed_mid_episode_does_not_disturb_others(server):
+    address, env_id = server
+    keeper = remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id)
+    try:
+        keeper.reset(seed=3)
+        victim = remote.RemoteVectorEnv(address, 8, timeout_s=10, env_id=env_id)
+        victim.reset(seed=4)
+        victim._socket.send(
+            remote.encode_message(
+                "step", 99, {"actions": remote.encode_array(victim.action_space.sample())}
+            )
+        )
+        victim._drop_socket()  # vanish with a request in flight
+        for _ in range(20):
+            keeper.step(keeper.action_space.sample())
+    finally:
+        keeper.close()
