@@ -73,29 +73,10 @@ pub fn bench_loopback(
         let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
         env.reset(Some(1), None, &mut obs)
             .map_err(|e| e.to_string())?;
-        let t0 = Instant::now();
-        let mut steps = 0usize;
-        while t0.elapsed() < duration {
-            let t = Instant::now();
-            env.step(
-                &actions,
-                StepBuffers {
-                    obs: &mut obs,
-                    reward: &mut r,
-                    terminated: &mut te,
-                    truncated: &mut tr,
-                },
-            )
-            .map_err(|e| e.to_string())?;
-            if n == 1 {
-                step_in_process.push(t.elapsed().as_secs_f64() * 1e6);
-            }
-            steps += n;
-        }
-        let in_process = steps as f64 / t0.elapsed().as_secs_f64();
-        drop(env);
-
-        let remote = runtime.block_on(async {
+        let step = Request::Step(StepRequest {
+            actions: NdArray::from_f32(vec![n as u64, spaces.action_dim() as u64], &actions),
+        });
+        let mut client = runtime.block_on(async {
             let mut c = RemoteClient::connect(server.endpoint(), Duration::from_secs(30)).await?;
             c.request(&Request::Hello(HelloRequest::default())).await?;
             let made = c
@@ -113,19 +94,49 @@ pub fn bench_loopback(
                 options: None,
             }))
             .await?;
-            let step = Request::Step(StepRequest {
-                actions: NdArray::from_f32(vec![n as u64, spaces.action_dim() as u64], &actions),
-            });
-            let t0 = Instant::now();
-            let mut steps = 0usize;
-            while t0.elapsed() < duration {
-                match c.request(&step).await? {
-                    Reply::Step(_) => steps += n,
-                    other => return Err(format!("step failed: {other:?}")),
-                }
-            }
-            Ok::<f64, String>(steps as f64 / t0.elapsed().as_secs_f64())
+            Ok::<_, String>(c)
         })?;
+        // Alternate short rounds of both, so that drifting load on a shared machine hits
+        // both sides alike.
+        let rounds = 8u32;
+        let slice = duration / rounds;
+        let (mut local_steps, mut local_s) = (0usize, 0.0f64);
+        let (mut remote_steps, mut remote_s) = (0usize, 0.0f64);
+        for _ in 0..rounds {
+            let t0 = Instant::now();
+            while t0.elapsed() < slice {
+                let t = Instant::now();
+                env.step(
+                    &actions,
+                    StepBuffers {
+                        obs: &mut obs,
+                        reward: &mut r,
+                        terminated: &mut te,
+                        truncated: &mut tr,
+                    },
+                )
+                .map_err(|e| e.to_string())?;
+                if n == 1 {
+                    step_in_process.push(t.elapsed().as_secs_f64() * 1e6);
+                }
+                local_steps += n;
+            }
+            local_s += t0.elapsed().as_secs_f64();
+            let t0 = Instant::now();
+            runtime.block_on(async {
+                while t0.elapsed() < slice {
+                    match client.request(&step).await? {
+                        Reply::Step(_) => remote_steps += n,
+                        other => return Err(format!("step failed: {other:?}")),
+                    }
+                }
+                Ok::<(), String>(())
+            })?;
+            remote_s += t0.elapsed().as_secs_f64();
+        }
+        let in_process = local_steps as f64 / local_s;
+        let remote = remote_steps as f64 / remote_s;
+        drop(env);
         rows.push(BenchRow {
             num_envs: n,
             in_process_steps_per_s: in_process,
