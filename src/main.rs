@@ -28,6 +28,50 @@ enum Command {
     /// print the paper's metrics: acceleration peak per bump, their mean, the mean displacement
     /// peak, traverse time, and ISO 2631-1 comfort metrics.
     Simulate(SimulateArgs),
+    /// Serve vector environments over ZeroMQ + msgpack (see PROTOCOL.md): many clients, each
+    /// with its own environments, stepped on the rayon pool. Stops cleanly on SIGINT/SIGTERM.
+    Serve(ServeArgs),
+}
+
+#[derive(Args)]
+struct ServeArgs {
+    /// ZeroMQ endpoint to bind (loopback by default; port 0 picks a free port).
+    #[arg(long, default_value = "tcp://127.0.0.1:5555")]
+    bind: String,
+    /// Allow binding a non-loopback address (the server has no authentication).
+    #[arg(long)]
+    allow_remote: bool,
+    /// Largest accepted message, bytes.
+    #[arg(long, default_value_t = 16 * 1024 * 1024)]
+    max_message_bytes: usize,
+    /// Most environments one client may hold.
+    #[arg(long, default_value_t = 1024)]
+    max_envs_per_client: usize,
+    /// Most environments over all clients.
+    #[arg(long, default_value_t = 8192)]
+    max_total_envs: usize,
+    /// Most clients at once.
+    #[arg(long, default_value_t = 256)]
+    max_clients: usize,
+    /// A client silent this long loses its environments, s.
+    #[arg(long, default_value_t = 300.0)]
+    idle_timeout_s: f64,
+}
+
+fn serve(a: &ServeArgs) -> Result<(), String> {
+    use ridegym::server::{ServeOptions, ridegym_backend::RideGymFactory};
+    if !(a.idle_timeout_s.is_finite() && a.idle_timeout_s > 0.0) {
+        return Err(format!("--idle-timeout-s: {} (allowed: finite, > 0)", a.idle_timeout_s));
+    }
+    let mut opts = ServeOptions::new(std::sync::Arc::new(RideGymFactory));
+    opts.bind = a.bind.clone();
+    opts.allow_remote = a.allow_remote;
+    opts.limits.max_message_bytes = a.max_message_bytes;
+    opts.limits.max_envs_per_client = a.max_envs_per_client;
+    opts.limits.max_total_envs = a.max_total_envs;
+    opts.limits.max_clients = a.max_clients;
+    opts.limits.idle_timeout = std::time::Duration::from_secs_f64(a.idle_timeout_s);
+    ridegym::server::serve(opts).map_err(|e| e.to_string())
 }
 
 #[derive(Args)]
@@ -191,6 +235,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Simulate(a) => simulate(a),
+        Command::Serve(a) => serve(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

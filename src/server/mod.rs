@@ -10,6 +10,7 @@ pub mod backend;
 pub mod bench;
 pub mod client;
 pub mod protocol;
+pub mod ridegym_backend;
 pub mod toy;
 pub mod transport;
 
