@@ -304,37 +304,79 @@ fn cardan(a: f64, b: f64, c: f64) -> (Mat3, [Vec3; 3]) {
     (r, g)
 }
 
+/// For every coordinate l, the coordinates k <= l with a structural M_kl (l's own body's up to
+/// l, then each ancestor's), flattened: `rows[start[l]..start[l + 1]]`. Built once so the
+/// assembly is one flat loop per column instead of a walk up the tree.
+#[derive(Clone, Debug, Default)]
+struct MassPattern {
+    start: Vec<usize>,
+    rows: Vec<usize>,
+}
+
+impl MassPattern {
+    fn new(bodies: &[BodyKin], n: usize) -> Self {
+        let mut start = Vec::with_capacity(n + 1);
+        let mut rows = Vec::new();
+        start.push(0);
+        for bl in bodies {
+            for cl in bl.q0..bl.q0 + bl.nq {
+                rows.extend(bl.q0..=cl);
+                let mut j = bl.parent;
+                while let Some(jj) = j {
+                    let bj = &bodies[jj];
+                    rows.extend(bj.q0..bj.q0 + bj.nq);
+                    j = bj.parent;
+                }
+                start.push(rows.len());
+            }
+        }
+        MassPattern { start, rows }
+    }
+}
+
+/// 6-vector dot product written out on fixed-size arrays (constant indices, no loop).
+#[inline(always)]
+fn dot6(a: &Vec6, b: &Vec6) -> f64 {
+    let a: &[f64; 6] = a.as_ref();
+    let b: &[f64; 6] = b.as_ref();
+    (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) + (a[3] * b[3] + a[4] * b[4] + a[5] * b[5])
+}
+
 /// Fills the upper triangle of M (pattern entries only) from M^S and the b columns:
 /// M_kl = b_k^T M^S_l b_l for k on the path to l (k's body an ancestor of l's, or l's own).
-/// Ancestors' coordinates have smaller indices, so k <= l and each (ancestor body, l) pair is
-/// one contiguous segment of column l.
-fn assemble_mass_upper(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
+/// Ancestors' coordinates have smaller indices, so k <= l.
+fn assemble_mass_upper(
+    bodies: &[BodyKin],
+    pattern: &MassPattern,
+    bcol: &[Vec6],
+    ms: &[Inertia6],
+    out: &mut DMatrix<f64>,
+) {
     let n = out.nrows();
     let o = out.as_mut_slice();
-    for l in 0..bodies.len() {
-        let bl = bodies[l];
-        for cl in bl.q0..bl.q0 + bl.nq {
-            let x = ms[l].mul(&bcol[cl]);
+    let mut cl = 0;
+    for (l, bl) in bodies.iter().enumerate() {
+        let msl = &ms[l];
+        for _ in 0..bl.nq {
+            let x = msl.mul(&bcol[cl]);
             let col = &mut o[cl * n..cl * n + cl + 1];
-            for (v, b) in col[bl.q0..].iter_mut().zip(&bcol[bl.q0..=cl]) {
-                *v = b.dot(&x);
+            for &k in &pattern.rows[pattern.start[cl]..pattern.start[cl + 1]] {
+                col[k] = dot6(&bcol[k], &x);
             }
-            let mut j = bl.parent;
-            while let Some(jj) = j {
-                let bj = &bodies[jj];
-                let r = bj.q0..bj.q0 + bj.nq;
-                for (v, b) in col[r.clone()].iter_mut().zip(&bcol[r]) {
-                    *v = b.dot(&x);
-                }
-                j = bj.parent;
-            }
+            cl += 1;
         }
     }
 }
 
 /// Full symmetric M: the upper triangle, then mirrored (diagnostics).
-fn assemble_mass(bodies: &[BodyKin], bcol: &[Vec6], ms: &[Inertia6], out: &mut DMatrix<f64>) {
-    assemble_mass_upper(bodies, bcol, ms, out);
+fn assemble_mass(
+    bodies: &[BodyKin],
+    pattern: &MassPattern,
+    bcol: &[Vec6],
+    ms: &[Inertia6],
+    out: &mut DMatrix<f64>,
+) {
+    assemble_mass_upper(bodies, pattern, bcol, ms, out);
     out.fill_lower_triangle_with_upper_triangle();
 }
 
@@ -738,7 +780,9 @@ impl ModelBuilder {
             rows += if kind == ConKind::Point { 3 } else { 1 };
         }
         let m_all = rows;
+        let mass_pattern = MassPattern::new(&self.bodies, n);
         let mut model = Model {
+            mass_pattern,
             gravity: self.gravity,
             names: self.names,
             bodies: self.bodies,
@@ -863,6 +907,7 @@ pub struct Model {
     bodies: Vec<BodyKin>,
     n: usize,
     coord_body: Vec<usize>,
+    mass_pattern: MassPattern,
     elements: Vec<ForceElement>,
     constraints: Vec<Constraint>,
     /// All constraint equations.
@@ -1886,7 +1931,13 @@ impl Model {
                 self.rhs[coord] += -k * (self.z[coord] - rest) - c * self.zd[coord] + preload;
             }
         }
-        assemble_mass_upper(&self.bodies, &self.bcol, &self.ms, &mut self.mfull);
+        assemble_mass_upper(
+            &self.bodies,
+            &self.mass_pattern,
+            &self.bcol,
+            &self.ms,
+            &mut self.mfull,
+        );
         // form_reduced reads whole columns of M for the dependent coordinates: mirror those
         for r in 0..self.m {
             let d = self.dep[r];
@@ -2058,7 +2109,7 @@ impl Model {
             }
         }
         let mut out = DMatrix::zeros(self.n, self.n);
-        assemble_mass(&self.bodies, &self.bcol, &ms, &mut out);
+        assemble_mass(&self.bodies, &self.mass_pattern, &self.bcol, &ms, &mut out);
         out
     }
 
