@@ -61,7 +61,10 @@ struct ServeArgs {
 fn serve(a: &ServeArgs) -> Result<(), String> {
     use ridegym::server::{ServeOptions, ridegym_backend::RideGymFactory};
     if !(a.idle_timeout_s.is_finite() && a.idle_timeout_s > 0.0) {
-        return Err(format!("--idle-timeout-s: {} (allowed: finite, > 0)", a.idle_timeout_s));
+        return Err(format!(
+            "--idle-timeout-s: {} (allowed: finite, > 0)",
+            a.idle_timeout_s
+        ));
     }
     let mut opts = ServeOptions::new(std::sync::Arc::new(RideGymFactory));
     opts.bind = a.bind.clone();

@@ -33,42 +33,90 @@ fn action(t: usize, i: usize) -> f32 {
 }
 
 fn f32s(a: &NdArray) -> Vec<u32> {
-    a.data.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    a.data
+        .chunks_exact(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn remote_speed_bumps_equal_the_in_process_vec_env_bit_for_bit() {
     let server = start();
-    let mut c = RemoteClient::connect(server.endpoint(), T).await.expect("connect");
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
     let n = 3usize;
-    assert!(matches!(c.request(&Request::Hello(HelloRequest { client: "test".into() })).await.unwrap(), Reply::Hello(_)));
+    assert!(matches!(
+        c.request(&Request::Hello(HelloRequest {
+            client: "test".into()
+        }))
+        .await
+        .unwrap(),
+        Reply::Hello(_)
+    ));
     let made = c
-        .request(&Request::Make(MakeRequest { env_id: SPEED_BUMPS_ENV_ID.into(), num_envs: n as u64, settings: vec![Settings(short_road()); n] }))
+        .request(&Request::Make(MakeRequest {
+            env_id: SPEED_BUMPS_ENV_ID.into(),
+            num_envs: n as u64,
+            settings: vec![Settings(short_road()); n],
+        }))
         .await
         .unwrap();
     assert!(matches!(made, Reply::Make(_)), "{made:?}");
     let seed = 11;
-    let reset = c.request(&Request::Reset(ResetRequest { seed: Some(seed), options: None })).await.unwrap();
-    let Reply::Reset(r) = reset else { panic!("{reset:?}") };
+    let reset = c
+        .request(&Request::Reset(ResetRequest {
+            seed: Some(seed),
+            options: None,
+        }))
+        .await
+        .unwrap();
+    let Reply::Reset(r) = reset else {
+        panic!("{reset:?}")
+    };
 
-    let settings: EpisodeSettings = serde_json::from_value(serde_json::Value::Object(short_road())).unwrap();
+    let settings: EpisodeSettings =
+        serde_json::from_value(serde_json::Value::Object(short_road())).unwrap();
     let mut local = VecEnv::new(vec![settings; n], 0).unwrap();
     let mut obs = vec![0.0f32; n * OBS_DIM];
     local.reset(Some(seed), None, &mut obs).unwrap();
-    assert_eq!(f32s(&r.obs), obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    assert_eq!(
+        f32s(&r.obs),
+        obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
 
     let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
     let mut ended = 0;
     for t in 0..40 {
         let actions: Vec<f32> = (0..n).map(|i| action(t, i)).collect();
-        let reply = c.request(&Request::Step(StepRequest { actions: NdArray::from_f32(vec![n as u64, 1], &actions) })).await.unwrap();
-        let Reply::Step(s) = reply else { panic!("{reply:?}") };
-        local.step(&actions, &mut obs, &mut rew, &mut te, &mut tr).unwrap();
-        assert_eq!(f32s(&s.obs), obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "obs at step {t}");
-        assert_eq!(f32s(&s.reward), rew.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), "reward at step {t}");
+        let reply = c
+            .request(&Request::Step(StepRequest {
+                actions: NdArray::from_f32(vec![n as u64, 1], &actions),
+            }))
+            .await
+            .unwrap();
+        let Reply::Step(s) = reply else {
+            panic!("{reply:?}")
+        };
+        local
+            .step(&actions, &mut obs, &mut rew, &mut te, &mut tr)
+            .unwrap();
+        assert_eq!(
+            f32s(&s.obs),
+            obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "obs at step {t}"
+        );
+        assert_eq!(
+            f32s(&s.reward),
+            rew.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "reward at step {t}"
+        );
         if te.iter().chain(&tr).any(|&d| d) {
             ended += 1;
-            assert!(s.infos.contains_key("mean_bump_accel_peak_m_per_s2") && s.infos.contains_key("_mean_bump_accel_peak_m_per_s2"));
+            assert!(
+                s.infos.contains_key("mean_bump_accel_peak_m_per_s2")
+                    && s.infos.contains_key("_mean_bump_accel_peak_m_per_s2")
+            );
         }
     }
     assert!(ended > 0, "some episode ended within 40 control steps");
@@ -77,12 +125,22 @@ async fn remote_speed_bumps_equal_the_in_process_vec_env_bit_for_bit() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_settings_get_an_error_naming_the_field_and_the_server_keeps_serving() {
     let server = start();
-    let mut c = RemoteClient::connect(server.endpoint(), T).await.expect("connect");
-    c.request(&Request::Hello(HelloRequest { client: "test".into() })).await.unwrap();
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
+    c.request(&Request::Hello(HelloRequest {
+        client: "test".into(),
+    }))
+    .await
+    .unwrap();
     let mut bad = serde_json::Map::new();
     bad.insert("c_r".into(), serde_json::json!(-5.0));
     let reply = c
-        .request(&Request::Make(MakeRequest { env_id: SPEED_BUMPS_ENV_ID.into(), num_envs: 1, settings: vec![Settings(bad)] }))
+        .request(&Request::Make(MakeRequest {
+            env_id: SPEED_BUMPS_ENV_ID.into(),
+            num_envs: 1,
+            settings: vec![Settings(bad)],
+        }))
         .await
         .unwrap();
     match reply {
@@ -93,7 +151,11 @@ async fn bad_settings_get_an_error_naming_the_field_and_the_server_keeps_serving
         other => panic!("{other:?}"),
     }
     let ok = c
-        .request(&Request::Make(MakeRequest { env_id: SPEED_BUMPS_ENV_ID.into(), num_envs: 1, settings: vec![Settings::default()] }))
+        .request(&Request::Make(MakeRequest {
+            env_id: SPEED_BUMPS_ENV_ID.into(),
+            num_envs: 1,
+            settings: vec![Settings::default()],
+        }))
         .await
         .unwrap();
     assert!(matches!(ok, Reply::Make(_)), "{ok:?}");

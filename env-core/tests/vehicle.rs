@@ -357,3 +357,26 @@ fn bad_vehicle_files_name_the_field() {
     // The failed sets left the vehicle unchanged.
     assert_eq!(cfg, VehicleConfig::paper_default());
 }
+
+#[test]
+fn dependent_coordinates_are_the_knuckle_angles_so_loops_solve_corner_by_corner() {
+    // Each front corner closes three loop equations (two upper-arm rods, one tie rod) on its
+    // knuckle's three spherical-joint angles; with the rack and lower arms independent the
+    // constraint Jacobian's dependent block is block-diagonal by corner.
+    let sim = sim_at(
+        0.0,
+        &VehicleConfig::paper_default(),
+        &Road::paper_default(),
+        1e-3,
+    );
+    let m = sim.vehicle().model();
+    let kn = sim.vehicle().bodies().knuckle;
+    let mut expected: Vec<usize> = (0..3)
+        .flat_map(|k| [m.coord_index(kn[0], k), m.coord_index(kn[1], k)])
+        .collect();
+    expected.sort();
+    let mut dep = m.dependent().to_vec();
+    dep.sort();
+    assert_eq!(dep, expected);
+    assert_eq!(m.n_independent(), 16);
+}

@@ -27,9 +27,14 @@ fn core_error(e: CoreError) -> BackendError {
 }
 
 /// Settings maps (JSON objects) onto `base`, key by key; the `vehicle` map merges too.
-fn merged(base: &EpisodeSettings, overrides: &Map<String, Value>) -> Result<EpisodeSettings, BackendError> {
+fn merged(
+    base: &EpisodeSettings,
+    overrides: &Map<String, Value>,
+) -> Result<EpisodeSettings, BackendError> {
     let mut v = serde_json::to_value(base).map_err(|e| BackendError::env(e.to_string()))?;
-    let obj = v.as_object_mut().ok_or_else(|| BackendError::env("settings are not a map"))?;
+    let obj = v
+        .as_object_mut()
+        .ok_or_else(|| BackendError::env("settings are not a map"))?;
     for (k, val) in overrides {
         match (k.as_str(), obj.get_mut(k), val) {
             ("vehicle", Some(Value::Object(cur)), Value::Object(new)) => {
@@ -42,8 +47,8 @@ fn merged(base: &EpisodeSettings, overrides: &Map<String, Value>) -> Result<Epis
             }
         }
     }
-    let s: EpisodeSettings =
-        serde_json::from_value(v).map_err(|e| BackendError::bad_settings(format!("settings: {e}")))?;
+    let s: EpisodeSettings = serde_json::from_value(v)
+        .map_err(|e| BackendError::bad_settings(format!("settings: {e}")))?;
     s.validate().map_err(core_error)?;
     Ok(s)
 }
@@ -73,7 +78,10 @@ impl BackendFactory for RideGymFactory {
                     )));
                 }
                 let env = VecEnv::new(per_env, 0).map_err(core_error)?;
-                Ok(Box::new(SpeedBumpsBackend { env, scratch: Vec::new() }))
+                Ok(Box::new(SpeedBumpsBackend {
+                    env,
+                    scratch: Vec::new(),
+                }))
             }
             TOY_ENV_ID => ToyFactory.make(env_id, num_envs, settings),
             other => Err(BackendError::invalid(format!(
@@ -103,13 +111,25 @@ impl SpeedBumpsBackend {
         let mask: Vec<bool> = self.scratch.iter().map(Option::is_some).collect();
         let shape = vec![n as u64];
         let mut scalar = |key: &str, f: &dyn Fn(&EpisodeSummary) -> Option<f64>| {
-            let vals: Vec<f64> = self.scratch.iter().map(|s| s.as_ref().and_then(f).unwrap_or(f64::NAN)).collect();
-            let m: Vec<bool> = self.scratch.iter().map(|s| s.as_ref().and_then(f).is_some()).collect();
+            let vals: Vec<f64> = self
+                .scratch
+                .iter()
+                .map(|s| s.as_ref().and_then(f).unwrap_or(f64::NAN))
+                .collect();
+            let m: Vec<bool> = self
+                .scratch
+                .iter()
+                .map(|s| s.as_ref().and_then(f).is_some())
+                .collect();
             infos.insert(key.to_owned(), NdArray::from_f64(shape.clone(), &vals));
             infos.insert(format!("_{key}"), NdArray::from_bool(shape.clone(), &m));
         };
-        scalar("mean_bump_accel_peak_m_per_s2", &|s| Some(s.mean_bump_accel_peak_m_per_s2));
-        scalar("mean_bump_displacement_peak_m", &|s| Some(s.mean_bump_displacement_peak_m));
+        scalar("mean_bump_accel_peak_m_per_s2", &|s| {
+            Some(s.mean_bump_accel_peak_m_per_s2)
+        });
+        scalar("mean_bump_displacement_peak_m", &|s| {
+            Some(s.mean_bump_displacement_peak_m)
+        });
         scalar("traverse_time_s", &|s| s.traverse_time_s);
         scalar("episode_time_s", &|s| Some(s.episode_time_s));
         scalar("final_speed_m_per_s", &|s| Some(s.final_speed_m_per_s));
@@ -118,13 +138,29 @@ impl SpeedBumpsBackend {
         scalar("crest_factor", &|s| Some(s.crest_factor));
         scalar("episode_return", &|s| Some(s.episode_return));
         scalar("episode_length", &|s| Some(s.episode_length as f64));
-        let errors: Vec<bool> = self.scratch.iter().map(|s| s.as_ref().is_some_and(|s| s.error.is_some())).collect();
+        let errors: Vec<bool> = self
+            .scratch
+            .iter()
+            .map(|s| s.as_ref().is_some_and(|s| s.error.is_some()))
+            .collect();
         infos.insert("error".into(), NdArray::from_bool(shape.clone(), &errors));
         infos.insert("_error".into(), NdArray::from_bool(shape.clone(), &mask));
-        let width = self.scratch.iter().flatten().map(|s| s.bump_accel_peaks_m_per_s2.len()).max().unwrap_or(0);
+        let width = self
+            .scratch
+            .iter()
+            .flatten()
+            .map(|s| s.bump_accel_peaks_m_per_s2.len())
+            .max()
+            .unwrap_or(0);
         for (key, pick) in [
-            ("bump_accel_peaks_m_per_s2", (|s: &EpisodeSummary| &s.bump_accel_peaks_m_per_s2) as fn(&EpisodeSummary) -> &Vec<f64>),
-            ("bump_displacement_peaks_m", |s: &EpisodeSummary| &s.bump_displacement_peaks_m),
+            (
+                "bump_accel_peaks_m_per_s2",
+                (|s: &EpisodeSummary| &s.bump_accel_peaks_m_per_s2)
+                    as fn(&EpisodeSummary) -> &Vec<f64>,
+            ),
+            ("bump_displacement_peaks_m", |s: &EpisodeSummary| {
+                &s.bump_displacement_peaks_m
+            }),
         ] {
             let mut vals = vec![f64::NAN; n * width];
             for (i, s) in self.scratch.iter().enumerate() {
@@ -134,7 +170,10 @@ impl SpeedBumpsBackend {
                     }
                 }
             }
-            infos.insert(key.to_owned(), NdArray::from_f64(vec![n as u64, width as u64], &vals));
+            infos.insert(
+                key.to_owned(),
+                NdArray::from_f64(vec![n as u64, width as u64], &vals),
+            );
             infos.insert(format!("_{key}"), NdArray::from_bool(shape.clone(), &mask));
         }
         infos
@@ -147,10 +186,19 @@ impl EnvBackend for SpeedBumpsBackend {
     }
 
     fn spaces(&self) -> Spaces {
-        let s = self.env.env(0).map(|e| e.settings().clone()).unwrap_or_default();
+        let s = self
+            .env
+            .env(0)
+            .map(|e| e.settings().clone())
+            .unwrap_or_default();
         let (lo, hi) = observation_bounds(&s);
         debug_assert_eq!(lo.len(), OBS_DIM);
-        Spaces { obs_low: lo.to_vec(), obs_high: hi.to_vec(), action_low: vec![-1.0], action_high: vec![1.0] }
+        Spaces {
+            obs_low: lo.to_vec(),
+            obs_high: hi.to_vec(),
+            action_low: vec![-1.0],
+            action_high: vec![1.0],
+        }
     }
 
     fn reset(
@@ -164,17 +212,26 @@ impl EnvBackend for SpeedBumpsBackend {
             Some(maps) => {
                 let n = self.env.num_envs();
                 if maps.len() != n {
-                    return Err(BackendError::invalid(format!("options: {} maps for num_envs = {n}", maps.len())));
+                    return Err(BackendError::invalid(format!(
+                        "options: {} maps for num_envs = {n}",
+                        maps.len()
+                    )));
                 }
                 let mut v = Vec::with_capacity(n);
                 for (i, m) in maps.iter().enumerate() {
-                    let base = self.env.env(i).map(|e| e.settings().clone()).unwrap_or_default();
+                    let base = self
+                        .env
+                        .env(i)
+                        .map(|e| e.settings().clone())
+                        .unwrap_or_default();
                     v.push(merged(&base, &m.0)?);
                 }
                 Some(v)
             }
         };
-        self.env.reset(seed, opts.as_deref(), obs_out).map_err(core_error)?;
+        self.env
+            .reset(seed, opts.as_deref(), obs_out)
+            .map_err(core_error)?;
         Ok(Infos::new())
     }
 
@@ -186,7 +243,11 @@ impl EnvBackend for SpeedBumpsBackend {
         self.scratch.clear();
         for i in 0..n {
             let ended = out.terminated[i] || out.truncated[i];
-            self.scratch.push(if ended { self.env.summary(i).cloned() } else { None });
+            self.scratch.push(if ended {
+                self.env.summary(i).cloned()
+            } else {
+                None
+            });
         }
         Ok(self.episode_infos())
     }

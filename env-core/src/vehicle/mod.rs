@@ -339,6 +339,13 @@ impl VehicleModel {
             });
         }
 
+        // Keep the rack and the lower-arm angles independent, so each front corner's three
+        // loop equations are solved for that corner's three knuckle angles alone: Phi_zd and R_z
+        // are then block-diagonal by corner, as the semi-recursive method intends.
+        b.prefer_independent(rack, 0)?;
+        for arm in lower_arm {
+            b.prefer_independent(arm, 0)?;
+        }
         let z0 = vec![0.0; 22];
         let model = b.build(&z0)?;
         let bodies = VehicleBodies {
