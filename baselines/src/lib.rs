@@ -10,5 +10,8 @@ pub mod doe;
 pub mod lqr;
 pub mod nlpql;
 pub mod pid;
+pub mod policy;
+pub mod protocol;
+pub mod report;
 pub mod riccati;
 pub mod rsm;
