@@ -6,6 +6,8 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod cli;
+
 use clap::{Args, Parser, Subcommand};
 use ridegym_core::road::Road;
 use ridegym_core::sim::{Outputs, RunSummary, SimSettings, Simulation};
@@ -28,6 +30,13 @@ enum Command {
     /// print the paper's metrics: acceleration peak per bump, their mean, the mean displacement
     /// peak, traverse time, and ISO 2631-1 comfort metrics.
     Simulate(SimulateArgs),
+    /// Run the paper's protocol: methods A (constant), B (LQR), C (PID, optimal suspension),
+    /// D (LQR, optimal suspension) at 25 and 45 km/h; tables in the format of its Tables 6
+    /// and 7 beside its published numbers, with every run's traverse time and final speed.
+    Evaluate(cli::evaluate::EvaluateArgs),
+    /// Reproduce the paper's study (what exists of it: Tables 6 and 7) and write a report
+    /// folder: report.md, CSV time series, PNG plots.
+    Reproduce(cli::reproduce::ReproduceArgs),
 }
 
 #[derive(Args)]
@@ -191,6 +200,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Simulate(a) => simulate(a),
+        Command::Evaluate(a) => cli::evaluate::run(a),
+        Command::Reproduce(a) => cli::reproduce::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,4 @@
+//! Subcommands of the `ridegym` command line that live in their own files.
+
+pub mod evaluate;
+pub mod reproduce;
