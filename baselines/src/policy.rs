@@ -158,11 +158,7 @@ impl SpeedProfile {
                         ));
                     }
                     if i > 0 && *x <= p[i - 1].0 {
-                        return Err(invalid(
-                            "speed_profile",
-                            x,
-                            "strictly increasing distances",
-                        ));
+                        return Err(invalid("speed_profile", x, "strictly increasing distances"));
                     }
                 }
                 Ok(())
@@ -269,7 +265,8 @@ impl BumpPreview {
             }
         }
         // Forget bumps both axles have left behind.
-        let behind = self.travel_m - self.wheelbase_m - self.bump_width_m - 2.0 * self.tyre_radius_m;
+        let behind =
+            self.travel_m - self.wheelbase_m - self.bump_width_m - 2.0 * self.tyre_radius_m;
         let width = self.bump_width_m;
         self.bumps.retain(|(s, _)| s + width > behind);
     }
@@ -336,7 +333,11 @@ pub fn identify_speed_plant(settings: &EpisodeSettings) -> Result<SpeedPlant, Po
         let a = if i < n_settle { 0.0 } else { action };
         let r = env.step(a)?;
         if r.terminated || r.truncated {
-            return Err(invalid("step test", "episode ended", "a 4 s run on the flat"));
+            return Err(invalid(
+                "step test",
+                "episode ended",
+                "a 4 s run on the flat",
+            ));
         }
         let o = env.simulation().outputs();
         t.push(o.time);
@@ -413,7 +414,11 @@ impl PidSpeed {
     pub fn new(settings: PidSettings) -> Result<Self, PolicyError> {
         settings.profile.validate()?;
         if !(settings.closed_loop_tau_s.is_finite() && settings.closed_loop_tau_s > 0.0) {
-            return Err(invalid("closed_loop_tau_s", settings.closed_loop_tau_s, "finite, > 0 s"));
+            return Err(invalid(
+                "closed_loop_tau_s",
+                settings.closed_loop_tau_s,
+                "finite, > 0 s",
+            ));
         }
         Ok(Self {
             plant: settings.plant,
@@ -469,7 +474,10 @@ impl Policy for PidSpeed {
             self.settings.closed_loop_tau_s,
             settings.control_period_s,
         )?
-        .with_output_limits(-settings.a_brake_max_m_per_s2, settings.a_drive_max_m_per_s2)?;
+        .with_output_limits(
+            -settings.a_brake_max_m_per_s2,
+            settings.a_drive_max_m_per_s2,
+        )?;
         self.pid = Some(pid);
         self.preview = Some(BumpPreview::new(settings)?);
         self.episode = settings.clone();
@@ -641,10 +649,7 @@ pub fn run_episode(env: &mut Env, policy: &mut dyn Policy) -> Result<EpisodeSumm
         let r = env.step(action)?;
         obs = *env.observation();
         if r.terminated || r.truncated {
-            return env
-                .summary()
-                .cloned()
-                .ok_or(PolicyError::NotEnded(budget));
+            return env.summary().cloned().ok_or(PolicyError::NotEnded(budget));
         }
     }
     Err(PolicyError::NotEnded(budget))
@@ -712,7 +717,10 @@ pub fn run_episode_traced(
             a_cmd_m_per_s2: o.a_cmd,
         });
         if r.terminated || r.truncated {
-            let summary = env.summary().cloned().ok_or(PolicyError::NotEnded(budget))?;
+            let summary = env
+                .summary()
+                .cloned()
+                .ok_or(PolicyError::NotEnded(budget))?;
             return Ok((summary, rows));
         }
     }
@@ -761,7 +769,13 @@ pub fn run_vec_episodes(
                 0.0
             };
         }
-        vec_env.step(&actions, &mut obs, &mut reward, &mut terminated, &mut truncated)?;
+        vec_env.step(
+            &actions,
+            &mut obs,
+            &mut reward,
+            &mut terminated,
+            &mut truncated,
+        )?;
         for i in 0..n {
             if summaries[i].is_none() && (terminated[i] || truncated[i]) {
                 summaries[i] = vec_env.summary(i).cloned();
@@ -798,7 +812,11 @@ mod tests {
         assert_eq!(p.speed_at(5.0, 0.0), 6.0);
         assert_eq!(p.speed_at(-1.0, 0.0), 5.0);
         assert_eq!(p.speed_at(20.0, 0.0), 7.0);
-        assert!(SpeedProfile::Points(vec![(1.0, 5.0), (1.0, 6.0)]).validate().is_err());
+        assert!(
+            SpeedProfile::Points(vec![(1.0, 5.0), (1.0, 6.0)])
+                .validate()
+                .is_err()
+        );
         assert!(SpeedProfile::Constant(f64::NAN).validate().is_err());
         assert_eq!(SpeedProfile::Initial.speed_at(3.0, 6.9), 6.9);
     }
@@ -858,7 +876,10 @@ mod tests {
         v.front.damper_n_s_per_m = 4400.0;
         let m = corner_model(&v).unwrap();
         let d = CouplingModel::paper_front_corner();
-        assert!((m.natural_frequency / d.natural_frequency - 1.0).abs() < 1e-12, "{m:?}");
+        assert!(
+            (m.natural_frequency / d.natural_frequency - 1.0).abs() < 1e-12,
+            "{m:?}"
+        );
         assert!((m.damping_ratio / d.damping_ratio - 1.0).abs() < 1e-12);
     }
 }

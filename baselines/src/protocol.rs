@@ -255,8 +255,22 @@ pub fn paper_table(speed_kmh: f64) -> Option<PaperTable> {
             ],
             changes_pct: [
                 [None; 6],
-                [s(-7.09), s(-14.49), s(-37.93), s(-37.78), s(-50.55), s(-29.28)],
-                [s(-8.29), s(-10.31), s(-25.04), s(-45.42), s(-41.45), s(-26.33)],
+                [
+                    s(-7.09),
+                    s(-14.49),
+                    s(-37.93),
+                    s(-37.78),
+                    s(-50.55),
+                    s(-29.28),
+                ],
+                [
+                    s(-8.29),
+                    s(-10.31),
+                    s(-25.04),
+                    s(-45.42),
+                    s(-41.45),
+                    s(-26.33),
+                ],
                 [s(-4.61), s(-14.99), s(-33.43), s(-45.42), None, s(-30.82)],
             ],
             note: "Table 6 is garbled in our copy: fourth-row B/C/D assignment uncertain, D's \
@@ -497,11 +511,7 @@ pub fn run_protocol(config: &ProtocolConfig) -> Result<ProtocolResult, PolicyErr
         .collect::<Result<_, _>>()?;
     let mut tables = Vec::new();
     for &v in &config.speeds_kmh {
-        let runs: Vec<MethodRun> = runs
-            .iter()
-            .filter(|r| r.speed_kmh == v)
-            .cloned()
-            .collect();
+        let runs: Vec<MethodRun> = runs.iter().filter(|r| r.speed_kmh == v).cloned().collect();
         tables.push(build_table(v, runs));
     }
     Ok(ProtocolResult {
@@ -580,7 +590,8 @@ pub fn explain_differences(result: &ProtocolResult) -> String {
     }
     out.push_str(
         "\nWhy the LQR (B, D) hardly changes the peaks here: (1) the peak of each bump is the \
-         impact when the tyre meets the arc, before the body moves; the paper's threshold rule \
+         impact when the rear axle's tyre meets the arc (at a front-axle position 4.14 m past \
+         the bump's start, see the trace plots), before the body responds; the paper's threshold rule \
          keeps the controller idle until the vibration amplitude exceeds the threshold \
          (7.1 mm), and on the approach to every bump the body is quiet (2-6 mm at 25 km/h), so nothing is \
          done before the impact; (2) the drive command is updated every 100 ms, in which the \
@@ -590,7 +601,10 @@ pub fn explain_differences(result: &ProtocolResult) -> String {
          (3) after each impact the vibration exceeds the threshold and the LQR regulates the \
          speed back to the reference, so B ends the road faster than A (A loses speed to the \
          bumps and nothing restores it) and meets the later bumps faster, with slightly larger \
-         peaks. The suspension (C, D) is what lowers the peaks on our model (C and D, with \
+         peaks (a test checks that B's peaks follow from its rear-axle arrival speeds alone, \
+         within 1.5 %). Note also that the constant cruise torque does not hold the speed \
+         exactly on our model: A gains about 0.6 km/h on the 10 m run-in and then loses about \
+         0.4 km/h per bump. The suspension (C, D) is what lowers the peaks on our model (C and D, with \
          different drivers, have nearly the same peaks). \
          The paper does not give its A, B, C matrices, its weights or its threshold, so the \
          paper's controller may have been more aggressive (e.g. braking before each bump); we \

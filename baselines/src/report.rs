@@ -299,10 +299,15 @@ fn plot_peaks(path: &Path, table: &SpeedTable) -> Result<(), ReportError> {
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(n)
+        .x_labels(4 * n)
         .x_label_formatter(&|x| {
-            let i = x.floor() as usize;
-            labels.get(i).cloned().unwrap_or_default()
+            // Label only the group centres (i + 0.5).
+            let i = x.floor();
+            if (x - i - 0.5).abs() < 1e-6 {
+                labels.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
         })
         .y_desc("peak |a_z| (m/s^2)")
         .label_style((FAMILY, 14))
