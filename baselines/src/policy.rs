@@ -80,8 +80,9 @@ fn invalid(name: &str, value: impl std::fmt::Display, allowed: &str) -> PolicyEr
     }
 }
 
-/// A speed policy: observation -> normalised action in [-1, 1].
-pub trait Policy: Send {
+/// A speed policy: observation -> normalised action in [-1, 1]. `Send + Sync` so that policies
+/// can run on worker threads and be held by Python objects.
+pub trait Policy: Send + Sync {
     /// A short name for tables and plots.
     fn name(&self) -> &str;
     /// Called at the start of every episode with its settings, before the first [`Policy::act`].

@@ -7,6 +7,8 @@
 //! messages name unknown or mistyped fields.
 #![warn(missing_docs)]
 
+mod baselines;
+
 use std::time::Instant;
 
 use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
@@ -543,6 +545,7 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     make_exceptions(m)?;
     m.add_class::<PyEnv>()?;
     m.add_class::<PyVecEnv>()?;
+    baselines::register(m)?;
     m.add_function(wrap_pyfunction!(default_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(observation_bounds_of, m)?)?;
