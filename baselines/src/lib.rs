@@ -12,3 +12,4 @@ pub mod nlpql;
 pub mod pid;
 pub mod riccati;
 pub mod rsm;
+pub mod study;
