@@ -1,0 +1,181 @@
+//! `ridegym optimize`: the paper's suspension optimisation (sections 3-4, Algorithm 1) on
+//! ridegym's vehicle: optimal Latin hypercube, simulations, response surfaces, NLPQL and the
+//! full-factorial checks; prints our Tables 3-5 beside the paper's (or JSON), and optionally
+//! saves the optimum for `ridegym evaluate --suspension-file` and writes the report files.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ridegym_baselines::study::{
+    PAPER_Z_LIMIT_M, SuspensionStudy, ZLimit, run_study, write_study_report,
+};
+use ridegym_core::road::Road;
+use ridegym_core::vehicle::{BUILTIN_VEHICLES, VehicleConfig};
+use serde::Serialize;
+
+/// Options of `ridegym optimize`.
+#[derive(Args, Debug, Clone)]
+pub struct OptimizeArgs {
+    /// Seed of the optimal Latin hypercube.
+    #[arg(long, default_value_t = 2024)]
+    pub seed: u64,
+    /// Samples of the Latin hypercube (each factor on as many levels; the paper: 40).
+    #[arg(long, default_value_t = 40)]
+    pub samples: usize,
+    /// Levels per factor of the full factorials (the paper: 10, i.e. 1000 points).
+    #[arg(long, default_value_t = 10)]
+    pub levels: usize,
+    /// Simulation threads (default: one per CPU). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Initial speed, km/h (the paper: 25).
+    #[arg(long, default_value_t = 25.0)]
+    pub speed_kmh: f64,
+    /// Integration step (RK4), ms.
+    #[arg(long, default_value_t = 1.0)]
+    pub step_ms: f64,
+    /// Displacement limit of the constraint z_c <= limit, m (the paper: 0.05 + 0.003).
+    #[arg(long, default_value_t = PAPER_Z_LIMIT_M, allow_negative_numbers = true)]
+    pub z_limit: f64,
+    /// Extra limits as fractions of the initial suspension's z_c (repeatable; default 0.85,
+    /// a limit that binds on our model). `--extra-z-limit-rel 0` for none.
+    #[arg(long, default_values_t = vec![0.85])]
+    pub extra_z_limit_rel: Vec<f64>,
+    /// Skip the full factorial on the true simulation (levels^3 runs).
+    #[arg(long)]
+    pub no_true_factorial: bool,
+    /// Vehicle: a TOML vehicle file, or a built-in name (paper, paper-realistic-tyre).
+    #[arg(long, default_value = "paper")]
+    pub vehicle: String,
+    /// Road: a TOML road file (default: the paper's five bumps).
+    #[arg(long)]
+    pub road: Option<PathBuf>,
+    /// Print the whole result as JSON instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the optimum (NLPQL, the paper's limit, checked by simulation) as JSON
+    /// {k_f, c_f, c_r, mean_peak, z_c} to this file.
+    #[arg(long)]
+    pub save: Option<PathBuf>,
+    /// Write the report (study.md, study.json, CSVs, surface PNGs) into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The optimum as `--save` writes it and `ridegym evaluate --suspension-file` reads it.
+#[derive(Debug, Clone, Serialize)]
+struct SavedOptimum {
+    /// Front torsion-bar stiffness, N m/rad.
+    k_f: f64,
+    /// Front damper coefficient, N s/m.
+    c_f: f64,
+    /// Rear damper coefficient, N s/m.
+    c_r: f64,
+    /// Simulated mean acceleration peak at the optimum, m/s^2.
+    mean_peak: f64,
+    /// Simulated mean displacement peak at the optimum, m.
+    z_c: f64,
+}
+
+fn load_vehicle(spec: &str) -> Result<VehicleConfig, String> {
+    if BUILTIN_VEHICLES.contains(&spec) {
+        return VehicleConfig::builtin(spec).map_err(|e| e.to_string());
+    }
+    let text = std::fs::read_to_string(spec)
+        .map_err(|e| format!("cannot read vehicle file {spec}: {e}"))?;
+    VehicleConfig::from_toml_str(&text).map_err(|e| format!("{spec}: {e}"))
+}
+
+fn load_road(path: &Option<PathBuf>) -> Result<Road, String> {
+    match path {
+        None => Ok(Road::paper_default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| format!("cannot read road file {}: {e}", p.display()))?;
+            Road::from_toml_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+        }
+    }
+}
+
+/// Runs `ridegym optimize`.
+pub fn run(args: &OptimizeArgs) -> Result<(), String> {
+    let extra: Vec<ZLimit> = args
+        .extra_z_limit_rel
+        .iter()
+        .filter(|&&f| f != 0.0)
+        .map(|&f| ZLimit::RelativeToInitial(f))
+        .collect();
+    let study = SuspensionStudy {
+        seed: args.seed,
+        n_samples: args.samples,
+        speed_kmh: args.speed_kmh,
+        physics_step_s: args.step_ms * 1e-3,
+        vehicle: load_vehicle(&args.vehicle)?,
+        road: load_road(&args.road)?,
+        full_factorial_levels: args.levels,
+        true_full_factorial: !args.no_true_factorial,
+        threads: args.threads,
+        z_limit: ZLimit::Absolute(args.z_limit),
+        extra_z_limits: extra,
+        ..SuspensionStudy::default()
+    };
+    study.validate().map_err(|e| e.to_string())?;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{spinner} simulations {pos}/{len} [{bar:40}] {elapsed_precise} (eta {eta})",
+            )
+            .map_err(|e| e.to_string())?
+            .progress_chars("=> "),
+        );
+        b.enable_steady_tick(Duration::from_millis(200));
+        b
+    };
+    let progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let result = run_study(&study, &progress);
+    bar.finish_and_clear();
+    let result = result.map_err(|e| e.to_string())?;
+
+    if let Some(dir) = &args.out {
+        let files = write_study_report(dir, &result).map_err(|e| e.to_string())?;
+        if !args.json {
+            eprintln!("wrote {} files to {}", files.len(), dir.display());
+        }
+    }
+    if let Some(path) = &args.save {
+        let best = result.optimum().ok_or_else(|| {
+            format!(
+                "no feasible NLPQL optimum for z_c <= {} m: nothing to save",
+                args.z_limit
+            )
+        })?;
+        let saved = SavedOptimum {
+            k_f: best.x[0],
+            c_f: best.x[1],
+            c_r: best.x[2],
+            mean_peak: best.simulated.mean_accel_peak,
+            z_c: best.simulated.mean_displacement_peak,
+        };
+        let text = serde_json::to_string_pretty(&saved).map_err(|e| e.to_string())?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    if args.json {
+        let text = serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?;
+        println!("{text}");
+    } else {
+        print!("{}", result.to_markdown());
+    }
+    Ok(())
+}
