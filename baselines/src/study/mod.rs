@@ -24,7 +24,12 @@
 //! threads give identical [`StudyResult`]s apart from [`StudyResult::timings`].
 //!
 //! Our model's responses need not behave like the paper's: the report says whether the
-//! displacement constraint binds at each optimum, instead of moving the limit silently.
+//! displacement constraint binds at each optimum, instead of moving the limit silently. On
+//! ridegym's paper vehicle at 25 km/h the mean acceleration peak and z_c both grow with c_r
+//! (and, weakly, with k_f), where the paper reports opposing trends; z_c stays within about
+//! 0.026-0.034 m over the whole box, so the paper's 0.053 m limit never binds and the optimum
+//! sits on the bounds. The default extra limit, 0.85 times the initial z_c (about 0.025 m),
+//! is one that does bind, to exercise the constrained optimisation.
 
 mod output;
 mod surrogate;
@@ -241,7 +246,7 @@ pub struct SuspensionStudy {
     /// The paper's displacement constraint (default 0.053 m).
     pub z_limit: ZLimit,
     /// Further displacement limits to optimise for (default: 0.85 x the initial z_c, a limit
-    /// that binds on our model, see the module documentation).
+    /// that binds on our model where the paper's does not; see the module documentation).
     pub extra_z_limits: Vec<ZLimit>,
     /// NLPQL starts taken from the best samples (plus the centre of the box).
     pub n_starts: usize,
@@ -692,7 +697,7 @@ impl StudyResult {
     }
 }
 
-/// Runs `f` on every point in parallel, results in input order, calling `progress`.
+/// Simulates every point in parallel, results in input order, calling `progress`.
 fn simulate_all(
     study: &SuspensionStudy,
     points: &[Vec<f64>],

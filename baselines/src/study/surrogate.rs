@@ -116,6 +116,23 @@ impl<'a> SurrogateProblem<'a> {
             .collect()
     }
 
+    /// `to_x` of a solver result: onto the box, and within 1e-9 (of the half range) of a
+    /// bound exactly on it, so that an optimum at a bound prints as the bound.
+    fn to_x_snapped(&self, s: &[f64]) -> Vec<f64> {
+        let s: Vec<f64> = s
+            .iter()
+            .map(|&v| {
+                let v = v.clamp(-1.0, 1.0);
+                if (1.0 - v.abs()) < 1e-9 {
+                    v.signum()
+                } else {
+                    v
+                }
+            })
+            .collect();
+        self.to_x(&s)
+    }
+
     fn to_s(&self, x: &[f64]) -> Vec<f64> {
         x.iter()
             .zip(self.mid.iter().zip(&self.half))
@@ -224,7 +241,7 @@ pub fn optimize_surrogate(
             Ok(r) => StartRun {
                 start: start.clone(),
                 status: Some(r.status),
-                x: Some(problem.to_x(&r.x)),
+                x: Some(problem.to_x_snapped(&r.x)),
                 objective: Some(r.f),
                 feasible: r.is_feasible(options.feas_tol),
                 iterations: r.iterations,
@@ -264,7 +281,7 @@ pub fn optimize_surrogate(
             ),
         });
     };
-    let x = problem.to_x(&best.x);
+    let x = problem.to_x_snapped(&best.x);
     let point = predicted(objective, constraint, x)?;
     let multiplier = best.multipliers.first().copied();
     let active = !best.active_inequalities.is_empty()
