@@ -37,6 +37,9 @@ enum Command {
     /// Reproduce the paper's study (what exists of it: Tables 6 and 7) and write a report
     /// folder: report.md, CSV time series, PNG plots.
     Reproduce(cli::reproduce::ReproduceArgs),
+    /// The paper's suspension optimisation on our model: optimal Latin hypercube, linear and
+    /// quadratic response surfaces, NLPQL, and the 10 x 10 x 10 full-factorial check.
+    Optimize(cli::optimize::OptimizeArgs),
     /// Serve vector environments over ZeroMQ + msgpack (see PROTOCOL.md): many clients, each
     /// with its own environments, stepped on the rayon pool. Stops cleanly on SIGINT/SIGTERM.
     Serve(ServeArgs),
@@ -249,6 +252,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate(a),
         Command::Evaluate(a) => cli::evaluate::run(a),
         Command::Reproduce(a) => cli::reproduce::run(a),
+        Command::Optimize(a) => cli::optimize::run(a),
         Command::Serve(a) => serve(a),
     };
     match r {

@@ -15,3 +15,4 @@ pub mod protocol;
 pub mod report;
 pub mod riccati;
 pub mod rsm;
+pub mod study;
