@@ -199,18 +199,35 @@ def test_same_seed_gives_bit_identical_trajectories(server):
         b.close()
 
 
-def test_remote_matches_in_process_make_vec(server):
-    address, env_id = server
+def test_remote_speed_bumps_match_in_process_make_vec_bit_for_bit(server):
+    """The real environment through the server equals gymnasium.make_vec of it, bit for bit:
+    observations, rewards, terminations, truncations, and the episode-end mean peak."""
+    address, _ = server
     gym = pytest.importorskip("gymnasium")
-    try:
-        import ridegym  # noqa: F401  (registers the envs)
+    import ridegym
 
-        local = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
-    except Exception as e:  # native module not built, or env not registered in-process
-        pytest.skip(f"in-process {env_id} unavailable: {e}")
-    far = remote.RemoteVectorEnv(address, 3, timeout_s=30, env_id=env_id)
+    short = dict(n_bumps=2, initial_speed_kmh=45.0, run_out_m=2.0, first_bump_x_m=3.0)
+    local = gym.make_vec(ridegym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", **short)
+    far = remote.RemoteVectorEnv(address, 3, timeout_s=60, env_id=ridegym.ENV_ID, **short)
     try:
-        assert same(rollout(local, 5, 20), rollout(far, 5, 20))
+        a_obs, _ = local.reset(seed=5)
+        b_obs, _ = far.reset(seed=5)
+        assert same(a_obs, b_obs)
+        rng = np.random.default_rng(0)
+        ended = 0
+        for _ in range(30):
+            actions = rng.uniform(-1.0, 1.0, size=(3, 1)).astype(np.float32)
+            a = local.step(actions)
+            b = far.step(actions)
+            for x, y in zip(a[:4], b[:4]):
+                assert same(np.asarray(x), np.asarray(y))
+            key = "mean_bump_accel_peak_m_per_s2"
+            if key in a[4]:
+                ended += 1
+                mask = np.asarray(a[4]["_" + key])
+                assert same(mask, np.asarray(b[4]["_" + key]))
+                assert same(np.asarray(a[4][key][mask], dtype=np.float64), np.asarray(b[4][key][mask], dtype=np.float64))
+        assert ended > 0
     finally:
         local.close()
         far.close()

@@ -9,7 +9,7 @@ use std::time::Duration;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use ridegym_baselines::study::{
-    PAPER_Z_LIMIT_M, SuspensionStudy, ZLimit, run_study, write_study_report,
+    PAPER_Z_LIMIT_M, StudyResult, SuspensionStudy, ZLimit, run_study, write_study_report,
 };
 use ridegym_core::road::Road;
 use ridegym_core::vehicle::{BUILTIN_VEHICLES, VehicleConfig};
@@ -102,8 +102,8 @@ fn load_road(path: &Option<PathBuf>) -> Result<Road, String> {
     }
 }
 
-/// Runs `ridegym optimize`.
-pub fn run(args: &OptimizeArgs) -> Result<(), String> {
+/// The study these options describe (validated).
+pub fn study_of(args: &OptimizeArgs) -> Result<SuspensionStudy, String> {
     let extra: Vec<ZLimit> = args
         .extra_z_limit_rel
         .iter()
@@ -125,7 +125,12 @@ pub fn run(args: &OptimizeArgs) -> Result<(), String> {
         ..SuspensionStudy::default()
     };
     study.validate().map_err(|e| e.to_string())?;
-    let bar = if args.quiet {
+    Ok(study)
+}
+
+/// Runs `study` with a progress bar on stderr (none when `quiet`).
+pub fn run_with_progress(study: &SuspensionStudy, quiet: bool) -> Result<StudyResult, String> {
+    let bar = if quiet {
         ProgressBar::hidden()
     } else {
         let b = ProgressBar::new(0);
@@ -143,9 +148,15 @@ pub fn run(args: &OptimizeArgs) -> Result<(), String> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let result = run_study(&study, &progress);
+    let result = run_study(study, &progress);
     bar.finish_and_clear();
-    let result = result.map_err(|e| e.to_string())?;
+    result.map_err(|e| e.to_string())
+}
+
+/// Runs `ridegym optimize`.
+pub fn run(args: &OptimizeArgs) -> Result<(), String> {
+    let study = study_of(args)?;
+    let result = run_with_progress(&study, args.quiet)?;
 
     if let Some(dir) = &args.out {
         let files = write_study_report(dir, &result).map_err(|e| e.to_string())?;
@@ -178,4 +189,16 @@ pub fn run(args: &OptimizeArgs) -> Result<(), String> {
         print!("{}", result.to_markdown());
     }
     Ok(())
+}
+
+impl Default for OptimizeArgs {
+    /// The command line's defaults (as `ridegym optimize` with no flags).
+    fn default() -> Self {
+        #[derive(clap::Parser)]
+        struct Wrapper {
+            #[command(flatten)]
+            args: OptimizeArgs,
+        }
+        <Wrapper as clap::Parser>::parse_from(["optimize"]).args
+    }
 }

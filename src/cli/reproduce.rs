@@ -1,13 +1,17 @@
-//! `ridegym reproduce`: runs what exists of the paper's study (now: Tables 6 and 7) and writes
-//! the report folder.
+//! `ridegym reproduce`: re-runs the paper's whole study on our model and writes the report
+//! folder: the suspension optimisation (Tables 3-5, Figure 5: optimal Latin hypercube, response
+//! surfaces, NLPQL, full factorial), then the protocol (Tables 6 and 7: methods A-D at 25 and
+//! 45 km/h) with our optimum as the "optimal suspension" of methods C and D.
 
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_baselines::protocol::{explain_differences, run_protocol};
-use ridegym_baselines::report::write_report;
+use ridegym_baselines::protocol::{Suspension, explain_differences, run_protocol};
+use ridegym_baselines::report::{ReportSection, append_section, write_report};
+use ridegym_baselines::study::write_study_report;
 
 use super::evaluate::ProtocolArgs;
+use super::optimize::{OptimizeArgs, run_with_progress, study_of};
 
 /// `ridegym reproduce` options.
 #[derive(Args, Debug, Clone)]
@@ -15,17 +19,81 @@ pub struct ReproduceArgs {
     /// The report folder (created if needed).
     #[arg(long, default_value = "report")]
     pub out: PathBuf,
+    /// Skip the suspension optimisation (Tables 3-5); C and D then use the paper's optimum
+    /// (or --suspension / --suspension-file).
+    #[arg(long)]
+    pub skip_optimizer: bool,
+    /// Skip the full factorial on the true simulation (1000 of the study's 1045 runs).
+    #[arg(long)]
+    pub no_true_factorial: bool,
+    /// Seed of the optimal Latin hypercube.
+    #[arg(long, default_value_t = 2024)]
+    pub seed: u64,
+    /// Simulation threads of the optimisation (default: one per CPU). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
     /// Protocol options.
     #[command(flatten)]
     pub protocol: ProtocolArgs,
 }
 
-/// Runs the protocol, writes the report and prints where it is.
+/// Runs the study, writes the report and prints where it is.
 pub fn run(args: &ReproduceArgs) -> Result<(), String> {
-    let config = args.protocol.config(true)?;
+    let mut config = args.protocol.config(true)?;
+    let mut study_result = None;
+    if !args.skip_optimizer {
+        eprintln!("suspension optimisation (LHS, RSM, NLPQL, full factorial) ...");
+        let opt = OptimizeArgs {
+            seed: args.seed,
+            threads: args.threads,
+            no_true_factorial: args.no_true_factorial,
+            vehicle: args.protocol.vehicle.clone(),
+            quiet: args.quiet,
+            ..OptimizeArgs::default()
+        };
+        let result = run_with_progress(&study_of(&opt)?, args.quiet)?;
+        let user_chose =
+            args.protocol.suspension.is_some() || args.protocol.suspension_file.is_some();
+        if let (false, Some(best)) = (user_chose, result.optimum()) {
+            config.optimal = Suspension {
+                k_f: best.x[0],
+                c_f: best.x[1],
+                c_r: best.x[2],
+            };
+            config.optimal_source =
+                "our NLPQL optimum (the suspension optimisation of this report)".into();
+        }
+        study_result = Some(result);
+    }
+    eprintln!("protocol (methods A-D) ...");
     let result = run_protocol(&config).map_err(|e| e.to_string())?;
     let path = write_report(&args.out, &result, &explain_differences(&result))
         .map_err(|e| e.to_string())?;
+    if let Some(study) = &study_result {
+        let files = write_study_report(&args.out, study).map_err(|e| e.to_string())?;
+        let files = files
+            .iter()
+            .map(|f| {
+                f.strip_prefix(&args.out)
+                    .unwrap_or(f)
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect();
+        append_section(
+            &args.out,
+            ReportSection {
+                title: "Suspension optimisation (the paper's Tables 3-5, Figure 5)".into(),
+                markdown: study.to_markdown(),
+                files,
+            },
+        )
+        .map_err(|e| e.to_string())?;
+        print!("{}", study.to_markdown());
+    }
     println!("{}", result.to_markdown());
     println!("report written to {}", path.display());
     Ok(())
