@@ -376,8 +376,8 @@ pub fn write_report(
         "Methods A-D of the paper's section 4.2 on our model, the real env (physics step \
          1 ms, RK4; drive command updated every 100 ms), the paper's road (five 60 mm x 400 mm \
          arc bumps, 10 m apart). Each cell: our value (change against A), and in brackets the \
-         paper's published value (its change). Traverse time: front axle at the first bump to \
-         the rear axle 10 m past the last.\n\n",
+         paper's published value (its change). Traverse time: from the front axle reaching the \
+         first bump to the rear axle leaving the last.\n\n",
     );
     markdown.push_str(&result.to_markdown());
     markdown.push_str(notes);

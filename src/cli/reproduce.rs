@@ -87,7 +87,8 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
             &args.out,
             ReportSection {
                 title: "Suspension optimisation (the paper's Tables 3-5, Figure 5)".into(),
-                markdown: study.to_markdown(),
+                // The section brings its own heading.
+                markdown: strip_heading(&study.to_markdown()),
                 files,
             },
         )
@@ -97,4 +98,15 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
     println!("{}", result.to_markdown());
     println!("report written to {}", path.display());
     Ok(())
+}
+
+/// `md` without a leading `## ` heading line.
+fn strip_heading(md: &str) -> String {
+    match md.strip_prefix("## ") {
+        Some(rest) => rest
+            .split_once('\n')
+            .map(|(_, body)| body.trim_start().to_owned())
+            .unwrap_or_default(),
+        None => md.to_owned(),
+    }
 }
