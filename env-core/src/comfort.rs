@@ -24,13 +24,18 @@ use serde::{Deserialize, Serialize};
 use crate::error::CoreError;
 use crate::road::Road;
 
-/// Lowest sample rate accepted by [`WkFilter::new`] (Hz).
+/// Lowest rate at which the Wk biquads run (Hz).
 ///
 /// The weighting includes the band limit f2 = 100 Hz; at 400 Hz the Nyquist frequency is twice
 /// f2, so the pre-warped low-pass corner and the weighting up to the 80 Hz band are still
 /// represented. Below it the band limit would sit at or beyond Nyquist and the weighting would
-/// be wrong where it is defined.
+/// be wrong where it is defined. Input sampled more slowly (a physics step above 2.5 ms) is
+/// oversampled by linear interpolation to at least this rate (see [`WkFilter::new`]).
 pub const MIN_SAMPLE_RATE_HZ: f64 = 400.0;
+
+/// Lowest input sample rate accepted by [`WkFilter::new`] (Hz): a 20 ms step; ridegym's
+/// largest physics step is 10 ms.
+pub const MIN_INPUT_SAMPLE_RATE_HZ: f64 = 50.0;
 
 /// Largest sample rate accepted by [`WkFilter::new`] (Hz): the 0.4 Hz high-pass biquad
 /// stays well conditioned in f64 far beyond this.
@@ -78,24 +83,34 @@ impl Biquad {
 pub struct WkFilter {
     sections: [Biquad; 4],
     sample_rate_hz: f64,
+    /// Sub-samples per input sample (1 at >= 400 Hz).
+    oversampling: usize,
+    /// The previous input, the start of the interpolation.
+    previous: f64,
 }
 
 impl WkFilter {
-    /// A Wk filter at `sample_rate_hz` (Hz), which must be finite and in
-    /// [[`MIN_SAMPLE_RATE_HZ`], [`MAX_SAMPLE_RATE_HZ`]] (the 100 Hz band limit needs 400 Hz).
+    /// A Wk filter for input at `sample_rate_hz` (Hz), finite and in
+    /// [[`MIN_INPUT_SAMPLE_RATE_HZ`], [`MAX_SAMPLE_RATE_HZ`]]. Below [`MIN_SAMPLE_RATE_HZ`]
+    /// (the 100 Hz band limit needs 400 Hz) the input is oversampled by linear interpolation
+    /// by the smallest integer factor that reaches 400 Hz: the signal between two samples is
+    /// taken as the straight line between them, as the integrator's own output is.
     pub fn new(sample_rate_hz: f64) -> Result<Self, CoreError> {
         if !(sample_rate_hz.is_finite()
-            && (MIN_SAMPLE_RATE_HZ..=MAX_SAMPLE_RATE_HZ).contains(&sample_rate_hz))
+            && (MIN_INPUT_SAMPLE_RATE_HZ..=MAX_SAMPLE_RATE_HZ).contains(&sample_rate_hz))
         {
             return Err(CoreError::invalid(
                 "sample_rate_hz",
                 sample_rate_hz,
                 format!(
-                    "finite, in [{MIN_SAMPLE_RATE_HZ}, {MAX_SAMPLE_RATE_HZ}] (Wk's band limit \
-                     is 100 Hz)"
+                    "finite, in [{MIN_INPUT_SAMPLE_RATE_HZ}, {MAX_SAMPLE_RATE_HZ}] (below \
+                     {MIN_SAMPLE_RATE_HZ} Hz the input is oversampled)"
                 ),
             ));
         }
+        let oversampling = (MIN_SAMPLE_RATE_HZ / sample_rate_hz).ceil().max(1.0) as usize;
+        let input_rate_hz = sample_rate_hz;
+        let sample_rate_hz = input_rate_hz * oversampling as f64;
         let w = |f: f64| 2.0 * std::f64::consts::PI * f;
         let (w1, w2, w3, w4, w5, w6) = (w(0.4), w(100.0), w(12.5), w(12.5), w(2.37), w(3.35));
         let q1 = std::f64::consts::FRAC_1_SQRT_2;
@@ -119,19 +134,44 @@ impl WkFilter {
         ];
         Ok(WkFilter {
             sections,
-            sample_rate_hz,
+            sample_rate_hz: input_rate_hz,
+            oversampling,
+            previous: 0.0,
         })
     }
 
-    /// The sample rate (Hz).
+    /// The input sample rate (Hz).
     pub fn sample_rate_hz(&self) -> f64 {
         self.sample_rate_hz
+    }
+
+    /// Sub-samples per input sample: the biquads run at `oversampling() * sample_rate_hz()`.
+    pub fn oversampling(&self) -> usize {
+        self.oversampling
     }
 
     /// Filters one sample of acceleration `a` (m/s^2) and returns the weighted acceleration
     /// (m/s^2). A non-finite sample makes the state non-finite until [`WkFilter::reset`].
     pub fn filter(&mut self, a: f64) -> f64 {
-        self.sections.iter_mut().fold(a, |x, s| s.step(x))
+        let mut last = 0.0;
+        self.filter_each(a, |w| last = w);
+        last
+    }
+
+    /// Filters one input sample `a` (m/s^2) and passes every weighted sub-sample (m/s^2, at
+    /// the oversampled rate) to `out`, in order.
+    pub fn filter_each(&mut self, a: f64, mut out: impl FnMut(f64)) {
+        let k = self.oversampling;
+        let a0 = self.previous;
+        for j in 1..=k {
+            let x = if j == k {
+                a
+            } else {
+                a0 + (a - a0) * (j as f64 / k as f64)
+            };
+            out(self.sections.iter_mut().fold(x, |x, s| s.step(x)));
+        }
+        self.previous = a;
     }
 
     /// Clears the filter state (as at construction).
@@ -139,6 +179,7 @@ impl WkFilter {
         for s in &mut self.sections {
             s.s = [0.0; 2];
         }
+        self.previous = 0.0;
     }
 }
 
@@ -212,12 +253,14 @@ pub struct ComfortAccumulator {
 }
 
 impl ComfortAccumulator {
-    /// An empty accumulator for samples at `sample_rate_hz` (Hz), >= 400 Hz (see
-    /// [`WkFilter::new`]).
+    /// An empty accumulator for samples at `sample_rate_hz` (Hz; below 400 Hz the weighting
+    /// runs oversampled, see [`WkFilter::new`]).
     pub fn new(sample_rate_hz: f64) -> Result<Self, CoreError> {
+        let filter = WkFilter::new(sample_rate_hz)?;
+        let dt = 1.0 / (sample_rate_hz * filter.oversampling() as f64);
         Ok(ComfortAccumulator {
-            filter: WkFilter::new(sample_rate_hz)?,
-            dt: 1.0 / sample_rate_hz,
+            filter,
+            dt,
             weighted: RunningStats::default(),
             unweighted: RunningStats::default(),
         })
@@ -226,8 +269,8 @@ impl ComfortAccumulator {
     /// Adds one sample of vertical acceleration `a_z` (m/s^2, gravity removed). A non-finite
     /// sample makes the metrics non-finite (never silently dropped).
     pub fn push(&mut self, a_z: f64) {
-        let a_w = self.filter.filter(a_z);
-        self.weighted.push(a_w);
+        let weighted = &mut self.weighted;
+        self.filter.filter_each(a_z, |a_w| weighted.push(a_w));
         self.unweighted.push(a_z);
     }
 
@@ -382,9 +425,40 @@ mod tests {
         // ISO 2631-1 Table 3, Wk at 6.3 Hz: 1.054.
         let g = steady_gain(6.3, 1000.0);
         assert!((g - 1.054).abs() < 0.01 * 1.054, "{g}");
-        // Also at the lowest accepted sample rate.
+        // Also at the lowest rate the biquads run at.
         let g = steady_gain(6.3, 400.0);
         assert!((g - 1.054).abs() < 0.01 * 1.054, "{g}");
+    }
+
+    #[test]
+    fn oversampled_input_at_200_hz_still_gives_1_054() {
+        // A 5 ms physics step samples at 200 Hz: the filter oversamples x2 by linear
+        // interpolation. The sampled sine's RMS is the input's; interpolation between samples
+        // 5 ms apart loses ~(pi f dt)^2 / 6 = 0.16 % of a 6.3 Hz amplitude, within the 1 %
+        // of the Table 3 check.
+        let fs = 200.0;
+        let mut acc = ComfortAccumulator::new(fs).unwrap();
+        let n = (60.0 * fs) as usize;
+        for i in 0..n {
+            acc.push(2f64.sqrt() * (2.0 * PI * 6.3 * i as f64 / fs).sin());
+        }
+        let mut filt = WkFilter::new(fs).unwrap();
+        assert_eq!(filt.oversampling(), 2);
+        let mut sum = 0.0;
+        let mut count = 0;
+        for i in 0..2 * n {
+            filt.filter_each(2f64.sqrt() * (2.0 * PI * 6.3 * i as f64 / fs).sin(), |w| {
+                if i >= n {
+                    sum += w * w;
+                    count += 1;
+                }
+            });
+        }
+        let g = (sum / count as f64).sqrt();
+        assert!((g - 1.054).abs() < 0.01 * 1.054, "steady gain {g}");
+        // The accumulator over 60 s from rest includes the start-up transient: 1 %.
+        let a_w = acc.metrics().weighted_rms;
+        assert!((a_w - 1.054).abs() < 0.01 * 1.054, "a_w {a_w}");
     }
 
     #[test]
@@ -408,11 +482,15 @@ mod tests {
     }
 
     #[test]
-    fn sample_rate_below_400_hz_is_rejected() {
-        assert!(WkFilter::new(399.0).is_err());
+    fn sample_rates_below_400_hz_are_oversampled_and_below_50_hz_rejected() {
+        // Regression: a 5 ms physics step (200 Hz) used to make every env and `simulate` fail.
+        assert!(WkFilter::new(49.0).is_err());
+        assert_eq!(WkFilter::new(399.0).unwrap().oversampling(), 2);
+        assert_eq!(WkFilter::new(400.0).unwrap().oversampling(), 1);
+        assert_eq!(WkFilter::new(100.0).unwrap().oversampling(), 4);
         assert!(WkFilter::new(f64::NAN).is_err());
-        assert!(ComfortAccumulator::new(100.0).is_err());
-        assert!(WkFilter::new(400.0).is_ok());
+        assert!(ComfortAccumulator::new(100.0).is_ok());
+        assert!(ComfortAccumulator::new(10.0).is_err());
     }
 
     #[test]

@@ -158,3 +158,19 @@ fn episode_summary_agrees_with_the_cli_run_of_the_same_road() {
         cli.traverse_time_s
     );
 }
+
+#[test]
+fn cheap_setting_5_ms_step_runs_a_whole_episode() {
+    // Regression: a physics step above 2.5 ms (below the Wk filter's 400 Hz) made every
+    // reset fail; the comfort metrics now oversample, and the episode ends normally.
+    let s = EpisodeSettings {
+        physics_step_s: 0.005,
+        control_period_s: 0.02,
+        ..EpisodeSettings::default()
+    };
+    let (ret, terminated, env) = run(s, 0.0);
+    assert!(terminated && ret.is_finite());
+    let ep = env.summary().expect("summary");
+    assert!(ep.error.is_none(), "{:?}", ep.error);
+    assert!(ep.weighted_rms_m_per_s2.is_finite() && ep.weighted_rms_m_per_s2 > 0.0);
+}
