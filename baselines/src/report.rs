@@ -162,6 +162,11 @@ pub fn append_section(dir: &Path, section: ReportSection) -> Result<(), ReportEr
     write_manifest_and_markdown(dir, &manifest)
 }
 
+/// Registers the embedded DejaVu Sans for plot text (once) and returns its family name.
+pub(crate) fn plot_font_family() -> Result<&'static str, String> {
+    register_font().map(|()| FAMILY)
+}
+
 fn register_font() -> Result<(), String> {
     static DONE: OnceLock<Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {

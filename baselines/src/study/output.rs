@@ -80,6 +80,7 @@ fn colour(t: f64) -> RGBColor {
 /// right (low at the bottom).
 fn draw_map(
     path: &Path,
+    title: &str,
     values: &[Vec<f64>],
     infeasible: Option<&[Vec<bool>]>,
     marker: Option<(f64, f64)>,
@@ -94,12 +95,53 @@ fn draw_map(
         });
     let span = if hi > lo { hi - lo } else { 1.0 };
     let cell = 7i32;
-    let margin = 20i32;
+    let margin = 70i32;
     let side = cell * MAP_CELLS as i32;
-    let (w, h) = ((side + 3 * margin + 20) as u32, (side + 2 * margin) as u32);
+    let (w, h) = ((side + 2 * margin + 90) as u32, (side + 2 * margin) as u32);
     let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
     let e = |e: DrawingAreaErrorKind<_>| io_err(path, e);
     root.fill(&WHITE).map_err(e)?;
+    let family = crate::report::plot_font_family().map_err(|m| io_err(path, m))?;
+    let f = model.factors();
+    let label = |text: String, x: i32, y: i32, size: i32| {
+        Text::new(text, (x, y), (family, size).into_font())
+    };
+    root.draw(&label(title.to_owned(), margin, 20, 18))
+        .map_err(e)?;
+    root.draw(&label(
+        format!("{:.0}", f[0].lower),
+        margin - 10,
+        margin + side + 8,
+        13,
+    ))
+    .map_err(e)?;
+    root.draw(&label(
+        format!("{:.0}", f[0].upper),
+        margin + side - 30,
+        margin + side + 8,
+        13,
+    ))
+    .map_err(e)?;
+    root.draw(&label(
+        "k_f (N m/rad)".into(),
+        margin + side / 2 - 40,
+        margin + side + 28,
+        14,
+    ))
+    .map_err(e)?;
+    root.draw(&label(
+        format!("{:.0}", f[2].lower),
+        8,
+        margin + side - 14,
+        13,
+    ))
+    .map_err(e)?;
+    root.draw(&label(format!("{:.0}", f[2].upper), 8, margin, 13))
+        .map_err(e)?;
+    root.draw(&label("c_r".into(), 8, margin + side / 2 - 20, 14))
+        .map_err(e)?;
+    root.draw(&label("(N s/m)".into(), 8, margin + side / 2, 12))
+        .map_err(e)?;
     for (r, row) in values.iter().enumerate() {
         for (c, &v) in row.iter().enumerate() {
             let mut col = colour((v - lo) / span);
@@ -130,6 +172,15 @@ fn draw_map(
         ))
         .map_err(e)?;
     }
+    root.draw(&label(format!("{hi:.2}"), bar_x + 26, margin, 13))
+        .map_err(e)?;
+    root.draw(&label(
+        format!("{lo:.2}"),
+        bar_x + 26,
+        margin + side - 14,
+        13,
+    ))
+    .map_err(e)?;
     if let Some((kf, cr)) = marker {
         let f = model.factors();
         let px = margin + (f[0].to_unit(kf) * side as f64).round() as i32;
@@ -519,8 +570,10 @@ pub fn write_study_report(dir: &Path, result: &StudyResult) -> Result<Vec<PathBu
             .flatten();
         let name = result.response_names[r].replace(' ', "_");
         let p = dir.join(format!("surface_{name}.png"));
+        let title = format!("{} (m/s^2), c_f = {c_f:.0} N s/m", result.response_names[r]);
         let (lo, hi) = draw_map(
             &p,
+            &title,
             &values,
             mask.as_deref(),
             if is_mean { marker } else { None },
