@@ -9,9 +9,8 @@ use std::process::ExitCode;
 mod cli;
 
 use clap::{Args, Parser, Subcommand};
-use ridegym_core::road::Road;
 use ridegym_core::sim::{Outputs, RunSummary, SimSettings, Simulation};
-use ridegym_core::vehicle::{BUILTIN_VEHICLES, VehicleConfig};
+use ridegym_core::vehicle::VehicleConfig;
 
 #[derive(Parser)]
 #[command(
@@ -123,26 +122,6 @@ struct SimulateArgs {
     json: bool,
 }
 
-fn load_vehicle(spec: &str) -> Result<VehicleConfig, String> {
-    if BUILTIN_VEHICLES.contains(&spec) {
-        return VehicleConfig::builtin(spec).map_err(|e| e.to_string());
-    }
-    let text = std::fs::read_to_string(spec)
-        .map_err(|e| format!("cannot read vehicle file {spec}: {e}"))?;
-    VehicleConfig::from_toml_str(&text).map_err(|e| format!("{spec}: {e}"))
-}
-
-fn load_road(path: &Option<PathBuf>) -> Result<Road, String> {
-    match path {
-        None => Ok(Road::paper_default()),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| format!("cannot read road file {}: {e}", p.display()))?;
-            Road::from_toml_str(&text).map_err(|e| format!("{}: {e}", p.display()))
-        }
-    }
-}
-
 fn write_trace(path: &PathBuf, trace: &[Outputs]) -> Result<(), String> {
     let f = std::fs::File::create(path)
         .map_err(|e| format!("cannot create {}: {e}", path.display()))?;
@@ -208,7 +187,7 @@ fn print_summary(s: &RunSummary, cfg: &VehicleConfig, speed_kmh: f64) {
 }
 
 fn simulate(a: &SimulateArgs) -> Result<(), String> {
-    let mut cfg = load_vehicle(&a.vehicle)?;
+    let mut cfg = cli::load_vehicle(&a.vehicle)?;
     for (path, v, flag) in [
         ("front.torsion_bar_stiffness_n_m_per_rad", a.kf, "--kf"),
         ("front.damper_n_s_per_m", a.cf, "--cf"),
@@ -218,7 +197,7 @@ fn simulate(a: &SimulateArgs) -> Result<(), String> {
             cfg.set(path, v).map_err(|e| format!("{flag}: {e}"))?;
         }
     }
-    let road = load_road(&a.road)?;
+    let road = cli::load_road(&a.road)?;
     let settings = SimSettings {
         physics_step_s: a.step_ms * 1e-3,
         initial_speed_m_per_s: a.speed_kmh / 3.6,

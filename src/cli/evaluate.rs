@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use clap::Args;
 use ridegym_baselines::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
 use ridegym_core::env::EpisodeSettings;
-use ridegym_core::vehicle::{BUILTIN_VEHICLES, VehicleConfig};
 
 /// Options shared by `evaluate` and `reproduce`.
 #[derive(Args, Debug, Clone)]
@@ -51,14 +50,7 @@ impl ProtocolArgs {
         }
         let mut base = EpisodeSettings::default();
         if self.vehicle != "paper" {
-            let cfg = if BUILTIN_VEHICLES.contains(&self.vehicle.as_str()) {
-                VehicleConfig::builtin(&self.vehicle).map_err(|e| e.to_string())?
-            } else {
-                let text = std::fs::read_to_string(&self.vehicle)
-                    .map_err(|e| format!("--vehicle {}: {e}", self.vehicle))?;
-                VehicleConfig::from_toml_str(&text)
-                    .map_err(|e| format!("--vehicle {}: {e}", self.vehicle))?
-            };
+            let cfg = super::load_vehicle(&self.vehicle).map_err(|e| format!("--vehicle: {e}"))?;
             base.vehicle_toml = Some(cfg.to_toml_string());
         }
         for v in &config.speeds_kmh {

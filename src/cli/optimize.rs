@@ -11,8 +11,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ridegym_baselines::study::{
     PAPER_Z_LIMIT_M, StudyResult, SuspensionStudy, ZLimit, run_study, write_study_report,
 };
-use ridegym_core::road::Road;
-use ridegym_core::vehicle::{BUILTIN_VEHICLES, VehicleConfig};
 use serde::Serialize;
 
 /// Options of `ridegym optimize`.
@@ -82,26 +80,6 @@ struct SavedOptimum {
     z_c: f64,
 }
 
-fn load_vehicle(spec: &str) -> Result<VehicleConfig, String> {
-    if BUILTIN_VEHICLES.contains(&spec) {
-        return VehicleConfig::builtin(spec).map_err(|e| e.to_string());
-    }
-    let text = std::fs::read_to_string(spec)
-        .map_err(|e| format!("cannot read vehicle file {spec}: {e}"))?;
-    VehicleConfig::from_toml_str(&text).map_err(|e| format!("{spec}: {e}"))
-}
-
-fn load_road(path: &Option<PathBuf>) -> Result<Road, String> {
-    match path {
-        None => Ok(Road::paper_default()),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| format!("cannot read road file {}: {e}", p.display()))?;
-            Road::from_toml_str(&text).map_err(|e| format!("{}: {e}", p.display()))
-        }
-    }
-}
-
 /// The study these options describe (validated).
 pub fn study_of(args: &OptimizeArgs) -> Result<SuspensionStudy, String> {
     let extra: Vec<ZLimit> = args
@@ -115,8 +93,8 @@ pub fn study_of(args: &OptimizeArgs) -> Result<SuspensionStudy, String> {
         n_samples: args.samples,
         speed_kmh: args.speed_kmh,
         physics_step_s: args.step_ms * 1e-3,
-        vehicle: load_vehicle(&args.vehicle)?,
-        road: load_road(&args.road)?,
+        vehicle: super::load_vehicle(&args.vehicle)?,
+        road: super::load_road(&args.road)?,
         full_factorial_levels: args.levels,
         true_full_factorial: !args.no_true_factorial,
         threads: args.threads,

@@ -117,10 +117,10 @@ impl VehicleModel {
         let mut b = ModelBuilder::new(Vec3::new(0.0, 0.0, -g));
 
         // Chassis CG from the total-mass CG (Table 1) less the unsprung parts, which sit at their
-        // axles at wheel-centre height (the rack at its own point).
+        // axles at wheel-centre height (the rack at its own point); the front corners sit at the
+        // chassis-frame origin, so they drop out of the moments.
         let m_total = cfg.mass.total_kg;
         let m_ch = cfg.chassis_mass_kg();
-        let m_fc = cfg.front_corner_unsprung_kg();
         let m_ra = cfg.rear_axle_with_wheels_kg();
         let m_rack = f.steering_rack_mass_kg;
         let rack_pos = Vec3::new(f.tie_rod_inner_m[0], 0.0, f.tie_rod_inner_m[2]);
@@ -131,7 +131,6 @@ impl VehicleModel {
             0.0,
             (m_total * z_cg_total - m_rack * rack_pos.z) / m_ch,
         );
-        let _ = m_fc; // front corners sit at x = 0, z = 0 of the chassis frame
         let inertia = |d: &[f64; 3]| Mat3::from_diagonal(&Vec3::new(d[0], d[1], d[2]));
         let body =
             |name: &str, parent, joint, placement: Vec3, mass: f64, com: Vec3, inertia: Mat3| {
@@ -156,14 +155,12 @@ impl VehicleModel {
             inertia(&cfg.chassis.inertia_kg_m2),
         ))?;
 
-        let wheel_inertia = |m: f64| {
-            let _ = m;
-            Mat3::from_diagonal(&Vec3::new(
-                cfg.wheel.diametral_inertia_kg_m2,
-                cfg.wheel.spin_inertia_kg_m2,
-                cfg.wheel.diametral_inertia_kg_m2,
-            ))
-        };
+        // Front and rear wheels share the spin and diametral inertias of the vehicle file.
+        let wheel_inertia = Mat3::from_diagonal(&Vec3::new(
+            cfg.wheel.diametral_inertia_kg_m2,
+            cfg.wheel.spin_inertia_kg_m2,
+            cfg.wheel.diametral_inertia_kg_m2,
+        ));
 
         // Steering rack (both tie rods end on it).
         let rack = b.add_body(body(
@@ -233,7 +230,7 @@ impl VehicleModel {
                 wheel_centre - ball,
                 cfg.wheel.front_mass_kg,
                 Vec3::zeros(),
-                wheel_inertia(cfg.wheel.front_mass_kg),
+                wheel_inertia,
             ))?;
             // Upper A-arm removed as two rods, tie rod as one.
             for pv in [m(&f.upper_arm_front_pivot_m), m(&f.upper_arm_rear_pivot_m)] {
@@ -318,7 +315,7 @@ impl VehicleModel {
                 Vec3::new(0.0, y, 0.0),
                 cfg.wheel.rear_mass_kg,
                 Vec3::zeros(),
-                wheel_inertia(cfg.wheel.rear_mass_kg),
+                wheel_inertia,
             ))?;
             let mm = |p: &[f64; 3]| if side == 0 { v3(p) } else { mirror(v3(p)) };
             let top = axle_centre + mm(&rr.damper_upper_m);
