@@ -222,16 +222,16 @@ async fn version_mismatch_is_refused_naming_both_versions() {
     let server = start(Limits::default());
     let mut c = connect(&server).await;
     let mut bytes = protocol::encode_request(3, &hello());
-    // protocol_version [1, 0] is encoded 0x92 0x01 0x00 right after its key.
+    // protocol_version [1, 1] is encoded 0x92 0x01 0x01 right after its key.
     let at = bytes
         .windows(3)
-        .position(|w| w == [0x92, 0x01, 0x00])
+        .position(|w| w == [0x92, 0x01, 0x01])
         .expect("version");
     bytes[at + 1] = 0x02;
     let (rid, reply) = c.raw(bytes).await.expect("reply");
     assert_eq!(rid, 3);
     let msg = expect_error(reply, ErrorCode::VersionMismatch);
-    assert!(msg.contains("2.0") && msg.contains("1.0"), "{msg}");
+    assert!(msg.contains("2.1") && msg.contains("1.1"), "{msg}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -682,4 +682,151 @@ async fn peer_announcing_a_huge_frame_does_not_crash_the_server() {
         Reply::Ping
     ));
     drop(raw);
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+fn toy_step(env: &mut ToyVecEnv, actions: &[f32], obs: &mut [f32]) -> (Vec<f32>, Vec<bool>) {
+    let n = actions.len();
+    let (mut r, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+    env.step(
+        actions,
+        StepBuffers {
+            obs,
+            reward: &mut r,
+            terminated: &mut te,
+            truncated: &mut tr,
+        },
+    )
+    .expect("step");
+    (r, te.iter().zip(&tr).map(|(a, b)| *a || *b).collect())
+}
+
+/// `reset_ended` over the wire: the ended envs get the first observation that the NEXT_STEP
+/// autoreset of an in-process reference would give them one step later, the others keep their
+/// rows, and the next `step` steps the reset envs (as the reference's step after its
+/// autoreset) instead of resetting them again. Repeated over several episode ends.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reset_ended_resets_only_the_ended_envs_and_the_next_step_steps_them() {
+    let server = start(Limits::default());
+    let mut c = connect(&server).await;
+    assert!(matches!(
+        c.request(&hello()).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    let (n, seed) = (3usize, 7u64);
+    // Different limits per env so that episodes end at different steps.
+    let s: Vec<Settings> = (0..n)
+        .map(|i| settings(&[("target", 1.5.into()), ("max_steps", (6 + 3 * i).into())]))
+        .collect();
+    let made = c.request(&make(n as u64, s.clone())).await.expect("make");
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    let early = c.request(&Request::ResetEnded).await.expect("reply");
+    expect_error(early, ErrorCode::OutOfOrder);
+    assert!(matches!(
+        c.request(&reset(seed)).await.expect("reset"),
+        Reply::Reset(_)
+    ));
+    // A mirror follows the remote; at each end a clone of it, left to the NEXT_STEP
+    // autoreset, is the reference.
+    let mut mirror = ToyVecEnv::new(&s).expect("toy");
+    let mut mobs = vec![0.0f32; n * 4];
+    mirror.reset(Some(seed), None, &mut mobs).expect("reset");
+    let mut ends = 0;
+    for t in 0..80 {
+        let actions: Vec<f32> = (0..n).map(|i| action(t, i)).collect();
+        let Reply::Step(st) = c.request(&step(n, &actions)).await.expect("step") else {
+            panic!("step failed")
+        };
+        let (_, done) = toy_step(&mut mirror, &actions, &mut mobs);
+        assert_eq!(f32s_bits(&st.obs), bits(&mobs), "obs at step {t}");
+        if !done.iter().any(|&d| d) {
+            continue;
+        }
+        ends += 1;
+        let before = mobs.clone();
+        // Reference: the same envs left to the NEXT_STEP autoreset.
+        let mut reference = mirror.clone();
+        let mut robs = mobs.clone();
+        toy_step(&mut reference, &actions, &mut robs);
+        let Reply::ResetEnded(re) = c.request(&Request::ResetEnded).await.expect("reply") else {
+            panic!("reset_ended failed")
+        };
+        assert_eq!(re.obs.shape, vec![n as u64, 4]);
+        let got = re.obs.to_f32().expect("f32");
+        for i in 0..n {
+            let row = i * 4..i * 4 + 4;
+            if done[i] {
+                assert_eq!(
+                    bits(&got[row.clone()]),
+                    bits(&robs[row]),
+                    "env {i} reset obs"
+                );
+            } else {
+                assert_eq!(
+                    bits(&got[row.clone()]),
+                    bits(&before[row]),
+                    "env {i} unchanged"
+                );
+            }
+        }
+        mirror.reset_ended(&mut mobs).expect("mirror reset_ended");
+        assert_eq!(bits(&got), bits(&mobs));
+        // The next step steps the reset envs: equal to the reference's step after autoreset.
+        let next: Vec<f32> = (0..n).map(|i| action(t + 1000, i)).collect();
+        let Reply::Step(st) = c.request(&step(n, &next)).await.expect("step") else {
+            panic!("step failed")
+        };
+        let (rr, _) = toy_step(&mut reference, &next, &mut robs);
+        let (mr, _) = toy_step(&mut mirror, &next, &mut mobs);
+        let obs = st.obs.to_f32().expect("obs");
+        let reward = st.reward.to_f32().expect("reward");
+        assert_eq!(bits(&obs), bits(&mobs));
+        assert_eq!(bits(&reward), bits(&mr));
+        for i in (0..n).filter(|&i| done[i]) {
+            let row = i * 4..i * 4 + 4;
+            assert_eq!(bits(&obs[row.clone()]), bits(&robs[row.clone()]), "env {i}");
+            assert_eq!(reward[i].to_bits(), rr[i].to_bits(), "env {i} reward");
+            // Stepped, not reset again: one step into the episode, a nonzero reward.
+            assert_ne!(bits(&obs[row.clone()]), bits(&got[row]), "env {i} stepped");
+            assert!(reward[i] != 0.0, "env {i} reward");
+        }
+    }
+    assert!(ends >= 2, "only {ends} steps with episode ends");
+}
+
+/// A 1.0 client (before `reset_ended` existed) is still served by this 1.1 server.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn protocol_1_0_client_is_still_served() {
+    let server = start(Limits::default());
+    let mut c = connect(&server).await;
+    let as_1_0 = |mut bytes: Vec<u8>| {
+        let at = bytes
+            .windows(3)
+            .position(|w| w == [0x92, 0x01, 0x01])
+            .expect("version");
+        bytes[at + 2] = 0x00;
+        bytes
+    };
+    let (_, reply) = c
+        .raw(as_1_0(protocol::encode_request(1, &hello())))
+        .await
+        .expect("reply");
+    assert!(matches!(reply, Reply::Hello(_)), "{reply:?}");
+    let (_, reply) = c
+        .raw(as_1_0(protocol::encode_request(2, &make(2, vec![]))))
+        .await
+        .expect("reply");
+    assert!(matches!(reply, Reply::Make(_)), "{reply:?}");
+    let (_, reply) = c
+        .raw(as_1_0(protocol::encode_request(3, &reset(1))))
+        .await
+        .expect("reply");
+    assert!(matches!(reply, Reply::Reset(_)), "{reply:?}");
+}
+
+fn f32s_bits(a: &NdArray) -> Vec<u32> {
+    bits(&a.to_f32().expect("f32"))
 }

@@ -51,6 +51,9 @@ impl EnvBackend for FaultyEnv {
     fn step(&mut self, _a: &[f32], _out: StepBuffers<'_>) -> Result<Infos, BackendError> {
         Err(BackendError::env("not implemented"))
     }
+    fn reset_ended(&mut self, _obs_out: &mut [f32]) -> Result<Infos, BackendError> {
+        Err(BackendError::env("not implemented"))
+    }
 }
 
 impl BackendFactory for Faulty {

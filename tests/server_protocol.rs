@@ -79,6 +79,7 @@ fn requests() -> Vec<(&'static str, u64, Request)> {
         ("spaces_request", 5, Request::Spaces),
         ("ping_request", 6, Request::Ping),
         ("close_request", 7, Request::Close),
+        ("reset_ended_request", 9, Request::ResetEnded),
     ]
 }
 
@@ -93,6 +94,15 @@ fn replies() -> Vec<(&'static str, u64, Reply)> {
         NdArray::from_bool(vec![2], &[false, true]),
     );
     vec![
+        (
+            "reset_ended_reply",
+            9,
+            // Env 1 ended and was reset (its first observation); env 0 kept its row.
+            Reply::ResetEnded(ResetReply {
+                obs: NdArray::from_f32(vec![2, 4], &[0.26, 0.1, 2.24, 0.02, 0.75, 0.0, 1.75, 0.0]),
+                infos: BTreeMap::new(),
+            }),
+        ),
         (
             "hello_reply",
             1,
@@ -158,7 +168,7 @@ fn golden_request_fixtures_decode_and_reencode_byte_identically() {
             protocol::decode_request(&golden, 16 << 20).unwrap_or_else(|e| panic!("{name}: {e:?}"));
         assert_eq!(decoded.request, request, "{name}");
         assert_eq!(decoded.request_id, id, "{name}");
-        assert_eq!(decoded.protocol_version, [1, 0], "{name}");
+        assert_eq!(decoded.protocol_version, [1, 1], "{name}");
         assert_eq!(
             protocol::encode_request(id, &decoded.request),
             golden,
@@ -184,7 +194,7 @@ fn golden_reply_fixtures_decode_and_reencode_byte_identically() {
 fn ping_fixture_matches_hand_written_msgpack() {
     let mut expected = vec![0x84, 0xb0];
     expected.extend_from_slice(b"protocol_version");
-    expected.extend_from_slice(&[0x92, 0x01, 0x00, 0xa4]);
+    expected.extend_from_slice(&[0x92, 0x01, 0x01, 0xa4]);
     expected.extend_from_slice(b"kind");
     expected.push(0xa4);
     expected.extend_from_slice(b"ping");
@@ -203,6 +213,41 @@ fn step_fixture_carries_little_endian_float32_blob() {
     let golden = std::fs::read(fixture_dir().join("step_request.bin")).expect("fixture");
     let blob = [0xc4, 0x08, 0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x80, 0xbf];
     assert!(golden.windows(blob.len()).any(|w| w == blob));
+}
+
+/// The reset_ended request written by hand: kind "reset_ended" (fixstr of 11 = 0xab), body {}.
+#[test]
+fn reset_ended_fixture_matches_hand_written_msgpack() {
+    let mut expected = vec![0x84, 0xb0];
+    expected.extend_from_slice(b"protocol_version");
+    expected.extend_from_slice(&[0x92, 0x01, 0x01, 0xa4]);
+    expected.extend_from_slice(b"kind");
+    expected.push(0xab);
+    expected.extend_from_slice(b"reset_ended");
+    expected.push(0xaa);
+    expected.extend_from_slice(b"request_id");
+    expected.extend_from_slice(&[0x09, 0xa4]);
+    expected.extend_from_slice(b"body");
+    expected.push(0x80);
+    let golden = std::fs::read(fixture_dir().join("reset_ended_request.bin")).expect("fixture");
+    assert_eq!(golden, expected);
+}
+
+/// Every request as a 1.0 client sends it (version bytes 92 01 00) still decodes.
+#[test]
+fn protocol_1_0_requests_are_still_accepted() {
+    for (name, id, request) in requests() {
+        let mut bytes = protocol::encode_request(id, &request);
+        let at = bytes
+            .windows(3)
+            .position(|w| w == [0x92, 0x01, 0x01])
+            .expect("version");
+        bytes[at + 2] = 0x00;
+        let decoded =
+            protocol::decode_request(&bytes, 16 << 20).unwrap_or_else(|e| panic!("{name}: {e:?}"));
+        assert_eq!(decoded.protocol_version, [1, 0], "{name}");
+        assert_eq!(decoded.request, request, "{name}");
+    }
 }
 
 #[test]

@@ -160,3 +160,160 @@ async fn bad_settings_get_an_error_naming_the_field_and_the_server_keeps_serving
         .unwrap();
     assert!(matches!(ok, Reply::Make(_)), "{ok:?}");
 }
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+async fn ask(c: &mut RemoteClient, r: &Request) -> Reply {
+    c.request(r).await.expect("reply")
+}
+
+/// `reset_ended` on SpeedBumps: the ended envs get the first observation that the in-process
+/// NEXT_STEP autoreset gives one step later, the others keep their rows, and the next step
+/// steps the reset envs exactly as the in-process env's step after its autoreset.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reset_ended_matches_the_in_process_autoreset_one_step_early() {
+    let server = start();
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
+    let n = 2usize;
+    // Env 0 ends by its time limit first, env 1 at the end of the road later.
+    let mut first = short_road();
+    first.insert("time_limit_s".into(), serde_json::json!(1.0));
+    let maps = [first, short_road()];
+    ask(
+        &mut c,
+        &Request::Hello(HelloRequest {
+            client: "test".into(),
+        }),
+    )
+    .await;
+    let made = ask(
+        &mut c,
+        &Request::Make(MakeRequest {
+            env_id: SPEED_BUMPS_ENV_ID.into(),
+            num_envs: n as u64,
+            settings: maps.iter().cloned().map(Settings).collect(),
+        }),
+    )
+    .await;
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    match ask(&mut c, &Request::ResetEnded).await {
+        Reply::Error(e) => assert_eq!(e.code, ErrorCode::OutOfOrder),
+        other => panic!("{other:?}"),
+    }
+    let seed = 3;
+    let reset = ask(
+        &mut c,
+        &Request::Reset(ResetRequest {
+            seed: Some(seed),
+            options: None,
+        }),
+    )
+    .await;
+    assert!(matches!(reset, Reply::Reset(_)), "{reset:?}");
+    let settings: Vec<EpisodeSettings> = maps
+        .iter()
+        .map(|m| serde_json::from_value(serde_json::Value::Object(m.clone())).unwrap())
+        .collect();
+    // A mirror follows the remote (with its own reset_ended); at each end a second env,
+    // replayed from the start with the same actions, plays the NEXT_STEP reference.
+    let mut mirror = VecEnv::new(settings.clone(), 0).unwrap();
+    let mut mobs = vec![0.0f32; n * OBS_DIM];
+    mirror.reset(Some(seed), None, &mut mobs).unwrap();
+    let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+    let mut history: Vec<Vec<f32>> = Vec::new(); // actions, and None for reset_ended
+    let mut resets: Vec<usize> = Vec::new(); // history lengths at which reset_ended ran
+    let mut ends = 0;
+    for t in 0..400 {
+        let actions: Vec<f32> = (0..n).map(|i| action(t, i)).collect();
+        let Reply::Step(s) = ask(
+            &mut c,
+            &Request::Step(StepRequest {
+                actions: NdArray::from_f32(vec![n as u64, 1], &actions),
+            }),
+        )
+        .await
+        else {
+            panic!("step failed")
+        };
+        mirror
+            .step(&actions, &mut mobs, &mut rew, &mut te, &mut tr)
+            .unwrap();
+        history.push(actions.clone());
+        assert_eq!(f32s(&s.obs), bits(&mobs), "obs at step {t}");
+        assert_eq!(f32s(&s.reward), bits(&rew), "reward at step {t}");
+        let done: Vec<bool> = te.iter().zip(&tr).map(|(a, b)| *a || *b).collect();
+        if !done.iter().any(|&d| d) {
+            continue;
+        }
+        ends += 1;
+        let before = mobs.clone();
+        // Reference: replay the history, then let NEXT_STEP autoreset the ended envs.
+        let mut reference = VecEnv::new(settings.clone(), 0).unwrap();
+        let mut robs = vec![0.0f32; n * OBS_DIM];
+        let (mut rr, mut rte, mut rtr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+        reference.reset(Some(seed), None, &mut robs).unwrap();
+        for (k, a) in history.iter().enumerate() {
+            reference
+                .step(a, &mut robs, &mut rr, &mut rte, &mut rtr)
+                .unwrap();
+            if resets.contains(&(k + 1)) {
+                reference.reset_ended(&mut robs).unwrap();
+            }
+        }
+        assert_eq!(bits(&robs), bits(&before), "replayed reference");
+        reference
+            .step(&actions, &mut robs, &mut rr, &mut rte, &mut rtr)
+            .unwrap();
+        let Reply::ResetEnded(re) = ask(&mut c, &Request::ResetEnded).await else {
+            panic!("reset_ended failed")
+        };
+        let got = re.obs.to_f32().unwrap();
+        for i in 0..n {
+            let row = i * OBS_DIM..(i + 1) * OBS_DIM;
+            let want = if done[i] {
+                &robs[row.clone()]
+            } else {
+                &before[row.clone()]
+            };
+            assert_eq!(bits(&got[row]), bits(want), "env {i} after reset_ended");
+        }
+        mirror.reset_ended(&mut mobs).unwrap();
+        resets.push(history.len());
+        // The next step steps the reset envs like the reference's step after its autoreset.
+        let next: Vec<f32> = (0..n).map(|i| action(t + 5, i)).collect();
+        let Reply::Step(s) = ask(
+            &mut c,
+            &Request::Step(StepRequest {
+                actions: NdArray::from_f32(vec![n as u64, 1], &next),
+            }),
+        )
+        .await
+        else {
+            panic!("step failed")
+        };
+        reference
+            .step(&next, &mut robs, &mut rr, &mut rte, &mut rtr)
+            .unwrap();
+        mirror
+            .step(&next, &mut mobs, &mut rew, &mut te, &mut tr)
+            .unwrap();
+        history.push(next);
+        let obs = s.obs.to_f32().unwrap();
+        let reward = s.reward.to_f32().unwrap();
+        assert_eq!(bits(&obs), bits(&mobs));
+        for i in (0..n).filter(|&i| done[i]) {
+            let row = i * OBS_DIM..(i + 1) * OBS_DIM;
+            assert_eq!(bits(&obs[row.clone()]), bits(&robs[row.clone()]), "env {i}");
+            assert_eq!(reward[i].to_bits(), rr[i].to_bits(), "env {i} reward");
+            assert_ne!(bits(&obs[row.clone()]), bits(&got[row]), "env {i} stepped");
+        }
+        if ends >= 3 {
+            break;
+        }
+    }
+    assert!(ends >= 2, "only {ends} steps with episode ends");
+}

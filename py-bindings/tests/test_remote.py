@@ -274,3 +274,93 @@ def test_client_killed_mid_episode_does_not_disturb_others(server):
             keeper.step(keeper.action_space.sample())
     finally:
         keeper.close()
+
+
+# -- stable-baselines3 over the remote env --------------------------------------------------
+
+SB3_SHORT = dict(n_bumps=2, first_bump_x_m=4.0, bump_spacing_m=3.0, run_out_m=1.0, time_limit_s=3.0)
+
+
+def test_reset_ended_resets_only_ended_envs(server):
+    address, env_id = server
+    if env_id != "ridegym/Toy-v0":
+        pytest.skip("needs the toy env")
+    settings = [{"max_steps": 3}, {"max_steps": 50}]
+    env = remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id, per_env_settings=settings)
+    try:
+        with pytest.raises(remote.RemoteError) as info:
+            env.reset_ended()  # before reset
+        assert info.value.code == "out_of_order"
+        env.reset(seed=2)
+        for _ in range(3):
+            obs, _, terminated, truncated, _ = env.step(np.zeros((2, 1), np.float32))
+        assert truncated.tolist() == [True, False]
+        fresh, _ = env.reset_ended()
+        assert fresh[1].tobytes() == obs[1].tobytes()  # still running: unchanged
+        assert fresh[0][3] == 0.0 and fresh[0].tobytes() != obs[0].tobytes()  # step counter 0
+        nxt, reward, _, _, _ = env.step(np.ones((2, 1), np.float32))
+        assert reward[0] != 0.0 and nxt[0][3] == np.float32(1 / 3)  # stepped, not reset again
+    finally:
+        env.close()
+
+
+def test_sb3_vecenv_over_remote_equals_native_bit_for_bit(server):
+    """sb3.VecEnv over RemoteVectorEnv vs over the in-process env: same seed and actions give
+    identical obs, rewards, dones and SB3 infos through several episode ends."""
+    address, _ = server
+    pytest.importorskip("stable_baselines3")
+    import ridegym
+    import ridegym.sb3
+
+    n = 3
+    per_env = [None, {"time_limit_s": 1.0}, {"time_limit_s": 2.0}]
+    local = ridegym.sb3.VecEnv(n, per_env_settings=per_env, **SB3_SHORT)
+    far = ridegym.sb3.VecEnv.from_remote(
+        address, n, timeout_s=60, env_id=ridegym.ENV_ID,
+        per_env_settings=[{**SB3_SHORT, **(p or {})} for p in per_env],
+    )
+    try:
+        local.seed(9)
+        far.seed(9)
+        assert same(local.reset(), far.reset())
+        rng = np.random.default_rng(1)
+        ends = 0
+        for t in range(150):
+            actions = rng.uniform(-1.0, 1.0, size=(n, 1)).astype(np.float32)
+            local.step_async(actions)
+            far.step_async(actions)
+            a_obs, a_rew, a_done, a_inf = local.step_wait()
+            b_obs, b_rew, b_done, b_inf = far.step_wait()
+            assert same(a_obs, b_obs), t
+            assert same(a_rew, b_rew), t
+            assert same(a_done, b_done), t
+            for i in np.flatnonzero(a_done):
+                ends += 1
+                x, y = a_inf[i], b_inf[i]
+                assert same(x["terminal_observation"], y["terminal_observation"])
+                assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
+                assert x["episode"]["r"] == y["episode"]["r"]
+                assert x["episode"]["l"] == y["episode"]["l"]
+                assert x["mean_bump_accel_peak_m_per_s2"] == y["mean_bump_accel_peak_m_per_s2"]
+        assert ends >= 2, f"only {ends} episode ends"
+        assert far.get_attr("render_mode") == [None] * n
+    finally:
+        local.close()
+        far.close()
+
+
+def test_short_ppo_learn_over_remote_env_completes(server):
+    address, _ = server
+    sb3 = pytest.importorskip("stable_baselines3")
+    import ridegym
+    import ridegym.sb3
+
+    env = ridegym.sb3.VecEnv.from_remote(address, 2, timeout_s=60, env_id=ridegym.ENV_ID, seed=0, **SB3_SHORT)
+    try:
+        model = sb3.PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu", verbose=0)
+        model.learn(total_timesteps=256)
+        assert model.num_timesteps >= 256
+        action, _ = model.predict(env.reset(), deterministic=True)
+        assert action.shape == (2, 1)
+    finally:
+        env.close()

@@ -115,6 +115,12 @@ pub trait EnvBackend: Send {
     /// Steps every sub-environment with `actions` (`num_envs * action_dim`, finite, already
     /// checked by the server) and returns the vector infos (with `_name` masks).
     fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<Infos, BackendError>;
+    /// Resets now the sub-environments whose episode ended in the last step and has not been
+    /// autoreset yet, writing their first observations into their rows of `obs_out`
+    /// (`num_envs * obs_dim`, holding the last observations); other rows are left alone. The
+    /// next `step` then steps those envs instead of autoresetting them. Returns the vector
+    /// infos (none for the current backends).
+    fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError>;
 }
 
 /// Makes vector environments by id.

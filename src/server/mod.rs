@@ -310,6 +310,7 @@ enum JobKind {
     Step {
         actions: NdArray,
     },
+    ResetEnded,
 }
 
 struct JobDone {
@@ -674,6 +675,17 @@ impl<T: Transport> Server<T> {
                     Ok(None)
                 }
             }
+            Request::ResetEnded => {
+                if client.session.is_none() {
+                    Err(out_of_order("no environment: send make and reset first"))
+                } else if !client.reset_done {
+                    Err(out_of_order("reset_ended before reset: send reset first"))
+                } else {
+                    let session = client.session.take();
+                    self.start_job(peer, session, JobKind::ResetEnded, rid);
+                    Ok(None)
+                }
+            }
             Request::Spaces => match &client.session {
                 None => Err(out_of_order("no environment: send make first")),
                 Some(s) => Ok(Some(protocol::encode(
@@ -895,6 +907,32 @@ fn run_job(
                         infos,
                     };
                     (Some(s), true, protocol::encode("reset", rid, &reply))
+                }
+                Err(e) => (Some(s), false, protocol::encode_error(rid, &e)),
+            }
+        }
+        JobKind::ResetEnded => {
+            let Some(mut s) = session else {
+                let e = ProtocolError::new(ErrorCode::OutOfOrder, "no environment");
+                return (None, false, protocol::encode_error(rid, &e));
+            };
+            // `s.obs` holds the last step's (or reset's) observations: the rows of the envs
+            // still running stay as they were.
+            let result = s
+                .env
+                .reset_ended(&mut s.obs)
+                .map_err(backend_error)
+                .and_then(|infos| check_infos(&infos, s.num_envs).map(|()| infos));
+            match result {
+                Ok(infos) => {
+                    let reply = ResetReply {
+                        obs: NdArray::from_f32(
+                            vec![s.num_envs as u64, s.spaces.obs_dim() as u64],
+                            &s.obs,
+                        ),
+                        infos,
+                    };
+                    (Some(s), true, protocol::encode("reset_ended", rid, &reply))
                 }
                 Err(e) => (Some(s), false, protocol::encode_error(rid, &e)),
             }

@@ -16,8 +16,9 @@ use serde::de::{self, DeserializeOwned, IgnoredAny, MapAccess, SeqAccess, Visito
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// Protocol version spoken by this server: `[major, minor]`. A peer with another major
-/// version is refused; minor versions only add optional fields (unknown fields are ignored).
-pub const PROTOCOL_VERSION: [u16; 2] = [1, 0];
+/// version is refused; minor versions only add optional fields and request kinds (unknown
+/// fields are ignored). 1.1 added `reset_ended`.
+pub const PROTOCOL_VERSION: [u16; 2] = [1, 1];
 
 /// Nesting limit of decoded msgpack values (settings maps are shallow; this bounds stack use).
 const MAX_DEPTH: usize = 64;
@@ -427,7 +428,8 @@ impl<'de> de::DeserializeSeed<'de> for JsonSeed {
 pub struct Envelope<B> {
     /// `[major, minor]` of the sender.
     pub protocol_version: [u16; 2],
-    /// Message kind (`hello`, `make`, `reset`, `step`, `spaces`, `close`, `ping`, `error`).
+    /// Message kind (`hello`, `make`, `reset`, `reset_ended`, `step`, `spaces`, `close`,
+    /// `ping`, `error`).
     pub kind: String,
     /// Chosen by the client, echoed by the reply (0 in replies to undecodable messages).
     pub request_id: u64,
@@ -435,7 +437,7 @@ pub struct Envelope<B> {
     pub body: B,
 }
 
-/// An empty body `{}` (ping, spaces, close requests and the close/ping replies).
+/// An empty body `{}` (ping, spaces, close, reset_ended requests and the close/ping replies).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Empty {}
 
@@ -485,7 +487,7 @@ pub struct ResetRequest {
     pub options: Option<Vec<Settings>>,
 }
 
-/// Body of `reset` replies.
+/// Body of `reset` and `reset_ended` replies.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResetReply {
     /// float32 `[num_envs, obs_dim]`.
@@ -558,6 +560,9 @@ pub enum Request {
     Make(MakeRequest),
     /// Reset every sub-environment.
     Reset(ResetRequest),
+    /// Reset now only the sub-environments whose episode ended in the last step (protocol
+    /// 1.1; stable-baselines3's immediate reset), so the next step does not autoreset them.
+    ResetEnded,
     /// Step every sub-environment.
     Step(StepRequest),
     /// Ask for the spaces.
@@ -575,6 +580,7 @@ impl Request {
             Self::Hello(_) => "hello",
             Self::Make(_) => "make",
             Self::Reset(_) => "reset",
+            Self::ResetEnded => "reset_ended",
             Self::Step(_) => "step",
             Self::Spaces => "spaces",
             Self::Close => "close",
@@ -720,6 +726,10 @@ pub fn decode_request(bytes: &[u8], max_bytes: usize) -> Result<RequestEnvelope,
         "make" => Request::Make(body(bytes, request_id, "make")?),
         "reset" => Request::Reset(body(bytes, request_id, "reset")?),
         "step" => Request::Step(body(bytes, request_id, "step")?),
+        "reset_ended" => {
+            body::<IgnoredAny>(bytes, request_id, "reset_ended")?;
+            Request::ResetEnded
+        }
         "spaces" => {
             body::<IgnoredAny>(bytes, request_id, "spaces")?;
             Request::Spaces
@@ -740,7 +750,7 @@ pub fn decode_request(bytes: &[u8], max_bytes: usize) -> Result<RequestEnvelope,
                     ErrorCode::UnknownKind,
                     format!(
                         "unknown request kind {shown:?}; expected one of hello, make, reset, \
-                         step, spaces, close, ping"
+                         reset_ended, step, spaces, close, ping"
                     ),
                 ),
             });
@@ -761,7 +771,9 @@ pub fn encode_request(request_id: u64, request: &Request) -> Vec<u8> {
         Request::Make(b) => encode(kind, request_id, b),
         Request::Reset(b) => encode(kind, request_id, b),
         Request::Step(b) => encode(kind, request_id, b),
-        Request::Spaces | Request::Close | Request::Ping => encode(kind, request_id, &Empty {}),
+        Request::ResetEnded | Request::Spaces | Request::Close | Request::Ping => {
+            encode(kind, request_id, &Empty {})
+        }
     }
 }
 
@@ -799,6 +811,8 @@ pub enum Reply {
     Make(SpacesReply),
     /// Reply to reset.
     Reset(ResetReply),
+    /// Reply to reset_ended.
+    ResetEnded(ResetReply),
     /// Reply to step.
     Step(StepReply),
     /// Reply to spaces.
@@ -821,6 +835,7 @@ pub fn decode_reply(bytes: &[u8]) -> Result<(u64, Reply), String> {
         "hello" => Reply::Hello(body(bytes)?),
         "make" => Reply::Make(body(bytes)?),
         "reset" => Reply::Reset(body(bytes)?),
+        "reset_ended" => Reply::ResetEnded(body(bytes)?),
         "step" => Reply::Step(body(bytes)?),
         "spaces" => Reply::Spaces(body(bytes)?),
         "close" => {
@@ -843,6 +858,7 @@ pub fn encode_reply(request_id: u64, reply: &Reply) -> Vec<u8> {
         Reply::Hello(b) => encode("hello", request_id, b),
         Reply::Make(b) => encode("make", request_id, b),
         Reply::Reset(b) => encode("reset", request_id, b),
+        Reply::ResetEnded(b) => encode("reset_ended", request_id, b),
         Reply::Step(b) => encode("step", request_id, b),
         Reply::Spaces(b) => encode("spaces", request_id, b),
         Reply::Close => encode("close", request_id, &Empty {}),

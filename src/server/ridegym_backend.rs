@@ -251,4 +251,9 @@ impl EnvBackend for SpeedBumpsBackend {
         }
         Ok(self.episode_infos())
     }
+
+    fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError> {
+        self.env.reset_ended(obs_out).map_err(core_error)?;
+        Ok(Infos::new())
+    }
 }

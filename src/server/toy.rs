@@ -7,7 +7,8 @@
 //! x >= target (default 5 m), truncates after `max_steps` (default 200). Reward per step is
 //! -0.1 * |target - x| - 0.01 * a^2. Observation: [x, v, target - x, steps / max_steps].
 //! NEXT_STEP autoreset: the step after a finished one resets that env, returns its first
-//! observation with reward 0 and ignores its action. At episode end the infos carry
+//! observation with reward 0 and ignores its action; `reset_ended` instead resets the
+//! finished envs at once (same first observation). At episode end the infos carry
 //! `episode_return` (float32) and `episode_length` (int64) with their `_` masks.
 //! Setting `spin_ns` burns that much CPU per env step, to stand in for physics in benchmarks.
 
@@ -307,6 +308,25 @@ impl EnvBackend for ToyVecEnv {
                 step_one(sub, *a, obs, r, te, tr, fin)
             });
         Ok(self.infos())
+    }
+
+    fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError> {
+        if obs_out.len() != self.subs.len() * OBS_DIM {
+            return Err(BackendError::invalid(format!(
+                "obs_out has {} values for {} envs of {OBS_DIM}",
+                obs_out.len(),
+                self.subs.len()
+            )));
+        }
+        // The same start as the NEXT_STEP autoreset would make (same random stream), only now.
+        for (sub, out) in self.subs.iter_mut().zip(obs_out.chunks_exact_mut(OBS_DIM)) {
+            if sub.needs_reset {
+                sub.start();
+                sub.obs(out);
+            }
+        }
+        self.finished.iter_mut().for_each(|f| *f = None);
+        Ok(Infos::new())
     }
 }
 

@@ -52,7 +52,7 @@ __all__ = [
     "decode_message",
 ]
 
-PROTOCOL_VERSION = (1, 0)
+PROTOCOL_VERSION = (1, 1)
 DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
 
 _DTYPES = {
@@ -274,6 +274,14 @@ class RemoteVectorEnv(VectorEnv):
             decode_array(reply["truncated"]),
             self._infos(reply["infos"]),
         )
+
+    def reset_ended(self) -> tuple[np.ndarray, dict]:
+        """Resets now only the sub-environments whose episode ended in the last ``step``
+        (stable-baselines3's immediate reset); the next ``step`` steps them instead of
+        autoresetting. Returns all observations (the other rows as the last step left them)
+        and the infos. Needs a server speaking protocol 1.1."""
+        reply = self._request("reset_ended", {})
+        return decode_array(reply["obs"]), self._infos(reply["infos"])
 
     def ping(self) -> None:
         """Round trip to the server (keeps an idle client alive)."""

@@ -4,12 +4,16 @@ SB3's conventions: ``reset()`` returns the observations only; a finished sub-env
 the same ``step_wait``, its last observation in ``infos[i]["terminal_observation"]`` and
 ``infos[i]["TimeLimit.truncated"]`` telling a time-limit end; ``infos[i]["episode"]`` carries
 ``{"r", "l", "t"}`` like SB3's Monitor, so PPO logs episode returns without a wrapper.
+
+The same VecEnv runs over a ``ridegym serve`` server: ``VecEnv.from_remote(address, num_envs,
+**settings)`` or ``VecEnv(vector_env=RemoteVectorEnv(...))``; finished sub-envs are then reset
+in the same step by the protocol's ``reset_ended`` request.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
@@ -20,6 +24,9 @@ except ImportError as e:  # pragma: no cover - exercised only without SB3
 
 from . import _ridegym
 from .envs import SpeedBumpsVectorEnv
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .remote import RemoteVectorEnv
 
 
 class _SubEnvView:
@@ -51,32 +58,104 @@ class _SubEnvView:
         self._venv.update_env_settings(self._index, **settings)
 
 
+class _RemoteSubEnvView:
+    """What ``get_attr``/``env_method`` see of one remote sub-env: its spaces (the server
+    does not expose per-env settings)."""
+
+    render_mode = None
+
+    def __init__(self, venv: RemoteVectorEnv) -> None:
+        self.observation_space = venv.single_observation_space
+        self.action_space = venv.single_action_space
+
+
+def _remote_episode_infos(num_envs: int, infos: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    """gymnasium vector infos (arrays over the sub-envs with ``_key`` masks) as one dict per
+    sub-env, Python scalars for scalar values; NaN padding of per-bump rows dropped."""
+    out: list[dict[str, Any]] = [{} for _ in range(num_envs)]
+    for key, values in infos.items():
+        if key.startswith("_"):
+            continue
+        mask = infos.get("_" + key)
+        for i in range(num_envs):
+            if mask is not None and not mask[i]:
+                continue
+            v = values[i]
+            if isinstance(v, np.ndarray):
+                out[i][key] = v[~np.isnan(v)] if v.dtype.kind == "f" else v
+            else:
+                out[i][key] = v.item()
+    return out
+
+
 class VecEnv(_SB3VecEnv):
     """``num_envs`` SpeedBumps envs as one stable-baselines3 VecEnv. Arguments as
     :class:`ridegym.SpeedBumpsVectorEnv`. ``set_attr(name, value)`` of a settings field
-    changes the sub-envs' settings from their next episode."""
+    changes the sub-envs' settings from their next episode.
+
+    ``vector_env``: a :class:`ridegym.remote.RemoteVectorEnv` to run over instead of the
+    in-process env (give no other arguments but ``seed``, which seeds the first reset); see
+    :meth:`from_remote`. Remote sub-envs support ``get_attr`` of their spaces only."""
 
     def __init__(
         self,
-        num_envs: int = 1,
+        num_envs: int | None = None,
         *,
         per_env_settings: list[dict[str, Any] | None] | None = None,
         num_threads: int = 0,
         seed: int | None = None,
+        vector_env: RemoteVectorEnv | None = None,
         **settings: Any,
     ) -> None:
-        self.venv = SpeedBumpsVectorEnv(
-            num_envs,
-            per_env_settings=per_env_settings,
-            num_threads=num_threads,
-            seed=seed,
-            copy=False,
-            **settings,
-        )
-        self._views = [_SubEnvView(self.venv, i) for i in range(num_envs)]
+        self._remote = vector_env
+        if vector_env is not None:
+            if per_env_settings is not None or settings or num_threads:
+                raise ValueError(
+                    "with vector_env, give settings to the RemoteVectorEnv, not to VecEnv"
+                )
+            if num_envs is not None and num_envs != vector_env.num_envs:
+                raise ValueError(
+                    f"num_envs = {num_envs} but vector_env has {vector_env.num_envs} sub-envs"
+                )
+            num_envs = vector_env.num_envs
+            self.venv: Any = vector_env
+            self._views: list[Any] = [_RemoteSubEnvView(vector_env)] * num_envs
+        else:
+            num_envs = 1 if num_envs is None else num_envs
+            self.venv = SpeedBumpsVectorEnv(
+                num_envs,
+                per_env_settings=per_env_settings,
+                num_threads=num_threads,
+                seed=seed,
+                copy=False,
+                **settings,
+            )
+            self._views = [_SubEnvView(self.venv, i) for i in range(num_envs)]
         self._actions = np.zeros(num_envs, dtype=np.float32)
         self._episode_start = time.time()
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        if vector_env is not None and seed is not None:
+            self.seed(seed)  # the in-process env takes it at construction; here, first reset
+        # Episode return and length, counted here for the remote env (its infos may lack them).
+        self._returns = np.zeros(num_envs, dtype=np.float64)
+        self._lengths = np.zeros(num_envs, dtype=np.int64)
+
+    @classmethod
+    def from_remote(
+        cls,
+        address: str,
+        num_envs: int,
+        *,
+        timeout_s: float = 30.0,
+        seed: int | None = None,
+        **kwargs: Any,
+    ) -> "VecEnv":
+        """A VecEnv over ``num_envs`` sub-envs of a ``ridegym serve`` server at ``address``;
+        ``timeout_s``, ``env_id``, ``per_env_settings`` and the settings keywords as
+        :class:`ridegym.remote.RemoteVectorEnv`."""
+        from .remote import RemoteVectorEnv
+
+        return cls(vector_env=RemoteVectorEnv(address, num_envs, timeout_s, **kwargs), seed=seed)
 
     def reset(self) -> np.ndarray:
         seeds = self._seeds
@@ -86,7 +165,14 @@ class VecEnv(_SB3VecEnv):
         options: list[dict[str, Any] | None] | None = None
         if any(self._options):
             options = [o or None for o in self._options]
-        obs, _ = self.venv.reset(seed=seed, options=options)
+        if self._remote is not None:
+            obs, _ = self._remote.reset(
+                seed=self._remote_seed(seed), options=self._remote_options(options)
+            )
+            self._returns[:] = 0.0
+            self._lengths[:] = 0
+        else:
+            obs, _ = self.venv.reset(seed=seed, options=options)
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -100,7 +186,51 @@ class VecEnv(_SB3VecEnv):
             )
         np.copyto(self._actions, a.reshape(self.num_envs))
 
+    @staticmethod
+    def _remote_seed(seeds: list[int] | None) -> int | None:
+        # The server seeds sub-env i with seed + i, as the native env does.
+        if seeds is None:
+            return None
+        if list(seeds) != [seeds[0] + i for i in range(len(seeds))]:
+            raise _ridegym.InvalidSettingError("a list of seeds must be [s, s+1, ..., s+N-1]")
+        return int(seeds[0])
+
+    @staticmethod
+    def _remote_options(options: list[dict[str, Any] | None] | None) -> list[dict] | None:
+        # An empty map keeps that sub-env's settings.
+        return None if options is None else [dict(o or {}) for o in options]
+
+    def _remote_step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        r = self._remote
+        assert r is not None
+        actions = self._actions.reshape(self.num_envs, 1)
+        obs, rewards, terminated, truncated, vinfos = r.step(actions)
+        dones = terminated | truncated
+        self._returns += rewards
+        self._lengths += 1
+        if not dones.any():
+            return obs, rewards, dones, [{} for _ in range(self.num_envs)]
+        infos = _remote_episode_infos(self.num_envs, vinfos)
+        now = time.time()
+        for i in np.flatnonzero(dones):
+            info = infos[i]
+            ret = info.get("episode_return", float(self._returns[i]))
+            length = info.get("episode_length", int(self._lengths[i]))
+            info["terminal_observation"] = obs[i].copy()
+            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            info["episode"] = {
+                "r": float(ret),
+                "l": int(length),
+                "t": round(now - self._episode_start, 6),
+            }
+            self._returns[i] = 0.0
+            self._lengths[i] = 0
+        obs, _ = r.reset_ended()
+        return obs, rewards, dones, infos
+
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        if self._remote is not None:
+            return self._remote_step_wait()
         v = self.venv
         native = v._native
         native.step(self._actions, v._obs, v._rewards, v._terminated, v._truncated)
@@ -131,6 +261,8 @@ class VecEnv(_SB3VecEnv):
         return [getattr(self._views[i], attr_name) for i in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        if self._remote is not None:
+            raise NotImplementedError("set_attr: a remote env's settings are fixed at make")
         for i in self._indices(indices):
             self.venv.update_env_settings(i, **{attr_name: value})
 
