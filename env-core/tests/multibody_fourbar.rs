@@ -2,7 +2,11 @@
 //! is cut (cut joint at either end of the rocker, or the coupler removed as a rod), energy
 //! conservation with springs, constraint residual after every update.
 
+#[path = "support/rk4.rs"]
+mod rk4;
+
 use ridegym_core::multibody::{BodyDef, BodyId, GROUND, Joint, Mat3, Model, ModelBuilder, Vec3};
+use rk4::rk4_step;
 use std::f64::consts::PI;
 
 const G: f64 = 9.81;
@@ -11,39 +15,6 @@ const A: f64 = 0.2; // crank
 const B: f64 = 0.7; // coupler
 const C: f64 = 0.5; // rocker
 const D: f64 = 0.6; // ground pivots O2 = 0, O4 = (D, 0, 0)
-
-fn rk4_step(
-    model: &mut Model,
-    q: &mut [f64],
-    v: &mut [f64],
-    h: f64,
-    check: &mut dyn FnMut(&Model),
-) {
-    let n = q.len();
-    let mut acc = vec![0.0; n];
-    let mut kq = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-    let mut kv = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-    let mut qs = q.to_vec();
-    let mut vs = v.to_vec();
-    for s in 0..4 {
-        if s > 0 {
-            let c = if s == 3 { h } else { 0.5 * h };
-            for i in 0..n {
-                qs[i] = q[i] + c * kq[s - 1][i];
-                vs[i] = v[i] + c * kv[s - 1][i];
-            }
-        }
-        model.update(&qs, &vs).expect("update");
-        check(model);
-        model.accelerations(&mut acc).expect("accelerations");
-        kq[s].copy_from_slice(&vs);
-        kv[s].copy_from_slice(&acc);
-    }
-    for i in 0..n {
-        q[i] += h / 6.0 * (kq[0][i] + 2.0 * kq[1][i] + 2.0 * kq[2][i] + kq[3][i]);
-        v[i] += h / 6.0 * (kv[0][i] + 2.0 * kv[1][i] + 2.0 * kv[2][i] + kv[3][i]);
-    }
-}
 
 /// Freudenstein: K1 cos t4 - K2 cos t2 + K3 = cos(t2 - t4), solved for the open branch
 /// (coupler-rocker joint above the ground line); returns (t3, t4) absolute.

@@ -1,6 +1,10 @@
 //! Simple and double pendulum against closed forms; RK4 energy conservation and its h^4 order.
 
+#[path = "support/rk4.rs"]
+mod rk4;
+
 use ridegym_core::multibody::{BodyDef, BodyId, GROUND, Joint, Mat3, Model, ModelBuilder, Vec3};
+use rk4::rk4_step;
 
 const G: f64 = 9.81;
 
@@ -13,40 +17,6 @@ impl Rng {
         self.0 ^= self.0 >> 27;
         let x = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11;
         lo + (hi - lo) * (x as f64 / (1u64 << 53) as f64)
-    }
-}
-
-/// One classical RK4 step of the independent coordinates; `check` runs after every update.
-fn rk4_step(
-    model: &mut Model,
-    q: &mut [f64],
-    v: &mut [f64],
-    h: f64,
-    check: &mut dyn FnMut(&Model),
-) {
-    let n = q.len();
-    let mut acc = vec![0.0; n];
-    let mut kq = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-    let mut kv = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-    let mut qs = q.to_vec();
-    let mut vs = v.to_vec();
-    for s in 0..4 {
-        if s > 0 {
-            let c = if s == 3 { h } else { 0.5 * h };
-            for i in 0..n {
-                qs[i] = q[i] + c * kq[s - 1][i];
-                vs[i] = v[i] + c * kv[s - 1][i];
-            }
-        }
-        model.update(&qs, &vs).expect("update");
-        check(model);
-        model.accelerations(&mut acc).expect("accelerations");
-        kq[s].copy_from_slice(&vs);
-        kv[s].copy_from_slice(&acc);
-    }
-    for i in 0..n {
-        q[i] += h / 6.0 * (kq[0][i] + 2.0 * kq[1][i] + 2.0 * kq[2][i] + kq[3][i]);
-        v[i] += h / 6.0 * (kv[0][i] + 2.0 * kv[1][i] + 2.0 * kv[2][i] + kv[3][i]);
     }
 }
 
