@@ -839,6 +839,30 @@ fn check_infos(infos: &Infos, n: usize) -> Result<(), ProtocolError> {
 }
 
 // Runs on a rayon worker. Returns the session to keep, whether it is reset, and the reply.
+/// The reply of a `reset` or `reset_ended` job: the session's observations and the infos,
+/// or the backend's error.
+fn obs_reply(
+    s: Session,
+    kind: &str,
+    rid: u64,
+    result: Result<Infos, BackendError>,
+) -> (Option<Session>, bool, Vec<u8>) {
+    match result
+        .map_err(backend_error)
+        .and_then(|infos| check_infos(&infos, s.num_envs).map(|()| infos))
+    {
+        Ok(infos) => {
+            let reply = ResetReply {
+                obs: NdArray::from_f32(vec![s.num_envs as u64, s.spaces.obs_dim() as u64], &s.obs),
+                infos,
+            };
+            let bytes = protocol::encode(kind, rid, &reply);
+            (Some(s), true, bytes)
+        }
+        Err(e) => (Some(s), false, protocol::encode_error(rid, &e)),
+    }
+}
+
 fn run_job(
     backend: &dyn BackendFactory,
     session: Option<Session>,
@@ -892,24 +916,8 @@ fn run_job(
                 let e = ProtocolError::new(ErrorCode::OutOfOrder, "no environment");
                 return (None, false, protocol::encode_error(rid, &e));
             };
-            let result = s
-                .env
-                .reset(seed, options.as_deref(), &mut s.obs)
-                .map_err(backend_error)
-                .and_then(|infos| check_infos(&infos, s.num_envs).map(|()| infos));
-            match result {
-                Ok(infos) => {
-                    let reply = ResetReply {
-                        obs: NdArray::from_f32(
-                            vec![s.num_envs as u64, s.spaces.obs_dim() as u64],
-                            &s.obs,
-                        ),
-                        infos,
-                    };
-                    (Some(s), true, protocol::encode("reset", rid, &reply))
-                }
-                Err(e) => (Some(s), false, protocol::encode_error(rid, &e)),
-            }
+            let result = s.env.reset(seed, options.as_deref(), &mut s.obs);
+            obs_reply(s, "reset", rid, result)
         }
         JobKind::ResetEnded => {
             let Some(mut s) = session else {
@@ -918,24 +926,8 @@ fn run_job(
             };
             // `s.obs` holds the last step's (or reset's) observations: the rows of the envs
             // still running stay as they were.
-            let result = s
-                .env
-                .reset_ended(&mut s.obs)
-                .map_err(backend_error)
-                .and_then(|infos| check_infos(&infos, s.num_envs).map(|()| infos));
-            match result {
-                Ok(infos) => {
-                    let reply = ResetReply {
-                        obs: NdArray::from_f32(
-                            vec![s.num_envs as u64, s.spaces.obs_dim() as u64],
-                            &s.obs,
-                        ),
-                        infos,
-                    };
-                    (Some(s), true, protocol::encode("reset_ended", rid, &reply))
-                }
-                Err(e) => (Some(s), false, protocol::encode_error(rid, &e)),
-            }
+            let result = s.env.reset_ended(&mut s.obs);
+            obs_reply(s, "reset_ended", rid, result)
         }
         JobKind::Step { actions } => {
             let Some(mut s) = session else {
