@@ -1,0 +1,42 @@
+"""ridegym.rl: training learned speed policies (stable-baselines3) and comparing them with the
+baselines (issue 9).
+
+Needs the ``rl`` extra (stable-baselines3, pyyaml, matplotlib, tqdm, rich); the heavy imports
+are inside functions, so ``import ridegym.rl`` needs neither torch nor SB3.
+
+- ``ridegym-rl train`` (:mod:`ridegym.rl.train`): PPO, SAC or TD3 on the native VecEnv, with
+  the hyperparameter files in ``ridegym/rl/hyperparams/``.
+- :func:`ridegym.rl.policy.load`: a trained run (or model zip) as a policy acting on raw
+  observations.
+- :func:`pretrained`: the small policy shipped in the package.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .policy import LearnedPolicy
+
+#: The env id that training, loading and the pretrained policy use by default.
+DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
+
+#: The settings that select each env id's version (passed to the native envs).
+ENV_VERSION_SETTINGS: dict[str, dict[str, Any]] = {
+    "ridegym/SpeedBumps-v0": {},
+    "ridegym/SpeedBumps-v1": {"env_version": "v1"},
+}
+
+#: Training seeds are below this; held-out evaluation episodes use seeds >= 10**9.
+TRAINING_SEED_LIMIT = 1_000_000
+
+
+def pretrained(name: str = "ppo") -> "LearnedPolicy":
+    """The pretrained policy shipped in the package (see ``ridegym/rl/weights/``), acting on the
+    raw observations of ``gymnasium.make(DEFAULT_ENV_ID)``; needs only numpy."""
+    from .pretrained import load_pretrained
+
+    return load_pretrained(name)
+
+
+__all__ = ["DEFAULT_ENV_ID", "ENV_VERSION_SETTINGS", "TRAINING_SEED_LIMIT", "pretrained"]

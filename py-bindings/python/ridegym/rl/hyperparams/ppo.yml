@@ -1,0 +1,55 @@
+# PPO hyperparameters for ridegym, rl-baselines3-zoo style: one entry per env id, each a
+# mapping of stable-baselines3 PPO arguments plus the zoo's n_envs, n_timesteps, policy,
+# normalize, policy_kwargs and env_kwargs (env settings). Schedules: "lin_<x>" decays x
+# linearly to 0 over the run. `ridegym-rl train --hparams FILE` takes a file of this form (or a
+# flat mapping for one env); `--hp key=value` overrides one key.
+#
+# Why these values: an episode of the default road is ~70 control steps (0.1 s each), so a
+# short horizon (gamma 0.98, ~50 steps) sees a whole bump pair, and 8 envs x 256 steps (2048
+# samples, ~30 episodes) per update keep a 10-minute budget at ~40 updates. A small MLP
+# (64x64, tanh) is enough for 12 order-one inputs and stays small enough to ship. log_std_init
+# -1 (std 0.37) explores without banging the action at +-1 every step, which would shake the
+# body and teach only noise.
+
+ridegym/SpeedBumps-v1:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  normalize: {norm_obs: true, norm_reward: false}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -1.0
+
+# v0 has the asymmetric action map and an absorbing standstill (see issue 9); these settings
+# bring it near v1 for experiments: symmetric +-2 m/s^2.
+ridegym/SpeedBumps-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  normalize: {norm_obs: true, norm_reward: true}
+  env_kwargs: {a_brake_max_m_per_s2: 2.0}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -1.0

@@ -1,0 +1,44 @@
+# SAC hyperparameters for ridegym, rl-baselines3-zoo style (see ppo.yml for the format).
+#
+# Why these values: the zoo's continuous-control defaults (buffer 1e6, batch 256, tau 0.005,
+# automatic entropy) with a shorter horizon (gamma 0.98, episodes of ~70 steps) and a learning
+# start of 2000 steps (~30 episodes of random driving). train_freq 8 with 8 envs and
+# gradient_steps 8 keeps one gradient step per env step, the zoo's ratio, while stepping the
+# vector env in blocks.
+
+ridegym/SpeedBumps-v1:
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  normalize: false
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.98
+  learning_rate: !!float 3e-4
+  train_freq: 8
+  gradient_steps: 8
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
+
+ridegym/SpeedBumps-v0:
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  normalize: {norm_obs: true, norm_reward: false}
+  env_kwargs: {a_brake_max_m_per_s2: 2.0}
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.98
+  learning_rate: !!float 3e-4
+  train_freq: 8
+  gradient_steps: 8
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
