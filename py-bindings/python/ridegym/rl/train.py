@@ -432,9 +432,21 @@ class Trainer:
                   file=sys.stderr)
         return Logger(str(self.cfg.run_dir), formats)
 
+    def _lock(self) -> Any:
+        """An exclusive lock on the run directory, held until the process ends."""
+        import fcntl
+
+        f = (self.cfg.run_dir / ".lock").open("w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise UsageError(f"another process is training in {str(self.cfg.run_dir)!r}") from None
+        return f
+
     def run(self) -> dict[str, Any]:
         c = self.cfg
         c.run_dir.mkdir(parents=True, exist_ok=True)
+        self._lock_file = self._lock()
         model, venv = self.build()
         model.set_logger(self._logger())
         if not c.resume or not (c.run_dir / "meta.json").exists():
@@ -447,8 +459,10 @@ class Trainer:
         status = "done"
         callback = _Callback(self, remaining_wall)
         self.started = time.perf_counter()
-        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM,)}
-        signal.signal(signal.SIGTERM, _raise_interrupt)
+        # SIGINT too: a background job of a non-interactive shell starts with it ignored.
+        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+        for s in previous:
+            signal.signal(s, _raise_interrupt)
         try:
             if remaining > 0 and remaining_wall > 0:
                 model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
@@ -584,7 +598,11 @@ def run(args: Any, argv: list[str] | None = None) -> int:
     except UsageError as e:
         print(f"ridegym-rl train: error: {e}", file=sys.stderr)
         return 2
-    out = Trainer(cfg).run()
+    try:
+        out = Trainer(cfg).run()
+    except UsageError as e:
+        print(f"ridegym-rl train: error: {e}", file=sys.stderr)
+        return 2
     if out["status"] == "interrupted":
         return 130
     tp = out.get("throughput", {})
