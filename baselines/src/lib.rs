@@ -8,6 +8,7 @@
 
 pub mod doe;
 pub mod lqr;
+pub mod mlp;
 pub mod nlpql;
 pub mod pid;
 pub mod policy;

@@ -15,6 +15,10 @@ def main(argv: list[str] | None = None) -> int:
 
     train.add_arguments(sub.add_parser("train", help="train PPO, SAC or TD3"))
     evaluate.add_arguments(sub.add_parser("evaluate", help="evaluate a trained run or the pretrained policy"))
+    ex = sub.add_parser("export", help="export a trained run as a shipped pretrained policy (JSON MLP)")
+    ex.add_argument("run", help="run directory or model zip")
+    ex.add_argument("--name", default="ppo", help="policy name (default ppo)")
+    ex.add_argument("--out-dir", default=None, help="directory (default: the package's weights/)")
     extra = {}
     for name in ("compare", "oracle"):
         try:
@@ -26,6 +30,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.command == "train":
         return train.run(args, argv[1:])
+    if args.command == "export":
+        from .pretrained import WEIGHTS_DIR, export_pretrained
+
+        path = export_pretrained(args.run, args.name, args.out_dir or WEIGHTS_DIR)
+        print(f"wrote {path} and its .meta.json")
+        return 0
     if args.command == "evaluate":
         return evaluate.run(args)
     return int(extra[args.command].run(args) or 0)

@@ -200,6 +200,17 @@ def export_mlp(path: str | Path, out: str | Path, provenance: dict[str, Any] | N
         }
     doc["provenance"] = {k: meta.get(k) for k in ("env_id", "algo", "seed", "command", "env_steps", "wall_s",
                                                   "hyperparams", "settings", "ridegym_version")}
+    # A checkpoint's own counters, not its run's latest.
+    doc["provenance"]["env_steps"] = int(model.num_timesteps)
+    index = zip_path.parent / "index.csv"
+    if index.is_file():
+        import csv
+
+        with index.open(newline="") as f:
+            for row in csv.DictReader(f):
+                if Path(row["path"]).name == zip_path.name:
+                    doc["provenance"]["wall_s"] = float(row["wall_s"])
+    doc["provenance"]["model"] = zip_path.name if zip_path.name != "model.zip" else "model.zip (final)"
     if provenance:
         doc["provenance"].update(provenance)
     Path(out).write_text(json.dumps(doc, separators=(",", ":")) + "\n")

@@ -25,3 +25,26 @@ def load_pretrained(name: str = "ppo") -> LearnedPolicy:
     meta_path = WEIGHTS_DIR / f"{name}.meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     return load_mlp(path, meta)
+
+
+def export_pretrained(run: str | Path, name: str = "ppo", out_dir: str | Path = WEIGHTS_DIR) -> Path:
+    """Exports a trained run as the shipped policy ``name``: ``<name>.json`` (the MLP) and
+    ``<name>.meta.json`` (its provenance and its episode on ``gymnasium.make(env_id)``'s
+    default settings, seed 0, which the tests and the Rust ``MlpPolicy`` check against)."""
+    from .evaluate import run_episode
+    from .policy import export_mlp
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = export_mlp(run, out / f"{name}.json")
+    policy = load_mlp(out / f"{name}.json")
+    episode = run_episode(policy, doc["env_id"], {}, seed=0)
+    episode.pop("actions")
+    meta = {
+        "name": name,
+        "env_id": doc["env_id"],
+        "made_by": doc["provenance"],
+        "reference_episode": {"settings": "gymnasium.make(env_id) defaults", "seed": 0, **episode},
+    }
+    (out / f"{name}.meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return out / f"{name}.json"

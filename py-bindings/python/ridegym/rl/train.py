@@ -529,6 +529,7 @@ class _Callback(_callback_base()):  # type: ignore[misc]
         self.bar: Any = None
         self.episodes: list[dict[str, float]] = []
         self.finished = 0
+        self.rollout_step = 0
 
     def _on_training_start(self) -> None:
         c = self.t.cfg
@@ -556,6 +557,7 @@ class _Callback(_callback_base()):  # type: ignore[misc]
             t.checkpoint(self.model, steps, t.wall_s())
         t.rollout_start_steps = steps
         t.in_rollout = True
+        self.rollout_step = 0
 
     def _on_rollout_end(self) -> None:
         self.t.in_rollout = False
@@ -584,6 +586,11 @@ class _Callback(_callback_base()):  # type: ignore[misc]
             else:
                 self.bar.n = min(round(self.t.wall_s()), self.bar.total)
             self.bar.refresh() if self.n_calls % 16 == 0 else None
+        self.rollout_step += 1
+        if self.t.cfg.algo == "ppo" and self.rollout_step > 1:
+            # PPO stops on the wall clock at a rollout boundary only (the first step of the
+            # next rollout, which is not counted), so no collected rollout goes unlearnt.
+            return True
         return self.t.wall_s() - self.t.wall_s0 < self.remaining_wall
 
     def close(self) -> None:
