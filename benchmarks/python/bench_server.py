@@ -64,10 +64,13 @@ def main() -> None:
         time.sleep(0.5)
         try:
             import gymnasium as gym
+
             import ridegym  # noqa: F401
 
             def local(n):
-                return gym.make_vec(args.env_id, num_envs=n, vectorization_mode="vector_entry_point")
+                return gym.make_vec(
+                    args.env_id, num_envs=n, vectorization_mode="vector_entry_point"
+                )
 
             local(1).close()
         except Exception as e:  # native module not built
@@ -101,8 +104,10 @@ def main() -> None:
         far.close()
         ping_us = float(np.median(pings)) * 1e6
         step_us = float(np.median(steps)) * 1e6
-        print(f"N=1 round trip (median): ping {ping_us:.1f} us, step {step_us:.1f} us, "
-              f"in-process step {step_local_n1:.1f} us, overhead {step_us - step_local_n1:.1f} us")
+        print(
+            f"N=1 round trip (median): ping {ping_us:.1f} us, step {step_us:.1f} us, "
+            f"in-process step {step_local_n1:.1f} us, overhead {step_us - step_local_n1:.1f} us"
+        )
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -19,6 +19,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
+
 import ridegym
 from ridegym import _ridegym
 
@@ -57,7 +58,9 @@ def gym_vec_rate(kind, n, steps, settings, repeats):
     else:
         # AsyncVectorEnv runs one process per env; "2 workers" on 2 cores = N processes sharing
         # them, which is what gymnasium offers (it has no worker-pool option).
-        v = gym.vector.AsyncVectorEnv(fns, shared_memory=True, autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
+        v = gym.vector.AsyncVectorEnv(
+            fns, shared_memory=True, autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP
+        )
     actions = np.full((n, 1), 0.3, np.float32)
 
     def once():
@@ -79,10 +82,16 @@ def main() -> None:
     p.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64])
     p.add_argument("--no-async", action="store_true", help="skip AsyncVectorEnv")
     args = p.parse_args()
-    for label, settings in [("default (dt 1 ms, control 100 ms)", {}), ("cheap (dt 5 ms, control 20 ms)", CHEAP)]:
+    for label, settings in [
+        ("default (dt 1 ms, control 100 ms)", {}),
+        ("cheap (dt 5 ms, control 20 ms)", CHEAP),
+    ]:
         print(f"\n== {label}: env steps per second, median of {args.repeats} ==")
-        print(f"{'N':>4} {'rust 1T':>10} {'rust 2T':>10} {'scale':>6} {'py 1T':>10} {'py/rs 1T':>8} "
-              f"{'py 2T':>10} {'py/rs 2T':>8} {'sync':>10} {'async':>10} {'py2T/sync':>9} {'py2T/async':>10}")
+        print(
+            f"{'N':>4} {'rust 1T':>10} {'rust 2T':>10} {'scale':>6} {'py 1T':>10} {'py/rs 1T':>8} "
+            f"{'py 2T':>10} {'py/rs 2T':>8} {'sync':>10} {'async':>10} {'py2T/sync':>9} "
+            f"{'py2T/async':>10}"
+        )
         for n in args.sizes:
             r1 = rust_rate(n, args.steps, 1, settings, args.repeats)
             r2 = rust_rate(n, args.steps, 2, settings, args.repeats)
@@ -90,9 +99,15 @@ def main() -> None:
             p2 = python_vec_rate(n, args.steps, 2, settings, args.repeats)
             sync_steps = max(10, args.steps // 4)
             s = gym_vec_rate("sync", n, sync_steps, settings, args.repeats)
-            a = float("nan") if args.no_async else gym_vec_rate("async", n, sync_steps, settings, max(1, args.repeats // 2))
-            print(f"{n:>4} {r1:>10.0f} {r2:>10.0f} {r2 / r1:>6.2f} {p1:>10.0f} {p1 / r1:>8.3f} "
-                  f"{p2:>10.0f} {p2 / r2:>8.3f} {s:>10.0f} {a:>10.0f} {p2 / s:>9.2f} {p2 / a:>10.2f}")
+            a = (
+                float("nan")
+                if args.no_async
+                else gym_vec_rate("async", n, sync_steps, settings, max(1, args.repeats // 2))
+            )
+            print(
+                f"{n:>4} {r1:>10.0f} {r2:>10.0f} {r2 / r1:>6.2f} {p1:>10.0f} {p1 / r1:>8.3f} "
+                f"{p2:>10.0f} {p2 / r2:>8.3f} {s:>10.0f} {a:>10.0f} {p2 / s:>9.2f} {p2 / a:>10.2f}"
+            )
 
 
 if __name__ == "__main__":

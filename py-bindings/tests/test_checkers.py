@@ -2,9 +2,10 @@
 
 import gymnasium as gym
 import numpy as np
-import ridegym
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from gymnasium.vector import AutoresetMode
+
+import ridegym
 
 
 def test_gymnasium_check_env_passes():
@@ -24,7 +25,7 @@ def test_registration_gives_the_native_vector_env():
     v = gym.make_vec(ridegym.ENV_ID, num_envs=3, n_bumps=2)
     assert isinstance(v.unwrapped, ridegym.SpeedBumpsVectorEnv)
     assert v.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    obs, info = v.reset(seed=0)
+    obs, _info = v.reset(seed=0)
     assert obs.shape == (3, ridegym.OBS_DIM) and obs.dtype == np.float32
     assert v.single_observation_space.contains(obs[0])
     assert v.env_settings(0)["n_bumps"] == 2

@@ -6,9 +6,9 @@ import sys
 
 import numpy as np
 import pytest
-import ridegym
-
 from conftest import SHORT, action_stream
+
+import ridegym
 
 RANDOMISED = dict(SHORT, bump_height_range_m=[0.03, 0.08], initial_speed_range_kmh=[15.0, 40.0])
 
@@ -30,10 +30,13 @@ def test_same_seed_bit_identical_trajectories():
     acts = action_stream(200, 1)[:, 0]
     a, b = single_trace(5, acts), single_trace(5, acts)
     assert len(a) == len(b)
-    for x, y in zip(a, b):
-        assert np.array_equal(x.view(np.uint32) if x.dtype == np.float32 else x, y.view(np.uint32) if y.dtype == np.float32 else y)
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(
+            x.view(np.uint32) if x.dtype == np.float32 else x,
+            y.view(np.uint32) if y.dtype == np.float32 else y,
+        )
     c = single_trace(6, acts)
-    assert any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a, c))
+    assert any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a, c, strict=False))
 
 
 def vector_vs_singles(num_threads):
@@ -73,6 +76,8 @@ def test_global_pool_with_rayon_num_threads(rayon_threads):
     code = "import test_determinism as t; t.vector_vs_singles(0); print('ok')"
     env = dict(os.environ, RAYON_NUM_THREADS=rayon_threads)
     here = os.path.dirname(__file__)
-    res = subprocess.run([sys.executable, "-c", code], cwd=here, env=env, capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=here, env=env, capture_output=True, text=True
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().endswith("ok")

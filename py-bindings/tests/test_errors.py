@@ -3,6 +3,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+
 import ridegym
 
 
@@ -33,7 +34,7 @@ def test_bad_settings_name_the_field(bad, field):
         gym.make(ridegym.ENV_ID, **bad)
     env = ridegym.SpeedBumpsEnv()
     env.reset(seed=0)
-    obs_before, *_ = env.step(np.array([0.5], np.float32))
+    _obs_before, *_ = env.step(np.array([0.5], np.float32))
     twin = ridegym.SpeedBumpsEnv()
     twin.reset(seed=0)
     twin.step(np.array([0.5], np.float32))
@@ -51,7 +52,7 @@ def test_non_finite_action_raises_and_leaves_env_usable(bad):
     env.reset(seed=0)
     with pytest.raises(ridegym.InvalidActionError, match="action"):
         env.step(np.array([bad], np.float32))
-    obs, r, te, tr, _ = env.step(np.array([0.0], np.float32))
+    obs, r, _te, _tr, _ = env.step(np.array([0.0], np.float32))
     assert np.isfinite(obs).all() and np.isfinite(r)
 
     v = ridegym.SpeedBumpsVectorEnv(3)
@@ -78,4 +79,6 @@ def test_out_of_range_actions_are_clipped():
     a, b = ridegym.SpeedBumpsEnv(), ridegym.SpeedBumpsEnv()
     a.reset(seed=0)
     b.reset(seed=0)
-    assert np.array_equal(a.step(np.array([5.0], np.float32))[0], b.step(np.array([1.0], np.float32))[0])
+    assert np.array_equal(
+        a.step(np.array([5.0], np.float32))[0], b.step(np.array([1.0], np.float32))[0]
+    )

@@ -165,7 +165,7 @@ def same(a, b) -> bool:
     if isinstance(a, np.ndarray):
         return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
     if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
     return a == b
 
 
@@ -179,7 +179,7 @@ def test_spaces_and_shapes_are_gymnasium_vector(server):
         obs, infos = env.reset(seed=1)
         assert obs.shape == (4, *env.single_observation_space.shape)
         assert isinstance(infos, dict)
-        obs, reward, terminated, truncated, infos = env.step(env.action_space.sample())
+        obs, reward, terminated, _truncated, infos = env.step(env.action_space.sample())
         assert reward.shape == (4,) and terminated.dtype == np.bool_
         for key in infos:
             if not key.startswith("_"):
@@ -207,7 +207,9 @@ def test_remote_speed_bumps_match_in_process_make_vec_bit_for_bit(server):
     import ridegym
 
     short = dict(n_bumps=2, initial_speed_kmh=45.0, run_out_m=2.0, first_bump_x_m=3.0)
-    local = gym.make_vec(ridegym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", **short)
+    local = gym.make_vec(
+        ridegym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", **short
+    )
     far = remote.RemoteVectorEnv(address, 3, timeout_s=60, env_id=ridegym.ENV_ID, **short)
     try:
         a_obs, _ = local.reset(seed=5)
@@ -219,14 +221,17 @@ def test_remote_speed_bumps_match_in_process_make_vec_bit_for_bit(server):
             actions = rng.uniform(-1.0, 1.0, size=(3, 1)).astype(np.float32)
             a = local.step(actions)
             b = far.step(actions)
-            for x, y in zip(a[:4], b[:4]):
+            for x, y in zip(a[:4], b[:4], strict=True):
                 assert same(np.asarray(x), np.asarray(y))
             key = "mean_bump_accel_peak_m_per_s2"
             if key in a[4]:
                 ended += 1
                 mask = np.asarray(a[4]["_" + key])
                 assert same(mask, np.asarray(b[4]["_" + key]))
-                assert same(np.asarray(a[4][key][mask], dtype=np.float64), np.asarray(b[4][key][mask], dtype=np.float64))
+                assert same(
+                    np.asarray(a[4][key][mask], dtype=np.float64),
+                    np.asarray(b[4][key][mask], dtype=np.float64),
+                )
         assert ended > 0
     finally:
         local.close()
@@ -293,7 +298,7 @@ def test_reset_ended_resets_only_ended_envs(server):
         assert info.value.code == "out_of_order"
         env.reset(seed=2)
         for _ in range(3):
-            obs, _, terminated, truncated, _ = env.step(np.zeros((2, 1), np.float32))
+            obs, _, _terminated, truncated, _ = env.step(np.zeros((2, 1), np.float32))
         assert truncated.tolist() == [True, False]
         fresh, _ = env.reset_ended()
         assert fresh[1].tobytes() == obs[1].tobytes()  # still running: unchanged
@@ -316,7 +321,10 @@ def test_sb3_vecenv_over_remote_equals_native_bit_for_bit(server):
     per_env = [None, {"time_limit_s": 1.0}, {"time_limit_s": 2.0}]
     local = ridegym.sb3.VecEnv(n, per_env_settings=per_env, **SB3_SHORT)
     far = ridegym.sb3.VecEnv.from_remote(
-        address, n, timeout_s=60, env_id=ridegym.ENV_ID,
+        address,
+        n,
+        timeout_s=60,
+        env_id=ridegym.ENV_ID,
         per_env_settings=[{**SB3_SHORT, **(p or {})} for p in per_env],
     )
     try:
@@ -355,9 +363,13 @@ def test_short_ppo_learn_over_remote_env_completes(server):
     import ridegym
     import ridegym.sb3
 
-    env = ridegym.sb3.VecEnv.from_remote(address, 2, timeout_s=60, env_id=ridegym.ENV_ID, seed=0, **SB3_SHORT)
+    env = ridegym.sb3.VecEnv.from_remote(
+        address, 2, timeout_s=60, env_id=ridegym.ENV_ID, seed=0, **SB3_SHORT
+    )
     try:
-        model = sb3.PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu", verbose=0)
+        model = sb3.PPO(
+            "MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu", verbose=0
+        )
         model.learn(total_timesteps=256)
         assert model.num_timesteps >= 256
         action, _ = model.predict(env.reset(), deterministic=True)

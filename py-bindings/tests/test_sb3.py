@@ -1,10 +1,10 @@
 """The stable-baselines3 VecEnv: SB3 conventions, and a short PPO run."""
 
 import numpy as np
+from conftest import SHORT
+
 import ridegym
 import ridegym.sb3
-
-from conftest import SHORT
 
 
 def test_sb3_conventions():
@@ -17,10 +17,10 @@ def test_sb3_conventions():
     assert np.array_equal(obs[1], first1)
     for _ in range(9):
         env.step_async(np.array([[-1.0], [-1.0]], np.float32))
-        obs, r, dones, infos = env.step_wait()
+        obs, _r, dones, infos = env.step_wait()
         assert not dones[1]
     env.step_async(np.array([[-1.0], [-1.0]], np.float32))
-    obs, r, dones, infos = env.step_wait()
+    obs, _r, dones, infos = env.step_wait()
     assert dones[1] and not dones[0]
     assert infos[1]["TimeLimit.truncated"] is True
     assert infos[1]["terminal_observation"].shape == (ridegym.OBS_DIM,)
@@ -41,7 +41,9 @@ def test_short_ppo_run_completes():
     from stable_baselines3 import PPO
 
     env = ridegym.sb3.VecEnv(4, seed=0, **SHORT)
-    model = PPO("MlpPolicy", env, n_steps=512, batch_size=256, n_epochs=2, seed=0, device="cpu", verbose=0)
+    model = PPO(
+        "MlpPolicy", env, n_steps=512, batch_size=256, n_epochs=2, seed=0, device="cpu", verbose=0
+    )
     model.learn(total_timesteps=2048)
     assert model.num_timesteps >= 2048
     obs = env.reset()

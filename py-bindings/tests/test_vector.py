@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-import ridegym
-
 from conftest import SHORT
+
+import ridegym
 
 
 def test_next_step_autoreset_and_masked_infos():

@@ -32,8 +32,8 @@ if ENV_ID not in gym.registry:
 
 __all__ = [
     "ENV_ID",
-    "OBS_DIM",
     "OBSERVATION_FIELDS",
+    "OBS_DIM",
     "InvalidActionError",
     "InvalidSettingError",
     "RideGymError",

@@ -15,7 +15,10 @@ class SimulationError(RideGymError): ...
 class Env:
     def __init__(self, settings_json: str, seed: int) -> None: ...
     def reset(
-        self, obs_out: npt.NDArray[np.float32], seed: int | None = None, options_json: str | None = None
+        self,
+        obs_out: npt.NDArray[np.float32],
+        seed: int | None = None,
+        options_json: str | None = None,
     ) -> None: ...
     def step(self, action: float, obs_out: npt.NDArray[np.float32]) -> tuple[float, bool, bool]: ...
     def episode_info(self) -> dict[str, object] | None: ...
@@ -28,7 +31,10 @@ class VecEnv:
     @property
     def num_envs(self) -> int: ...
     def reset(
-        self, obs_out: npt.NDArray[np.float32], seed: int | None = None, options_json: str | None = None
+        self,
+        obs_out: npt.NDArray[np.float32],
+        seed: int | None = None,
+        options_json: str | None = None,
     ) -> None: ...
     def step(
         self,

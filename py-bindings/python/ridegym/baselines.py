@@ -42,7 +42,11 @@ __all__ = ["LQR", "PID", "ConstantSpeed"]
 
 
 def _profile(reference_speed_m_per_s: float | None) -> Any:
-    return "initial" if reference_speed_m_per_s is None else {"constant": float(reference_speed_m_per_s)}
+    return (
+        "initial"
+        if reference_speed_m_per_s is None
+        else {"constant": float(reference_speed_m_per_s)}
+    )
 
 
 class _Baseline:
@@ -86,7 +90,9 @@ class _Baseline:
         single = obs.ndim == 1
         batch = np.ascontiguousarray(obs.reshape(1, -1) if single else obs)
         if batch.ndim != 2 or batch.shape[1] != OBS_DIM:
-            raise ValueError(f"observation must have shape ({OBS_DIM},) or (n, {OBS_DIM}), got {obs.shape}")
+            raise ValueError(
+                f"observation must have shape ({OBS_DIM},) or (n, {OBS_DIM}), got {obs.shape}"
+            )
         starts = None
         if episode_start is not None:
             starts = np.ascontiguousarray(np.asarray(episode_start, dtype=bool).reshape(-1))
@@ -112,7 +118,11 @@ class PID(_Baseline):
         closed_loop_tau_s: float = 0.5,
         settings: Any = None,
     ) -> None:
-        config = {"profile": _profile(reference_speed_m_per_s), "closed_loop_tau_s": float(closed_loop_tau_s), "plant": None}
+        config = {
+            "profile": _profile(reference_speed_m_per_s),
+            "closed_loop_tau_s": float(closed_loop_tau_s),
+            "plant": None,
+        }
         super().__init__("pid", config, settings)
 
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from typing import Any, Mapping, SupportsFloat
+from collections.abc import Mapping
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -87,7 +88,7 @@ def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict
     for i, d in items:
         for key, value in d.items():
             if key not in info:
-                if isinstance(value, np.ndarray) or isinstance(value, str):
+                if isinstance(value, (np.ndarray, str)):
                     info[key] = np.full(num_envs, None, dtype=object)
                 else:
                     info[key] = np.zeros(num_envs, dtype=type(value))
@@ -124,7 +125,8 @@ class SpeedBumpsVectorEnv(VectorEnv):
             raise _ridegym.InvalidSettingError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if per_env_settings is not None and len(per_env_settings) != num_envs:
             raise _ridegym.InvalidSettingError(
-                f"per_env_settings must have num_envs = {num_envs} entries, got {len(per_env_settings)}"
+                f"per_env_settings must have num_envs = {num_envs} entries, "
+                f"got {len(per_env_settings)}"
             )
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -167,7 +169,11 @@ class SpeedBumpsVectorEnv(VectorEnv):
         a list with one dict (or None) per sub-env."""
         if isinstance(seed, (list, tuple)):
             # Only gymnasium's default list, [s, s+1, ...], maps onto the native seeding.
-            if seed and seed[0] is not None and list(seed) == [seed[0] + i for i in range(len(seed))]:
+            if (
+                seed
+                and seed[0] is not None
+                and list(seed) == [seed[0] + i for i in range(len(seed))]
+            ):
                 seed = seed[0]
             elif all(s is None for s in seed):
                 seed = None
@@ -177,18 +183,24 @@ class SpeedBumpsVectorEnv(VectorEnv):
         super().reset(seed=seed)
         options_json = None
         if options:
-            options_json = to_json(list(options) if isinstance(options, (list, tuple)) else dict(options))
+            options_json = to_json(
+                list(options) if isinstance(options, (list, tuple)) else dict(options)
+            )
         self._native.reset(self._obs, seed, options_json)
         return (self._obs.copy() if self.copy else self._obs), {}
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         a = np.asarray(actions, dtype=np.float32)
         if a.size != self.num_envs:
             raise _ridegym.InvalidActionError(
                 f"actions must hold num_envs = {self.num_envs} values, got shape {a.shape}"
             )
         np.copyto(self._actions, a.reshape(self.num_envs))
-        self._native.step(self._actions, self._obs, self._rewards, self._terminated, self._truncated)
+        self._native.step(
+            self._actions, self._obs, self._rewards, self._terminated, self._truncated
+        )
         info: dict[str, Any] = {}
         if self._terminated.any() or self._truncated.any():
             info = _vector_info(self.num_envs, self._native.episode_infos())

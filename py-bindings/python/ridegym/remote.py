@@ -19,8 +19,10 @@ Every call waits at most ``timeout_s`` seconds for the server and then raises
 
 from __future__ import annotations
 
+import contextlib
 import itertools
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -46,10 +48,10 @@ __all__ = [
     "RemoteError",
     "RemoteTimeoutError",
     "RemoteVectorEnv",
-    "encode_array",
     "decode_array",
-    "encode_message",
     "decode_message",
+    "encode_array",
+    "encode_message",
 ]
 
 PROTOCOL_VERSION = (1, 1)
@@ -249,9 +251,7 @@ class RemoteVectorEnv(VectorEnv):
     def _infos(m: Mapping[str, Any]) -> dict:
         return {name: decode_array(a) for name, a in m.items()}
 
-    def reset(
-        self, *, seed: int | None = None, options: Any = None
-    ) -> tuple[np.ndarray, dict]:
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[np.ndarray, dict]:
         """Resets every sub-environment; ``seed`` seeds the whole vector env."""
         if seed is not None and not (0 <= int(seed) < 2**64):
             raise ValueError(f"seed must be in [0, 2**64), got {seed}")
@@ -259,9 +259,7 @@ class RemoteVectorEnv(VectorEnv):
         reply = self._request("reset", body)
         return decode_array(reply["obs"]), self._infos(reply["infos"])
 
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Steps every sub-environment (NEXT_STEP autoreset)."""
         a = np.asarray(actions, dtype=np.float32)
         if a.size != int(np.prod(self._action_shape)):
@@ -290,14 +288,10 @@ class RemoteVectorEnv(VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         """Frees the server-side envs and closes the socket."""
         if self._socket is not None:
-            try:
+            with contextlib.suppress(RemoteError):
                 self._request("close", {})
-            except RemoteError:
-                pass
             self._drop_socket()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):
             self._drop_socket()
-        except Exception:
-            pass

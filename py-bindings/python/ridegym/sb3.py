@@ -13,7 +13,8 @@ in the same step by the protocol's ``reset_ended`` request.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -133,7 +134,9 @@ class VecEnv(_SB3VecEnv):
             self._views = [_SubEnvView(self.venv, i) for i in range(num_envs)]
         self._actions = np.zeros(num_envs, dtype=np.float32)
         self._episode_start = time.time()
-        super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        super().__init__(
+            num_envs, self.venv.single_observation_space, self.venv.single_action_space
+        )
         if vector_env is not None and seed is not None:
             self.seed(seed)  # the in-process env takes it at construction; here, first reset
         # Episode return and length, counted here for the remote env (its infos may lack them).
@@ -149,7 +152,7 @@ class VecEnv(_SB3VecEnv):
         timeout_s: float = 30.0,
         seed: int | None = None,
         **kwargs: Any,
-    ) -> "VecEnv":
+    ) -> VecEnv:
         """A VecEnv over ``num_envs`` sub-envs of a ``ridegym serve`` server at ``address``;
         ``timeout_s``, ``env_id``, ``per_env_settings`` and the settings keywords as
         :class:`ridegym.remote.RemoteVectorEnv`."""
