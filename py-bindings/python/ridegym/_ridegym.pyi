@@ -1,7 +1,31 @@
-"""Type stubs of the private native module ``ridegym._ridegym``."""
+"""Type stubs of the private native module ``ridegym._ridegym``.
+
+Checked against the compiled module by stubtest (scripts/lint-python.sh). pyo3 classes take
+their arguments in ``__new__`` and cannot be subclassed, hence ``@final``.
+"""
+
+from typing import final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import Self
+
+__all__ = [
+    "OBSERVATION_FIELDS",
+    "OBS_DIM",
+    "BaselinePolicy",
+    "Env",
+    "InvalidActionError",
+    "InvalidSettingError",
+    "RideGymError",
+    "SimulationError",
+    "VecEnv",
+    "__version__",
+    "bench_rust_loop",
+    "default_settings_json",
+    "observation_bounds_of",
+    "resolve_settings_json",
+]
 
 __version__: str
 OBS_DIM: int
@@ -12,8 +36,9 @@ class InvalidSettingError(RideGymError, ValueError): ...
 class InvalidActionError(RideGymError, ValueError): ...
 class SimulationError(RideGymError): ...
 
+@final
 class Env:
-    def __init__(self, settings_json: str, seed: int) -> None: ...
+    def __new__(cls, settings_json: str, seed: int) -> Self: ...
     def reset(
         self,
         obs_out: npt.NDArray[np.float32],
@@ -26,8 +51,9 @@ class Env:
     def episode_settings_json(self) -> str: ...
     def update_settings_json(self, overrides_json: str) -> None: ...
 
+@final
 class VecEnv:
-    def __init__(self, settings_json: list[str], seed: int, num_threads: int = 0) -> None: ...
+    def __new__(cls, settings_json: list[str], seed: int, num_threads: int = 0) -> Self: ...
     @property
     def num_envs(self) -> int: ...
     def reset(
@@ -63,10 +89,11 @@ def bench_rust_loop(
     seed: int = 0,
 ) -> float: ...
 
+@final
 class BaselinePolicy:
     """A built-in baseline (``constant``, ``pid`` or ``lqr``) with one state per sub-env."""
 
-    def __init__(self, kind: str, config_json: str | None = None) -> None: ...
+    def __new__(cls, kind: str, config_json: str | None = None) -> Self: ...
     def name(self) -> str: ...
     def set_settings(self, settings_json: str) -> None: ...
     def reset(self, index: int | None = None) -> None: ...

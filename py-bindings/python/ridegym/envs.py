@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -112,7 +112,7 @@ class SpeedBumpsVectorEnv(VectorEnv):
         self,
         num_envs: int = 1,
         *,
-        per_env_settings: list[Mapping[str, Any] | None] | None = None,
+        per_env_settings: Sequence[Mapping[str, Any] | None] | None = None,
         num_threads: int = 0,
         seed: int | None = None,
         copy: bool = True,

@@ -32,9 +32,9 @@ from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 try:  # The package root defines the common error base when the native module is built.
-    from . import RideGymError as _ErrorBase  # type: ignore[attr-defined]
+    from . import RideGymError as _ErrorBase
 except ImportError:  # pragma: no cover - depends on how the package is installed
-    _ErrorBase = RuntimeError
+    _ErrorBase = RuntimeError  # type: ignore[misc,assignment]
 
 try:
     from gymnasium.vector import AutoresetMode
@@ -57,7 +57,7 @@ __all__ = [
 PROTOCOL_VERSION = (1, 1)
 DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
 
-_DTYPES = {
+_DTYPES: dict[str, np.dtype[Any]] = {
     "float32": np.dtype("<f4"),
     "float64": np.dtype("<f8"),
     "bool": np.dtype("bool"),
@@ -85,7 +85,7 @@ class RemoteTimeoutError(RemoteError):
     """No reply within ``timeout_s``; the connection is closed and the env unusable."""
 
 
-def encode_array(values: Any, dtype: str = "float32") -> dict:
+def encode_array(values: Any, dtype: str = "float32") -> dict[str, Any]:
     """An array as the protocol's ``{dtype, shape, data}`` map (little-endian, C order)."""
     a = np.ascontiguousarray(values, dtype=_DTYPES[dtype])
     return {"dtype": dtype, "shape": list(a.shape), "data": a.tobytes()}
@@ -118,7 +118,7 @@ def encode_message(kind: str, request_id: int, body: Mapping[str, Any]) -> bytes
     )
 
 
-def decode_message(data: bytes) -> dict:
+def decode_message(data: bytes) -> dict[str, Any]:
     """One envelope from msgpack bytes."""
     try:
         m = msgpack.unpackb(data, raw=False)
@@ -135,7 +135,7 @@ def _box(m: Mapping[str, Any]) -> spaces.Box:
     return spaces.Box(low=low, high=high, shape=tuple(m["shape"]), dtype=np.float32)
 
 
-def _settings_list(options: Any) -> list | None:
+def _settings_list(options: Any) -> list[dict[str, Any]] | None:
     if options is None:
         return None
     if isinstance(options, Mapping):
@@ -184,8 +184,8 @@ class RemoteVectorEnv(VectorEnv):
         self.address = address
         self.timeout_s = float(timeout_s)
         self._ids = itertools.count(1)
-        self._ctx = zmq.Context.instance()
-        self._socket: zmq.Socket | None = self._ctx.socket(zmq.DEALER)
+        self._ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
+        self._socket: zmq.Socket[bytes] | None = self._ctx.socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.connect(address)
         self.closed = False
@@ -220,7 +220,7 @@ class RemoteVectorEnv(VectorEnv):
             self._socket.close(linger=0)
             self._socket = None
 
-    def _request(self, kind: str, body: Mapping[str, Any]) -> dict:
+    def _request(self, kind: str, body: Mapping[str, Any]) -> dict[str, Any]:
         if self._socket is None:
             raise RemoteError("closed", "the connection is closed (after close() or a timeout)")
         request_id = next(self._ids)
@@ -248,10 +248,12 @@ class RemoteVectorEnv(VectorEnv):
     # -- gymnasium API ---------------------------------------------------------------
 
     @staticmethod
-    def _infos(m: Mapping[str, Any]) -> dict:
+    def _infos(m: Mapping[str, Any]) -> dict[str, Any]:
         return {name: decode_array(a) for name, a in m.items()}
 
-    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[np.ndarray, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: Any = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """Resets every sub-environment; ``seed`` seeds the whole vector env."""
         if seed is not None and not (0 <= int(seed) < 2**64):
             raise ValueError(f"seed must be in [0, 2**64), got {seed}")
@@ -259,7 +261,9 @@ class RemoteVectorEnv(VectorEnv):
         reply = self._request("reset", body)
         return decode_array(reply["obs"]), self._infos(reply["infos"])
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Steps every sub-environment (NEXT_STEP autoreset)."""
         a = np.asarray(actions, dtype=np.float32)
         if a.size != int(np.prod(self._action_shape)):
@@ -273,7 +277,7 @@ class RemoteVectorEnv(VectorEnv):
             self._infos(reply["infos"]),
         )
 
-    def reset_ended(self) -> tuple[np.ndarray, dict]:
+    def reset_ended(self) -> tuple[np.ndarray, dict[str, Any]]:
         """Resets now only the sub-environments whose episode ended in the last ``step``
         (stable-baselines3's immediate reset); the next ``step`` steps them instead of
         autoresetting. Returns all observations (the other rows as the last step left them)

@@ -162,7 +162,7 @@ class VecEnv(_SB3VecEnv):
 
     def reset(self) -> np.ndarray:
         seeds = self._seeds
-        seed = None
+        seed: list[int | None] | None = None
         if seeds[0] is not None:
             seed = seeds  # SB3's seed() gives [s, s+1, ...], which the native seeding matches
         options: list[dict[str, Any] | None] | None = None
@@ -190,16 +190,17 @@ class VecEnv(_SB3VecEnv):
         np.copyto(self._actions, a.reshape(self.num_envs))
 
     @staticmethod
-    def _remote_seed(seeds: list[int] | None) -> int | None:
+    def _remote_seed(seeds: list[int | None] | None) -> int | None:
         # The server seeds sub-env i with seed + i, as the native env does.
         if seeds is None:
             return None
-        if list(seeds) != [seeds[0] + i for i in range(len(seeds))]:
+        first = seeds[0]
+        if first is None or list(seeds) != [first + i for i in range(len(seeds))]:
             raise _ridegym.InvalidSettingError("a list of seeds must be [s, s+1, ..., s+N-1]")
-        return int(seeds[0])
+        return int(first)
 
     @staticmethod
-    def _remote_options(options: list[dict[str, Any] | None] | None) -> list[dict] | None:
+    def _remote_options(options: list[dict[str, Any] | None] | None) -> list[dict[str, Any]] | None:
         # An empty map keeps that sub-env's settings.
         return None if options is None else [dict(o or {}) for o in options]
 
