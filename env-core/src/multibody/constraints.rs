@@ -1,0 +1,350 @@
+//! Loop-closure constraints: `Phi`, `Phi_z`, `Phi'_z z'`, the coordinate partition, the
+//! Newton-Raphson position solve and `R_z`.
+
+use super::spatial::{bot, top};
+use super::{Model, Vec3, linalg};
+use crate::CoreError;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum ConKind {
+    /// |p_B - p_A|^2 - L^2 with the stored L^2.
+    Distance(f64),
+    Point,
+}
+
+#[derive(Clone, Debug)]
+pub(super) struct Constraint {
+    pub(super) kind: ConKind,
+    pub(super) a: Option<usize>,
+    pub(super) pa: Vec3,
+    pub(super) b: Option<usize>,
+    pub(super) pb: Vec3,
+    /// First row in Phi.
+    pub(super) row: usize,
+    /// Coordinates on the paths from the common ancestor (exclusive) to B (+1) and to A (-1).
+    /// Common-ancestor coordinates move both points rigidly and are left out: exactly for a
+    /// rod, to O(residual) for a cut spherical joint.
+    pub(super) cols: Vec<(usize, f64)>,
+}
+
+impl Model {
+    // ------------------------------------------------------------------ constraints
+
+    pub(super) fn eval_phi(&mut self) {
+        for ci in 0..self.topo.constraints.len() {
+            let c = &self.topo.constraints[ci];
+            let d = self.point_pos(c.b, &c.pb) - self.point_pos(c.a, &c.pa);
+            let row = c.row;
+            match c.kind {
+                ConKind::Distance(l2) => self.state.phi[row] = d.norm_squared() - l2,
+                ConKind::Point => {
+                    self.state.phi[row] = d.x;
+                    self.state.phi[row + 1] = d.y;
+                    self.state.phi[row + 2] = d.z;
+                }
+            }
+        }
+    }
+
+    /// Analytic Phi_z on the structural entries (velocity of each point per unit coordinate
+    /// rate: b^s + b^w x p).
+    pub(super) fn eval_phiz(&mut self) {
+        for ci in 0..self.topo.constraints.len() {
+            let c = &self.topo.constraints[ci];
+            let p_a = self.point_pos(c.a, &c.pa);
+            let p_b = self.point_pos(c.b, &c.pb);
+            let d = p_b - p_a;
+            let row = c.row;
+            for &(k, sign) in &c.cols {
+                let b = &self.state.bcol[k];
+                let p = if sign > 0.0 { &p_b } else { &p_a };
+                let v = (top(b) + bot(b).cross(p)) * sign;
+                match c.kind {
+                    ConKind::Distance(_) => self.ws.phiz[(row, k)] = 2.0 * d.dot(&v),
+                    ConKind::Point => {
+                        self.ws.phiz[(row, k)] = v.x;
+                        self.ws.phiz[(row + 1, k)] = v.y;
+                        self.ws.phiz[(row + 2, k)] = v.z;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Phi'_z z' analytically from the point velocities and accelerations at z'' = 0.
+    pub(super) fn eval_cvec(&mut self) {
+        for ci in 0..self.topo.constraints.len() {
+            let c = &self.topo.constraints[ci];
+            let p_a = self.point_pos(c.a, &c.pa);
+            let p_b = self.point_pos(c.b, &c.pb);
+            let (va, aa) = self.point_vel_acc0(c.a, &p_a);
+            let (vb, ab) = self.point_vel_acc0(c.b, &p_b);
+            let row = c.row;
+            match c.kind {
+                ConKind::Distance(_) => {
+                    let dv = vb - va;
+                    self.ws.cvec[row] = 2.0 * dv.norm_squared() + 2.0 * (p_b - p_a).dot(&(ab - aa));
+                }
+                ConKind::Point => {
+                    let da = ab - aa;
+                    self.ws.cvec[row] = da.x;
+                    self.ws.cvec[row + 1] = da.y;
+                    self.ws.cvec[row + 2] = da.z;
+                }
+            }
+        }
+    }
+
+    /// Chooses dependent coordinates by Gaussian elimination with full pivoting on Phi_z
+    /// (the current `phiz`). At build (`initial`), all rows are candidates and rows without a
+    /// pivot are redundant; later, the active rows must keep full rank. Allocation-free after
+    /// build (the index vectors have capacity n).
+    pub(super) fn choose_partition(&mut self, initial: bool) -> Result<(), CoreError> {
+        let n = self.topo.n;
+        let m_all = self.topo.m_all;
+        self.ws.part_work.copy_from(&self.ws.phiz);
+        for r in 0..m_all {
+            self.ws.row_used[r] = false;
+        }
+        for k in 0..n {
+            self.ws.col_used[k] = false;
+        }
+        // Rows that may pivot.
+        let mut scale = 0.0_f64;
+        for r in 0..m_all {
+            for k in 0..n {
+                scale = scale.max(self.ws.part_work[(r, k)].abs());
+            }
+        }
+        if !initial {
+            // only the active rows take part
+            for r in 0..m_all {
+                self.ws.row_used[r] = true;
+            }
+            for j in 0..self.part.active_rows.len() {
+                self.ws.row_used[self.part.active_rows[j]] = false;
+            }
+        }
+        let tol = 1e-9 * scale.max(1e-300);
+        let target = if initial {
+            m_all
+        } else {
+            self.part.active_rows.len()
+        };
+        self.part.dep.clear();
+        self.part.active_rows.clear();
+        for _ in 0..target {
+            // best pivot, first among non-preferred columns
+            let mut best = (0.0_f64, usize::MAX, usize::MAX);
+            let mut best_pref = (0.0_f64, usize::MAX, usize::MAX);
+            for r in 0..m_all {
+                if self.ws.row_used[r] {
+                    continue;
+                }
+                for k in 0..n {
+                    if self.ws.col_used[k] {
+                        continue;
+                    }
+                    let v = self.ws.part_work[(r, k)].abs();
+                    if self.part.preferred[k] {
+                        if v > best_pref.0 {
+                            best_pref = (v, r, k);
+                        }
+                    } else if v > best.0 {
+                        best = (v, r, k);
+                    }
+                }
+            }
+            // A preferred column is taken only when no other gives a usable pivot.
+            let (v, r, k) = if best.0 > 1e-6 * scale {
+                best
+            } else if best_pref.0 > best.0 {
+                best_pref
+            } else {
+                best
+            };
+            if v.is_nan() || v <= tol {
+                break;
+            }
+            self.ws.row_used[r] = true;
+            self.ws.col_used[k] = true;
+            self.part.dep.push(k);
+            self.part.active_rows.push(r);
+            let pv = self.ws.part_work[(r, k)];
+            for r2 in 0..m_all {
+                if self.ws.row_used[r2] {
+                    continue;
+                }
+                let f = self.ws.part_work[(r2, k)] / pv;
+                if f != 0.0 {
+                    for k2 in 0..n {
+                        let x = self.ws.part_work[(r, k2)];
+                        self.ws.part_work[(r2, k2)] -= f * x;
+                    }
+                }
+            }
+        }
+        if !initial && self.part.dep.len() < target {
+            return Err(CoreError::Singular(
+                "the constraint Jacobian lost rank: no valid coordinate partition".into(),
+            ));
+        }
+        self.part.dep.sort_unstable();
+        self.part.active_rows.sort_unstable();
+        self.part.m = self.part.dep.len();
+        self.part.indep.clear();
+        for k in 0..n {
+            self.part.indep_pos[k] = usize::MAX;
+            if !self.ws.col_used[k] {
+                self.part.indep_pos[k] = self.part.indep.len();
+                self.part.indep.push(k);
+            }
+        }
+        self.part.cset.clear();
+        for (j, &k) in self.part.indep.iter().enumerate() {
+            if self.topo.in_loop[k] {
+                self.part.cset.push(j);
+            }
+        }
+        self.part.nr_bodies.clear();
+        for i in 0..self.topo.bodies.len() {
+            let bk = &self.topo.bodies[i];
+            let mut f = bk.parent.is_some_and(|p| self.ws.body_flag[p]);
+            for k in bk.q0..bk.q0 + bk.nq {
+                if self.ws.col_used[k] {
+                    f = true;
+                }
+            }
+            self.ws.body_flag[i] = f;
+            if f {
+                self.part.nr_bodies.push(i);
+            }
+        }
+        self.part.generation += 1;
+        self.part.lu_valid = false;
+        Ok(())
+    }
+
+    pub(super) fn max_active_residual(&self) -> f64 {
+        let mut r = 0.0_f64;
+        for &row in &self.part.active_rows {
+            let v = self.state.phi[row].abs();
+            if !v.is_finite() {
+                return f64::INFINITY;
+            }
+            r = r.max(v);
+        }
+        r
+    }
+
+    /// Copies Phi_zd (active rows x dependent columns) into `lu` and factors it.
+    pub(super) fn factor_phizd(&mut self) -> (f64, f64) {
+        let m = self.part.m;
+        for (a, &r) in self.part.active_rows.iter().enumerate() {
+            for (b, &k) in self.part.dep.iter().enumerate() {
+                self.part.lu[(a, b)] = self.ws.phiz[(r, k)];
+            }
+        }
+        linalg::lu_factor(&mut self.part.lu, m, &mut self.part.piv)
+    }
+
+    /// Newton-Raphson on the dependent coordinates after a full forward kinematics. With
+    /// `chord`, the steps first reuse the LU of Phi_zd from the previous converged
+    /// configuration (its error is O(step), so it contracts by about that factor per
+    /// iteration); a fresh Jacobian is taken as soon as the residual stops falling fast.
+    pub(super) fn solve_positions(&mut self, chord: bool) -> Result<usize, CoreError> {
+        self.fk_all();
+        if self.topo.m_all == 0 {
+            return Ok(0);
+        }
+        let mut use_chord = chord && self.part.lu_valid;
+        let mut prev = f64::INFINITY;
+        let mut res = f64::INFINITY;
+        for iter in 0..=self.max_iter {
+            self.eval_phi();
+            res = self.max_active_residual();
+            if res <= self.tol {
+                return Ok(iter);
+            }
+            if !res.is_finite() || iter == self.max_iter {
+                break;
+            }
+            if use_chord && res > 0.1 * prev {
+                use_chord = false;
+            }
+            if !use_chord {
+                self.part.lu_valid = false;
+                self.eval_phiz();
+                let (mn, _) = self.factor_phizd();
+                if mn == 0.0 {
+                    break;
+                }
+            }
+            prev = res;
+            for (a, &r) in self.part.active_rows.iter().enumerate() {
+                self.ws.tmp_m[a] = self.state.phi[r];
+            }
+            linalg::lu_solve(
+                &self.part.lu,
+                self.part.m,
+                &self.part.piv,
+                &mut self.ws.tmp_m,
+            );
+            for (a, &k) in self.part.dep.iter().enumerate() {
+                self.state.z[k] -= self.ws.tmp_m[a];
+            }
+            self.fk_nr();
+        }
+        Err(CoreError::ConstraintsNotConverged {
+            residual: res,
+            iterations: self.max_iter,
+        })
+    }
+
+    /// R_z (dependent rows, coupled columns) = -Phi_zd^-1 Phi_zC with the current LU.
+    pub(super) fn compute_rdc(&mut self) {
+        let m = self.part.m;
+        for c in 0..self.part.cset.len() {
+            let k = self.part.indep[self.part.cset[c]];
+            for (a, &r) in self.part.active_rows.iter().enumerate() {
+                self.ws.tmp_m[a] = -self.ws.phiz[(r, k)];
+            }
+            linalg::lu_solve(&self.part.lu, m, &self.part.piv, &mut self.ws.tmp_m);
+            for a in 0..m {
+                self.part.rdc[(a, c)] = self.ws.tmp_m[a];
+            }
+        }
+    }
+
+    /// Newton-Raphson tolerance on max |Phi| (m or m^2; default 1e-12).
+    pub fn set_constraint_tolerance(&mut self, tol: f64) -> Result<(), CoreError> {
+        self.tol = crate::error::check_range("constraint_tolerance", tol, 1e-15, 1e-3)?;
+        Ok(())
+    }
+
+    /// Forces the given coordinates (indices into z) to stay independent if the constraints
+    /// allow it, re-choosing the partition at the current state (positions and velocities
+    /// kept). May allocate; not for the inner loop.
+    pub fn set_preferred_independent(&mut self, coords: &[usize]) -> Result<(), CoreError> {
+        if let Some(&k) = coords.iter().find(|&&k| k >= self.topo.n) {
+            return Err(CoreError::invalid(
+                "coords",
+                k,
+                format!("< {} (coordinates)", self.topo.n),
+            ));
+        }
+        for p in self.part.preferred.iter_mut() {
+            *p = false;
+        }
+        for &k in coords {
+            self.part.preferred[k] = true;
+        }
+        if self.topo.m_all > 0 {
+            self.eval_phiz();
+            self.choose_partition(false)?;
+        }
+        let zi: Vec<f64> = self.part.indep.iter().map(|&k| self.state.z[k]).collect();
+        let zid: Vec<f64> = self.part.indep.iter().map(|&k| self.state.zd[k]).collect();
+        self.update_inner(&zi, &zid, false)
+    }
+}

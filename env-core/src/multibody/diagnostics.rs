@@ -1,0 +1,139 @@
+//! Diagnostics that allocate or walk the whole model: energies, momenta, the brute-force mass
+//! matrix, R_z and the accumulated inertia (for tests and validation, not for the inner loop).
+
+use super::dynamics::{ForceElement, MassPattern, assemble_mass_upper};
+use super::joint::BodyKin;
+use super::spatial::{Inertia6, bot, top};
+use super::{BodyId, Model, Vec3, Vec6};
+use nalgebra::{DMatrix, Matrix6};
+
+/// Full symmetric M: the upper triangle, then mirrored (diagnostics).
+pub(super) fn assemble_mass(
+    bodies: &[BodyKin],
+    pattern: &MassPattern,
+    bcol: &[Vec6],
+    ms: &[Inertia6],
+    out: &mut DMatrix<f64>,
+) {
+    assemble_mass_upper(bodies, pattern, bcol, ms, out);
+    out.fill_lower_triangle_with_upper_triangle();
+}
+
+impl Model {
+    /// Kinetic energy `sum 1/2 m v_g^2 + 1/2 w^T J_g w`, J.
+    pub fn kinetic_energy(&self) -> f64 {
+        let mut t = 0.0;
+        for i in 0..self.topo.bodies.len() {
+            let (_, g, jg) = self.body_inertia(i);
+            let z = &self.state.vel[i];
+            let w = bot(z);
+            let vg = top(z) + w.cross(&g);
+            t += 0.5 * self.topo.bodies[i].mass * vg.norm_squared() + 0.5 * w.dot(&(jg * w));
+        }
+        t
+    }
+    /// Potential energy, J: gravity `-sum m gravity . g` plus springs `1/2 k (x - x0)^2 -
+    /// preload (x - x0)` (x the element length, x0 its rest/free length). The preload term is
+    /// included so that the total energy is conserved with preloaded springs.
+    pub fn potential_energy(&self) -> f64 {
+        let mut v = 0.0;
+        for i in 0..self.topo.bodies.len() {
+            let (_, g, _) = self.body_inertia(i);
+            v -= self.topo.bodies[i].mass * self.topo.gravity.dot(&g);
+        }
+        for el in &self.topo.elements {
+            let (l, ..) = self.element_kinematics(el);
+            let (k, x0, pre) = match *el {
+                ForceElement::Joint {
+                    k, rest, preload, ..
+                } => (k, rest, preload),
+                ForceElement::Point { k, l0, preload, .. } => (k, l0, preload),
+            };
+            v += 0.5 * k * (l - x0) * (l - x0) - pre * (l - x0);
+        }
+        v
+    }
+    /// Linear momentum `sum m v_g`, kg m/s.
+    pub fn linear_momentum(&self) -> Vec3 {
+        let mut p = Vec3::zeros();
+        for i in 0..self.topo.bodies.len() {
+            let (_, g, _) = self.body_inertia(i);
+            let z = &self.state.vel[i];
+            p += (top(z) + bot(z).cross(&g)) * self.topo.bodies[i].mass;
+        }
+        p
+    }
+    /// Angular momentum about the global point `about`, kg m^2/s.
+    pub fn angular_momentum(&self, about: Vec3) -> Vec3 {
+        let mut h = Vec3::zeros();
+        for i in 0..self.topo.bodies.len() {
+            let (_, g, jg) = self.body_inertia(i);
+            let z = &self.state.vel[i];
+            let w = bot(z);
+            let vg = top(z) + w.cross(&g);
+            h += (g - about).cross(&vg) * self.topo.bodies[i].mass + jg * w;
+        }
+        h
+    }
+
+    /// The full mass matrix M (n_coords x n_coords) at the current state (allocates).
+    pub fn mass_matrix(&self) -> DMatrix<f64> {
+        let nb = self.topo.bodies.len();
+        let mut ms: Vec<Inertia6> = (0..nb).map(|i| self.body_inertia(i).0).collect();
+        for i in (0..nb).rev() {
+            if let Some(p) = self.topo.bodies[i].parent {
+                let x = ms[i];
+                ms[p].add(&x);
+            }
+        }
+        let mut out = DMatrix::zeros(self.topo.n, self.topo.n);
+        assemble_mass(
+            &self.topo.bodies,
+            &self.topo.mass_pattern,
+            &self.state.bcol,
+            &ms,
+            &mut out,
+        );
+        out
+    }
+
+    /// The full second velocity transformation R_z (n_coords x n_independent) at the current
+    /// state (allocates): z' = R_z z'_i.
+    pub fn velocity_transform(&self) -> DMatrix<f64> {
+        let ni = self.topo.n - self.part.m;
+        let mut r = DMatrix::zeros(self.topo.n, ni);
+        for (j, &k) in self.part.indep.iter().enumerate() {
+            r[(k, j)] = 1.0;
+        }
+        for a in 0..self.part.m {
+            for c in 0..self.part.cset.len() {
+                r[(self.part.dep[a], self.part.cset[c])] = self.part.rdc[(a, c)];
+            }
+        }
+        r
+    }
+
+    /// R_z^T M R_z at the current state (allocates).
+    pub fn reduced_mass_matrix(&self) -> DMatrix<f64> {
+        let r = self.velocity_transform();
+        r.transpose() * self.mass_matrix() * r
+    }
+
+    /// The 6x6 spatial inertia `M^S_i` accumulated over body `b`'s subtree (global, about the
+    /// origin) at the current state (diagnostic).
+    pub fn accumulated_inertia(&self, b: BodyId) -> Matrix6<f64> {
+        let nb = self.topo.bodies.len();
+        let mut acc = Inertia6::zero();
+        for i in b.0..nb {
+            let mut x = Some(i);
+            while let Some(j) = x {
+                if j == b.0 {
+                    acc.add(&self.body_inertia(i).0);
+                    break;
+                }
+                x = self.topo.bodies[j].parent;
+            }
+        }
+        acc.to_matrix()
+    }
+}

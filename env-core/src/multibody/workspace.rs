@@ -1,0 +1,61 @@
+//! Preallocated scratch space of a [`Model`] (kept apart from its state, as rapier keeps its
+//! multibody workspace): sized at build so that update and accelerations do not allocate.
+
+use super::Vec6;
+use super::spatial::Inertia6;
+use nalgebra::DMatrix;
+
+/// Scratch arrays of the position solve, the partition and the dynamics.
+#[derive(Clone, Debug)]
+pub(super) struct Workspace {
+    /// z before an update (restored if Newton-Raphson fails).
+    pub(super) z_save: Vec<f64>,
+    /// M^S per body (accumulated over the subtree by the backward pass).
+    pub(super) ms: Vec<Inertia6>,
+    /// Q^S - M^S P per body (accumulated likewise).
+    pub(super) qs: Vec<Vec6>,
+    /// Phi_z (all rows x all coordinates; structural entries written).
+    pub(super) phiz: DMatrix<f64>,
+    /// Phi'_z z'.
+    pub(super) cvec: Vec<f64>,
+    pub(super) body_flag: Vec<bool>,
+    pub(super) part_work: DMatrix<f64>,
+    pub(super) row_used: Vec<bool>,
+    pub(super) col_used: Vec<bool>,
+    pub(super) tmp_m: Vec<f64>,
+    /// M (upper triangle, plus the dependent columns mirrored).
+    pub(super) mfull: DMatrix<f64>,
+    pub(super) rhs: Vec<f64>,
+    pub(super) frhs: Vec<f64>,
+    /// R_z^T M R_z (upper triangle), then its Cholesky factor.
+    pub(super) mr: DMatrix<f64>,
+    /// R_z^T (rhs - M S_c), then z''_i.
+    pub(super) fr: Vec<f64>,
+    /// M[:, dep] R_dC (n x |cset|).
+    pub(super) zwork: DMatrix<f64>,
+}
+
+impl Workspace {
+    /// Sized for `n` coordinates, `nb` bodies and `m_all` constraint equations; the blocks that
+    /// depend on the partition are sized by the builder once it is chosen.
+    pub(super) fn new(n: usize, nb: usize, m_all: usize) -> Self {
+        Workspace {
+            z_save: vec![0.0; n],
+            ms: vec![Inertia6::zero(); nb],
+            qs: vec![Vec6::zeros(); nb],
+            phiz: DMatrix::zeros(m_all, n),
+            cvec: vec![0.0; m_all],
+            body_flag: vec![false; nb],
+            part_work: DMatrix::zeros(m_all, n),
+            row_used: vec![false; m_all],
+            col_used: vec![false; n],
+            tmp_m: Vec::new(),
+            mfull: DMatrix::zeros(n, n),
+            rhs: vec![0.0; n],
+            frhs: vec![0.0; n],
+            mr: DMatrix::zeros(0, 0),
+            fr: Vec::new(),
+            zwork: DMatrix::zeros(0, 0),
+        }
+    }
+}
