@@ -21,17 +21,29 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-from ridegym.rl import DEFAULT_ENV_ID, pretrained  # noqa: E402
-from ridegym.rl.__main__ import main  # noqa: E402
-from ridegym.rl.evaluate import run_episode  # noqa: E402
-from ridegym.rl.policy import EnvVersionMismatch, export_mlp, load  # noqa: E402
+from ridegym.rl import DEFAULT_ENV_ID, pretrained
+from ridegym.rl.__main__ import main
+from ridegym.rl.evaluate import run_episode
+from ridegym.rl.policy import EnvVersionMismatch, export_mlp, load
 
 # A tiny PPO: 2 envs x 32 steps per update.
 TINY_PPO = ["--hp", "n_envs=2", "--hp", "n_steps=32", "--hp", "batch_size=32", "--hp", "n_epochs=1"]
 
 
 def _train(tmp_path: Path, *extra: str, algo: str = "ppo", seed: int = 0) -> int:
-    return main(["train", "--algo", algo, "--seed", str(seed), "--out", str(tmp_path), "--no-progress", *extra])
+    return main(
+        [
+            "train",
+            "--algo",
+            algo,
+            "--seed",
+            str(seed),
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            *extra,
+        ]
+    )
 
 
 def _index(run: Path) -> list[dict[str, str]]:
@@ -113,9 +125,21 @@ def test_wall_clock_budget_stops_training(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
-def test_off_policy_algorithms_train_and_save_their_replay_buffer(tmp_path: Path, algo: str) -> None:
-    hp = ["--hp", "n_envs=2", "--hp", "learning_starts=32", "--hp", "batch_size=32",
-          "--hp", "train_freq=4", "--hp", "gradient_steps=1"]
+def test_off_policy_algorithms_train_and_save_their_replay_buffer(
+    tmp_path: Path, algo: str
+) -> None:
+    hp = [
+        "--hp",
+        "n_envs=2",
+        "--hp",
+        "learning_starts=32",
+        "--hp",
+        "batch_size=32",
+        "--hp",
+        "train_freq=4",
+        "--hp",
+        "gradient_steps=1",
+    ]
     assert _train(tmp_path, "--steps", "96", "--checkpoint-every", "48", *hp, algo=algo) == 0
     run = tmp_path / f"{algo}-seed0"
     resume = json.loads((run / "checkpoints" / "resume.json").read_text())["dir"]
@@ -132,13 +156,30 @@ def test_off_policy_algorithms_train_and_save_their_replay_buffer(tmp_path: Path
 def _cli(tmp_path: Path, *args: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "ridegym.rl", "train", "--algo", "ppo", "--seed", "4", "--out", str(tmp_path),
-         "--no-progress", *args],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            sys.executable,
+            "-m",
+            "ridegym.rl",
+            "train",
+            "--algo",
+            "ppo",
+            "--seed",
+            "4",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
 
 
-def _wait_for_checkpoints(run: Path, n: int, proc: subprocess.Popen, timeout_s: float = 120.0) -> None:
+def _wait_for_checkpoints(
+    run: Path, n: int, proc: subprocess.Popen, timeout_s: float = 120.0
+) -> None:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
         index = run / "checkpoints" / "index.csv"
@@ -168,9 +209,25 @@ def test_resume_after_interruption_continues_from_the_checkpoint(tmp_path: Path,
     state = json.loads((run / "checkpoints" / state_dir / "state.json").read_text())
     at = state["env_steps"]
     assert at >= 128 and at % 64 == 0  # PPO resumes at a rollout boundary
-    done = subprocess.run([sys.executable, "-m", "ridegym.rl", "train", "--algo", "ppo", "--seed", "4",
-                           "--out", str(tmp_path), "--resume", "--no-progress"],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ridegym.rl",
+            "train",
+            "--algo",
+            "ppo",
+            "--seed",
+            "4",
+            "--out",
+            str(tmp_path),
+            "--resume",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     meta = json.loads((run / "meta.json").read_text())
     assert meta["env_steps"] == 640 and meta["status"] == "done"
@@ -185,8 +242,9 @@ def test_resume_after_interruption_continues_from_the_checkpoint(tmp_path: Path,
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 640
 
 
-def test_resume_of_a_missing_run_and_a_second_run_in_the_same_directory_are_refused(tmp_path: Path,
-                                                                                     capsys) -> None:
+def test_resume_of_a_missing_run_and_a_second_run_in_the_same_directory_are_refused(
+    tmp_path: Path, capsys
+) -> None:
     assert _train(tmp_path, "--resume") == 2
     assert "no run to resume" in capsys.readouterr().err
     assert _train(tmp_path, "--steps", "64", *TINY_PPO) == 0
@@ -201,14 +259,19 @@ def test_resume_of_a_missing_run_and_a_second_run_in_the_same_directory_are_refu
         (["--algo", "ppo", "--hp", "n_stepz=64"], ["n_stepz"]),
         (["--algo", "ppo", "--hp", "n_steps=many"], ["n_steps", "many"]),
         (["--algo", "sac", "--hp", "ent_coef=-1"], ["ent_coef"]),
-        (["--algo", "ppo", "--hp", "policy_kwargs.activation_fn=sigmoid"], ["policy_kwargs.activation_fn", "tanh"]),
+        (
+            ["--algo", "ppo", "--hp", "policy_kwargs.activation_fn=sigmoid"],
+            ["policy_kwargs.activation_fn", "tanh"],
+        ),
         (["--algo", "ppo", "--hp", "policy_kwargs.widths=[3]"], ["widths"]),
         (["--algo", "ppo", "--set", "bump_height_m=9"], ["bump_height_m"]),
         (["--algo", "ppo", "--set", "bump_heigth_m=0.05"], ["bump_heigth_m"]),
         (["--algo", "ppo", "--seed", "1000000000"], ["--seed", "held out"]),
     ],
 )
-def test_bad_input_names_the_key_and_trains_nothing(tmp_path: Path, capsys, args: list[str], names: list[str]) -> None:
+def test_bad_input_names_the_key_and_trains_nothing(
+    tmp_path: Path, capsys, args: list[str], names: list[str]
+) -> None:
     code = main(["train", "--out", str(tmp_path), "--no-progress", *args])
     err = capsys.readouterr().err
     assert code == 2
@@ -267,9 +330,13 @@ def test_pretrained_predict_on_raw_observations_finishes_the_default_episode() -
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
-    assert terminated and not truncated, "the pretrained policy must drive through, not wait out the clock"
+    assert terminated and not truncated, (
+        "the pretrained policy must drive through, not wait out the clock"
+    )
     # The reference episode recorded when the weights were exported (same forward pass, same
     # deterministic env): equal up to summation order, far below the 1e-9 asked here.
     ref = pol.meta["reference_episode"]
-    assert info["mean_bump_accel_peak_m_per_s2"] == pytest.approx(ref["mean_bump_accel_peak_m_per_s2"], rel=1e-9)
+    assert info["mean_bump_accel_peak_m_per_s2"] == pytest.approx(
+        ref["mean_bump_accel_peak_m_per_s2"], rel=1e-9
+    )
     assert info["traverse_time_s"] == pytest.approx(ref["traverse_time_s"], rel=1e-9)

@@ -31,7 +31,7 @@ ENV_VERSION_SETTINGS: dict[str, dict[str, Any]] = {
 TRAINING_SEED_LIMIT = 1_000_000
 
 
-def pretrained(name: str = "ppo") -> "LearnedPolicy":
+def pretrained(name: str = "ppo") -> LearnedPolicy:
     """The pretrained policy shipped in the package (see ``ridegym/rl/weights/``), acting on the
     raw observations of ``gymnasium.make(DEFAULT_ENV_ID)``; needs only numpy."""
     from .pretrained import load_pretrained

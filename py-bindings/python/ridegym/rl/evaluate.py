@@ -13,12 +13,20 @@ import numpy as np
 from . import DEFAULT_ENV_ID, ENV_VERSION_SETTINGS
 
 SUMMARY_KEYS = (
-    "mean_bump_accel_peak_m_per_s2", "traverse_time_s", "episode_time_s", "weighted_rms_m_per_s2",
-    "vdv_m_per_s1_75", "mean_bump_displacement_peak_m", "final_speed_m_per_s", "episode_return",
+    "mean_bump_accel_peak_m_per_s2",
+    "traverse_time_s",
+    "episode_time_s",
+    "weighted_rms_m_per_s2",
+    "vdv_m_per_s1_75",
+    "mean_bump_displacement_peak_m",
+    "final_speed_m_per_s",
+    "episode_return",
 )
 
 
-def run_episode(policy: Any, env_id: str, settings: dict[str, Any] | None = None, seed: int = 0) -> dict[str, Any]:
+def run_episode(
+    policy: Any, env_id: str, settings: dict[str, Any] | None = None, seed: int = 0
+) -> dict[str, Any]:
     """One deterministic episode of ``policy`` (SB3-style ``predict``) on
     ``gymnasium.make(env_id, **settings)`` seeded ``seed``; the end-of-episode info, with
     ``finished`` (the road traversed before the time limit) and the action sequence."""
@@ -38,7 +46,11 @@ def run_episode(policy: Any, env_id: str, settings: dict[str, Any] | None = None
                 break
     finally:
         env.close()
-    out = {k: (float(info[k]) if np.isscalar(info.get(k)) else info.get(k)) for k in SUMMARY_KEYS if k in info}
+    out = {
+        k: (float(info[k]) if np.isscalar(info.get(k)) else info.get(k))
+        for k in SUMMARY_KEYS
+        if k in info
+    }
     out["bump_accel_peaks_m_per_s2"] = [float(x) for x in info.get("bump_accel_peaks_m_per_s2", [])]
     out["finished"] = bool(terminated and "traverse_time_s" in info)
     out["actions"] = actions
@@ -46,12 +58,26 @@ def run_episode(policy: Any, env_id: str, settings: dict[str, Any] | None = None
 
 
 def add_arguments(p: Any) -> None:
-    p.add_argument("policy", nargs="?", help="run directory, model zip or exported .json (default: the pretrained policy)")
+    p.add_argument(
+        "policy",
+        nargs="?",
+        help="run directory, model zip or exported .json (default: the pretrained policy)",
+    )
     p.add_argument("--env-id", default=None, help="env id (default: the policy's own)")
     p.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
-    p.add_argument("--seed", type=int, default=1_000_000_000, help="seed of the first episode (held-out: >= 10**9)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="an env setting (repeatable), over the run's own training settings")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=1_000_000_000,
+        help="seed of the first episode (held-out: >= 10**9)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an env setting (repeatable), over the run's own training settings",
+    )
 
 
 def run(args: Any) -> int:
@@ -64,10 +90,15 @@ def run(args: Any) -> int:
         policy = pretrained() if args.policy is None else load(args.policy)
         env_id = args.env_id or policy.env_id
         if env_id not in ENV_VERSION_SETTINGS:
-            raise UsageError(f"unknown env id {env_id!r} (allowed: {', '.join(ENV_VERSION_SETTINGS)})")
+            raise UsageError(
+                f"unknown env id {env_id!r} (allowed: {', '.join(ENV_VERSION_SETTINGS)})"
+            )
         policy.check_env_id(env_id)
         # The run's own training settings (a v0 run's action map, say), then --set.
-        settings = {**dict(policy.meta.get("settings") or {}), **dict(parse_assignment(a, "--set") for a in args.set)}
+        settings = {
+            **dict(policy.meta.get("settings") or {}),
+            **dict(parse_assignment(a, "--set") for a in args.set),
+        }
         check_settings(env_id, settings)
         if args.episodes < 1:
             raise UsageError(f"--episodes = {args.episodes} (allowed: >= 1)")
@@ -82,7 +113,16 @@ def run(args: Any) -> int:
         print(json.dumps({"seed": args.seed + k, **r}))
     peaks = [r["mean_bump_accel_peak_m_per_s2"] for r in rows]
     times = [r.get("traverse_time_s", float("nan")) for r in rows]
-    print(json.dumps({"episodes": len(rows), "finished": sum(r["finished"] for r in rows),
-                      "mean_peak_m_per_s2": float(np.mean(peaks)), "mean_traverse_time_s": float(np.mean(times)),
-                      "env_id": env_id, "default_env_id": DEFAULT_ENV_ID}))
+    print(
+        json.dumps(
+            {
+                "episodes": len(rows),
+                "finished": sum(r["finished"] for r in rows),
+                "mean_peak_m_per_s2": float(np.mean(peaks)),
+                "mean_traverse_time_s": float(np.mean(times)),
+                "env_id": env_id,
+                "default_env_id": DEFAULT_ENV_ID,
+            }
+        )
+    )
     return 0

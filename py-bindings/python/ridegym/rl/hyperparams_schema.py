@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 ALGOS = ("ppo", "sac", "td3")
@@ -27,12 +28,14 @@ Check = Callable[[Any], str | None]  # None if fine, else what is allowed
 
 def _int(lo: int | None = None, hi: int | None = None) -> Check:
     def check(v: Any) -> str | None:
-        ok = isinstance(v, int) and not isinstance(v, bool) or (
+        ok = (isinstance(v, int) and not isinstance(v, bool)) or (
             isinstance(v, float) and v.is_integer()
         )
         if ok and (lo is None or v >= lo) and (hi is None or v <= hi):
             return None
-        return f"an integer in [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        return (
+            f"an integer in [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        )
 
     check.is_int = True  # type: ignore[attr-defined]
     return check
@@ -44,7 +47,8 @@ def _float(lo: float | None = None, hi: float | None = None, lo_open: bool = Fal
         if ok and (lo is None or (v > lo if lo_open else v >= lo)) and (hi is None or v <= hi):
             return None
         left = "(" if lo_open else "["
-        return f"a finite number in {left}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        lo_s, hi_s = lo if lo is not None else "-inf", hi if hi is not None else "inf"
+        return f"a finite number in {left}{lo_s}, {hi_s}]"
 
     return check
 
@@ -100,7 +104,12 @@ def _net_arch(v: Any) -> str | None:
 
     if layers(v):
         return None
-    if isinstance(v, dict) and set(v) <= {"pi", "vf", "qf"} and v and all(layers(x) for x in v.values()):
+    if (
+        isinstance(v, dict)
+        and set(v) <= {"pi", "vf", "qf"}
+        and v
+        and all(layers(x) for x in v.values())
+    ):
         return None
     return "a list of layer widths in [1, 4096], or a mapping {pi: [...], vf|qf: [...]}"
 
@@ -117,8 +126,12 @@ POLICY_KWARGS: dict[str, Check] = {
 def _normalize(v: Any) -> str | None:
     if isinstance(v, bool):
         return None
-    allowed = {"norm_obs": _bool, "norm_reward": _bool, "clip_obs": _float(0.0, lo_open=True),
-               "clip_reward": _float(0.0, lo_open=True)}
+    allowed = {
+        "norm_obs": _bool,
+        "norm_reward": _bool,
+        "clip_obs": _float(0.0, lo_open=True),
+        "clip_reward": _float(0.0, lo_open=True),
+    }
     if isinstance(v, dict) and all(k in allowed and allowed[k](x) is None for k, x in v.items()):
         return None
     return "true, false or a mapping of norm_obs, norm_reward (bools), clip_obs, clip_reward (> 0)"
@@ -217,7 +230,9 @@ def load(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, An
     file = Path(path) if path is not None else default_file(algo)
     data = _read_yaml(file)
     if not isinstance(data, dict):
-        raise HyperparamError(f"hyperparameter file {str(file)!r}: expected a mapping at the top level")
+        raise HyperparamError(
+            f"hyperparameter file {str(file)!r}: expected a mapping at the top level"
+        )
     if env_id in data:
         entry = data[env_id]
         where = f"{file}: {env_id}"
@@ -229,7 +244,9 @@ def load(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, An
     else:
         entry, where = data, str(file)
     if not isinstance(entry, dict):
-        raise HyperparamError(f"hyperparameter file {where!r}: expected a mapping of hyperparameters")
+        raise HyperparamError(
+            f"hyperparameter file {where!r}: expected a mapping of hyperparameters"
+        )
     return copy.deepcopy(entry)
 
 
@@ -282,7 +299,8 @@ def validate(algo: str, hp: Mapping[str, Any], source: str = "hyperparameters") 
     for key, value in hp.items():
         if key not in schema:
             raise HyperparamError(
-                f"{source}: unknown {algo} hyperparameter {key!r} (allowed: {', '.join(sorted(schema))})"
+                f"{source}: unknown {algo} hyperparameter {key!r} "
+                f"(allowed: {', '.join(sorted(schema))})"
             )
         allowed = schema[key](value)
         if allowed is not None:
@@ -293,7 +311,8 @@ def validate(algo: str, hp: Mapping[str, Any], source: str = "hyperparameters") 
     for key, value in dict(out.get("policy_kwargs") or {}).items():
         if key not in POLICY_KWARGS:
             raise HyperparamError(
-                f"{source}: unknown policy_kwargs key {key!r} (allowed: {', '.join(sorted(POLICY_KWARGS))})"
+                f"{source}: unknown policy_kwargs key {key!r} "
+                f"(allowed: {', '.join(sorted(POLICY_KWARGS))})"
             )
         allowed = POLICY_KWARGS[key](value)
         if allowed is not None:
@@ -305,7 +324,7 @@ def validate(algo: str, hp: Mapping[str, Any], source: str = "hyperparameters") 
             raise HyperparamError(f"{source}: n_steps x n_envs must be > 1")
         if batch > n_steps * n_envs:
             raise HyperparamError(
-                f"{source}: batch_size = {batch} (allowed: at most n_steps x n_envs = {n_steps * n_envs})"
+                f"{source}: batch_size = {batch} "
+                f"(allowed: at most n_steps x n_envs = {n_steps * n_envs})"
             )
     return out
-

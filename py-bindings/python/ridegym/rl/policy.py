@@ -12,8 +12,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +28,13 @@ class EnvVersionMismatch(ValueError):
 class LearnedPolicy:
     """A policy acting on raw observations of ``env_id``."""
 
-    def __init__(self, act: Callable[[np.ndarray, bool], np.ndarray], env_id: str, meta: dict[str, Any],
-                 obs_dim: int) -> None:
+    def __init__(
+        self,
+        act: Callable[[np.ndarray, bool], np.ndarray],
+        env_id: str,
+        meta: dict[str, Any],
+        obs_dim: int,
+    ) -> None:
         self._act = act
         self.env_id = env_id
         self.meta = meta
@@ -43,14 +49,16 @@ class LearnedPolicy:
                 f"train one for {env_id!r}"
             )
 
-    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
         """Actions for one observation (shape ``(obs_dim,)`` -> ``(1,)``) or a batch
         (``(n, obs_dim)`` -> ``(n, 1)``), SB3's convention."""
         o = np.asarray(obs, dtype=np.float32)
         if o.shape[-1:] != (self.obs_dim,) or o.ndim not in (1, 2):
             raise EnvVersionMismatch(
-                f"observations of shape {o.shape}: this policy ({self.env_id}) takes {self.obs_dim} "
+                f"observations of shape {o.shape}: this policy ({self.env_id}) takes "
+                f"{self.obs_dim} "
                 f"fields per observation"
             )
         single = o.ndim == 1
@@ -62,6 +70,14 @@ class LearnedPolicy:
 # ----------------------------------------------------------------------------- SB3 models
 
 
+def algo_class(algo: str) -> Any:
+    """The stable-baselines3 class of ``algo`` (ppo, sac, td3)."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    classes: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    return classes[algo]
+
+
 def _find_meta(path: Path) -> tuple[dict[str, Any], Path]:
     for d in (path.parent, path.parent.parent):
         if (d / "meta.json").is_file():
@@ -70,7 +86,10 @@ def _find_meta(path: Path) -> tuple[dict[str, Any], Path]:
 
 
 def _vecnormalize_of(zip_path: Path) -> Path | None:
-    for p in (zip_path.with_name(zip_path.stem + "_vecnormalize.pkl"), zip_path.with_name("vecnormalize.pkl")):
+    for p in (
+        zip_path.with_name(zip_path.stem + "_vecnormalize.pkl"),
+        zip_path.with_name("vecnormalize.pkl"),
+    ):
         if p.is_file() and (zip_path.stem == "model" or p.name != "vecnormalize.pkl"):
             return p
     return None
@@ -101,10 +120,8 @@ def load(path: str | Path, env_id: str | None = None) -> LearnedPolicy:
 
 
 def _load_sb3(zip_path: Path, meta: dict[str, Any]) -> LearnedPolicy:
-    from stable_baselines3 import PPO, SAC, TD3
-
     algo = meta["algo"]
-    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(str(zip_path), device="cpu")
+    model = algo_class(algo).load(str(zip_path), device="cpu")
     vn_path = _vecnormalize_of(zip_path)
     vn = _load_obs_rms(vn_path) if vn_path is not None else None
 
@@ -133,7 +150,9 @@ def _layers_of(model: Any, algo: str) -> tuple[list[Any], str]:
             elif out and not isinstance(m, (nn.Flatten, nn.Identity)):
                 name = {nn.Tanh: "tanh", nn.ReLU: "relu"}.get(type(m))
                 if name is None:
-                    raise ValueError(f"cannot export activation {type(m).__name__} (tanh and relu only)")
+                    raise ValueError(
+                        f"cannot export activation {type(m).__name__} (tanh and relu only)"
+                    )
                 out[-1] = (out[-1][0], name)
         return out
 
@@ -159,26 +178,29 @@ def _f32(x: Any) -> list[Any]:
     if a.ndim == 0:
         # The float64 nearest the shortest decimal that reads back to this float32: its JSON
         # repr is that short decimal, and float32() of it is the weight exactly.
-        return float(np.format_float_positional(a, unique=True, trim="-"))  # type: ignore[return-value]
+        return float(np.format_float_positional(np.float32(a.item()), unique=True, trim="-"))  # type: ignore[return-value]
     return [_f32(v) for v in a]
 
 
-def export_mlp(path: str | Path, out: str | Path, provenance: dict[str, Any] | None = None) -> dict[str, Any]:
+def export_mlp(
+    path: str | Path, out: str | Path, provenance: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Writes the policy of a run directory or model zip as ``ridegym-mlp-1`` JSON at ``out``."""
-    from stable_baselines3 import PPO, SAC, TD3
-
     p = Path(path)
     zip_path = p / "model.zip" if p.is_dir() else p
     meta, _ = _find_meta(zip_path)
     algo = meta["algo"]
-    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(str(zip_path), device="cpu")
+    model = algo_class(algo).load(str(zip_path), device="cpu")
     layers, output = _layers_of(model, algo)
     vn_path = _vecnormalize_of(zip_path)
     vn = _load_obs_rms(vn_path) if vn_path is not None else None
     import ridegym
 
-    obs_fields = list(getattr(ridegym, "OBSERVATION_FIELDS_V1", ridegym.OBSERVATION_FIELDS)) if meta[
-        "env_id"].endswith("-v1") else list(ridegym.OBSERVATION_FIELDS)
+    obs_fields = (
+        list(getattr(ridegym, "OBSERVATION_FIELDS_V1", ridegym.OBSERVATION_FIELDS))
+        if meta["env_id"].endswith("-v1")
+        else list(ridegym.OBSERVATION_FIELDS)
+    )
     doc: dict[str, Any] = {
         "format": MLP_FORMAT,
         "env_id": meta["env_id"],
@@ -186,7 +208,11 @@ def export_mlp(path: str | Path, out: str | Path, provenance: dict[str, Any] | N
         "obs_fields": obs_fields,
         "obs_norm": None,
         "layers": [
-            {"weight": _f32(lin.weight.detach().numpy()), "bias": _f32(lin.bias.detach().numpy()), "activation": act}
+            {
+                "weight": _f32(lin.weight.detach().numpy()),
+                "bias": _f32(lin.bias.detach().numpy()),
+                "activation": act,
+            }
             for lin, act in layers
         ],
         "output": output,
@@ -195,11 +221,25 @@ def export_mlp(path: str | Path, out: str | Path, provenance: dict[str, Any] | N
     }
     if vn is not None and vn.norm_obs:
         doc["obs_norm"] = {
-            "mean": _f32(vn.obs_rms.mean), "var": _f32(vn.obs_rms.var),
-            "clip": float(vn.clip_obs), "epsilon": float(vn.epsilon),
+            "mean": _f32(vn.obs_rms.mean),
+            "var": _f32(vn.obs_rms.var),
+            "clip": float(vn.clip_obs),
+            "epsilon": float(vn.epsilon),
         }
-    doc["provenance"] = {k: meta.get(k) for k in ("env_id", "algo", "seed", "command", "env_steps", "wall_s",
-                                                  "hyperparams", "settings", "ridegym_version")}
+    doc["provenance"] = {
+        k: meta.get(k)
+        for k in (
+            "env_id",
+            "algo",
+            "seed",
+            "command",
+            "env_steps",
+            "wall_s",
+            "hyperparams",
+            "settings",
+            "ridegym_version",
+        )
+    }
     # A checkpoint's own counters, not its run's latest.
     doc["provenance"]["env_steps"] = int(model.num_timesteps)
     index = zip_path.parent / "index.csv"
@@ -210,7 +250,9 @@ def export_mlp(path: str | Path, out: str | Path, provenance: dict[str, Any] | N
             for row in csv.DictReader(f):
                 if Path(row["path"]).name == zip_path.name:
                     doc["provenance"]["wall_s"] = float(row["wall_s"])
-    doc["provenance"]["model"] = zip_path.name if zip_path.name != "model.zip" else "model.zip (final)"
+    doc["provenance"]["model"] = (
+        zip_path.name if zip_path.name != "model.zip" else "model.zip (final)"
+    )
     if provenance:
         doc["provenance"].update(provenance)
     Path(out).write_text(json.dumps(doc, separators=(",", ":")) + "\n")
@@ -223,12 +265,24 @@ class MlpForward:
     def __init__(self, doc: dict[str, Any]) -> None:
         if doc.get("format") != MLP_FORMAT:
             raise ValueError(f"not a {MLP_FORMAT} document (format {doc.get('format')!r})")
-        self.layers = [(np.asarray(l["weight"], np.float64), np.asarray(l["bias"], np.float64), l["activation"])
-                       for l in doc["layers"]]
+        self.layers = [
+            (
+                np.asarray(layer["weight"], np.float64),
+                np.asarray(layer["bias"], np.float64),
+                layer["activation"],
+            )
+            for layer in doc["layers"]
+        ]
         norm = doc.get("obs_norm")
-        self.norm = None if norm is None else (
-            np.asarray(norm["mean"], np.float64), np.sqrt(np.asarray(norm["var"], np.float64) + norm["epsilon"]),
-            float(norm["clip"]))
+        self.norm = (
+            None
+            if norm is None
+            else (
+                np.asarray(norm["mean"], np.float64),
+                np.sqrt(np.asarray(norm["var"], np.float64) + norm["epsilon"]),
+                float(norm["clip"]),
+            )
+        )
         self.output = doc["output"]
         self.low = np.asarray(doc["action_low"], np.float64)
         self.high = np.asarray(doc["action_high"], np.float64)

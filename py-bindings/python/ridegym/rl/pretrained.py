@@ -27,7 +27,9 @@ def load_pretrained(name: str = "ppo") -> LearnedPolicy:
     return load_mlp(path, meta)
 
 
-def export_pretrained(run: str | Path, name: str = "ppo", out_dir: str | Path = WEIGHTS_DIR) -> Path:
+def export_pretrained(
+    run: str | Path, name: str = "ppo", out_dir: str | Path = WEIGHTS_DIR
+) -> Path:
     """Exports a trained run as the shipped policy ``name``: ``<name>.json`` (the MLP) and
     ``<name>.meta.json`` (its provenance and its episode on ``gymnasium.make(env_id)``'s
     default settings, seed 0, which the tests and the Rust ``MlpPolicy`` check against)."""

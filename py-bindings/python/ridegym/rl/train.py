@@ -68,21 +68,56 @@ class RunConfig:
 
 def add_arguments(p: Any) -> None:
     p.add_argument("--algo", required=True, help="ppo, sac or td3")
-    p.add_argument("--seed", type=int, default=0, help=f"training seed, in [0, {TRAINING_SEED_LIMIT})")
+    p.add_argument(
+        "--seed", type=int, default=0, help=f"training seed, in [0, {TRAINING_SEED_LIMIT})"
+    )
     b = p.add_mutually_exclusive_group()
-    b.add_argument("--steps", type=int, help="budget in env steps (default: n_timesteps of the file)")
+    b.add_argument(
+        "--steps", type=int, help="budget in env steps (default: n_timesteps of the file)"
+    )
     b.add_argument("--wall-s", type=float, help="budget in seconds of wall time spent learning")
-    p.add_argument("--out", default="runs", help="parent directory of the run directory (default: runs)")
-    p.add_argument("--resume", action="store_true", help="continue the run in <out>/<algo>-seed<k> from its last checkpoint")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an env setting (repeatable)")
-    p.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a hyperparameter, dotted for nested keys (policy_kwargs.net_arch=[32,32])")
-    p.add_argument("--hparams", help="hyperparameter file (default: the package's hyperparams/<algo>.yml)")
+    p.add_argument(
+        "--out", default="runs", help="parent directory of the run directory (default: runs)"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in <out>/<algo>-seed<k> from its last checkpoint",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an env setting (repeatable)",
+    )
+    p.add_argument(
+        "--hp",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a hyperparameter, dotted for nested keys (policy_kwargs.net_arch=[32,32])",
+    )
+    p.add_argument(
+        "--hparams", help="hyperparameter file (default: the package's hyperparams/<algo>.yml)"
+    )
     p.add_argument("--env-id", default=DEFAULT_ENV_ID, help=f"env id (default {DEFAULT_ENV_ID})")
-    p.add_argument("--physics-threads", type=int, default=1, help="threads stepping the envs (0: all cores)")
+    p.add_argument(
+        "--physics-threads", type=int, default=1, help="threads stepping the envs (0: all cores)"
+    )
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--checkpoint-every", type=int, metavar="STEPS", help="learning-curve checkpoint interval (env steps)")
-    p.add_argument("--checkpoint-every-s", type=float, metavar="S", help="learning-curve checkpoint interval (wall s)")
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        metavar="STEPS",
+        help="learning-curve checkpoint interval (env steps)",
+    )
+    p.add_argument(
+        "--checkpoint-every-s",
+        type=float,
+        metavar="S",
+        help="learning-curve checkpoint interval (wall s)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -93,9 +128,13 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
     except HyperparamError as e:
         raise UsageError(str(e)) from None
     if args.env_id not in ENV_VERSION_SETTINGS:
-        raise UsageError(f"unknown env id {args.env_id!r} (allowed: {', '.join(ENV_VERSION_SETTINGS)})")
+        raise UsageError(
+            f"unknown env id {args.env_id!r} (allowed: {', '.join(ENV_VERSION_SETTINGS)})"
+        )
     if not 0 <= args.seed < TRAINING_SEED_LIMIT:
-        raise UsageError(f"--seed = {args.seed} (allowed: [0, {TRAINING_SEED_LIMIT}); larger seeds are held out)")
+        raise UsageError(
+            f"--seed = {args.seed} (allowed: [0, {TRAINING_SEED_LIMIT}); larger seeds are held out)"
+        )
     run_dir = Path(args.out) / f"{algo}-seed{args.seed}"
     meta_path = run_dir / "meta.json"
     if args.resume:
@@ -103,7 +142,10 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
             raise UsageError(f"--resume: no run to resume in {str(run_dir)!r} (no meta.json)")
         meta = json.loads(meta_path.read_text())
         if args.set or args.hp or args.hparams:
-            raise UsageError("--resume takes the run's own hyperparameters and settings: drop --set/--hp/--hparams")
+            raise UsageError(
+                "--resume takes the run's own hyperparameters and settings: "
+                "drop --set/--hp/--hparams"
+            )
         if meta["env_id"] != args.env_id and args.env_id != DEFAULT_ENV_ID:
             raise UsageError(f"--resume: the run is for {meta['env_id']!r}, not {args.env_id!r}")
         try:
@@ -111,10 +153,22 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
         except HyperparamError as e:
             raise UsageError(str(e)) from None
         budget = _budget(args, hp) if (args.steps or args.wall_s) else meta["budget"]
-        return _config(args, algo, meta["env_id"], hp, meta["hyperparams_file"], meta["settings"],
-                       budget, run_dir, True, argv)
+        return _config(
+            args,
+            algo,
+            meta["env_id"],
+            hp,
+            meta["hyperparams_file"],
+            meta["settings"],
+            budget,
+            run_dir,
+            True,
+            argv,
+        )
     if meta_path.exists():
-        raise UsageError(f"{str(run_dir)!r} already holds a run: --resume it, or give another --out")
+        raise UsageError(
+            f"{str(run_dir)!r} already holds a run: --resume it, or give another --out"
+        )
     env_id = args.env_id
     try:
         raw = hps.load(algo, env_id, args.hparams)
@@ -126,8 +180,12 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
         raise UsageError(str(e)) from None
     settings = {**dict(hp.get("env_kwargs") or {}), **sets}
     check_settings(env_id, settings)
-    hp_file = str(Path(args.hparams).resolve()) if args.hparams else f"ridegym/rl/hyperparams/{algo}.yml"
-    return _config(args, algo, env_id, hp, hp_file, settings, _budget(args, hp), run_dir, False, argv)
+    hp_file = (
+        str(Path(args.hparams).resolve()) if args.hparams else f"ridegym/rl/hyperparams/{algo}.yml"
+    )
+    return _config(
+        args, algo, env_id, hp, hp_file, settings, _budget(args, hp), run_dir, False, argv
+    )
 
 
 def _budget(args: Any, hp: dict[str, Any]) -> dict[str, float]:
@@ -141,13 +199,23 @@ def _budget(args: Any, hp: dict[str, Any]) -> dict[str, float]:
     return {"steps": int(steps)}
 
 
-def _config(args: Any, algo: str, env_id: str, hp: dict[str, Any], hp_file: str,
-            settings: dict[str, Any], budget: dict[str, float], run_dir: Path, resume: bool,
-            argv: list[str] | None) -> RunConfig:
+def _config(
+    args: Any,
+    algo: str,
+    env_id: str,
+    hp: dict[str, Any],
+    hp_file: str,
+    settings: dict[str, Any],
+    budget: dict[str, float],
+    run_dir: Path,
+    resume: bool,
+    argv: list[str] | None,
+) -> RunConfig:
     for name in ("physics_threads", "torch_threads"):
         v = getattr(args, name)
-        if v < (0 if name == "physics_threads" else 1):
-            raise UsageError(f"--{name.replace('_', '-')} = {v} (allowed: >= {0 if name == 'physics_threads' else 1})")
+        lowest = 0 if name == "physics_threads" else 1
+        if v < lowest:
+            raise UsageError(f"--{name.replace('_', '-')} = {v} (allowed: >= {lowest})")
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise UsageError(f"--checkpoint-every = {args.checkpoint_every} (allowed: >= 1 env step)")
     if args.checkpoint_every_s is not None and not args.checkpoint_every_s > 0:
@@ -158,10 +226,26 @@ def _config(args: Any, algo: str, env_id: str, hp: dict[str, Any], hp_file: str,
             every_steps = max(1, int(budget["steps"]) // CHECKPOINT_COUNT)
         else:
             every_s = budget["wall_s"] / CHECKPOINT_COUNT
-    command = "ridegym-rl train " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[2:]))
-    return RunConfig(algo, args.seed, env_id, hp, hp_file, settings, budget, run_dir, resume,
-                     args.physics_threads, args.torch_threads, every_steps, every_s,
-                     not args.no_progress, command)
+    command = "ridegym-rl train " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[2:])
+    )
+    return RunConfig(
+        algo,
+        args.seed,
+        env_id,
+        hp,
+        hp_file,
+        settings,
+        budget,
+        run_dir,
+        resume,
+        args.physics_threads,
+        args.torch_threads,
+        every_steps,
+        every_s,
+        not args.no_progress,
+        command,
+    )
 
 
 def check_settings(env_id: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -181,7 +265,13 @@ def check_settings(env_id: str, settings: dict[str, Any]) -> dict[str, Any]:
 def _activation(name: str) -> Any:
     from torch import nn
 
-    return {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "gelu": nn.GELU}[name]
+    return {
+        "tanh": nn.Tanh,
+        "relu": nn.ReLU,
+        "elu": nn.ELU,
+        "leaky_relu": nn.LeakyReLU,
+        "gelu": nn.GELU,
+    }[name]
 
 
 def _schedule(v: Any) -> Any:
@@ -193,8 +283,20 @@ def _schedule(v: Any) -> Any:
 
 def model_kwargs(algo: str, hp: dict[str, Any]) -> dict[str, Any]:
     """SB3 constructor arguments of validated hyperparameters (the zoo's own keys removed)."""
-    kw = {k: v for k, v in hp.items() if k not in {"n_envs", "n_timesteps", "policy", "normalize",
-                                                      "env_kwargs", "noise_type", "noise_std"}}
+    kw = {
+        k: v
+        for k, v in hp.items()
+        if k
+        not in {
+            "n_envs",
+            "n_timesteps",
+            "policy",
+            "normalize",
+            "env_kwargs",
+            "noise_type",
+            "noise_std",
+        }
+    }
     for k in ("learning_rate", "clip_range"):
         if k in kw:
             kw[k] = _schedule(kw[k])
@@ -203,11 +305,17 @@ def model_kwargs(algo: str, hp: dict[str, Any]) -> dict[str, Any]:
         pk["activation_fn"] = _activation(pk["activation_fn"])
     if pk:
         kw["policy_kwargs"] = pk
-    if algo == "td3" and hp.get("noise_type", "normal") == "normal" and hp.get("noise_std", 0.1) > 0:
+    if (
+        algo == "td3"
+        and hp.get("noise_type", "normal") == "normal"
+        and hp.get("noise_std", 0.1) > 0
+    ):
         import numpy as np
         from stable_baselines3.common.noise import NormalActionNoise
 
-        kw["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, float(hp.get("noise_std", 0.1))))
+        kw["action_noise"] = NormalActionNoise(
+            np.zeros(1), np.full(1, float(hp.get("noise_std", 0.1)))
+        )
     return kw
 
 
@@ -223,11 +331,18 @@ def _normalize_kwargs(hp: dict[str, Any]) -> dict[str, Any] | None:
     return kw
 
 
-def make_vec_env(env_id: str, n_envs: int, seed: int, physics_threads: int, settings: dict[str, Any]) -> Any:
+def make_vec_env(
+    env_id: str, n_envs: int, seed: int, physics_threads: int, settings: dict[str, Any]
+) -> Any:
     """The native SB3 VecEnv of ``env_id`` with ``settings``."""
     from ridegym.sb3 import VecEnv
 
-    return VecEnv(n_envs, seed=seed, num_threads=physics_threads, **{**ENV_VERSION_SETTINGS[env_id], **settings})
+    return VecEnv(
+        n_envs,
+        seed=seed,
+        num_threads=physics_threads,
+        **{**ENV_VERSION_SETTINGS[env_id], **settings},
+    )
 
 
 class _TimedVecEnv:
@@ -315,11 +430,20 @@ class Trainer:
         c = self.cfg
         version = ENV_VERSION_SETTINGS[c.env_id].get("env_version", c.env_id.rsplit("-", 1)[-1])
         return {
-            "env_id": c.env_id, "env_version": version, "algo": c.algo, "seed": c.seed,
-            "hyperparams_file": c.hyperparams_file, "hyperparams": c.hyperparams,
-            "settings": c.settings, "budget": c.budget, "env_steps": env_steps,
-            "wall_s": round(wall_s, 3), "ridegym_version": ridegym.__version__,
-            "command": c.command, "status": status, **c.extra,
+            "env_id": c.env_id,
+            "env_version": version,
+            "algo": c.algo,
+            "seed": c.seed,
+            "hyperparams_file": c.hyperparams_file,
+            "hyperparams": c.hyperparams,
+            "settings": c.settings,
+            "budget": c.budget,
+            "env_steps": env_steps,
+            "wall_s": round(wall_s, 3),
+            "ridegym_version": ridegym.__version__,
+            "command": c.command,
+            "status": status,
+            **c.extra,
         }
 
     # --- saving
@@ -327,8 +451,12 @@ class Trainer:
         _atomic_save(model.save, path)
         venv = model.get_vec_normalize_env()
         if venv is not None:
-            _atomic_save(venv.save, path.with_name(path.stem + "_vecnormalize.pkl") if path.stem != "model"
-                         else path.with_name("vecnormalize.pkl"))
+            _atomic_save(
+                venv.save,
+                path.with_name(path.stem + "_vecnormalize.pkl")
+                if path.stem != "model"
+                else path.with_name("vecnormalize.pkl"),
+            )
 
     def save_resume_state(self, model: Any, env_steps: int, wall_s: float) -> None:
         """The state --resume continues from, replaced atomically (a pointer file names the
@@ -383,12 +511,13 @@ class Trainer:
     # --- run
     def build(self) -> tuple[Any, Any]:
         import torch
-        from stable_baselines3 import PPO, SAC, TD3
         from stable_baselines3.common.vec_env import VecNormalize
+
+        from .policy import algo_class
 
         c = self.cfg
         torch.set_num_threads(c.torch_threads)
-        algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[c.algo]
+        algo_cls = algo_class(c.algo)
         n_envs = int(c.hyperparams.get("n_envs", 1))
         state = None
         if c.resume and (self.ckpt_dir / "resume.json").exists():
@@ -415,8 +544,14 @@ class Trainer:
                 shutil.rmtree(self.ckpt_dir, ignore_errors=True)
             if norm_kw is not None:
                 venv = VecNormalize(raw, **norm_kw)
-            model = algo_cls(c.hyperparams.get("policy", "MlpPolicy"), venv, seed=c.seed, device="cpu",
-                             verbose=0, **model_kwargs(c.algo, c.hyperparams))
+            model = algo_cls(
+                c.hyperparams.get("policy", "MlpPolicy"),
+                venv,
+                seed=c.seed,
+                device="cpu",
+                verbose=0,
+                **model_kwargs(c.algo, c.hyperparams),
+            )
         self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         self.last_ckpt_steps, self.last_ckpt_wall = self.env_steps0, self.wall_s0
         return model, venv
@@ -428,8 +563,11 @@ class Trainer:
         try:
             formats.append(TensorBoardOutputFormat(str(self.cfg.run_dir / "tb")))
         except ImportError:
-            print("ridegym-rl: tensorboard is not installed: no TensorBoard logs (pip install tensorboard)",
-                  file=sys.stderr)
+            print(
+                "ridegym-rl: tensorboard is not installed: no TensorBoard logs "
+                "(pip install tensorboard)",
+                file=sys.stderr,
+            )
         return Logger(str(self.cfg.run_dir), formats)
 
     def _lock(self) -> Any:
@@ -447,14 +585,14 @@ class Trainer:
         c = self.cfg
         c.run_dir.mkdir(parents=True, exist_ok=True)
         self._lock_file = self._lock()
-        model, venv = self.build()
+        model, _ = self.build()
         model.set_logger(self._logger())
         if not c.resume or not (c.run_dir / "meta.json").exists():
-            _write_json(c.run_dir / "meta.json", self.meta(self.env_steps0, self.wall_s0, "running"))
-        if "steps" in c.budget:
-            remaining = int(c.budget["steps"]) - self.env_steps0
-        else:
-            remaining = 10**12  # the wall-clock callback stops it
+            _write_json(
+                c.run_dir / "meta.json", self.meta(self.env_steps0, self.wall_s0, "running")
+            )
+        # With a wall-clock budget, the callback stops it.
+        remaining = int(c.budget["steps"]) - self.env_steps0 if "steps" in c.budget else 10**12
         remaining_wall = c.budget.get("wall_s", math.inf) - self.wall_s0
         status = "done"
         callback = _Callback(self, remaining_wall)
@@ -465,8 +603,12 @@ class Trainer:
             signal.signal(s, _raise_interrupt)
         try:
             if remaining > 0 and remaining_wall > 0:
-                model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
-                            progress_bar=False)
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callback,
+                    reset_num_timesteps=False,
+                    progress_bar=False,
+                )
         except KeyboardInterrupt:
             status = "interrupted"
         finally:
@@ -481,9 +623,12 @@ class Trainer:
                 where = f"env step {steps}"
             else:  # stopped inside a PPO update: its parameters are half-way; keep the last state
                 where = f"env step {self.last_ckpt_steps} (the last checkpoint)"
-            print(f"\nridegym-rl: interrupted; resume from {where} with: {c.command} --resume"
-                  if "--resume" not in c.command else f"\nridegym-rl: interrupted; resume from {where}: {c.command}",
-                  file=sys.stderr)
+            print(
+                f"\nridegym-rl: interrupted; resume from {where} with: {c.command} --resume"
+                if "--resume" not in c.command
+                else f"\nridegym-rl: interrupted; resume from {where}: {c.command}",
+                file=sys.stderr,
+            )
             return {"status": status}
         steps = model.num_timesteps
         if c.algo == "ppo" and self.in_rollout:
@@ -541,18 +686,34 @@ class _Callback(_callback_base()):  # type: ignore[misc]
             print("ridegym-rl: tqdm is not installed: no progress bar", file=sys.stderr)
             return
         if "steps" in c.budget:
-            self.bar = tqdm(total=int(c.budget["steps"]), initial=self.t.env_steps0, unit="step",
-                            dynamic_ncols=True, file=sys.stderr)
+            self.bar = tqdm(
+                total=int(c.budget["steps"]),
+                initial=self.t.env_steps0,
+                unit="step",
+                dynamic_ncols=True,
+                file=sys.stderr,
+            )
         else:
-            self.bar = tqdm(total=round(c.budget["wall_s"]), initial=round(self.t.wall_s0), unit="s",
-                            dynamic_ncols=True, file=sys.stderr)
+            self.bar = tqdm(
+                total=round(c.budget["wall_s"]),
+                initial=round(self.t.wall_s0),
+                unit="s",
+                dynamic_ncols=True,
+                file=sys.stderr,
+            )
 
     def _on_rollout_start(self) -> None:
         t = self.t
         steps = self.model.num_timesteps
         c = t.cfg
-        due_steps = c.checkpoint_every_steps is not None and steps - t.last_ckpt_steps >= c.checkpoint_every_steps
-        due_wall = c.checkpoint_every_s is not None and t.wall_s() - t.last_ckpt_wall >= c.checkpoint_every_s
+        due_steps = (
+            c.checkpoint_every_steps is not None
+            and steps - t.last_ckpt_steps >= c.checkpoint_every_steps
+        )
+        due_wall = (
+            c.checkpoint_every_s is not None
+            and t.wall_s() - t.last_ckpt_wall >= c.checkpoint_every_s
+        )
         if steps > t.last_ckpt_steps and (due_steps or due_wall):
             t.checkpoint(self.model, steps, t.wall_s())
         t.rollout_start_steps = steps
@@ -564,7 +725,9 @@ class _Callback(_callback_base()):  # type: ignore[misc]
         t = self.t
         wall = time.perf_counter() - t.started
         self.logger.record("time/physics_s", round(t.timer.physics_s, 3))
-        self.logger.record("time/learner_share", round(1.0 - t.timer.physics_s / max(wall, 1e-9), 4))
+        self.logger.record(
+            "time/learner_share", round(1.0 - t.timer.physics_s / max(wall, 1e-9), 4)
+        )
         self.logger.record("time/wall_s", round(t.wall_s(), 3))
         if self.episodes:
             for key in self.episodes[0]:
@@ -576,8 +739,11 @@ class _Callback(_callback_base()):  # type: ignore[misc]
     def _on_step(self) -> bool:
         for info in self.locals.get("infos", ()):
             if "episode" in info:
-                e = {k: float(info[k]) for k in ("mean_bump_accel_peak_m_per_s2", "traverse_time_s",
-                                                   "episode_time_s") if k in info}
+                e = {
+                    k: float(info[k])
+                    for k in ("mean_bump_accel_peak_m_per_s2", "traverse_time_s", "episode_time_s")
+                    if k in info
+                }
                 self.episodes.append(e)
                 self.finished += "traverse_time_s" in info
         if self.bar is not None:
@@ -613,7 +779,9 @@ def run(args: Any, argv: list[str] | None = None) -> int:
     if out["status"] == "interrupted":
         return 130
     tp = out.get("throughput", {})
-    print(f"trained {cfg.algo} seed {cfg.seed} on {cfg.env_id}: {out['env_steps']} env steps in "
-          f"{out['wall_s']:.1f} s ({tp.get('env_steps_per_s', 0):.0f} steps/s, learner share "
-          f"{100 * tp.get('learner_share', 0):.0f}%) -> {cfg.run_dir}")
+    print(
+        f"trained {cfg.algo} seed {cfg.seed} on {cfg.env_id}: {out['env_steps']} env steps in "
+        f"{out['wall_s']:.1f} s ({tp.get('env_steps_per_s', 0):.0f} steps/s, learner share "
+        f"{100 * tp.get('learner_share', 0):.0f}%) -> {cfg.run_dir}"
+    )
     return 0
