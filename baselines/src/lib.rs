@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod doe;
+pub mod learned;
 pub mod lqr;
 pub mod mlp;
 pub mod nlpql;

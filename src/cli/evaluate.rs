@@ -4,6 +4,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use ridegym_baselines::learned::{LearnedRun, learned_markdown, run_learned_all};
+use ridegym_baselines::mlp::MlpPolicy;
 use ridegym_baselines::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
 use ridegym_core::env::EpisodeSettings;
 
@@ -24,6 +26,10 @@ pub struct ProtocolArgs {
     /// Vehicle: a built-in name (paper, paper-realistic-tyre) or a TOML vehicle file.
     #[arg(long, default_value = "paper")]
     pub vehicle: String,
+    /// Add the learned row: the pretrained PPO policy shipped with the Python package
+    /// (`ridegym.rl.pretrained()`), run on the initial suspension beside method A.
+    #[arg(long)]
+    pub rl: bool,
 }
 
 impl ProtocolArgs {
@@ -78,13 +84,31 @@ pub struct EvaluateArgs {
 pub fn run(args: &EvaluateArgs) -> Result<(), String> {
     let config = args.protocol.config(false)?;
     let result: ProtocolResult = run_protocol(&config).map_err(|e| e.to_string())?;
+    let learned = if args.protocol.rl {
+        Some(learned_runs(&result)?)
+    } else {
+        None
+    };
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?
-        );
+        let text = match &learned {
+            None => serde_json::to_string_pretty(&result),
+            Some(l) => serde_json::to_string_pretty(&serde_json::json!({
+                "protocol": result,
+                "learned": l,
+            })),
+        };
+        println!("{}", text.map_err(|e| e.to_string())?);
     } else {
         println!("{}", result.to_markdown());
+        if let Some(l) = &learned {
+            println!("{}", learned_markdown(&result, l));
+        }
     }
     Ok(())
+}
+
+/// The pretrained policy's runs at the protocol's speeds (`--rl`).
+pub fn learned_runs(result: &ProtocolResult) -> Result<Vec<LearnedRun>, String> {
+    let policy = MlpPolicy::pretrained().map_err(|e| format!("--rl: {e}"))?;
+    run_learned_all(result, &policy).map_err(|e| format!("--rl: {e}"))
 }

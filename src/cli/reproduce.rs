@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use ridegym_baselines::learned::learned_markdown;
 use ridegym_baselines::protocol::{Suspension, explain_differences, run_protocol};
 use ridegym_baselines::report::{ReportSection, append_section, write_report};
 use ridegym_baselines::study::write_study_report;
@@ -72,6 +73,22 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
     let result = run_protocol(&config).map_err(|e| e.to_string())?;
     let path = write_report(&args.out, &result, &explain_differences(&result))
         .map_err(|e| e.to_string())?;
+    let learned = if args.protocol.rl {
+        let runs = super::evaluate::learned_runs(&result)?;
+        let markdown = learned_markdown(&result, &runs);
+        append_section(
+            &args.out,
+            ReportSection {
+                title: "Learned policy (--rl)".into(),
+                markdown: markdown.clone(),
+                files: Vec::new(),
+            },
+        )
+        .map_err(|e| e.to_string())?;
+        Some(markdown)
+    } else {
+        None
+    };
     if let Some(study) = &study_result {
         let files = write_study_report(&args.out, study).map_err(|e| e.to_string())?;
         let files = files
@@ -96,6 +113,9 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
         print!("{}", study.to_markdown());
     }
     println!("{}", result.to_markdown());
+    if let Some(m) = &learned {
+        println!("{m}");
+    }
     println!("report written to {}", path.display());
     Ok(())
 }
