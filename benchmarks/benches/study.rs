@@ -15,10 +15,8 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use criterion::Criterion;
-use ridegym_baselines::doe::{EseOptions, paper_factors};
-use ridegym_baselines::study::{
-    SuspensionStudy, fit_response_surfaces, optimize_surrogate, run_study,
-};
+use ridegym_optim::doe::{EseOptions, paper_factors};
+use ridegym_study::{SuspensionStudy, fit_response_surfaces, optimize_surrogate, run_study};
 
 fn s(x: &[f64]) -> [f64; 3] {
     let f = paper_factors();

@@ -4,7 +4,7 @@
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use ridegym_baselines::policy::{
+use ridegym_control::policy::{
     ConstantSpeed, LqrSettings, LqrSpeed, PidSettings, PidSpeed, Policy, PolicyError,
 };
 use ridegym_core::CoreError;

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_baselines::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
+use ridegym_control::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
 use ridegym_core::env::EpisodeSettings;
 
 /// Options shared by `evaluate` and `reproduce`.

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use ridegym_baselines::study::{
+use ridegym_study::{
     PAPER_Z_LIMIT_M, StudyResult, SuspensionStudy, ZLimit, run_study, write_study_report,
 };
 use serde::Serialize;

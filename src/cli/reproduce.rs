@@ -6,9 +6,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_baselines::protocol::{Suspension, explain_differences, run_protocol};
-use ridegym_baselines::report::{ReportSection, append_section, write_report};
-use ridegym_baselines::study::write_study_report;
+use ridegym_control::protocol::{Suspension, explain_differences, run_protocol};
+use ridegym_study::report::{ReportSection, append_section, write_report};
+use ridegym_study::write_study_report;
 
 use super::evaluate::ProtocolArgs;
 use super::optimize::{OptimizeArgs, run_with_progress, study_of};

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use super::{CheckedPoint, PAPER_TABLE4, PAPER_TABLE5, StudyError, StudyResult};
-use crate::rsm::RsmModel;
+use ridegym_optim::rsm::RsmModel;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))

@@ -2,12 +2,12 @@
 //! two-bump road, 2 ms step), so that it runs in seconds; the full study (1040 simulations)
 //! is the benchmark's job.
 
-use ridegym_baselines::doe::paper_factors;
-use ridegym_baselines::study::{
+use ridegym_core::road::{BumpSeries, Road, RoadConfig};
+use ridegym_optim::doe::paper_factors;
+use ridegym_study::{
     StudyError, StudyResult, SuspensionStudy, ZLimit, grid_search_surrogate, run_study,
     write_study_report,
 };
-use ridegym_core::road::{BumpSeries, Road, RoadConfig};
 
 /// Two of the paper's bumps (60 mm x 400 mm, 10 m apart) and 6 m of run-out.
 fn short_road() -> Road {

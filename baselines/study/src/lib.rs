@@ -1,7 +1,12 @@
-//! The paper's suspension study (sections 3-4, Algorithm 1, Tables 2-5) on ridegym's vehicle.
+//! # ridegym-study
+//!
+//! The paper's suspension study (sections 3-4, Algorithm 1, Tables 2-5) on ridegym's vehicle,
+//! and the reproduction [`report`] folder; the only baselines crate that draws plots and writes
+//! CSV.
+//!
 //!
 //! [`run_study`] does, in order:
-//! 1. the optimal Latin hypercube ([`crate::doe::optimal_lhs`], ESE on phi_10) of
+//! 1. the optimal Latin hypercube ([`ridegym_optim::doe::optimal_lhs`], ESE on phi_10) of
 //!    `n_samples` samples over Table 2's ranges of `k_f` (front torsion-bar stiffness,
 //!    N m/rad), `c_f`, `c_r` (front and rear damper coefficients, N s/m), each factor on
 //!    `n_samples` equally spaced levels (40 for the paper's 40 samples: Table 2's levels);
@@ -31,7 +36,10 @@
 //! sits on the bounds. The default extra limit, 0.85 times the initial z_c (about 0.025 m),
 //! is one that does bind, to exercise the constrained optimisation.
 
+#![warn(missing_docs)]
+
 mod output;
+pub mod report;
 mod surrogate;
 
 pub use output::write_study_report;
@@ -47,18 +55,17 @@ use rayon::prelude::*;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::doe::{
-    DesignError, DesignMetrics, EseOptions, EseReport, Factor, full_factorial, optimal_lhs,
-    paper_factors,
-};
-use crate::nlpql::NlpqlError;
-use crate::rsm::{
-    FitDiagnostics, RsmError, RsmModel, SelectionMethod, SelectionOptions, linear_terms,
-    quadratic_terms, select_terms,
-};
 use ridegym_core::road::Road;
 use ridegym_core::sim::{SimSettings, Simulation};
 use ridegym_core::vehicle::VehicleConfig;
+use ridegym_optim::OptimError;
+use ridegym_optim::doe::{
+    DesignMetrics, EseOptions, EseReport, Factor, full_factorial, optimal_lhs, paper_factors,
+};
+use ridegym_optim::rsm::{
+    FitDiagnostics, RsmModel, SelectionMethod, SelectionOptions, linear_terms, quadratic_terms,
+    select_terms,
+};
 
 /// Vehicle-file paths of the three design variables, in factor order (k_f, c_f, c_r).
 pub const PARAMETER_PATHS: [&str; 3] = [
@@ -116,7 +123,7 @@ pub enum StudyError {
     },
     /// The design of experiments failed.
     #[error("design of experiments: {0}")]
-    Design(#[from] DesignError),
+    Design(OptimError),
     /// A response surface could not be fitted (e.g. a rank-deficient design matrix).
     #[error("response `{response}`, {model} surface: {source}")]
     Fit {
@@ -125,7 +132,7 @@ pub enum StudyError {
         /// Which model (`linear`, `quadratic`, ...).
         model: String,
         /// The fit's error.
-        source: Box<RsmError>,
+        source: Box<OptimError>,
     },
     /// A simulation failed or gave unusable responses.
     #[error("simulation at k_f = {k_f} N m/rad, c_f = {c_f} N s/m, c_r = {c_r} N s/m: {message}")]
@@ -141,7 +148,7 @@ pub enum StudyError {
     },
     /// NLPQL rejected the problem.
     #[error("NLPQL: {0}")]
-    Nlpql(#[from] NlpqlError),
+    Nlpql(OptimError),
     /// The thread pool could not be built.
     #[error("thread pool: {0}")]
     ThreadPool(String),
@@ -156,7 +163,7 @@ pub enum StudyError {
 }
 
 impl StudyError {
-    fn fit(response: &str, model: &str, source: RsmError) -> Self {
+    fn fit(response: &str, model: &str, source: OptimError) -> Self {
         StudyError::Fit {
             response: response.into(),
             model: model.into(),
@@ -294,7 +301,7 @@ impl SuspensionStudy {
             ));
         }
         for f in &self.factors {
-            f.validate()?;
+            f.validate().map_err(StudyError::Design)?;
         }
         let terms = quadratic_terms(self.factors.len()).len();
         if self.n_samples < terms + 1 {
@@ -377,14 +384,15 @@ impl SuspensionStudy {
 
     /// The study's optimal Latin hypercube: `n_samples` samples, each factor on `n_samples`
     /// equally spaced levels over its bounds (Table 2's 40 levels for 40 samples).
-    pub fn design(&self) -> Result<crate::doe::EseResult, StudyError> {
+    pub fn design(&self) -> Result<ridegym_optim::doe::EseResult, StudyError> {
         self.validate()?;
         let factors: Vec<Factor> = self
             .factors
             .iter()
             .map(|f| Factor::discrete(f.name.clone(), f.lower, f.upper, self.n_samples))
-            .collect::<Result<_, _>>()?;
-        Ok(optimal_lhs(&factors, self.n_samples, &self.ese, self.seed)?)
+            .collect::<Result<_, _>>()
+            .map_err(StudyError::Design)?;
+        optimal_lhs(&factors, self.n_samples, &self.ese, self.seed).map_err(StudyError::Design)
     }
 
     /// The initial suspension (k_f, c_f, c_r) read from the vehicle.
@@ -835,7 +843,9 @@ fn run_in_pool(
     // 5. True simulations: the full factorial and every optimum, one parallel batch.
     let t = Instant::now();
     let grid_points = if study.true_full_factorial {
-        full_factorial(&factors, &[levels; 3])?.rows()
+        full_factorial(&factors, &[levels; 3])
+            .map_err(StudyError::Design)?
+            .rows()
     } else {
         Vec::new()
     };

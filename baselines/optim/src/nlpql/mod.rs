@@ -47,6 +47,8 @@ mod qp;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+use crate::OptimError;
+
 use eval::{Counters, Evaluator};
 use qp::{QpData, QpFailure, QpSolution, solve_qp};
 
@@ -169,61 +171,6 @@ pub enum NlpqlStatus {
     Unbounded,
 }
 
-/// Bad input to [`solve`] or [`solve_multistart`].
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum NlpqlError {
-    /// A vector's length does not match the problem.
-    #[error("{what}: length {got}, expected {expected}")]
-    DimensionMismatch {
-        /// Which vector.
-        what: &'static str,
-        /// The length the problem requires.
-        expected: usize,
-        /// The length given.
-        got: usize,
-    },
-    /// `lower[index] > upper[index]`, or a bound is NaN.
-    #[error("bounds of variable {index}: lower {lower} > upper {upper} (or NaN)")]
-    InvalidBounds {
-        /// Variable index.
-        index: usize,
-        /// Lower bound.
-        lower: f64,
-        /// Upper bound.
-        upper: f64,
-    },
-    /// A start component is NaN or infinite.
-    #[error("start point component {index} is not finite: {value}")]
-    NonFiniteStart {
-        /// Variable index.
-        index: usize,
-        /// The value.
-        value: f64,
-    },
-    /// The objective, a constraint or a derivative is not finite at the (projected) start.
-    #[error("{what} is not finite at the start point")]
-    NonFiniteAtStart {
-        /// Which function.
-        what: &'static str,
-    },
-    /// An option is out of its range.
-    #[error("option {name} = {value} is out of range ({allowed})")]
-    InvalidOption {
-        /// Option name.
-        name: &'static str,
-        /// Its value.
-        value: f64,
-        /// The allowed range.
-        allowed: &'static str,
-    },
-    /// [`solve_multistart`] got no start point.
-    #[error("no start points given")]
-    NoStarts,
-    /// The problem has no variables.
-    #[error("the problem has no variables")]
-    NoVariables,
-}
-
 /// One SQP iteration, at the iterate where its QP was solved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IterationRecord {
@@ -300,7 +247,7 @@ impl NlpqlResult {
 #[derive(Debug, Clone, PartialEq)]
 pub struct MultistartResult {
     /// One outcome per start, in the order given.
-    pub results: Vec<Result<NlpqlResult, NlpqlError>>,
+    pub results: Vec<Result<NlpqlResult, OptimError>>,
     /// Index of the best result: the lowest objective among the feasible ones (violation
     /// within `feas_tol`), `None` if no run ended feasible.
     pub best: Option<usize>,
@@ -318,9 +265,9 @@ pub fn solve_multistart<P: NlpProblem + ?Sized>(
     problem: &P,
     starts: &[Vec<f64>],
     options: &NlpqlOptions,
-) -> Result<MultistartResult, NlpqlError> {
+) -> Result<MultistartResult, OptimError> {
     if starts.is_empty() {
-        return Err(NlpqlError::NoStarts);
+        return Err(OptimError::NoStarts);
     }
     validate_options(options)?;
     check_bounds(problem)?;
@@ -341,15 +288,15 @@ pub fn solve_multistart<P: NlpProblem + ?Sized>(
     })
 }
 
-fn validate_options(o: &NlpqlOptions) -> Result<(), NlpqlError> {
+fn validate_options(o: &NlpqlOptions) -> Result<(), OptimError> {
     let positive = |name: &'static str, v: f64| {
         if v.is_finite() && v > 0.0 {
             Ok(())
         } else {
-            Err(NlpqlError::InvalidOption {
-                name,
-                value: v,
-                allowed: "finite, > 0",
+            Err(OptimError::InvalidOption {
+                name: name.into(),
+                value: v.to_string(),
+                allowed: "finite, > 0".into(),
             })
         }
     };
@@ -362,52 +309,52 @@ fn validate_options(o: &NlpqlOptions) -> Result<(), NlpqlError> {
         positive("fd_rel_step", h)?;
     }
     if !(o.armijo > 0.0 && o.armijo < 0.5) {
-        return Err(NlpqlError::InvalidOption {
-            name: "armijo",
-            value: o.armijo,
-            allowed: "(0, 0.5)",
+        return Err(OptimError::InvalidOption {
+            name: "armijo".into(),
+            value: o.armijo.to_string(),
+            allowed: "(0, 0.5)".into(),
         });
     }
     if o.max_line_search == 0 {
-        return Err(NlpqlError::InvalidOption {
-            name: "max_line_search",
-            value: 0.0,
-            allowed: ">= 1",
+        return Err(OptimError::InvalidOption {
+            name: "max_line_search".into(),
+            value: 0.0.to_string(),
+            allowed: ">= 1".into(),
         });
     }
     if o.qp_max_iter == 0 {
-        return Err(NlpqlError::InvalidOption {
-            name: "qp_max_iter",
-            value: 0.0,
-            allowed: ">= 1",
+        return Err(OptimError::InvalidOption {
+            name: "qp_max_iter".into(),
+            value: 0.0.to_string(),
+            allowed: ">= 1".into(),
         });
     }
     if o.f_unbounded.is_nan() {
-        return Err(NlpqlError::InvalidOption {
-            name: "f_unbounded",
-            value: o.f_unbounded,
-            allowed: "not NaN",
+        return Err(OptimError::InvalidOption {
+            name: "f_unbounded".into(),
+            value: o.f_unbounded.to_string(),
+            allowed: "not NaN".into(),
         });
     }
     Ok(())
 }
 
-fn check_bounds<P: NlpProblem + ?Sized>(problem: &P) -> Result<(Vec<f64>, Vec<f64>), NlpqlError> {
+fn check_bounds<P: NlpProblem + ?Sized>(problem: &P) -> Result<(Vec<f64>, Vec<f64>), OptimError> {
     let n = problem.dim();
     if n == 0 {
-        return Err(NlpqlError::NoVariables);
+        return Err(OptimError::NoVariables);
     }
     let (lower, upper) = problem.bounds();
     if lower.len() != n {
-        return Err(NlpqlError::DimensionMismatch {
-            what: "lower bounds",
+        return Err(OptimError::DimensionMismatch {
+            what: "lower bounds".into(),
             expected: n,
             got: lower.len(),
         });
     }
     if upper.len() != n {
-        return Err(NlpqlError::DimensionMismatch {
-            what: "upper bounds",
+        return Err(OptimError::DimensionMismatch {
+            what: "upper bounds".into(),
             expected: n,
             got: upper.len(),
         });
@@ -416,7 +363,7 @@ fn check_bounds<P: NlpProblem + ?Sized>(problem: &P) -> Result<(Vec<f64>, Vec<f6
         let (l, u) = (lower[i], upper[i]);
         // Equal infinite bounds leave no finite point either.
         if l.is_nan() || u.is_nan() || l > u || l == f64::INFINITY || u == f64::NEG_INFINITY {
-            return Err(NlpqlError::InvalidBounds {
+            return Err(OptimError::InvalidVariableBounds {
                 index: i,
                 lower: l,
                 upper: u,
@@ -617,21 +564,21 @@ pub fn solve<P: NlpProblem + ?Sized>(
     problem: &P,
     x0: &[f64],
     options: &NlpqlOptions,
-) -> Result<NlpqlResult, NlpqlError> {
+) -> Result<NlpqlResult, OptimError> {
     validate_options(options)?;
     let (lower, upper) = check_bounds(problem)?;
     let n = problem.dim();
     let n_ineq = problem.n_ineq();
     let m = n_ineq + problem.n_eq();
     if x0.len() != n {
-        return Err(NlpqlError::DimensionMismatch {
-            what: "start point",
+        return Err(OptimError::DimensionMismatch {
+            what: "start point".into(),
             expected: n,
             got: x0.len(),
         });
     }
     if let Some((index, &value)) = x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(NlpqlError::NonFiniteStart { index, value });
+        return Err(OptimError::NonFiniteStart { index, value });
     }
     let fixed: Vec<bool> = (0..n).map(|i| lower[i] == upper[i]).collect();
     let project = |x: &mut [f64]| {
@@ -660,10 +607,10 @@ pub fn solve<P: NlpProblem + ?Sized>(
     let mut g = vec![0.0; m];
     ev.constraints(&x, &mut g);
     if !f.is_finite() {
-        return Err(NlpqlError::NonFiniteAtStart { what: "objective" });
+        return Err(OptimError::NonFiniteAtStart { what: "objective" });
     }
     if g.iter().any(|v| !v.is_finite()) {
-        return Err(NlpqlError::NonFiniteAtStart {
+        return Err(OptimError::NonFiniteAtStart {
             what: "constraints",
         });
     }
@@ -671,12 +618,12 @@ pub fn solve<P: NlpProblem + ?Sized>(
     let mut jac = DMatrix::zeros(m, n);
     ev.derivatives(&x, f, &g, &mut grad, &mut jac);
     if grad.iter().any(|v| !v.is_finite()) {
-        return Err(NlpqlError::NonFiniteAtStart {
+        return Err(OptimError::NonFiniteAtStart {
             what: "objective gradient",
         });
     }
     if jac.iter().any(|v| !v.is_finite()) {
-        return Err(NlpqlError::NonFiniteAtStart {
+        return Err(OptimError::NonFiniteAtStart {
             what: "constraint Jacobian",
         });
     }

@@ -45,105 +45,12 @@
 //! all others, so `phi_p^p` is updated in O(n d) from the stored pairwise squared distances
 //! instead of O(n^2 d) from scratch.
 
+use crate::OptimError;
 use nalgebra::DMatrix;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
-
-/// Bad input to a design-of-experiments function.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum DesignError {
-    /// A design needs at least two samples.
-    #[error("a design needs at least 2 samples, got {samples}")]
-    TooFewSamples {
-        /// Samples requested.
-        samples: usize,
-    },
-    /// A design needs at least one factor.
-    #[error("a design needs at least one factor")]
-    NoFactors,
-    /// Bounds that are not finite or not strictly increasing.
-    #[error("factor `{factor}`: bounds must be finite with lower < upper, got [{lower}, {upper}]")]
-    InvalidBounds {
-        /// Factor name.
-        factor: String,
-        /// Lower bound as given.
-        lower: f64,
-        /// Upper bound as given.
-        upper: f64,
-    },
-    /// Fewer than two levels for a discrete factor or a full factorial.
-    #[error("factor `{factor}`: {levels} levels given, at least 2 are needed")]
-    TooFewLevels {
-        /// Factor name.
-        factor: String,
-        /// Levels given.
-        levels: usize,
-    },
-    /// A discrete factor whose level count differs from the Latin hypercube's sample count.
-    #[error(
-        "factor `{factor}` has {levels} discrete levels but the Latin hypercube has {samples} \
-         samples (each level is used exactly once, so they must be equal)"
-    )]
-    LevelsMismatch {
-        /// Factor name.
-        factor: String,
-        /// Discrete levels of the factor.
-        levels: usize,
-        /// Samples requested.
-        samples: usize,
-    },
-    /// A slice or matrix of the wrong size.
-    #[error("{what} must have {expected} entries, got {got}")]
-    DimensionMismatch {
-        /// What was mis-sized.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Size given.
-        got: usize,
-    },
-    /// A NaN or infinite input.
-    #[error("non-finite value in {what}")]
-    NonFinite {
-        /// Where it was found.
-        what: String,
-    },
-    /// A sample outside its factor's bounds.
-    #[error("sample {sample}: factor `{factor}` = {value} is outside [{lower}, {upper}]")]
-    OutOfBounds {
-        /// Sample (row) index.
-        sample: usize,
-        /// Factor name.
-        factor: String,
-        /// Offending value (physical units).
-        value: f64,
-        /// Lower bound.
-        lower: f64,
-        /// Upper bound.
-        upper: f64,
-    },
-    /// Two samples coincide, so `phi_p` is infinite and cannot be optimised.
-    #[error("samples {first} and {second} coincide")]
-    CoincidentSamples {
-        /// First sample index.
-        first: usize,
-        /// Second sample index.
-        second: usize,
-    },
-    /// An option out of its allowed range.
-    #[error("invalid option `{name}` = {value} (allowed: {allowed})")]
-    InvalidOption {
-        /// Option name.
-        name: String,
-        /// Value given, as text.
-        value: String,
-        /// Allowed range, as text.
-        allowed: String,
-    },
-}
 
 /// One design variable: its name, range and optional discrete levels.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -161,11 +68,7 @@ pub struct Factor {
 
 impl Factor {
     /// A continuous factor on `[lower, upper]`.
-    pub fn continuous(
-        name: impl Into<String>,
-        lower: f64,
-        upper: f64,
-    ) -> Result<Self, DesignError> {
+    pub fn continuous(name: impl Into<String>, lower: f64, upper: f64) -> Result<Self, OptimError> {
         let f = Self {
             name: name.into(),
             lower,
@@ -182,7 +85,7 @@ impl Factor {
         lower: f64,
         upper: f64,
         levels: usize,
-    ) -> Result<Self, DesignError> {
+    ) -> Result<Self, OptimError> {
         let f = Self {
             name: name.into(),
             lower,
@@ -194,9 +97,9 @@ impl Factor {
     }
 
     /// Checks finite, increasing bounds and at least two levels if discrete.
-    pub fn validate(&self) -> Result<(), DesignError> {
+    pub fn validate(&self) -> Result<(), OptimError> {
         if !(self.lower.is_finite() && self.upper.is_finite() && self.lower < self.upper) {
-            return Err(DesignError::InvalidBounds {
+            return Err(OptimError::InvalidBounds {
                 factor: self.name.clone(),
                 lower: self.lower,
                 upper: self.upper,
@@ -205,7 +108,7 @@ impl Factor {
         if let Some(levels) = self.levels
             && levels < 2
         {
-            return Err(DesignError::TooFewLevels {
+            return Err(OptimError::TooFewLevels {
                 factor: self.name.clone(),
                 levels,
             });
@@ -294,17 +197,17 @@ pub struct Design {
 impl Design {
     /// A design from an `n x d` matrix of physical values (row = sample). Checks the factors,
     /// the sizes, finiteness and that every value lies within its factor's bounds.
-    pub fn new(factors: Vec<Factor>, points: DMatrix<f64>) -> Result<Self, DesignError> {
+    pub fn new(factors: Vec<Factor>, points: DMatrix<f64>) -> Result<Self, OptimError> {
         check_factors(&factors)?;
         if points.ncols() != factors.len() {
-            return Err(DesignError::DimensionMismatch {
+            return Err(OptimError::DimensionMismatch {
                 what: "design columns".into(),
                 expected: factors.len(),
                 got: points.ncols(),
             });
         }
         if points.nrows() < 2 {
-            return Err(DesignError::TooFewSamples {
+            return Err(OptimError::TooFewSamples {
                 samples: points.nrows(),
             });
         }
@@ -312,7 +215,7 @@ impl Design {
             for i in 0..points.nrows() {
                 let v = points[(i, j)];
                 if !v.is_finite() {
-                    return Err(DesignError::NonFinite {
+                    return Err(OptimError::NonFinite {
                         what: format!("design sample {i}, factor `{}`", f.name),
                     });
                 }
@@ -320,7 +223,7 @@ impl Design {
                 // from the unit cube are accepted at the bounds.
                 let slack = 1e-12 * f.range();
                 if v < f.lower - slack || v > f.upper + slack {
-                    return Err(DesignError::OutOfBounds {
+                    return Err(OptimError::OutOfBounds {
                         sample: i,
                         factor: f.name.clone(),
                         value: v,
@@ -334,7 +237,7 @@ impl Design {
     }
 
     /// A design from unit-cube coordinates (row-major, `n * d` values).
-    fn from_unit_rows(factors: &[Factor], n: usize, unit: &[f64]) -> Result<Self, DesignError> {
+    fn from_unit_rows(factors: &[Factor], n: usize, unit: &[f64]) -> Result<Self, OptimError> {
         let d = factors.len();
         let points = DMatrix::from_fn(n, d, |i, j| factors[j].from_unit(unit[i * d + j]));
         Self::new(factors.to_vec(), points)
@@ -392,7 +295,7 @@ impl Design {
     }
 
     /// Metrics with a chosen `p >= 1` for `phi_p`.
-    pub fn metrics_with_p(&self, p: f64) -> Result<DesignMetrics, DesignError> {
+    pub fn metrics_with_p(&self, p: f64) -> Result<DesignMetrics, OptimError> {
         check_p(p)?;
         let mut m = self.metrics();
         m.phi_p = phi_p(&self.unit_points(), p);
@@ -404,11 +307,11 @@ impl Design {
 /// The paper's exponent of the Morris-Mitchell criterion.
 pub const DEFAULT_P: f64 = 10.0;
 
-fn check_p(p: f64) -> Result<(), DesignError> {
+fn check_p(p: f64) -> Result<(), OptimError> {
     if p.is_finite() && (1.0..=100.0).contains(&p) {
         Ok(())
     } else {
-        Err(DesignError::InvalidOption {
+        Err(OptimError::InvalidOption {
             name: "p".into(),
             value: p.to_string(),
             allowed: "1 <= p <= 100".into(),
@@ -416,9 +319,9 @@ fn check_p(p: f64) -> Result<(), DesignError> {
     }
 }
 
-fn check_factors(factors: &[Factor]) -> Result<(), DesignError> {
+fn check_factors(factors: &[Factor]) -> Result<(), OptimError> {
     if factors.is_empty() {
-        return Err(DesignError::NoFactors);
+        return Err(OptimError::NoFactors);
     }
     factors.iter().try_for_each(Factor::validate)
 }
@@ -536,16 +439,16 @@ fn lhs_positions(
     n: usize,
     positions: Positions,
     rng: &mut ChaCha8Rng,
-) -> Result<Vec<Vec<f64>>, DesignError> {
+) -> Result<Vec<Vec<f64>>, OptimError> {
     check_factors(factors)?;
     if n < 2 {
-        return Err(DesignError::TooFewSamples { samples: n });
+        return Err(OptimError::TooFewSamples { samples: n });
     }
     let mut columns = Vec::with_capacity(factors.len());
     for f in factors {
         let col: Vec<f64> = match f.levels {
             Some(levels) if levels != n => {
-                return Err(DesignError::LevelsMismatch {
+                return Err(OptimError::LevelsMismatch {
                     factor: f.name.clone(),
                     levels,
                     samples: n,
@@ -583,7 +486,7 @@ fn permuted_rows(columns: &[Vec<f64>], rng: &mut ChaCha8Rng) -> Vec<f64> {
 /// A random Latin hypercube of `samples` samples: each column a random permutation, random
 /// positions within the strata of continuous factors (discrete factors use their levels and
 /// need `levels == samples`). Reproducible for a given `seed`.
-pub fn random_lhs(factors: &[Factor], samples: usize, seed: u64) -> Result<Design, DesignError> {
+pub fn random_lhs(factors: &[Factor], samples: usize, seed: u64) -> Result<Design, OptimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let cols = lhs_positions(factors, samples, Positions::Random, &mut rng)?;
     let rows = permuted_rows(&cols, &mut rng);
@@ -591,7 +494,7 @@ pub fn random_lhs(factors: &[Factor], samples: usize, seed: u64) -> Result<Desig
 }
 
 /// A centred Latin hypercube: random permutations, stratum midpoints for continuous factors.
-pub fn centred_lhs(factors: &[Factor], samples: usize, seed: u64) -> Result<Design, DesignError> {
+pub fn centred_lhs(factors: &[Factor], samples: usize, seed: u64) -> Result<Design, OptimError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let cols = lhs_positions(factors, samples, Positions::Centred, &mut rng)?;
     let rows = permuted_rows(&cols, &mut rng);
@@ -605,9 +508,9 @@ pub fn maximin_lhs(
     samples: usize,
     candidates: usize,
     seed: u64,
-) -> Result<Design, DesignError> {
+) -> Result<Design, OptimError> {
     if candidates == 0 {
-        return Err(DesignError::InvalidOption {
+        return Err(OptimError::InvalidOption {
             name: "candidates".into(),
             value: "0".into(),
             allowed: ">= 1".into(),
@@ -704,7 +607,7 @@ pub fn optimal_lhs(
     samples: usize,
     options: &EseOptions,
     seed: u64,
-) -> Result<EseResult, DesignError> {
+) -> Result<EseResult, OptimError> {
     // Separate streams for the start and the search, so that changing the options does not
     // change the start.
     let start = centred_lhs(factors, samples, seed)?;
@@ -717,13 +620,13 @@ pub fn ese_optimize(
     start: &Design,
     options: &EseOptions,
     seed: u64,
-) -> Result<EseResult, DesignError> {
+) -> Result<EseResult, OptimError> {
     check_p(options.p)?;
     let positive = |name: &str, v: f64| {
         if v.is_finite() && v >= 0.0 {
             Ok(())
         } else {
-            Err(DesignError::InvalidOption {
+            Err(OptimError::InvalidOption {
                 name: name.into(),
                 value: v.to_string(),
                 allowed: "finite, >= 0".into(),
@@ -737,7 +640,7 @@ pub fn ese_optimize(
         ("exchanges_per_step", options.exchanges_per_step),
     ] {
         if v == Some(0) {
-            return Err(DesignError::InvalidOption {
+            return Err(OptimError::InvalidOption {
                 name: name.into(),
                 value: "0".into(),
                 allowed: ">= 1 or None".into(),
@@ -752,7 +655,7 @@ pub fn ese_optimize(
         .collect();
     let mut state = PhiState::new(rows, n, d, options.p);
     if let Some((first, second)) = state.coincident_pair() {
-        return Err(DesignError::CoincidentSamples { first, second });
+        return Err(OptimError::CoincidentSamples { first, second });
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
 
@@ -999,10 +902,10 @@ impl PhiState {
 pub fn full_factorial(
     factors: &[Factor],
     levels_per_factor: &[usize],
-) -> Result<Design, DesignError> {
+) -> Result<Design, OptimError> {
     check_factors(factors)?;
     if levels_per_factor.len() != factors.len() {
-        return Err(DesignError::DimensionMismatch {
+        return Err(OptimError::DimensionMismatch {
             what: "levels_per_factor".into(),
             expected: factors.len(),
             got: levels_per_factor.len(),
@@ -1010,7 +913,7 @@ pub fn full_factorial(
     }
     for (f, &l) in factors.iter().zip(levels_per_factor) {
         if l < 2 {
-            return Err(DesignError::TooFewLevels {
+            return Err(OptimError::TooFewLevels {
                 factor: f.name.clone(),
                 levels: l,
             });
@@ -1020,7 +923,7 @@ pub fn full_factorial(
         .iter()
         .try_fold(1usize, |acc, &l| acc.checked_mul(l))
         .filter(|&t| t <= 10_000_000)
-        .ok_or_else(|| DesignError::InvalidOption {
+        .ok_or_else(|| OptimError::InvalidOption {
             name: "levels_per_factor".into(),
             value: format!("{levels_per_factor:?}"),
             allowed: "at most 1e7 combinations".into(),
@@ -1344,11 +1247,11 @@ mod tests {
         let f = paper_factors();
         assert_eq!(
             random_lhs(&f, 1, 0),
-            Err(DesignError::TooFewSamples { samples: 1 })
+            Err(OptimError::TooFewSamples { samples: 1 })
         );
         assert!(matches!(
             random_lhs(&f, 39, 0),
-            Err(DesignError::LevelsMismatch {
+            Err(OptimError::LevelsMismatch {
                 levels: 40,
                 samples: 39,
                 ..
@@ -1356,41 +1259,41 @@ mod tests {
         ));
         assert!(matches!(
             Factor::continuous("x", 1.0, 1.0),
-            Err(DesignError::InvalidBounds { .. })
+            Err(OptimError::InvalidBounds { .. })
         ));
         assert!(matches!(
             Factor::continuous("x", f64::NAN, 1.0),
-            Err(DesignError::InvalidBounds { .. })
+            Err(OptimError::InvalidBounds { .. })
         ));
         assert!(matches!(
             Factor::discrete("x", 0.0, 1.0, 1),
-            Err(DesignError::TooFewLevels { .. })
+            Err(OptimError::TooFewLevels { .. })
         ));
-        assert_eq!(random_lhs(&[], 10, 0), Err(DesignError::NoFactors));
+        assert_eq!(random_lhs(&[], 10, 0), Err(OptimError::NoFactors));
         assert!(matches!(
             full_factorial(&f, &[10, 1, 10]),
-            Err(DesignError::TooFewLevels { .. })
+            Err(OptimError::TooFewLevels { .. })
         ));
         assert!(matches!(
             full_factorial(&f, &[10, 10]),
-            Err(DesignError::DimensionMismatch { .. })
+            Err(OptimError::DimensionMismatch { .. })
         ));
         let bad = DMatrix::from_row_slice(2, 1, &[0.5, f64::NAN]);
         let c = vec![Factor::continuous("x", 0.0, 1.0).unwrap()];
         assert!(matches!(
             Design::new(c.clone(), bad),
-            Err(DesignError::NonFinite { .. })
+            Err(OptimError::NonFinite { .. })
         ));
         let out = DMatrix::from_row_slice(2, 1, &[0.5, 1.5]);
         assert!(matches!(
             Design::new(c.clone(), out),
-            Err(DesignError::OutOfBounds { sample: 1, .. })
+            Err(OptimError::OutOfBounds { sample: 1, .. })
         ));
         let dup = Design::new(c, DMatrix::from_row_slice(2, 1, &[0.5, 0.5])).unwrap();
         assert_eq!(dup.metrics().phi_p, f64::INFINITY);
         assert!(matches!(
             ese_optimize(&dup, &EseOptions::default(), 0),
-            Err(DesignError::CoincidentSamples { .. })
+            Err(OptimError::CoincidentSamples { .. })
         ));
         let opts = EseOptions {
             p: 0.5,
@@ -1398,7 +1301,7 @@ mod tests {
         };
         assert!(matches!(
             optimal_lhs(&f, 40, &opts, 0),
-            Err(DesignError::InvalidOption { .. })
+            Err(OptimError::InvalidOption { .. })
         ));
     }
 }

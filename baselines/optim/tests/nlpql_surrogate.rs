@@ -3,7 +3,7 @@
 //! bounds of Algorithm 1 and one inequality `0.053 - z_c(x) >= 0` [m].
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use ridegym_baselines::nlpql::{
+use ridegym_optim::nlpql::{
     FiniteDiff, NlpProblem, NlpqlOptions, NlpqlStatus, solve, solve_multistart,
 };
 

@@ -14,7 +14,7 @@
 //! The `n x p` design matrix `A` (`A_it` = term `t` at sample `i`) is factorised `A = Q R`
 //! (nalgebra's Householder QR, thin `Q`), never through the normal equations, and
 //! `R beta = Q^T y` is solved by back substitution. Column `t` is declared linearly dependent
-//! on the earlier ones when `|R_tt| <= 1e-10 ||A_t||` ([`RsmError::RankDeficient`] names it);
+//! on the earlier ones when `|R_tt| <= 1e-10 ||A_t||` ([`crate::OptimError::RankDeficient`] names it);
 //! `|R_tt| / ||A_t||` is the sine of the angle between column `t` and the span of the columns
 //! before it. The hat-matrix diagonal is `h_ii = sum_k Q_ik^2`, which gives the leave-one-out
 //! residuals `e_i / (1 - h_ii)` and PRESS without refitting.
@@ -46,84 +46,14 @@
 //!   additions). This is our reading of Isight's description ("like sequential replacement,
 //!   but two terms are replaced at a time"); Isight's own code is not public.
 
-use crate::doe::{Design, DesignError, Factor};
+use crate::OptimError;
+use crate::doe::{Design, Factor};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
-use thiserror::Error;
 
 /// Relative tolerance of the rank test `|R_tt| <= RANK_TOLERANCE * ||A_t||`.
 pub const RANK_TOLERANCE: f64 = 1e-10;
-
-/// Bad input to, or an impossible, response-surface fit.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum RsmError {
-    /// Fewer samples than terms.
-    #[error("{samples} samples cannot determine {terms} terms")]
-    TooFewSamples {
-        /// Samples given.
-        samples: usize,
-        /// Terms of the model.
-        terms: usize,
-    },
-    /// A term whose column is (numerically) a linear combination of the earlier ones.
-    #[error(
-        "rank-deficient design matrix: term `{term}` (position {position}) is linearly dependent on the terms before it"
-    )]
-    RankDeficient {
-        /// Label of the term, e.g. `k_f^2`.
-        term: String,
-        /// Its position in the model's term list.
-        position: usize,
-    },
-    /// A term that refers to a missing factor, an interaction of a factor with itself, or a
-    /// duplicated term.
-    #[error("invalid term {term}: {reason}")]
-    InvalidTerm {
-        /// The term, debug-printed.
-        term: String,
-        /// What is wrong.
-        reason: String,
-    },
-    /// A model without terms.
-    #[error("a model needs at least one term")]
-    NoTerms,
-    /// A slice or matrix of the wrong size.
-    #[error("{what} must have {expected} entries, got {got}")]
-    DimensionMismatch {
-        /// What was mis-sized.
-        what: String,
-        /// Expected size.
-        expected: usize,
-        /// Size given.
-        got: usize,
-    },
-    /// A NaN or infinite input.
-    #[error("non-finite value in {what}")]
-    NonFinite {
-        /// Where it was found.
-        what: String,
-    },
-    /// A bad factor.
-    #[error(transparent)]
-    Factor(#[from] DesignError),
-    /// An option out of its allowed range.
-    #[error("invalid option `{name}` = {value} (allowed: {allowed})")]
-    InvalidOption {
-        /// Option name.
-        name: String,
-        /// Value given, as text.
-        value: String,
-        /// Allowed range, as text.
-        allowed: String,
-    },
-    /// Term selection found no candidate set that can be fitted with a defined criterion.
-    #[error("no candidate term set could be fitted with a defined {criterion:?}")]
-    NoFeasibleModel {
-        /// The criterion used.
-        criterion: SelectionCriterion,
-    },
-}
 
 /// One polynomial term in the scaled factors `z` (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -174,8 +104,8 @@ impl Term {
         }
     }
 
-    fn check(&self, d: usize) -> Result<(), RsmError> {
-        let bad = |reason: String| RsmError::InvalidTerm {
+    fn check(&self, d: usize) -> Result<(), OptimError> {
+        let bad = |reason: String| OptimError::InvalidTerm {
             term: format!("{self:?}"),
             reason,
         };
@@ -259,35 +189,35 @@ struct Prepared {
     y: DVector<f64>,
 }
 
-fn prepare(factors: &[Factor], x: &DMatrix<f64>, y: &[f64]) -> Result<Prepared, RsmError> {
+fn prepare(factors: &[Factor], x: &DMatrix<f64>, y: &[f64]) -> Result<Prepared, OptimError> {
     if factors.is_empty() {
-        return Err(DesignError::NoFactors.into());
+        return Err(OptimError::NoFactors);
     }
     for f in factors {
         f.validate()?;
     }
     let d = factors.len();
     if x.ncols() != d {
-        return Err(RsmError::DimensionMismatch {
+        return Err(OptimError::DimensionMismatch {
             what: "sample columns (factors)".into(),
             expected: d,
             got: x.ncols(),
         });
     }
     if y.len() != x.nrows() {
-        return Err(RsmError::DimensionMismatch {
+        return Err(OptimError::DimensionMismatch {
             what: "responses".into(),
             expected: x.nrows(),
             got: y.len(),
         });
     }
     if x.iter().any(|v| !v.is_finite()) {
-        return Err(RsmError::NonFinite {
+        return Err(OptimError::NonFinite {
             what: "samples".into(),
         });
     }
     if y.iter().any(|v| !v.is_finite()) {
-        return Err(RsmError::NonFinite {
+        return Err(OptimError::NonFinite {
             what: "responses".into(),
         });
     }
@@ -302,14 +232,14 @@ fn scale(f: &Factor, x: f64) -> f64 {
     (2.0 * x - f.lower - f.upper) / f.range()
 }
 
-fn check_terms(terms: &[Term], d: usize) -> Result<(), RsmError> {
+fn check_terms(terms: &[Term], d: usize) -> Result<(), OptimError> {
     if terms.is_empty() {
-        return Err(RsmError::NoTerms);
+        return Err(OptimError::NoTerms);
     }
     for (k, t) in terms.iter().enumerate() {
         t.check(d)?;
         if terms[..k].iter().any(|s| s.canonical() == t.canonical()) {
-            return Err(RsmError::InvalidTerm {
+            return Err(OptimError::InvalidTerm {
                 term: format!("{t:?}"),
                 reason: "listed twice".into(),
             });
@@ -340,10 +270,10 @@ fn solve_qr(
     y: &DVector<f64>,
     has_intercept: bool,
     labels: &dyn Fn(usize) -> String,
-) -> Result<(Vec<f64>, FitDiagnostics), RsmError> {
+) -> Result<(Vec<f64>, FitDiagnostics), OptimError> {
     let (n, p) = (a.nrows(), a.ncols());
     if n < p {
-        return Err(RsmError::TooFewSamples {
+        return Err(OptimError::Underdetermined {
             samples: n,
             terms: p,
         });
@@ -355,7 +285,7 @@ fn solve_qr(
         let r_tt = r[(t, t)].abs();
         // NaN only from overflow of absurd samples: treat as unusable too.
         if r_tt.is_nan() || r_tt <= RANK_TOLERANCE * col_norm {
-            return Err(RsmError::RankDeficient {
+            return Err(OptimError::RankDeficient {
                 term: labels(t),
                 position: t,
             });
@@ -365,7 +295,7 @@ fn solve_qr(
     let qty = q.tr_mul(y);
     let beta = r
         .solve_upper_triangular(&qty)
-        .ok_or_else(|| RsmError::RankDeficient {
+        .ok_or_else(|| OptimError::RankDeficient {
             term: labels(p - 1),
             position: p - 1,
         })?;
@@ -420,7 +350,7 @@ impl RsmModel {
         x: &DMatrix<f64>,
         y: &[f64],
         terms: &[Term],
-    ) -> Result<Self, RsmError> {
+    ) -> Result<Self, OptimError> {
         let prep = prepare(factors, x, y)?;
         check_terms(terms, factors.len())?;
         let a = design_matrix(&prep.z, terms);
@@ -438,7 +368,7 @@ impl RsmModel {
     }
 
     /// [`RsmModel::fit`] on the samples of a design.
-    pub fn fit_design(design: &Design, y: &[f64], terms: &[Term]) -> Result<Self, RsmError> {
+    pub fn fit_design(design: &Design, y: &[f64], terms: &[Term]) -> Result<Self, OptimError> {
         Self::fit(design.factors(), design.points(), y, terms)
     }
 
@@ -490,16 +420,16 @@ impl RsmModel {
     }
 
     /// The scaled coordinates `z` of a physical point.
-    pub fn scaled(&self, x: &[f64]) -> Result<Vec<f64>, RsmError> {
+    pub fn scaled(&self, x: &[f64]) -> Result<Vec<f64>, OptimError> {
         if x.len() != self.factors.len() {
-            return Err(RsmError::DimensionMismatch {
+            return Err(OptimError::DimensionMismatch {
                 what: "point".into(),
                 expected: self.factors.len(),
                 got: x.len(),
             });
         }
         if x.iter().any(|v| !v.is_finite()) {
-            return Err(RsmError::NonFinite {
+            return Err(OptimError::NonFinite {
                 what: "point".into(),
             });
         }
@@ -516,7 +446,7 @@ impl RsmModel {
 
     /// Predicted response at physical point `x` (response units). Points outside the factor
     /// bounds are extrapolated.
-    pub fn predict(&self, x: &[f64]) -> Result<f64, RsmError> {
+    pub fn predict(&self, x: &[f64]) -> Result<f64, OptimError> {
         let z = self.scaled(x)?;
         Ok(self
             .terms
@@ -528,10 +458,10 @@ impl RsmModel {
 
     /// Gradient with respect to the physical factors at `x`, written to `out` (response units
     /// per factor unit), by the chain rule through the scaling.
-    pub fn gradient(&self, x: &[f64], out: &mut [f64]) -> Result<(), RsmError> {
+    pub fn gradient(&self, x: &[f64], out: &mut [f64]) -> Result<(), OptimError> {
         let z = self.scaled(x)?;
         if out.len() != z.len() {
-            return Err(RsmError::DimensionMismatch {
+            return Err(OptimError::DimensionMismatch {
                 what: "gradient output".into(),
                 expected: z.len(),
                 got: out.len(),
@@ -557,7 +487,7 @@ impl RsmModel {
 
     /// Hessian with respect to the physical factors (`d x d`, response units per factor unit
     /// squared); constant for a quadratic model, `x` is still checked.
-    pub fn hessian(&self, x: &[f64]) -> Result<DMatrix<f64>, RsmError> {
+    pub fn hessian(&self, x: &[f64]) -> Result<DMatrix<f64>, OptimError> {
         self.scaled(x)?;
         let d = self.factors.len();
         let mut h = DMatrix::zeros(d, d);
@@ -683,19 +613,19 @@ pub fn select_terms(
     y: &[f64],
     candidates: &[Term],
     options: &SelectionOptions,
-) -> Result<SelectionResult, RsmError> {
+) -> Result<SelectionResult, OptimError> {
     let prep = prepare(factors, x, y)?;
     let d = factors.len();
     check_terms(candidates, d)?;
     if !(options.relative_tolerance.is_finite() && options.relative_tolerance >= 0.0) {
-        return Err(RsmError::InvalidOption {
+        return Err(OptimError::InvalidOption {
             name: "relative_tolerance".into(),
             value: options.relative_tolerance.to_string(),
             allowed: "finite, >= 0".into(),
         });
     }
     if options.max_terms == Some(0) {
-        return Err(RsmError::InvalidOption {
+        return Err(OptimError::InvalidOption {
             name: "max_terms".into(),
             value: "0".into(),
             allowed: ">= 1 or None".into(),
@@ -714,7 +644,7 @@ pub fn select_terms(
         fits: 0,
     };
     let m = cand.len();
-    let base = scorer.score(&[0]).ok_or(RsmError::NoFeasibleModel {
+    let base = scorer.score(&[0]).ok_or(OptimError::NoFeasibleModel {
         criterion: options.criterion,
     })?;
     let tol = options.relative_tolerance * base;
@@ -740,7 +670,7 @@ pub fn select_terms(
                 None => {
                     // Report why the full set cannot be used (rank, samples, or PRESS).
                     RsmModel::fit(factors, x, y, &cand)?;
-                    return Err(RsmError::NoFeasibleModel {
+                    return Err(OptimError::NoFeasibleModel {
                         criterion: options.criterion,
                     });
                 }
@@ -1240,7 +1170,7 @@ mod tests {
         // position; column 6 (c_r^2) is the first that cannot be.
         assert_eq!(
             err,
-            RsmError::RankDeficient {
+            OptimError::RankDeficient {
                 term: "c_r^2".into(),
                 position: 6
             }
@@ -1248,7 +1178,7 @@ mod tests {
         let x8 = design.points().rows(0, 8).into_owned();
         assert_eq!(
             RsmModel::fit(design.factors(), &x8, &y[..8], &quadratic_terms(3)),
-            Err(RsmError::TooFewSamples {
+            Err(OptimError::Underdetermined {
                 samples: 8,
                 terms: 10
             })
@@ -1259,13 +1189,13 @@ mod tests {
         let y40 = vec![1.0; 40];
         assert!(matches!(
             RsmModel::fit(f, xs, &y40[..39], &linear_terms(3)),
-            Err(RsmError::DimensionMismatch { .. })
+            Err(OptimError::DimensionMismatch { .. })
         ));
         let mut ynan = y40.clone();
         ynan[3] = f64::NAN;
         assert!(matches!(
             RsmModel::fit(f, xs, &ynan, &linear_terms(3)),
-            Err(RsmError::NonFinite { .. })
+            Err(OptimError::NonFinite { .. })
         ));
         for bad in [
             vec![Term::Intercept, Term::Linear(3)],
@@ -1274,21 +1204,21 @@ mod tests {
         ] {
             assert!(matches!(
                 RsmModel::fit(f, xs, &y40, &bad),
-                Err(RsmError::InvalidTerm { .. })
+                Err(OptimError::InvalidTerm { .. })
             ));
         }
-        assert_eq!(RsmModel::fit(f, xs, &y40, &[]), Err(RsmError::NoTerms));
+        assert_eq!(RsmModel::fit(f, xs, &y40, &[]), Err(OptimError::NoTerms));
         // A constant response: R2 undefined, not NaN.
         let m = RsmModel::fit(f, xs, &y40, &linear_terms(3)).unwrap();
         assert_eq!(m.diagnostics().r2, None);
         assert_eq!(m.diagnostics().r2_pred, None);
         assert!(matches!(
             m.predict(&[1.0, 2.0]),
-            Err(RsmError::DimensionMismatch { .. })
+            Err(OptimError::DimensionMismatch { .. })
         ));
         assert!(matches!(
             m.predict(&[f64::INFINITY, 2.0, 3.0]),
-            Err(RsmError::NonFinite { .. })
+            Err(OptimError::NonFinite { .. })
         ));
         // A saturated fit (n = p): PRESS undefined.
         let x10 = design.points().rows(0, 10).into_owned();

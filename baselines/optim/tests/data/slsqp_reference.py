@@ -3,7 +3,7 @@
 
 Regenerate with
     python3 -m venv .venv && .venv/bin/pip install scipy
-    .venv/bin/python baselines/tests/data/slsqp_reference.py > baselines/tests/data/slsqp_reference.json
+    .venv/bin/python baselines/optim/tests/data/slsqp_reference.py > baselines/optim/tests/data/slsqp_reference.json
 
 Problem definitions follow Hock & Schittkowski, "Test Examples for Nonlinear Programming
 Codes", LNEMS 187, Springer 1981 (inequalities as g(x) >= 0, the scipy 'ineq' convention),
@@ -165,7 +165,7 @@ def run(make):
 
 def main():
     out = {
-        "source": "baselines/tests/data/slsqp_reference.py: scipy.optimize.minimize(method='SLSQP', "
+        "source": "baselines/optim/tests/data/slsqp_reference.py: scipy.optimize.minimize(method='SLSQP', "
                   "ftol=1e-12, maxiter=1000, analytic gradients, standard start points)",
         "scipy_version": scipy.__version__,
         "numpy_version": np.__version__,

@@ -2,9 +2,8 @@
 //! answers are known in closed form.
 
 use nalgebra::DMatrix;
-use ridegym_baselines::nlpql::{
-    NlpProblem, NlpqlError, NlpqlOptions, NlpqlStatus, solve, solve_multistart,
-};
+use ridegym_optim::OptimError;
+use ridegym_optim::nlpql::{NlpProblem, NlpqlOptions, NlpqlStatus, solve, solve_multistart};
 
 const INF: f64 = f64::INFINITY;
 
@@ -193,7 +192,7 @@ fn lower_above_upper_is_an_error() {
     let e = solve(&p, &[0.5, 1.5], &NlpqlOptions::default()).unwrap_err();
     assert_eq!(
         e,
-        NlpqlError::InvalidBounds {
+        OptimError::InvalidVariableBounds {
             index: 1,
             lower: 2.0,
             upper: 1.0
@@ -201,7 +200,7 @@ fn lower_above_upper_is_an_error() {
     );
     assert!(matches!(
         solve_multistart(&p, &[vec![0.5, 1.5]], &NlpqlOptions::default()),
-        Err(NlpqlError::InvalidBounds { index: 1, .. })
+        Err(OptimError::InvalidVariableBounds { index: 1, .. })
     ));
 }
 
@@ -220,7 +219,7 @@ fn bad_inputs_are_typed_errors() {
     let o = NlpqlOptions::default();
     assert!(matches!(
         solve(&p, &[0.5, 0.5], &o),
-        Err(NlpqlError::InvalidBounds { index: 0, .. })
+        Err(OptimError::InvalidVariableBounds { index: 0, .. })
     ));
     let p = Closure {
         lower: vec![0.0; 2],
@@ -228,19 +227,19 @@ fn bad_inputs_are_typed_errors() {
     };
     assert_eq!(
         solve(&p, &[0.5], &o).unwrap_err(),
-        NlpqlError::DimensionMismatch {
-            what: "start point",
+        OptimError::DimensionMismatch {
+            what: "start point".into(),
             expected: 2,
             got: 1
         }
     );
     assert!(matches!(
         solve(&p, &[0.5, f64::NAN], &o),
-        Err(NlpqlError::NonFiniteStart { index: 1, .. })
+        Err(OptimError::NonFiniteStart { index: 1, .. })
     ));
     assert!(matches!(
         solve(&p, &[f64::INFINITY, 0.0], &o),
-        Err(NlpqlError::NonFiniteStart { index: 0, .. })
+        Err(OptimError::NonFiniteStart { index: 0, .. })
     ));
     let bad = NlpqlOptions {
         tol: 0.0,
@@ -248,11 +247,11 @@ fn bad_inputs_are_typed_errors() {
     };
     assert!(matches!(
         solve(&p, &[0.5, 0.5], &bad),
-        Err(NlpqlError::InvalidOption { name: "tol", .. })
+        Err(OptimError::InvalidOption { name, .. }) if name == "tol"
     ));
     assert_eq!(
         solve_multistart(&p, &[], &o).unwrap_err(),
-        NlpqlError::NoStarts
+        OptimError::NoStarts
     );
     let short = Closure {
         upper: vec![1.0],
@@ -260,10 +259,7 @@ fn bad_inputs_are_typed_errors() {
     };
     assert!(matches!(
         solve(&short, &[0.5, 0.5], &o),
-        Err(NlpqlError::DimensionMismatch {
-            what: "upper bounds",
-            ..
-        })
+        Err(OptimError::DimensionMismatch { what, .. }) if what == "upper bounds"
     ));
 }
 
@@ -282,7 +278,7 @@ fn non_finite_objective_at_start_is_an_error() {
     };
     assert_eq!(
         solve(&p, &[0.0], &NlpqlOptions::default()).unwrap_err(),
-        NlpqlError::NonFiniteAtStart { what: "objective" }
+        OptimError::NonFiniteAtStart { what: "objective" }
     );
 }
 
@@ -405,7 +401,7 @@ fn multistart_picks_the_global_well() {
     let ms = solve_multistart(&p, &starts, &NlpqlOptions::default()).expect("runs");
     assert!(matches!(
         ms.results[1],
-        Err(NlpqlError::NonFiniteStart { .. })
+        Err(OptimError::NonFiniteStart { .. })
     ));
     let x_of = |i: usize| ms.results[i].as_ref().expect("ok").x[0];
     assert!((x_of(0) - right).abs() < 1e-7, "{} vs {right}", x_of(0));
@@ -432,7 +428,7 @@ fn hs071_multipliers_match_ipopt() {
         grad: None,
     };
     let options = NlpqlOptions {
-        fd: ridegym_baselines::nlpql::FiniteDiff::Central,
+        fd: ridegym_optim::nlpql::FiniteDiff::Central,
         tol: 1e-8,
         ..NlpqlOptions::default()
     };

@@ -3,9 +3,9 @@
 //! fit errors for bad samples.
 
 use nalgebra::DMatrix;
-use ridegym_baselines::doe::{EseOptions, paper_factors};
-use ridegym_baselines::rsm::RsmError;
-use ridegym_baselines::study::{
+use ridegym_optim::OptimError;
+use ridegym_optim::doe::{EseOptions, paper_factors};
+use ridegym_study::{
     StudyError, SuspensionStudy, fit_response_surfaces, grid_search_surrogate, optimize_surrogate,
 };
 
@@ -33,10 +33,7 @@ fn displacement(x: &[f64]) -> f64 {
 
 /// Fits the quadratic surfaces of both responses on the study's 40-sample optimal LHS. The
 /// responses are quadratics, so the full quadratic fit reproduces them (to rounding).
-fn surrogates() -> (
-    ridegym_baselines::rsm::RsmModel,
-    ridegym_baselines::rsm::RsmModel,
-) {
+fn surrogates() -> (ridegym_optim::rsm::RsmModel, ridegym_optim::rsm::RsmModel) {
     let study = SuspensionStudy {
         ese: EseOptions {
             outer_iterations: 10,
@@ -180,7 +177,7 @@ fn rank_deficient_samples_give_a_typed_fit_error() {
         } => {
             assert_eq!(response, "mean peak");
             assert!(
-                matches!(*source, RsmError::RankDeficient { .. }),
+                matches!(*source, OptimError::RankDeficient { .. }),
                 "{source:?}"
             );
         }
@@ -202,7 +199,7 @@ fn too_few_samples_for_the_terms_is_a_typed_fit_error() {
             assert_eq!(model, "quadratic");
             assert_eq!(
                 *source,
-                RsmError::TooFewSamples {
+                OptimError::Underdetermined {
                     samples: 6,
                     terms: 10
                 }

@@ -1,17 +1,15 @@
-//! Integration tests of the baselines: policies in the real env, the paper's protocol, the
-//! report folder, and the shape of the paper's result on our model.
+//! Integration tests of the baselines: policies in the real env, the paper's protocol, and the
+//! shape of the paper's result on our model.
 
 use std::sync::OnceLock;
 
-use ridegym_baselines::policy::{
+use ridegym_control::policy::{
     ConstantSpeed, LqrSettings, LqrSpeed, PidSettings, PidSpeed, Policy, SpeedProfile,
     corner_model, policy_by_name, run_episode, run_episode_traced, run_vec_episodes,
 };
-use ridegym_baselines::protocol::{
-    Method, ProtocolConfig, ProtocolResult, Suspension, explain_differences, percent_change,
-    run_protocol,
+use ridegym_control::protocol::{
+    Method, ProtocolConfig, ProtocolResult, Suspension, percent_change, run_protocol,
 };
-use ridegym_baselines::report::{ReportSection, append_section, missing_files, write_report};
 use ridegym_core::env::{Env, EpisodeSettings, VecEnv};
 
 /// The protocol with traces, run once for all tests of this file (about 3 s).
@@ -137,55 +135,6 @@ fn table_percentages_recompute_from_their_peaks() {
     let back: ProtocolResult = serde_json::from_str(&json).unwrap();
     assert_eq!(back.tables[0].changes_pct, protocol().tables[0].changes_pct);
     assert_eq!(percent_change(1.0, 0.0), None);
-}
-
-/// The report folder holds every file its manifest and report.md list, and a section added
-/// later (as the optimiser will) is listed too; a section naming a missing file is refused.
-#[test]
-fn report_folder_has_every_file_it_lists() {
-    let dir = std::env::temp_dir().join(format!("ridegym-report-test-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let md = write_report(&dir, protocol(), &explain_differences(protocol())).unwrap();
-    assert!(missing_files(&dir).unwrap().is_empty());
-    std::fs::write(dir.join("extra.csv"), "a,b\n1,2\n").unwrap();
-    append_section(
-        &dir,
-        ReportSection {
-            title: "Tables 3-5".into(),
-            markdown: "optimiser".into(),
-            files: vec!["extra.csv".into()],
-        },
-    )
-    .unwrap();
-    assert!(missing_files(&dir).unwrap().is_empty());
-    let text = std::fs::read_to_string(&md).unwrap();
-    // Every Markdown link target exists.
-    for part in text.split("](").skip(1) {
-        let target = &part[..part.find(')').unwrap()];
-        assert!(dir.join(target).is_file(), "{target}");
-    }
-    for f in [
-        "traces_25kmh_A.csv",
-        "traces_45kmh_D.csv",
-        "traces_25kmh.png",
-        "peaks_45kmh.png",
-        "extra.csv",
-    ] {
-        assert!(text.contains(f), "{f}");
-    }
-    assert!(text.contains("## Tables 3-5"));
-    assert!(
-        append_section(
-            &dir,
-            ReportSection {
-                title: "bad".into(),
-                markdown: String::new(),
-                files: vec!["nope.png".into()],
-            },
-        )
-        .is_err()
-    );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The paper's D (LQR with the optimal suspension) is at least as good as its B (LQR with the

@@ -6,9 +6,9 @@ use nalgebra::DMatrix;
 use serde::Serialize;
 
 use super::StudyError;
-use crate::doe::full_factorial;
-use crate::nlpql::{NlpProblem, NlpqlOptions, NlpqlStatus, solve_multistart};
-use crate::rsm::RsmModel;
+use ridegym_optim::doe::full_factorial;
+use ridegym_optim::nlpql::{NlpProblem, NlpqlOptions, NlpqlStatus, solve_multistart};
+use ridegym_optim::rsm::RsmModel;
 
 /// A point of the factor space with the surrogates' predictions there.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -234,7 +234,7 @@ pub fn optimize_surrogate(
         feas_tol: 1e-9,
         ..NlpqlOptions::default()
     };
-    let multi = solve_multistart(&problem, &s_starts, &options)?;
+    let multi = solve_multistart(&problem, &s_starts, &options).map_err(StudyError::Nlpql)?;
     let mut runs = Vec::with_capacity(starts.len());
     for (start, r) in starts.iter().zip(&multi.results) {
         runs.push(match r {
@@ -316,7 +316,7 @@ pub fn grid_search_surrogate(
 ) -> Result<Option<PredictedPoint>, StudyError> {
     SurrogateProblem::new(objective, constraint, z_limit_m)?;
     let factors = objective.factors();
-    let grid = full_factorial(factors, &vec![levels; factors.len()])?;
+    let grid = full_factorial(factors, &vec![levels; factors.len()]).map_err(StudyError::Design)?;
     let mut best: Option<PredictedPoint> = None;
     for x in grid.rows() {
         let p = predicted(objective, constraint, x)?;

@@ -8,9 +8,7 @@
 //! `tests/data/slsqp_reference.py` (scipy.optimize SLSQP, see its header for how to rerun it).
 
 use nalgebra::DMatrix;
-use ridegym_baselines::nlpql::{
-    FiniteDiff, NlpProblem, NlpqlOptions, NlpqlResult, NlpqlStatus, solve,
-};
+use ridegym_optim::nlpql::{FiniteDiff, NlpProblem, NlpqlOptions, NlpqlResult, NlpqlStatus, solve};
 
 type Fun = fn(&[f64]) -> f64;
 type VecFun = fn(&[f64], &mut [f64]);

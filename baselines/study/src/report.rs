@@ -17,7 +17,7 @@ use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::protocol::{Method, ProtocolResult, SpeedTable};
+use ridegym_control::protocol::{Method, ProtocolResult, SpeedTable};
 
 /// The embedded font.
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
