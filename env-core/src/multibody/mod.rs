@@ -33,12 +33,12 @@
 //! - If the partition is re-chosen inside [`Model::update`], [`Model::partition_generation`]
 //!   changes and the integrator must restart from the full state.
 //! - Query methods taking a [`BodyId`] or coordinate index panic on ids not of this model
-//!   (like slice indexing); everything built from user data returns [`CoreError`].
+//!   (like slice indexing); everything built from user data returns [`CoreError`](crate::CoreError).
 //!
-//! Layout: [`joint`] (body and joint data, joint rotations), [`spatial`] (6-vector algebra),
-//! [`builder`] (checked assembly), [`kinematics`], [`constraints`] (Newton-Raphson, partition,
-//! `R_z`), [`dynamics`] (forces, mass matrix, reduced equations), [`diagnostics`] (energies,
-//! momenta, brute-force matrices), [`workspace`] (preallocated scratch), [`linalg`] (dense
+//! Layout: `joint` (body and joint data, joint rotations), `spatial` (6-vector algebra),
+//! `builder` (checked assembly), `kinematics`, `constraints` (Newton-Raphson, partition,
+//! `R_z`), `dynamics` (forces, mass matrix, reduced equations), `diagnostics` (energies,
+//! momenta, brute-force matrices), `workspace` (preallocated scratch), `linalg` (dense
 //! factorisations on preallocated storage).
 
 mod builder;
@@ -80,9 +80,9 @@ pub const GROUND: Option<BodyId> = None;
 
 /// An assembled multibody model and its current state. See the module documentation.
 ///
-/// The data fall in four groups: what the builder fixed ([`Topology`]), the state and what
-/// the kinematics derive from it ([`State`]), the coordinate partition and the velocity
-/// transformation it implies ([`Partition`]), and scratch space ([`Workspace`]).
+/// The data fall in four groups: what the builder fixed (`Topology`), the state and what
+/// the kinematics derive from it (`State`), the coordinate partition and the velocity
+/// transformation it implies (`Partition`), and scratch space (`Workspace`).
 #[derive(Clone, Debug)]
 pub struct Model {
     topo: Topology,
