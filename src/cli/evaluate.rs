@@ -4,9 +4,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_baselines::learned::{LearnedRun, learned_markdown, run_learned_all};
-use ridegym_baselines::mlp::MlpPolicy;
-use ridegym_baselines::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
+use ridegym_control::learned::{LearnedRun, learned_markdown, run_learned_all};
+use ridegym_control::mlp::MlpPolicy;
+use ridegym_control::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
 use ridegym_core::env::EpisodeSettings;
 
 /// Options shared by `evaluate` and `reproduce`.

@@ -20,7 +20,7 @@ pub const MLP_FORMAT: &str = "ridegym-mlp-1";
 
 /// The pretrained PPO policy shipped with the Python package (`ridegym.rl.pretrained()`).
 pub const PRETRAINED_PPO_JSON: &str =
-    include_str!("../../py-bindings/python/ridegym/rl/weights/ppo.json");
+    include_str!("../../../py-bindings/python/ridegym/rl/weights/ppo.json");
 
 #[derive(Debug, Deserialize)]
 struct LayerDoc {

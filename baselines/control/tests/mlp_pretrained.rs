@@ -2,11 +2,11 @@
 //! when it exported the weights (`ridegym/rl/weights/ppo.meta.json`, `reference_episode`:
 //! `gymnasium.make(env_id)`'s default settings, seed 0, deterministic actions).
 
-use ridegym_baselines::mlp::MlpPolicy;
-use ridegym_baselines::policy::run_episode;
+use ridegym_control::mlp::MlpPolicy;
+use ridegym_control::policy::run_episode;
 use ridegym_core::env::{Env, EpisodeSettings};
 
-const META: &str = include_str!("../../py-bindings/python/ridegym/rl/weights/ppo.meta.json");
+const META: &str = include_str!("../../../py-bindings/python/ridegym/rl/weights/ppo.meta.json");
 
 /// The env id's default settings, as `gymnasium.make(env_id)` builds them.
 fn settings_of(env_id: &str) -> EpisodeSettings {
