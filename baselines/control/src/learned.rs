@@ -31,7 +31,10 @@ pub struct LearnedRun {
 
 /// The episode settings of `env_id` over the protocol's `base` (road, vehicle, suspension and
 /// speed stay the protocol's; the version selects the action map, reward and observation).
-pub fn settings_for_env_id(env_id: &str, base: &EpisodeSettings) -> Result<EpisodeSettings, PolicyError> {
+pub fn settings_for_env_id(
+    env_id: &str,
+    base: &EpisodeSettings,
+) -> Result<EpisodeSettings, PolicyError> {
     match env_id {
         "ridegym/SpeedBumps-v0" => Ok(base.clone()),
         other => Err(PolicyError::Invalid {
@@ -67,7 +70,10 @@ pub fn run_learned(
 }
 
 /// The learned policy at every speed of `result`'s protocol.
-pub fn run_learned_all(result: &ProtocolResult, policy: &MlpPolicy) -> Result<Vec<LearnedRun>, PolicyError> {
+pub fn run_learned_all(
+    result: &ProtocolResult,
+    policy: &MlpPolicy,
+) -> Result<Vec<LearnedRun>, PolicyError> {
     result
         .tables
         .iter()
@@ -106,7 +112,11 @@ pub fn learned_markdown(result: &ProtocolResult, runs: &[LearnedRun]) -> String 
             .enumerate()
             .map(|(i, (x, y))| (format!("Peak {}", i + 1), *x, *y))
             .collect();
-        rows.push(("Mean value".into(), a.mean_peak_m_per_s2, run.mean_peak_m_per_s2));
+        rows.push((
+            "Mean value".into(),
+            a.mean_peak_m_per_s2,
+            run.mean_peak_m_per_s2,
+        ));
         for (label, x, y) in rows {
             let change = percent_change(y, x).map_or("n/a".into(), |c| format!("{c:+.2}%"));
             out.push_str(&format!("| {label} | {x:.2} | {y:.2} ({change}) |\n"));

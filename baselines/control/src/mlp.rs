@@ -117,7 +117,11 @@ impl MlpPolicy {
                 if n.mean.len() != inputs || n.var.len() != inputs {
                     return Err(bad("obs_norm", n.mean.len(), "one mean and var per field"));
                 }
-                let std = n.var.iter().map(|v| (v + n.epsilon).sqrt()).collect::<Vec<_>>();
+                let std = n
+                    .var
+                    .iter()
+                    .map(|v| (v + n.epsilon).sqrt())
+                    .collect::<Vec<_>>();
                 Some((DVector::from_vec(n.mean), DVector::from_vec(std), n.clip))
             }
         };
@@ -132,7 +136,11 @@ impl MlpPolicy {
                 ));
             }
             let w = DMatrix::from_fn(rows, inputs, |r, c| l.weight[r][c]);
-            layers.push((w, DVector::from_vec(l.bias), Activation::parse(&l.activation)?));
+            layers.push((
+                w,
+                DVector::from_vec(l.bias),
+                Activation::parse(&l.activation)?,
+            ));
             inputs = rows;
         }
         if inputs != 1 || doc.action_low.len() != 1 || doc.action_high.len() != 1 {
@@ -175,7 +183,11 @@ impl MlpPolicy {
             ));
         }
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
-            return Err(bad(&format!("observation.{}", self.obs_fields[i]), obs[i], "finite"));
+            return Err(bad(
+                &format!("observation.{}", self.obs_fields[i]),
+                obs[i],
+                "finite",
+            ));
         }
         let mut h = DVector::from_iterator(obs.len(), obs.iter().map(|&v| f64::from(v)));
         if let Some((mean, std, clip)) = &self.norm {
@@ -221,7 +233,10 @@ mod tests {
         let h1 = [3.0f64.tanh(), (-0.4f64).tanh()];
         let want = 2.0 * h1[0] - 3.0 * h1[1] + 0.25;
         let got = p.forward(&[3.0, 1.0]).unwrap();
-        assert!((got - want.clamp(-1.0, 1.0)).abs() < 1e-15, "{got} vs {want}");
+        assert!(
+            (got - want.clamp(-1.0, 1.0)).abs() < 1e-15,
+            "{got} vs {want}"
+        );
         // obs (1, 0) normalises to 0: the output is 2 tanh(0) - 3 tanh(0.1) + 0.25.
         let want0 = -3.0 * 0.1f64.tanh() + 0.25;
         assert!((p.forward(&[1.0, 0.0]).unwrap() - want0).abs() < 1e-15);
@@ -233,12 +248,32 @@ mod tests {
     #[test]
     fn bad_documents_and_observations_are_refused_by_name() {
         let wrong = TINY.replace("ridegym-mlp-1", "other");
-        assert!(MlpPolicy::from_json_str(&wrong, "t").unwrap_err().to_string().contains("mlp.format"));
+        assert!(
+            MlpPolicy::from_json_str(&wrong, "t")
+                .unwrap_err()
+                .to_string()
+                .contains("mlp.format")
+        );
         let shape = TINY.replace("[[2.0,-3.0]]", "[[2.0]]");
-        assert!(MlpPolicy::from_json_str(&shape, "t").unwrap_err().to_string().contains("layers[1]"));
+        assert!(
+            MlpPolicy::from_json_str(&shape, "t")
+                .unwrap_err()
+                .to_string()
+                .contains("layers[1]")
+        );
         let p = MlpPolicy::from_json_str(TINY, "t").unwrap();
-        assert!(p.forward(&[1.0]).unwrap_err().to_string().contains("2 fields"));
-        assert!(p.forward(&[f32::NAN, 0.0]).unwrap_err().to_string().contains("observation.a"));
+        assert!(
+            p.forward(&[1.0])
+                .unwrap_err()
+                .to_string()
+                .contains("2 fields")
+        );
+        assert!(
+            p.forward(&[f32::NAN, 0.0])
+                .unwrap_err()
+                .to_string()
+                .contains("observation.a")
+        );
     }
 
     #[test]
