@@ -13,10 +13,7 @@ are inside functions, so ``import ridegym.rl`` needs neither torch nor SB3.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .policy import LearnedPolicy
+from typing import Any
 
 #: The env id that training, loading and the pretrained policy use by default.
 DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
@@ -31,12 +28,17 @@ ENV_VERSION_SETTINGS: dict[str, dict[str, Any]] = {
 TRAINING_SEED_LIMIT = 1_000_000
 
 
+# The submodule first, then the function of the same name over it: `ridegym.rl.pretrained` is
+# the function (the contract's); the module stays in `sys.modules`, and later imports of it do
+# not rebind the attribute. Both need numpy only.
+from .policy import LearnedPolicy  # noqa: E402
+from .pretrained import load_pretrained as _load_pretrained  # noqa: E402
+
+
 def pretrained(name: str = "ppo") -> LearnedPolicy:
     """The pretrained policy shipped in the package (see ``ridegym/rl/weights/``), acting on the
     raw observations of ``gymnasium.make(DEFAULT_ENV_ID)``; needs only numpy."""
-    from .pretrained import load_pretrained
-
-    return load_pretrained(name)
+    return _load_pretrained(name)
 
 
 __all__ = ["DEFAULT_ENV_ID", "ENV_VERSION_SETTINGS", "TRAINING_SEED_LIMIT", "pretrained"]

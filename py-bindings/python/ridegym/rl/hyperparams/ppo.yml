@@ -31,14 +31,19 @@ ridegym/SpeedBumps-v1:
     activation_fn: tanh
     log_std_init: -1.0
 
-# v0 has the asymmetric action map and an absorbing standstill (see issue 9); these settings
-# bring it near v1 for experiments: symmetric +-2 m/s^2.
+# v0 has an asymmetric action map (-1 = -4, +1 = +2 m/s^2) and an absorbing standstill (issue
+# 9): with the defaults PPO drifts into braking and waits out the clock (measured: finished
+# fraction 1.0 -> 0.25 within 12k steps). Two changes that leave the dynamics and observations
+# of gymnasium.make(v0) as they are, so the policy runs on the default env: the time weight 3
+# (reward only: standing 60 s costs -180 against ~-45 for driving through), and a smaller
+# initial exploration (std 0.22), whose braking bias (mean a_cmd of a clipped zero-mean
+# Gaussian through the asymmetric map) is smaller.
 ridegym/SpeedBumps-v0:
   n_envs: 8
   n_timesteps: !!float 2e5
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
-  env_kwargs: {a_brake_max_m_per_s2: 2.0}
+  env_kwargs: {time_weight: 3.0}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
@@ -52,4 +57,4 @@ ridegym/SpeedBumps-v0:
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: tanh
-    log_std_init: -1.0
+    log_std_init: -1.5

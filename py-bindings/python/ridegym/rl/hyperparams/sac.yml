@@ -29,7 +29,7 @@ ridegym/SpeedBumps-v0:
   n_timesteps: !!float 1e5
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: false}
-  env_kwargs: {a_brake_max_m_per_s2: 2.0}
+  env_kwargs: {time_weight: 3.0}  # reward only (see ppo.yml)
   buffer_size: 300000
   learning_starts: 2000
   batch_size: 256
