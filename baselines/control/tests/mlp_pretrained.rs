@@ -54,3 +54,34 @@ fn pretrained_policy_matches_the_python_reference_episode() {
         assert!((g / w - 1.0).abs() < 1e-4, "peak {g} vs {w}");
     }
 }
+
+/// `reproduce --rl`'s row: the learned run at 25 km/h is the reference episode (the protocol's
+/// 25 km/h settings are the env's defaults with the initial suspension, which are the paper's
+/// vehicle's own values), and the table sets it beside method A with the change against A.
+#[test]
+fn learned_row_is_the_reference_episode_beside_method_a() {
+    use ridegym_control::learned::{learned_markdown, run_learned_all};
+    use ridegym_control::protocol::{Method, ProtocolConfig, run_protocol};
+
+    let config = ProtocolConfig {
+        speeds_kmh: vec![25.0],
+        ..ProtocolConfig::default()
+    };
+    let result = run_protocol(&config).unwrap();
+    let policy = MlpPolicy::pretrained().unwrap();
+    let runs = run_learned_all(&result, &policy).unwrap();
+    assert_eq!(runs.len(), 1);
+    let meta: serde_json::Value = serde_json::from_str(META).unwrap();
+    let want = meta["reference_episode"]["mean_bump_accel_peak_m_per_s2"]
+        .as_f64()
+        .unwrap();
+    assert!((runs[0].mean_peak_m_per_s2 / want - 1.0).abs() < 1e-4);
+    let a = result.tables[0].run(Method::A).unwrap().mean_peak_m_per_s2;
+    let md = learned_markdown(&result, &runs);
+    let change = 100.0 * (runs[0].mean_peak_m_per_s2 - a) / a;
+    let row = format!(
+        "| Mean value | {a:.2} | {:.2} ({change:+.2}%) |",
+        runs[0].mean_peak_m_per_s2
+    );
+    assert!(md.contains(&row), "{md}\nwanted {row}");
+}
