@@ -335,14 +335,15 @@ def make_vec_env(
     env_id: str, n_envs: int, seed: int, physics_threads: int, settings: dict[str, Any]
 ) -> Any:
     """The native SB3 VecEnv of ``env_id`` with ``settings``."""
+    import inspect
+
     from ridegym.sb3 import VecEnv
 
-    return VecEnv(
-        n_envs,
-        seed=seed,
-        num_threads=physics_threads,
-        **{**ENV_VERSION_SETTINGS[env_id], **settings},
-    )
+    kwargs: dict[str, Any] = {"seed": seed, "num_threads": physics_threads}
+    if "env_id" in inspect.signature(VecEnv.__init__).parameters:
+        # The VecEnv picks the version itself (and its default is not v0).
+        return VecEnv(n_envs, env_id=env_id, **kwargs, **settings)
+    return VecEnv(n_envs, **kwargs, **{**ENV_VERSION_SETTINGS[env_id], **settings})
 
 
 class _TimedVecEnv:
