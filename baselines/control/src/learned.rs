@@ -6,8 +6,8 @@
 use ridegym_core::env::{Env, EpisodeSettings};
 use serde::Serialize;
 
-use crate::mlp::MlpPolicy;
-use crate::policy::{Policy, PolicyError, run_episode};
+use crate::mlp::{MlpPolicy, run_mlp_episode};
+use crate::policy::{Policy, PolicyError};
 use crate::protocol::{Method, ProtocolConfig, ProtocolResult, percent_change};
 
 /// One run of the learned policy.
@@ -56,10 +56,9 @@ pub fn run_learned(
     settings.initial_speed_kmh = speed_kmh;
     settings.initial_speed_range_kmh = None;
     let mut env = Env::new(settings, 0)?;
-    let mut p = policy.clone();
-    let s = run_episode(&mut env, &mut p)?;
+    let s = run_mlp_episode(&mut env, policy)?;
     Ok(LearnedRun {
-        policy: p.name().to_string(),
+        policy: policy.name().to_string(),
         env_id: policy.env_id.clone(),
         speed_kmh,
         peaks_m_per_s2: s.bump_accel_peaks_m_per_s2.clone(),

@@ -10,7 +10,7 @@
 //! (`MlpForward`) compute in float64 on the same decimals, so they agree to summation order.
 
 use nalgebra::{DMatrix, DVector};
-use ridegym_core::env::EpisodeSettings;
+use ridegym_core::env::{Env, EpisodeSettings, EpisodeSummary};
 use serde::Deserialize;
 
 use crate::policy::{Policy, PolicyError};
@@ -199,6 +199,21 @@ impl MlpPolicy {
         let a = if self.tanh_output { h[0].tanh() } else { h[0] };
         Ok(a.clamp(self.low, self.high))
     }
+}
+
+/// Resets `env` (its own settings), runs one episode with `policy` on the env's observation rows
+/// (of whatever version the env is: the policy checks their length) and returns the summary.
+pub fn run_mlp_episode(env: &mut Env, policy: &MlpPolicy) -> Result<EpisodeSummary, PolicyError> {
+    env.reset(None, None)?;
+    let budget = env.episode_settings().max_control_steps() + 1;
+    for _ in 0..budget {
+        let action = policy.forward(&env.observation()[..])? as f32;
+        let r = env.step(action)?;
+        if r.terminated || r.truncated {
+            return env.summary().cloned().ok_or(PolicyError::NotEnded(budget));
+        }
+    }
+    Err(PolicyError::NotEnded(budget))
 }
 
 impl Policy for MlpPolicy {

@@ -2,8 +2,7 @@
 //! when it exported the weights (`ridegym/rl/weights/ppo.meta.json`, `reference_episode`:
 //! `gymnasium.make(env_id)`'s default settings, seed 0, deterministic actions).
 
-use ridegym_control::mlp::MlpPolicy;
-use ridegym_control::policy::run_episode;
+use ridegym_control::mlp::{MlpPolicy, run_mlp_episode};
 use ridegym_core::env::{Env, EpisodeSettings};
 
 const META: &str = include_str!("../../../py-bindings/python/ridegym/rl/weights/ppo.meta.json");
@@ -28,10 +27,10 @@ fn pretrained_policy_matches_the_python_reference_episode() {
     let env_id = meta["env_id"].as_str().unwrap();
     let reference = &meta["reference_episode"];
     assert_eq!(reference["seed"].as_u64(), Some(0));
-    let mut policy = MlpPolicy::pretrained().unwrap();
+    let policy = MlpPolicy::pretrained().unwrap();
     assert_eq!(policy.env_id, env_id);
     let mut env = Env::new(settings_of(env_id), 0).unwrap();
-    let summary = run_episode(&mut env, &mut policy).unwrap();
+    let summary = run_mlp_episode(&mut env, &policy).unwrap();
     let want_peak = reference["mean_bump_accel_peak_m_per_s2"].as_f64().unwrap();
     let got_peak = summary.mean_bump_accel_peak_m_per_s2;
     assert!(
