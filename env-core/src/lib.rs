@@ -3,7 +3,7 @@
 //! The physics of ridegym: a general semi-recursive multibody engine ([`multibody`]), the
 //! paper's 16-DOF vehicle built on it ([`vehicle`]), the speed-bump road ([`road`]), the
 //! rigid-disc radial tyre ([`tyre`]), the driveline ([`driveline`]), fixed-step integration and
-//! measured outputs ([`sim`]) and ride-comfort metrics ([`comfort`]).
+//! measured outputs ([`sim`]), the step-size stability check ([`stability`]) and ride-comfort metrics ([`comfort`]).
 //!
 //! Axes follow ISO 8855 (x forward, y left, z up); every quantity is SI unless its doc comment
 //! says otherwise. This crate does no I/O beyond parsing TOML strings, and knows nothing of
@@ -17,6 +17,7 @@ pub mod error;
 pub mod multibody;
 pub mod road;
 pub mod sim;
+pub mod stability;
 pub mod tyre;
 pub mod vehicle;
 

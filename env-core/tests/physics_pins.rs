@@ -45,7 +45,10 @@ fn seat_acceleration_is_the_rigid_body_transfer_from_the_cg() {
         worst = worst.max((o.seat_accel_z - (o.cg_accel_z + transfer)).abs());
         largest_transfer = largest_transfer.max(transfer.abs());
     }
-    assert!(worst < 1e-9, "seat output off the rigid-body transfer by {worst} m/s^2");
+    assert!(
+        worst < 1e-9,
+        "seat output off the rigid-body transfer by {worst} m/s^2"
+    );
     assert!(
         largest_transfer > 1.0,
         "the test must see the lever arm: largest transfer {largest_transfer} m/s^2"
@@ -83,7 +86,10 @@ fn linearise(cfg: &VehicleConfig) -> Linearised {
     let mut a0 = vec![0.0; n];
     vm0.evaluate(&y0[..n], &y0[n..], &mut a0).unwrap();
     let m = vm0.model().reduced_mass_matrix();
-    Linearised { k: -(&m * &da), sim }
+    Linearised {
+        k: -(&m * &da),
+        sim,
+    }
 }
 
 /// Position in the independent coordinates of coordinate `k` of body `body`.
@@ -125,24 +131,27 @@ fn torsion_bar_adds_k_f_to_the_arm_stiffness_and_k_f_over_lever_squared_to_the_w
     // relative (5 N m/rad on a change of 5000) is far above that and 100x below a 10% error.
     let base = 4901.0;
     let mut cfg = VehicleConfig::paper_default();
-    cfg.set("front.torsion_bar_stiffness_n_m_per_rad", base).unwrap();
+    cfg.set("front.torsion_bar_stiffness_n_m_per_rad", base)
+        .unwrap();
     let lin0 = linearise(&cfg);
-    let arms = [0, 1].map(|s| {
-        independent_index(&lin0.sim, lin0.sim.vehicle().bodies().lower_arm[s], 0)
-    });
+    let arms =
+        [0, 1].map(|s| independent_index(&lin0.sim, lin0.sim.vehicle().bodies().lower_arm[s], 0));
     let mr = front_motion_ratio(&lin0.sim);
     // The vehicle file's lever: the lower arm from its pivot axis to the ball joint (0.30 m).
     // The wheel centre moves with the knuckle, which tilts a little as the arm swings (camber
     // gain of the short-long arms) and carries the centre 0.05 m outboard and 0.13 m above
     // the ball joint, so the kinematic ratio is near, not at, that lever (measured 0.295):
     // 5% tolerance (a lever 5% off would be a wheel rate 10% off).
-    let lever = (Vector3::from(cfg.front.lower_ball_joint_m) - Vector3::from(cfg.front.lower_arm_pivot_m)).norm();
+    let lever = (Vector3::from(cfg.front.lower_ball_joint_m)
+        - Vector3::from(cfg.front.lower_arm_pivot_m))
+    .norm();
     assert!(
         ((mr.abs() - lever) / lever).abs() < 0.05,
         "motion ratio {mr} m/rad vs the file's lever {lever} m"
     );
     for k_f in [1000.0, 10000.0, 20000.0] {
-        cfg.set("front.torsion_bar_stiffness_n_m_per_rad", k_f).unwrap();
+        cfg.set("front.torsion_bar_stiffness_n_m_per_rad", k_f)
+            .unwrap();
         let lin = linearise(&cfg);
         let dk = &lin.k - &lin0.k;
         let expected = k_f - base;
@@ -192,9 +201,7 @@ fn front_ride_rates(cfg: &VehicleConfig) -> (f64, f64) {
     let stiff: Vec<usize> = (0..vm.dof())
         .filter(|&i| !free.contains(&model.independent()[i]))
         .collect();
-    let ks = DMatrix::from_fn(stiff.len(), stiff.len(), |i, j| {
-        lin.k[(stiff[i], stiff[j])]
-    });
+    let ks = DMatrix::from_fn(stiff.len(), stiff.len(), |i, j| lin.k[(stiff[i], stiff[j])]);
     let ks = (&ks + ks.transpose()) * 0.5;
     let heave = independent_index(&lin.sim, ch, 2);
     let row = stiff.iter().position(|&i| i == heave).unwrap();
@@ -225,7 +232,8 @@ fn front_ride_rate_changes_with_k_f_as_the_wheel_rate_in_series_with_the_tyre() 
         "paper k_f: ride rate {model0} N/m vs series estimate {series0} N/m"
     );
     for k_f in [1000.0, 10000.0, 20000.0] {
-        cfg.set("front.torsion_bar_stiffness_n_m_per_rad", k_f).unwrap();
+        cfg.set("front.torsion_bar_stiffness_n_m_per_rad", k_f)
+            .unwrap();
         let (model, series) = front_ride_rates(&cfg);
         let (dm, ds) = (model - model0, series - series0);
         assert!(

@@ -176,7 +176,11 @@ impl Env {
     fn build(settings: &EpisodeSettings, draw: &EpisodeDraw) -> Result<Simulation, CoreError> {
         let vehicle = settings.vehicle_config()?;
         let road = Road::from_config(&settings.road_config(draw))?;
-        Simulation::new(&vehicle, &road, &settings.sim_settings(draw))
+        let sim = Simulation::new(&vehicle, &road, &settings.sim_settings(draw))?;
+        // Once per build (resets with the same build key reuse the simulation): refuse a
+        // physics step at which RK4 would blow up for this vehicle.
+        crate::stability::check_physics_step(&sim)?;
+        Ok(sim)
     }
 
     /// Starts a new episode: reseeds the RNG if `seed` is given, uses `options` as this

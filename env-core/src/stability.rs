@@ -1,0 +1,342 @@
+//! Whether explicit RK4 is stable at a simulation's physics step: the vehicle's equations of
+//! motion, linearised at the initial state (static equilibrium, tyres in contact), must have
+//! every eigenvalue lambda with lambda h inside RK4's absolute stability region
+//! |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1.
+//!
+//! The stiff modes are the wheel hops (tyre radial stiffness and damping against the unsprung
+//! masses) and the damper modes (c_f, c_r against the unsprung masses): with a stiff damper or a
+//! long step their lambda h leaves the region and the state grows without bound within a few
+//! steps. Checking at reset refuses such settings with the largest stable step instead.
+
+use nalgebra::{Complex, DMatrix, DVector, Schur};
+
+use crate::error::CoreError;
+use crate::sim::Simulation;
+
+/// Fraction of the linearised stability limit that a physics step may use. The limit is exact
+/// for the two linearisations (in contact and airborne); over a bump the modes move with the
+/// loads (the contact normal turns, the suspension geometry changes with travel), and the
+/// finite-difference Jacobian is accurate to about 1e-6. Measured with c_f = 50000 N s/m
+/// (tests/step_stability.rs): runs over the paper's bumps stay finite up to the limit and blow
+/// up at 1.1 of it; 0.9 keeps that 10% as the margin.
+pub const STABLE_STEP_FRACTION: f64 = 0.9;
+
+/// RK4's amplification factor |R(z)| = |1 + z + z^2/2 + z^3/6 + z^4/24| for the test equation
+/// y' = lambda y with z = lambda h.
+pub fn rk4_amplification(z: Complex<f64>) -> f64 {
+    let one = Complex::new(1.0, 0.0);
+    (one + z * (one + z * (0.5 + z * (1.0 / 6.0 + z / 24.0)))).norm()
+}
+
+/// Distance from the origin to the boundary of RK4's stability region along the ray of
+/// direction `direction` (any non-zero complex number; only its angle matters): the largest s
+/// with |R(t d)| <= 1 for every t in [0, s], d = direction / |direction|. 2.785 on the negative
+/// real axis, 2 sqrt(2) on the imaginary axis.
+pub fn rk4_stability_radius(direction: Complex<f64>) -> f64 {
+    let d = direction / direction.norm();
+    // Round-off of |R| near the imaginary axis, where |R|^2 = 1 - y^6/72 + ... touches 1.
+    let inside = |t: f64| rk4_amplification(d * t) <= 1.0 + 1e-12;
+    // The region lies within |z| < 3; scan in steps of 1e-3 (finer than any lobe), then bisect.
+    let dt = 1e-3;
+    let mut lo = 0.0;
+    while lo < 4.0 && inside(lo + dt) {
+        lo += dt;
+    }
+    let mut hi = lo + dt;
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if inside(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// Which part of the vehicle a mode lives in (by its largest coordinates).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeGroup {
+    /// Front corners: lower arms and front wheels (k_f, c_f, the tyre).
+    FrontSuspension,
+    /// Rear axle and rear wheels (c_r, leaf springs, the tyre).
+    RearSuspension,
+    /// Wheel spin against the tyre's slip stiffness.
+    WheelSpin,
+    /// The chassis or the steering rack.
+    Body,
+}
+
+impl ModeGroup {
+    fn describe(self) -> &'static str {
+        match self {
+            ModeGroup::FrontSuspension => "front suspension (wheel hop / damper) mode",
+            ModeGroup::RearSuspension => "rear suspension (axle hop / damper) mode",
+            ModeGroup::WheelSpin => "wheel-spin (tyre slip) mode",
+            ModeGroup::Body => "chassis or steering-rack mode",
+        }
+    }
+}
+
+/// The largest stable RK4 step of a simulation and the mode that sets it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepLimit {
+    /// Largest step h (s) with every lambda h inside RK4's stability region (no margin).
+    pub max_stable_step_s: f64,
+    /// The eigenvalue that sets it (1/s).
+    pub limiting_eigenvalue: Complex<f64>,
+    /// Where that mode lives.
+    pub limiting_mode: ModeGroup,
+    /// Whether the limit is that of the wheels off the ground (else in contact).
+    pub airborne: bool,
+}
+
+impl StepLimit {
+    /// The largest step the check accepts: [`STABLE_STEP_FRACTION`] of the limit, rounded down
+    /// to three significant digits so the printed value is itself accepted (s).
+    pub fn allowed_step_s(&self) -> f64 {
+        floor_sig3(STABLE_STEP_FRACTION * self.max_stable_step_s)
+    }
+}
+
+fn floor_sig3(x: f64) -> f64 {
+    if !(x.is_finite() && x > 0.0) {
+        return x;
+    }
+    // Multiply, floor and divide by a power of ten, so that 0.003129 gives exactly 0.00312.
+    let m = 10f64.powi(2 - x.log10().floor() as i32);
+    (x * m).floor() / m
+}
+
+/// Jacobian (2n x 2n) of the state derivative f(y) = [z_i'; z_i''(z_i, z_i')] of `sim`'s
+/// vehicle at the state `y0` and a zero command, by central differences: 1e-7 in the
+/// positions (m, rad) and 1e-6 in the velocities, scaled by the coordinate's size.
+pub fn state_jacobian(sim: &Simulation, y0: &[f64]) -> Result<DMatrix<f64>, CoreError> {
+    let mut vm = sim.vehicle().clone();
+    vm.set_command(0.0);
+    let n = y0.len() / 2;
+    let mut jac = DMatrix::zeros(2 * n, 2 * n);
+    let (mut acc_p, mut acc_m) = (vec![0.0; n], vec![0.0; n]);
+    let mut y = y0.to_vec();
+    for j in 0..2 * n {
+        let base = if j < n { 1e-7 } else { 1e-6 };
+        let h = base * y0[j].abs().max(1.0);
+        y[j] = y0[j] + h;
+        vm.evaluate(&y[..n], &y[n..], &mut acc_p)?;
+        y[j] = y0[j] - h;
+        vm.evaluate(&y[..n], &y[n..], &mut acc_m)?;
+        y[j] = y0[j];
+        // d(z_i')/dy_j is the identity block.
+        if j >= n {
+            jac[(j - n, j)] = 1.0;
+        }
+        for i in 0..n {
+            jac[(n + i, j)] = (acc_p[i] - acc_m[i]) / (2.0 * h);
+        }
+    }
+    Ok(jac)
+}
+
+/// The largest stable RK4 step of `sim`'s vehicle, from the eigenvalues of
+/// [`state_jacobian`] at two states: the initial state (static equilibrium, tyres in contact)
+/// and the same state lifted 0.5 m, all wheels off the ground. A wheel that leaves the road
+/// over a bump loses its tyre spring, and its damper mode becomes the faster
+/// lambda ~ -c / m_unsprung; with stiff dampers that mode, not the one in contact, sets the
+/// limit (with c_f = 20000 N s/m: 7.0 ms airborne against 9.5 ms in contact, and runs over the
+/// bumps blow up at 7 ms).
+///
+/// Modes with a positive real part (the neutral rigid-body modes, within round-off) are
+/// checked on the imaginary axis: their growth is the physics', not the integrator's, but
+/// their oscillation still must not leave the region. The wheel-spin modes are those of the
+/// simulation's own step (the vehicle bounds their rate by 1.5 / h through the slip reference
+/// floor, so they never refuse it); the other modes do not depend on the step.
+pub fn step_limit(sim: &Simulation) -> Result<StepLimit, CoreError> {
+    let y0 = sim.state().to_vec();
+    let mut lifted = y0.clone();
+    let vm = sim.vehicle();
+    let heave = vm.model().coord_index(vm.bodies().chassis, 2);
+    if let Some(i) = vm.model().independent().iter().position(|&k| k == heave) {
+        lifted[i] += 0.5;
+    }
+    let mut best = StepLimit {
+        max_stable_step_s: f64::INFINITY,
+        limiting_eigenvalue: Complex::new(0.0, 0.0),
+        limiting_mode: ModeGroup::Body,
+        airborne: false,
+    };
+    for (airborne, y) in [(false, &y0), (true, &lifted)] {
+        let jac = state_jacobian(sim, y)?;
+        let non_finite = || CoreError::NonFinite {
+            time: 0.0,
+            what: "linearised equations of motion".into(),
+        };
+        if jac.iter().any(|v| !v.is_finite()) {
+            return Err(non_finite());
+        }
+        let eig = Schur::try_new(jac.clone(), f64::EPSILON, 100_000)
+            .ok_or_else(non_finite)?
+            .complex_eigenvalues();
+        let mut limiting = None;
+        for &lambda in eig.iter() {
+            let z = Complex::new(lambda.re.min(0.0), lambda.im);
+            // Modes slower than 1e-6 1/s take 1e6 s to move: no step of at most 10 ms is
+            // limited by them.
+            if z.norm() < 1e-6 {
+                continue;
+            }
+            let h = rk4_stability_radius(z) / z.norm();
+            if h < best.max_stable_step_s {
+                best.max_stable_step_s = h;
+                best.limiting_eigenvalue = lambda;
+                best.airborne = airborne;
+                limiting = Some(lambda);
+            }
+        }
+        if let Some(lambda) = limiting {
+            best.limiting_mode = mode_group(sim, &jac, lambda);
+        }
+    }
+    Ok(best)
+}
+
+/// The group of the coordinates that dominate the eigenvector of `lambda`, found by two steps
+/// of inverse iteration (position part; velocities are lambda times positions).
+fn mode_group(sim: &Simulation, jac: &DMatrix<f64>, lambda: Complex<f64>) -> ModeGroup {
+    let m = jac.nrows();
+    let n = m / 2;
+    // Shift off the eigenvalue so that the solve is regular.
+    let shift = lambda + Complex::new(1e-7, 1e-7) * lambda.norm().max(1.0);
+    let a = jac.map(|v| Complex::new(v, 0.0)) - DMatrix::identity(m, m) * shift;
+    let lu = a.lu();
+    let mut x = DVector::from_element(m, Complex::new(1.0, 0.0));
+    for _ in 0..2 {
+        match lu.solve(&x) {
+            Some(v) if v.iter().all(|c| c.re.is_finite() && c.im.is_finite()) => {
+                let s = v.norm();
+                x = v / Complex::new(s, 0.0);
+            }
+            _ => return ModeGroup::Body,
+        }
+    }
+    let vm = sim.vehicle();
+    let model = vm.model();
+    let spins = vm.spin_coords();
+    let mut weight = [0.0; 4];
+    for (i, &k) in model.independent().iter().enumerate().take(n) {
+        let name = model.body_name(model.coord_body(k));
+        let group = if spins.contains(&k) {
+            ModeGroup::WheelSpin
+        } else if name.starts_with("lower_arm")
+            || name.starts_with("knuckle")
+            || name == "wheel_FL"
+            || name == "wheel_FR"
+        {
+            ModeGroup::FrontSuspension
+        } else if name.starts_with("rear") || name == "wheel_RL" || name == "wheel_RR" {
+            ModeGroup::RearSuspension
+        } else {
+            ModeGroup::Body
+        };
+        weight[group as usize] += x[i].norm();
+    }
+    let groups = [
+        ModeGroup::FrontSuspension,
+        ModeGroup::RearSuspension,
+        ModeGroup::WheelSpin,
+        ModeGroup::Body,
+    ];
+    let mut best = 0;
+    for g in 1..4 {
+        if weight[g] > weight[best] {
+            best = g;
+        }
+    }
+    groups[best]
+}
+
+/// Refuses a simulation whose physics step is above [`StepLimit::allowed_step_s`], with a
+/// [`CoreError::InvalidValue`] naming `physics_step_s`, its value, the largest stable step and
+/// the settings that set the limiting mode (episode keys `c_f`, `c_r`, `k_f` and the vehicle
+/// paths of the tyre); else returns the limit.
+pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
+    let limit = step_limit(sim)?;
+    let h = sim.settings().physics_step_s;
+    let allowed = limit.allowed_step_s();
+    if h <= allowed {
+        return Ok(limit);
+    }
+    let c = sim.vehicle().config();
+    // Off the ground the tyre takes no part in the suspension modes.
+    let tyre = if limit.airborne {
+        String::new()
+    } else {
+        format!(
+            ", vehicle.tyre.radial_stiffness_n_per_m = {} N/m, \
+             vehicle.tyre.radial_damping_n_s_per_m = {} N s/m",
+            c.tyre.radial_stiffness_n_per_m, c.tyre.radial_damping_n_s_per_m
+        )
+    };
+    let culprits = match limit.limiting_mode {
+        ModeGroup::FrontSuspension => format!(
+            "c_f = {} N s/m, k_f = {} N m/rad{tyre}",
+            c.front.damper_n_s_per_m, c.front.torsion_bar_stiffness_n_m_per_rad
+        ),
+        ModeGroup::RearSuspension => format!(
+            "c_r = {} N s/m, vehicle.rear.leaf_spring_rate_n_per_m = {} N/m{tyre}",
+            c.rear.damper_n_s_per_m, c.rear.leaf_spring_rate_n_per_m
+        ),
+        ModeGroup::WheelSpin => format!(
+            "vehicle.tyre.longitudinal_slip_stiffness = {}, vehicle.wheel.spin_inertia_kg_m2 = {} kg m^2",
+            c.tyre.longitudinal_slip_stiffness, c.wheel.spin_inertia_kg_m2
+        ),
+        ModeGroup::Body => format!(
+            "c_f = {} N s/m, c_r = {} N s/m, k_f = {} N m/rad, vehicle.front.steering_rack_stiffness_n_per_m = {} N/m",
+            c.front.damper_n_s_per_m,
+            c.rear.damper_n_s_per_m,
+            c.front.torsion_bar_stiffness_n_m_per_rad,
+            c.front.steering_rack_stiffness_n_per_m
+        ),
+    };
+    let l = limit.limiting_eigenvalue;
+    Err(CoreError::invalid(
+        "physics_step_s",
+        h,
+        format!(
+            "at most {allowed} s for these settings: explicit RK4 is unstable above {:.3e} s \
+             (the {}{}, eigenvalue {:.0}{:+.0}i 1/s, set by {culprits}); physics_step_s may use \
+             {STABLE_STEP_FRACTION} of that limit. Lower physics_step_s, or soften those settings",
+            limit.max_stable_step_s,
+            limit.limiting_mode.describe(),
+            if limit.airborne {
+                " with the wheels off the ground"
+            } else {
+                " with the tyres in contact"
+            },
+            l.re,
+            l.im,
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rk4_region_meets_the_axes_at_the_textbook_limits() {
+        // Real axis: the root of 1 + z + z^2/2 + z^3/6 + z^4/24 = -1 near -2.785 (Hairer &
+        // Wanner); imaginary axis: |R(iy)|^2 = 1 - y^6/72 + y^8/576 = 1 at y = 2 sqrt 2.
+        let real = rk4_stability_radius(Complex::new(-1.0, 0.0));
+        assert!((real - 2.7853).abs() < 1e-4, "{real}");
+        let imag = rk4_stability_radius(Complex::new(0.0, 1.0));
+        assert!((imag - 8f64.sqrt()).abs() < 1e-6, "{imag}");
+        assert!(rk4_amplification(Complex::new(-2.7, 0.0)) < 1.0);
+        assert!(rk4_amplification(Complex::new(-2.9, 0.0)) > 1.0);
+    }
+
+    #[test]
+    fn allowed_step_is_rounded_down() {
+        assert_eq!(floor_sig3(0.003_129), 0.00312);
+        assert!(floor_sig3(0.009_999_9) <= 0.009_999_9);
+    }
+}

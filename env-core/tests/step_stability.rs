@@ -1,0 +1,122 @@
+//! The physics step against RK4's stability limit (issue 12, "allowed settings that blow up"):
+//! settings whose linearised modes leave RK4's stability region at the chosen step are refused
+//! at reset, naming `physics_step_s` and the largest stable step; the prediction is checked
+//! against runs of the simulation itself, bypassing the check.
+
+use ridegym_core::CoreError;
+use ridegym_core::env::{Env, EpisodeSettings};
+use ridegym_core::road::Road;
+use ridegym_core::sim::{SimSettings, Simulation};
+use ridegym_core::stability::{STABLE_STEP_FRACTION, StepLimit, check_physics_step, step_limit};
+
+fn settings(c_f: Option<f64>, c_r: Option<f64>, k_f: Option<f64>, step: f64) -> EpisodeSettings {
+    EpisodeSettings {
+        c_f,
+        c_r,
+        k_f,
+        physics_step_s: step,
+        ..EpisodeSettings::default()
+    }
+}
+
+/// The paper's road and run at step `h` with the vehicle of `s`, built directly (no check).
+fn simulation(s: &EpisodeSettings, h: f64) -> Result<Simulation, CoreError> {
+    let sim_settings = SimSettings {
+        physics_step_s: h,
+        ..SimSettings::default()
+    };
+    Simulation::new(&s.vehicle_config()?, &Road::paper_default(), &sim_settings)
+}
+
+/// The limit of the modes that do not depend on the step: built at the longest allowed step,
+/// 10 ms, where the wheel-spin modes (bounded by 1.5 / h, limit >= 18.6 ms) cannot set it.
+fn limit_of(s: &EpisodeSettings) -> StepLimit {
+    step_limit(&simulation(s, 1e-2).unwrap()).unwrap()
+}
+
+fn refusal(options: &EpisodeSettings) -> String {
+    let mut env = Env::new(EpisodeSettings::default(), 7).unwrap();
+    let err = env.reset(None, Some(options)).unwrap_err();
+    // The refused reset leaves the env usable.
+    assert!(env.step(0.0).is_ok());
+    match &err {
+        CoreError::InvalidValue { field, .. } => assert_eq!(field, "physics_step_s"),
+        other => panic!("{other:?}"),
+    }
+    err.to_string()
+}
+
+/// The number after "at most " in a refusal (s).
+fn stated_maximum(msg: &str) -> f64 {
+    let rest = &msg[msg.find("at most ").expect(msg) + 8..];
+    rest.split_whitespace().next().unwrap().parse().expect(msg)
+}
+
+#[test]
+fn reported_blow_up_settings_are_refused_at_reset_with_the_stable_step() {
+    // Issue 12: {c_f: 50000, physics_step_s: 0.005} failed after the first step and
+    // {physics_step_s: 0.01, c_f: 20000} at step 4. Both are refused at reset now, naming
+    // physics_step_s, the culprit c_f and the largest step that is accepted.
+    for (c_f, h) in [(50000.0, 0.005), (20000.0, 0.01)] {
+        let msg = refusal(&settings(Some(c_f), None, None, h));
+        assert!(
+            msg.contains("physics_step_s") && msg.contains(&format!("c_f = {c_f}")),
+            "{msg}"
+        );
+        let max = stated_maximum(&msg);
+        assert!(max > 0.0 && max < h, "{msg}");
+        // The stated maximum is accepted (the control period 0.1 s is kept a multiple).
+        let mut ok = settings(Some(c_f), None, None, max);
+        ok.control_period_s = max * (0.1 / max).round();
+        let mut env = Env::new(EpisodeSettings::default(), 7).unwrap();
+        env.reset(None, Some(&ok)).unwrap();
+    }
+}
+
+#[test]
+fn default_settings_and_the_suspension_box_pass_at_1_ms() {
+    let mut cases = vec![settings(None, None, None, 1e-3)];
+    for k_f in [1000.0, 20000.0] {
+        for c_f in [0.0, 50000.0] {
+            for c_r in [0.0, 50000.0] {
+                cases.push(settings(Some(c_f), Some(c_r), Some(k_f), 1e-3));
+            }
+        }
+    }
+    for s in &cases {
+        let sim = simulation(s, 1e-3).unwrap();
+        let limit = check_physics_step(&sim).unwrap_or_else(|e| panic!("{s:?}: {e}"));
+        assert!(limit.allowed_step_s() >= 1e-3, "{limit:?}");
+    }
+    // And through the env itself.
+    assert!(Env::new(cases[0].clone(), 1).is_ok());
+    assert!(Env::new(cases[cases.len() - 1].clone(), 1).is_ok());
+}
+
+#[test]
+fn predicted_limit_separates_finite_episodes_from_blow_ups() {
+    // Independent check of the prediction: the simulation itself, built directly (no check),
+    // over the paper's five bumps at 25 km/h. Just inside the accepted step the whole run is
+    // finite; 25% beyond the linearised limit the state blows up (the simulation reports a
+    // non-finite state).
+    for c_f in [20000.0, 50000.0] {
+        let s = settings(Some(c_f), None, None, 1e-3);
+        let limit = limit_of(&s);
+        let inside = limit.allowed_step_s();
+        let sim = simulation(&s, inside).unwrap();
+        assert!(check_physics_step(&sim).is_ok());
+        let mut sim = sim;
+        let run = sim.run(|_| 0.0, 0.1, 60.0, 0).unwrap_or_else(|e| {
+            panic!("c_f {c_f}: {inside} s inside the limit {limit:?} blew up: {e}")
+        });
+        assert!(run.summary.completed && run.summary.mean_accel_peak.is_finite());
+        let outside = 1.25 * limit.max_stable_step_s;
+        let mut sim = simulation(&s, outside).unwrap();
+        assert!(check_physics_step(&sim).is_err());
+        match sim.run(|_| 0.0, 0.1, 60.0, 0) {
+            Err(CoreError::NonFinite { .. }) => {}
+            other => panic!("c_f {c_f}: {outside} s outside the limit did not blow up: {other:?}"),
+        }
+    }
+    assert!(STABLE_STEP_FRACTION < 1.0);
+}
