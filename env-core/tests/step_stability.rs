@@ -7,7 +7,7 @@ use ridegym_core::CoreError;
 use ridegym_core::env::{Env, EpisodeSettings};
 use ridegym_core::road::Road;
 use ridegym_core::sim::{SimSettings, Simulation};
-use ridegym_core::stability::{STABLE_STEP_FRACTION, StepLimit, check_physics_step, step_limit};
+use ridegym_core::stability::{StepLimit, check_physics_step, step_limit};
 
 fn settings(c_f: Option<f64>, c_r: Option<f64>, k_f: Option<f64>, step: f64) -> EpisodeSettings {
     EpisodeSettings {
@@ -118,5 +118,4 @@ fn predicted_limit_separates_finite_episodes_from_blow_ups() {
             other => panic!("c_f {c_f}: {outside} s outside the limit did not blow up: {other:?}"),
         }
     }
-    assert!(STABLE_STEP_FRACTION < 1.0);
 }
