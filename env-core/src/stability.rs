@@ -36,8 +36,9 @@ pub fn rk4_stability_radius(direction: Complex<f64>) -> f64 {
     let d = direction / direction.norm();
     // Round-off of |R| near the imaginary axis, where |R|^2 = 1 - y^6/72 + ... touches 1.
     let inside = |t: f64| rk4_amplification(d * t) <= 1.0 + 1e-12;
-    // The region lies within |z| < 3; scan in steps of 1e-3 (finer than any lobe), then bisect.
-    let dt = 1e-3;
+    // The region lies within |z| < 3 and, in the left half-plane, is star-shaped about the
+    // origin: scan in steps of 0.01, then bisect.
+    let dt = 1e-2;
     let mut lo = 0.0;
     while lo < 4.0 && inside(lo + dt) {
         lo += dt;
@@ -138,8 +139,8 @@ pub fn state_jacobian(sim: &Simulation, y0: &[f64]) -> Result<DMatrix<f64>, Core
 }
 
 /// The largest stable RK4 step of `sim`'s vehicle, from the eigenvalues of
-/// [`state_jacobian`] at two states: the initial state (static equilibrium, tyres in contact)
-/// and the same state lifted 0.5 m, all wheels off the ground. A wheel that leaves the road
+/// [`state_jacobian`] at two states: the initial positions at rest (static equilibrium, tyres
+/// in contact) and the same state lifted 0.5 m, all wheels off the ground. A wheel that leaves the road
 /// over a bump loses its tyre spring, and its damper mode becomes the faster
 /// lambda ~ -c / m_unsprung; with stiff dampers that mode, not the one in contact, sets the
 /// limit (with c_f = 20000 N s/m: 7.0 ms airborne against 9.5 ms in contact, and runs over the
@@ -151,7 +152,11 @@ pub fn state_jacobian(sim: &Simulation, y0: &[f64]) -> Result<DMatrix<f64>, Core
 /// simulation's own step (the vehicle bounds their rate by 1.5 / h through the slip reference
 /// floor, so they never refuse it); the other modes do not depend on the step.
 pub fn step_limit(sim: &Simulation) -> Result<StepLimit, CoreError> {
-    let y0 = sim.state().to_vec();
+    // At rest: the tyre's slip stiffness is largest below its low-speed limit, so the slip
+    // and wind-up modes are at their fastest; the other modes do not depend on the speed.
+    let mut y0 = sim.state().to_vec();
+    let n = y0.len() / 2;
+    y0[n..].fill(0.0);
     let mut lifted = y0.clone();
     let vm = sim.vehicle();
     let heave = vm.model().coord_index(vm.bodies().chassis, 2);

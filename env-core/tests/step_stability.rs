@@ -99,15 +99,19 @@ fn predicted_limit_separates_finite_episodes_from_blow_ups() {
     // over the paper's five bumps at 25 km/h. Just inside the accepted step the whole run is
     // finite; 25% beyond the linearised limit the state blows up (the simulation reports a
     // non-finite state).
-    for c_f in [20000.0, 50000.0] {
-        let s = settings(Some(c_f), None, None, 1e-3);
+    for (c_f, c_r) in [
+        (Some(20000.0), None),
+        (Some(50000.0), None),
+        (None, Some(50000.0)),
+    ] {
+        let s = settings(c_f, c_r, None, 1e-3);
         let limit = limit_of(&s);
         let inside = limit.allowed_step_s();
         let sim = simulation(&s, inside).unwrap();
         assert!(check_physics_step(&sim).is_ok());
         let mut sim = sim;
         let run = sim.run(|_| 0.0, 0.1, 60.0, 0).unwrap_or_else(|e| {
-            panic!("c_f {c_f}: {inside} s inside the limit {limit:?} blew up: {e}")
+            panic!("c_f {c_f:?} c_r {c_r:?}: {inside} s inside the limit {limit:?} blew up: {e}")
         });
         assert!(run.summary.completed && run.summary.mean_accel_peak.is_finite());
         let outside = 1.25 * limit.max_stable_step_s;
@@ -115,7 +119,9 @@ fn predicted_limit_separates_finite_episodes_from_blow_ups() {
         assert!(check_physics_step(&sim).is_err());
         match sim.run(|_| 0.0, 0.1, 60.0, 0) {
             Err(CoreError::NonFinite { .. }) => {}
-            other => panic!("c_f {c_f}: {outside} s outside the limit did not blow up: {other:?}"),
+            other => panic!(
+                "c_f {c_f:?} c_r {c_r:?}: {outside} s outside the limit did not blow up: {other:?}"
+            ),
         }
     }
 }
