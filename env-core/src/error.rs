@@ -15,6 +15,17 @@ pub enum CoreError {
         /// The allowed range or set, as text.
         allowed: String,
     },
+    /// An action is not finite, or a batch of actions has the wrong length.
+    #[error("invalid action: {value} (allowed: {allowed})")]
+    InvalidAction {
+        /// The offending action (or batch length) as text.
+        value: String,
+        /// What is allowed, as text.
+        allowed: String,
+    },
+    /// `step` was called after the episode ended, before `reset`.
+    #[error("step called after the episode ended: reset() before stepping again")]
+    EpisodeEnded,
     /// A TOML file could not be parsed (unknown field, wrong type, syntax).
     #[error("could not parse {what}: {message}")]
     Parse {
@@ -49,7 +60,35 @@ pub enum CoreError {
     },
 }
 
+/// Who is at fault for a [`CoreError`], the one classification every front end maps onto its
+/// own error types (Python's exception tree, the server's error codes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// A setting, option or input file is unknown, mistyped or out of range.
+    InvalidSetting,
+    /// An action is not finite or has the wrong length.
+    InvalidAction,
+    /// A call out of order (a step after the episode ended).
+    Usage,
+    /// The simulation could not be built or go on.
+    Simulation,
+}
+
 impl CoreError {
+    /// The kind of this error (see [`ErrorKind`]).
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            CoreError::InvalidValue { .. } | CoreError::Parse { .. } | CoreError::Model(_) => {
+                ErrorKind::InvalidSetting
+            }
+            CoreError::InvalidAction { .. } => ErrorKind::InvalidAction,
+            CoreError::EpisodeEnded => ErrorKind::Usage,
+            CoreError::ConstraintsNotConverged { .. }
+            | CoreError::Singular(_)
+            | CoreError::NonFinite { .. } => ErrorKind::Simulation,
+        }
+    }
+
     /// Builds an [`CoreError::InvalidValue`].
     pub fn invalid(
         field: impl Into<String>,

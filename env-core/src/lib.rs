@@ -20,4 +20,4 @@ pub mod sim;
 pub mod tyre;
 pub mod vehicle;
 
-pub use error::CoreError;
+pub use error::{CoreError, ErrorKind};

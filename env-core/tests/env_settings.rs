@@ -158,7 +158,7 @@ fn each_out_of_range_field_is_named() {
         (
             "vehicle.no.such.path",
             EpisodeSettings {
-                vehicle: [("no.such.path".to_string(), 1.0)].into(),
+                vehicle: [("no.such.path".to_string(), 1.0.into())].into(),
                 ..d()
             },
         ),
@@ -187,11 +187,12 @@ fn bad_reset_options_and_bad_actions_leave_the_env_unchanged() {
         field_of(env.reset(None, Some(&bad)).expect_err("bad")),
         "bump_height_m"
     );
-    assert_eq!(field_of(env.step(f32::NAN).expect_err("NaN")), "action");
-    assert_eq!(
-        field_of(env.step(f32::INFINITY).expect_err("inf")),
-        "action"
-    );
+    for bad in [f32::NAN, f32::INFINITY] {
+        assert!(matches!(
+            env.step(bad).expect_err("non-finite action"),
+            CoreError::InvalidAction { .. }
+        ));
+    }
     // The untouched twin is the reference: same observation and same next step, bit for bit.
     assert_eq!(env.observation(), twin.observation());
     for _ in 0..5 {

@@ -144,9 +144,7 @@ fn non_finite_action_is_rejected_before_any_sub_env_moves() {
     let err = v
         .step(&[0.0, f32::NAN, 0.0], &mut obs, &mut r, &mut te, &mut tr)
         .expect_err("NaN action");
-    assert!(
-        matches!(err, ridegym_core::CoreError::InvalidValue { ref field, .. } if field == "action")
-    );
+    assert!(matches!(err, ridegym_core::CoreError::InvalidAction { .. }));
     assert_eq!(obs, before);
     for i in 0..3 {
         assert_eq!(

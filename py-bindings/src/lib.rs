@@ -3,8 +3,9 @@
 //! The private native module `ridegym._ridegym` of the Python package `ridegym`: thin pyo3
 //! classes over [`ridegym_core::env::Env`] and [`ridegym_core::env::VecEnv`] that write into
 //! numpy arrays owned by the Python wrappers, with the GIL released while Rust steps.
-//! Settings cross the boundary as JSON text (the Python side calls `json.dumps`), so serde's
-//! messages name unknown or mistyped fields.
+//! Settings cross the boundary as JSON text (the Python side calls `json.dumps`, refusing first
+//! what JSON cannot carry) and are merged by the core's `EpisodeSettings::with_overrides`, whose
+//! refusals name the user's key, value and allowed range.
 #![warn(missing_docs)]
 
 mod baselines;
@@ -16,10 +17,11 @@ use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
-use ridegym_core::CoreError;
 use ridegym_core::env::{
-    Env, EpisodeSettings, EpisodeSummary, OBS_DIM, OBSERVATION_FIELDS, VecEnv, observation_bounds,
+    Env, EpisodeSettings, EpisodeSummary, InfoValue, OBS_DIM, OBSERVATION_FIELDS, VecEnv,
+    observation_bounds, setting_refusal,
 };
+use ridegym_core::{CoreError, ErrorKind};
 
 /// A core error on its way to Python; `From<CoreErrorWrapper> for PyErr` is the one mapping.
 #[derive(Debug)]
@@ -83,15 +85,12 @@ fn make_exceptions(m: &Bound<'_, PyModule>) -> PyResult<()> {
 impl From<CoreErrorWrapper> for PyErr {
     fn from(e: CoreErrorWrapper) -> PyErr {
         let message = e.0.to_string();
-        let cell = match &e.0 {
-            CoreError::InvalidValue { field, .. } if field == "action" => &INVALID_ACTION_ERROR,
-            CoreError::InvalidValue { field, .. } if field == "step" => &RIDEGYM_ERROR,
-            CoreError::InvalidValue { .. } | CoreError::Parse { .. } | CoreError::Model(_) => {
-                &INVALID_SETTING_ERROR
-            }
-            CoreError::ConstraintsNotConverged { .. }
-            | CoreError::Singular(_)
-            | CoreError::NonFinite { .. } => &SIMULATION_ERROR,
+        // The one mapping: core error kind -> exception class.
+        let cell = match e.0.kind() {
+            ErrorKind::InvalidSetting => &INVALID_SETTING_ERROR,
+            ErrorKind::InvalidAction => &INVALID_ACTION_ERROR,
+            ErrorKind::Usage => &RIDEGYM_ERROR,
+            ErrorKind::Simulation => &SIMULATION_ERROR,
         };
         Python::attach(|py| match cell.get(py) {
             Some(t) => PyErr::from_type(t.bind(py).clone(), message),
@@ -110,47 +109,26 @@ fn parse_error(what: &str, e: serde_json::Error) -> CoreErrorWrapper {
     })
 }
 
-/// Settings from a JSON object (fields not given take their defaults).
-fn settings_from_json(json: &str) -> CoreResult<EpisodeSettings> {
-    let s: EpisodeSettings =
-        serde_json::from_str(json).map_err(|e| parse_error("episode settings", e))?;
-    s.validate()?;
-    Ok(s)
+/// The JSON object `json` (settings keys to values), refused naming `what` if it is not one.
+fn json_map(json: &str, what: &str) -> CoreResult<serde_json::Map<String, serde_json::Value>> {
+    match serde_json::from_str(json).map_err(|e| parse_error(what, e))? {
+        serde_json::Value::Object(m) => Ok(m),
+        other => Err(CoreErrorWrapper(CoreError::invalid(
+            what,
+            other,
+            "a dict of episode settings",
+        ))),
+    }
 }
 
-/// `base` with the fields of the JSON object `overrides` replaced; the `vehicle` map is merged
-/// key by key rather than replaced.
+/// Settings from a JSON object (fields not given take their defaults).
+fn settings_from_json(json: &str) -> CoreResult<EpisodeSettings> {
+    Ok(EpisodeSettings::from_map(&json_map(json, "settings")?)?)
+}
+
+/// `base` with the fields of the JSON object `overrides` replaced (the core's one merge).
 fn merge_settings(base: &EpisodeSettings, overrides: &str) -> CoreResult<EpisodeSettings> {
-    let over: serde_json::Value =
-        serde_json::from_str(overrides).map_err(|e| parse_error("reset options", e))?;
-    let serde_json::Value::Object(over) = over else {
-        return Err(CoreErrorWrapper(CoreError::invalid(
-            "options",
-            over,
-            "a dict of episode settings",
-        )));
-    };
-    let mut merged = serde_json::to_value(base).map_err(|e| parse_error("episode settings", e))?;
-    if let serde_json::Value::Object(m) = &mut merged {
-        for (k, v) in over {
-            match (k.as_str(), m.get_mut(&k), v) {
-                (
-                    "vehicle",
-                    Some(serde_json::Value::Object(dst)),
-                    serde_json::Value::Object(src),
-                ) => {
-                    dst.extend(src);
-                }
-                (_, _, v) => {
-                    m.insert(k, v);
-                }
-            }
-        }
-    }
-    let s: EpisodeSettings =
-        serde_json::from_value(merged).map_err(|e| parse_error("reset options", e))?;
-    s.validate()?;
-    Ok(s)
+    Ok(base.with_overrides(&json_map(overrides, "options")?)?)
 }
 
 fn settings_to_json(s: &EpisodeSettings) -> String {
@@ -166,38 +144,14 @@ fn slice_err(name: &str) -> PyErr {
 
 fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item(
-        "bump_accel_peaks_m_per_s2",
-        PyArray1::from_slice(py, &s.bump_accel_peaks_m_per_s2),
-    )?;
-    d.set_item(
-        "mean_bump_accel_peak_m_per_s2",
-        s.mean_bump_accel_peak_m_per_s2,
-    )?;
-    d.set_item(
-        "bump_displacement_peaks_m",
-        PyArray1::from_slice(py, &s.bump_displacement_peaks_m),
-    )?;
-    d.set_item(
-        "mean_bump_displacement_peak_m",
-        s.mean_bump_displacement_peak_m,
-    )?;
-    if let Some(t) = s.traverse_time_s {
-        d.set_item("traverse_time_s", t)?;
-    }
-    d.set_item("episode_time_s", s.episode_time_s)?;
-    d.set_item("final_speed_m_per_s", s.final_speed_m_per_s)?;
-    d.set_item("weighted_rms_m_per_s2", s.weighted_rms_m_per_s2)?;
-    d.set_item("vdv_m_per_s1_75", s.vdv_m_per_s1_75)?;
-    d.set_item("crest_factor", s.crest_factor)?;
-    d.set_item("episode_return", s.episode_return)?;
-    d.set_item("episode_length", s.episode_length)?;
-    d.set_item("bump_height_m", s.draw.bump_height_m)?;
-    d.set_item("bump_spacing_m", s.draw.bump_spacing_m)?;
-    d.set_item("initial_speed_kmh", s.draw.initial_speed_kmh)?;
-    d.set_item("error", s.error.is_some())?;
-    if let Some(msg) = &s.error {
-        d.set_item("error_message", msg)?;
+    for (key, value) in s.info_entries() {
+        match value {
+            InfoValue::Float(x) => d.set_item(key, x)?,
+            InfoValue::Count(n) => d.set_item(key, n)?,
+            InfoValue::Flag(b) => d.set_item(key, b)?,
+            InfoValue::Text(t) => d.set_item(key, t)?,
+            InfoValue::PerBump(xs) => d.set_item(key, PyArray1::from_slice(py, xs))?,
+        }
     }
     Ok(d)
 }
@@ -491,12 +445,20 @@ fn resolve_settings_json(settings_json: &str) -> PyResult<String> {
     Ok(settings_to_json(&settings_from_json(settings_json)?))
 }
 
+/// The refusal message of the value `value_text` (as the user wrote it) for the settings key
+/// `key`: names the key, the value and what the key accepts. For values Python cannot send as
+/// JSON (NaN, inf, bytes, sets).
+#[pyfunction]
+fn setting_refusal_message(key: &str, value_text: &str) -> String {
+    setting_refusal(key, value_text).to_string()
+}
+
 /// `(low, high)` of the observation space for JSON settings, as lists of OBS_DIM floats.
 #[pyfunction]
 fn observation_bounds_of(settings_json: &str) -> PyResult<(Vec<f32>, Vec<f32>)> {
     let s = settings_from_json(settings_json)?;
     let (lo, hi) = observation_bounds(&s);
-    Ok((lo.to_vec(), hi.to_vec()))
+    Ok((lo, hi))
 }
 
 /// Env steps per second of a pure-Rust loop: a VecEnv of `num_envs` sub-envs on `threads`
@@ -549,6 +511,7 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(default_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(observation_bounds_of, m)?)?;
+    m.add_function(wrap_pyfunction!(setting_refusal_message, m)?)?;
     m.add_function(wrap_pyfunction!(bench_rust_loop, m)?)?;
     m.add("OBSERVATION_FIELDS", OBSERVATION_FIELDS.to_vec())?;
     m.add("OBS_DIM", OBS_DIM)?;

@@ -2,8 +2,10 @@
 //! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0`, plus the cheap test env
 //! `ridegym/Toy-v0` of [`super::toy`].
 
-use ridegym_core::CoreError;
-use ridegym_core::env::{EpisodeSettings, EpisodeSummary, OBS_DIM, VecEnv, observation_bounds};
+use ridegym_core::env::{
+    EpisodeSettings, EpisodeSummary, InfoValue, OBS_DIM, VecEnv, observation_bounds,
+};
+use ridegym_core::{CoreError, ErrorKind};
 use serde_json::{Map, Value};
 
 use super::backend::{BackendError, BackendFactory, EnvBackend, Spaces, StepBuffers};
@@ -18,39 +20,19 @@ pub const SPEED_BUMPS_ENV_ID: &str = "ridegym/SpeedBumps-v0";
 pub struct RideGymFactory;
 
 fn core_error(e: CoreError) -> BackendError {
-    match e {
-        CoreError::InvalidValue { .. } | CoreError::Parse { .. } => {
-            BackendError::bad_settings(e.to_string())
-        }
-        other => BackendError::env(other.to_string()),
+    match e.kind() {
+        ErrorKind::InvalidSetting => BackendError::bad_settings(e.to_string()),
+        ErrorKind::InvalidAction => BackendError::invalid(e.to_string()),
+        ErrorKind::Usage | ErrorKind::Simulation => BackendError::env(e.to_string()),
     }
 }
 
-/// Settings maps (JSON objects) onto `base`, key by key; the `vehicle` map merges too.
+/// Settings maps (JSON objects) onto `base`: the core's one merge.
 fn merged(
     base: &EpisodeSettings,
     overrides: &Map<String, Value>,
 ) -> Result<EpisodeSettings, BackendError> {
-    let mut v = serde_json::to_value(base).map_err(|e| BackendError::env(e.to_string()))?;
-    let obj = v
-        .as_object_mut()
-        .ok_or_else(|| BackendError::env("settings are not a map"))?;
-    for (k, val) in overrides {
-        match (k.as_str(), obj.get_mut(k), val) {
-            ("vehicle", Some(Value::Object(cur)), Value::Object(new)) => {
-                for (p, x) in new {
-                    cur.insert(p.clone(), x.clone());
-                }
-            }
-            _ => {
-                obj.insert(k.clone(), val.clone());
-            }
-        }
-    }
-    let s: EpisodeSettings = serde_json::from_value(v)
-        .map_err(|e| BackendError::bad_settings(format!("settings: {e}")))?;
-    s.validate().map_err(core_error)?;
-    Ok(s)
+    base.with_overrides(overrides).map_err(core_error)
 }
 
 impl BackendFactory for RideGymFactory {
@@ -99,81 +81,80 @@ struct SpeedBumpsBackend {
 }
 
 impl SpeedBumpsBackend {
-    /// gymnasium's vector info layout for the sub-envs whose episode just ended: each key an
-    /// array over the sub-envs plus a `_key` mask; per-bump peaks as [num_envs, max bumps]
-    /// float64, NaN-padded.
+    /// gymnasium's vector info layout for the sub-envs whose episode just ended, from the
+    /// core's one summary-to-info mapping ([`EpisodeSummary::info_entries`]): each key an array
+    /// over the sub-envs plus a `_key` mask, zeros where the mask is false; per-bump values as
+    /// [num_envs, max bumps] float64, NaN-padded past a sub-env's own bump count. Text entries
+    /// (the error message) are left out: the protocol's arrays are numeric.
     fn episode_infos(&self) -> Infos {
         let n = self.scratch.len();
         let mut infos = Infos::new();
         if self.scratch.iter().all(Option::is_none) {
             return infos;
         }
-        let mask: Vec<bool> = self.scratch.iter().map(Option::is_some).collect();
-        let shape = vec![n as u64];
-        let mut scalar = |key: &str, f: &dyn Fn(&EpisodeSummary) -> Option<f64>| {
-            let vals: Vec<f64> = self
-                .scratch
-                .iter()
-                .map(|s| s.as_ref().and_then(f).unwrap_or(f64::NAN))
-                .collect();
-            let m: Vec<bool> = self
-                .scratch
-                .iter()
-                .map(|s| s.as_ref().and_then(f).is_some())
-                .collect();
-            infos.insert(key.to_owned(), NdArray::from_f64(shape.clone(), &vals));
-            infos.insert(format!("_{key}"), NdArray::from_bool(shape.clone(), &m));
-        };
-        scalar("mean_bump_accel_peak_m_per_s2", &|s| {
-            Some(s.mean_bump_accel_peak_m_per_s2)
-        });
-        scalar("mean_bump_displacement_peak_m", &|s| {
-            Some(s.mean_bump_displacement_peak_m)
-        });
-        scalar("traverse_time_s", &|s| s.traverse_time_s);
-        scalar("episode_time_s", &|s| Some(s.episode_time_s));
-        scalar("final_speed_m_per_s", &|s| Some(s.final_speed_m_per_s));
-        scalar("weighted_rms_m_per_s2", &|s| Some(s.weighted_rms_m_per_s2));
-        scalar("vdv_m_per_s1_75", &|s| Some(s.vdv_m_per_s1_75));
-        scalar("crest_factor", &|s| Some(s.crest_factor));
-        scalar("episode_return", &|s| Some(s.episode_return));
-        scalar("episode_length", &|s| Some(s.episode_length as f64));
-        let errors: Vec<bool> = self
+        let entries: Vec<Option<Vec<(&'static str, InfoValue<'_>)>>> = self
             .scratch
             .iter()
-            .map(|s| s.as_ref().is_some_and(|s| s.error.is_some()))
+            .map(|s| s.as_ref().map(EpisodeSummary::info_entries))
             .collect();
-        infos.insert("error".into(), NdArray::from_bool(shape.clone(), &errors));
-        infos.insert("_error".into(), NdArray::from_bool(shape.clone(), &mask));
-        let width = self
-            .scratch
-            .iter()
-            .flatten()
-            .map(|s| s.bump_accel_peaks_m_per_s2.len())
-            .max()
-            .unwrap_or(0);
-        for (key, pick) in [
-            (
-                "bump_accel_peaks_m_per_s2",
-                (|s: &EpisodeSummary| &s.bump_accel_peaks_m_per_s2)
-                    as fn(&EpisodeSummary) -> &Vec<f64>,
-            ),
-            ("bump_displacement_peaks_m", |s: &EpisodeSummary| {
-                &s.bump_displacement_peaks_m
-            }),
-        ] {
-            let mut vals = vec![f64::NAN; n * width];
-            for (i, s) in self.scratch.iter().enumerate() {
-                if let Some(s) = s {
-                    for (j, v) in pick(s).iter().enumerate() {
-                        vals[i * width + j] = *v;
-                    }
-                }
+        // Keys in first-seen order over the sub-envs (a key may be missing from some).
+        let mut keys: Vec<&'static str> = Vec::new();
+        for (k, v) in entries.iter().flatten().flatten() {
+            if !matches!(v, InfoValue::Text(_)) && !keys.contains(k) {
+                keys.push(k);
             }
-            infos.insert(
-                key.to_owned(),
-                NdArray::from_f64(vec![n as u64, width as u64], &vals),
-            );
+        }
+        let shape = vec![n as u64];
+        for key in keys {
+            let values: Vec<Option<InfoValue<'_>>> = entries
+                .iter()
+                .map(|e| {
+                    e.as_ref()
+                        .and_then(|e| e.iter().find(|(k, _)| *k == key).map(|(_, v)| *v))
+                })
+                .collect();
+            let mask: Vec<bool> = values.iter().map(Option::is_some).collect();
+            let first = values.iter().flatten().next().copied();
+            let array = match first {
+                Some(InfoValue::Flag(_)) => {
+                    let vals: Vec<bool> = values
+                        .iter()
+                        .map(|v| matches!(v, Some(InfoValue::Flag(true))))
+                        .collect();
+                    NdArray::from_bool(shape.clone(), &vals)
+                }
+                Some(InfoValue::PerBump(_)) => {
+                    let width = values
+                        .iter()
+                        .map(|v| match v {
+                            Some(InfoValue::PerBump(xs)) => xs.len(),
+                            _ => 0,
+                        })
+                        .max()
+                        .unwrap_or(0);
+                    let mut vals = vec![0.0; n * width];
+                    for (i, v) in values.iter().enumerate() {
+                        if let Some(InfoValue::PerBump(xs)) = v {
+                            let row = &mut vals[i * width..(i + 1) * width];
+                            row.fill(f64::NAN);
+                            row[..xs.len()].copy_from_slice(xs);
+                        }
+                    }
+                    NdArray::from_f64(vec![n as u64, width as u64], &vals)
+                }
+                _ => {
+                    let vals: Vec<f64> = values
+                        .iter()
+                        .map(|v| match v {
+                            Some(InfoValue::Float(x)) => *x,
+                            Some(InfoValue::Count(c)) => *c as f64,
+                            _ => 0.0,
+                        })
+                        .collect();
+                    NdArray::from_f64(shape.clone(), &vals)
+                }
+            };
+            infos.insert(key.to_owned(), array);
             infos.insert(format!("_{key}"), NdArray::from_bool(shape.clone(), &mask));
         }
         infos

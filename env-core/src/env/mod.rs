@@ -4,7 +4,7 @@
 //! - Action: one float32 in [-1, 1] (clipped), mapped linearly to the commanded longitudinal
 //!   acceleration a_cmd in [-a_brake_max, a_drive_max] (defaults -4 and +2 m/s^2), held for one
 //!   control step (default 0.1 s = 100 physics steps). A non-finite action is an error
-//!   (`CoreError::InvalidValue { field: "action" }`) and leaves the env unchanged.
+//!   ([`CoreError::InvalidAction`]) and leaves the env unchanged.
 //! - Observation: [`OBSERVATION_FIELDS`], float32.
 //! - Reward per control step: `-(measure + time_weight) * dt_step`, where `measure` is the
 //!   [`RewardMeasure`] of the CG vertical acceleration over the step's physics samples and
@@ -17,17 +17,19 @@
 //!   with `s` is seeded with `s + i` (gymnasium's convention), so it equals a single env seeded
 //!   with `s + i`, bit for bit, whatever the thread count.
 
+mod info;
 mod observation;
 mod settings;
 mod vec_env;
 
+pub use info::InfoValue;
 pub use observation::{OBS_DIM, OBSERVATION_FIELDS, SPEED_BOUND_M_PER_S, observation_bounds};
 pub use settings::{
     ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, BUMP_SPACING_RANGE_M, BUMP_WIDTH_RANGE_M, C_F_PATH,
     C_R_PATH, CONTROL_PERIOD_RANGE_S, DAMPER_RANGE, EpisodeDraw, EpisodeSettings,
     FIRST_BUMP_X_RANGE_M, INITIAL_SPEED_RANGE_KMH, K_F_PATH, K_F_RANGE, N_BUMPS_RANGE,
     PHYSICS_STEP_RANGE_S, PREVIEW_HORIZON_RANGE_M, RUN_OUT_RANGE_M, RewardMeasure,
-    TIME_LIMIT_RANGE_S, TIME_WEIGHT_RANGE,
+    TIME_LIMIT_RANGE_S, TIME_WEIGHT_RANGE, VehicleValue, setting_allowed, setting_refusal,
 };
 pub use vec_env::VecEnv;
 
@@ -39,6 +41,9 @@ use crate::comfort::{BumpPeakTracker, ComfortAccumulator, WkFilter};
 use crate::road::Road;
 use crate::sim::{Outputs, Simulation};
 use settings::BuildKey;
+
+/// What an action may be (the text of [`CoreError::InvalidAction`]).
+pub(crate) const ACTION_ALLOWED: &str = "finite, in [-1, 1] (clipped)";
 
 /// What one control step returned.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -277,24 +282,20 @@ impl Env {
             self.last_a_cmd as f32,
             time_left.clamp(0.0, 1.0) as f32,
         ];
+        observation::clip_v0(&mut self.obs);
     }
 
     /// Runs one control step with the normalised `action` (clipped to [-1, 1]). A non-finite
     /// action, or a step after the episode ended, is an error and changes nothing.
     pub fn step(&mut self, action: f32) -> Result<StepResult, CoreError> {
         if !action.is_finite() {
-            return Err(CoreError::invalid(
-                "action",
-                action,
-                "finite, in [-1, 1] (clipped)",
-            ));
+            return Err(CoreError::InvalidAction {
+                value: action.to_string(),
+                allowed: ACTION_ALLOWED.into(),
+            });
         }
         if self.ended {
-            return Err(CoreError::invalid(
-                "step",
-                "called after the episode ended",
-                "reset() before stepping again",
-            ));
+            return Err(CoreError::EpisodeEnded);
         }
         let a_cmd = self.episode.accel_of_action(action);
         let dt = self.episode.physics_step_s;

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
 
 use crate::CoreError;
 use crate::error::check_range;
@@ -50,6 +51,29 @@ pub const ACCEL_LIMIT_RANGE: [f64; 2] = [0.1, 10.0];
 /// Allowed range of the preview horizon (m).
 pub const PREVIEW_HORIZON_RANGE_M: [f64; 2] = [1.0, 1000.0];
 
+/// The value of one `vehicle` override: a number for a scalar field of the vehicle file, a list
+/// of numbers for a vector field (e.g. `chassis.inertia_kg_m2`, all its elements at once).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum VehicleValue {
+    /// A scalar field.
+    Number(f64),
+    /// A vector field, element by element.
+    Numbers(Vec<f64>),
+}
+
+impl From<f64> for VehicleValue {
+    fn from(x: f64) -> Self {
+        VehicleValue::Number(x)
+    }
+}
+
+impl From<Vec<f64>> for VehicleValue {
+    fn from(x: Vec<f64>) -> Self {
+        VehicleValue::Numbers(x)
+    }
+}
+
 /// Which measure of the CG vertical acceleration a_z the reward penalises over a control step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -78,19 +102,20 @@ pub struct EpisodeSettings {
     pub c_r: Option<f64>,
     /// A whole vehicle file (TOML text) to start from instead of the paper's vehicle.
     pub vehicle_toml: Option<String>,
-    /// Vehicle parameter overrides, dotted path -> value (see `VehicleConfig::set`); applied
-    /// after `vehicle_toml` and before k_f, c_f, c_r.
-    pub vehicle: BTreeMap<String, f64>,
+    /// Vehicle parameter overrides, dotted path -> number, or list of numbers for a vector
+    /// field (see `VehicleConfig::set`); applied after `vehicle_toml` and before k_f, c_f, c_r.
+    pub vehicle: BTreeMap<String, VehicleValue>,
     /// Initial speed (km/h), in [1, 80].
     pub initial_speed_kmh: f64,
     /// If set, the initial speed (km/h) is drawn uniformly from `[lo, hi]` each episode.
     pub initial_speed_range_kmh: Option<[f64; 2]>,
     /// Number of bumps, in [1, 50].
     pub n_bumps: usize,
-    /// Bump height (m), in [0.005, 0.15].
+    /// Bump height (m), in [0.005, 0.15] and below `bump_width_m / 2` (an arc bump is less
+    /// than a half circle).
     pub bump_height_m: f64,
     /// If set, the bump height (m) is drawn uniformly from `[lo, hi]` each episode (one height
-    /// for all bumps of the episode).
+    /// for all bumps of the episode); `hi` below `bump_width_m / 2`.
     pub bump_height_range_m: Option<[f64; 2]>,
     /// Bump chord width (m), in [0.1, 5].
     pub bump_width_m: f64,
@@ -203,6 +228,22 @@ impl EpisodeSettings {
         }
         let [wlo, whi] = BUMP_WIDTH_RANGE_M;
         check_range("bump_width_m", self.bump_width_m, wlo, whi)?;
+        // An arc bump is less than a half circle (its profile is then a function of x): every
+        // height the episode can draw stays below half the width.
+        let (height_key, tallest) = match self.bump_height_range_m {
+            Some([_, hi]) => ("bump_height_range_m", hi),
+            None => ("bump_height_m", self.bump_height_m),
+        };
+        if tallest >= 0.5 * self.bump_width_m {
+            return Err(CoreError::invalid(
+                height_key,
+                format!("{tallest} with bump_width_m = {}", self.bump_width_m),
+                format!(
+                    "bump height < bump_width_m / 2 = {} (an arc bump is less than a half circle)",
+                    0.5 * self.bump_width_m
+                ),
+            ));
+        }
         // Spacing must exceed the width so that bumps do not overlap.
         let slo = BUMP_SPACING_RANGE_M[0].max(self.bump_width_m);
         let shi = BUMP_SPACING_RANGE_M[1];
@@ -282,20 +323,39 @@ impl EpisodeSettings {
             Some(text) => VehicleConfig::from_toml_str(text)?,
             None => VehicleConfig::paper_default(),
         };
+        // Say where a bad path came from: the user's key is `vehicle.<path>`.
+        let named = |e: CoreError| match e {
+            CoreError::InvalidValue {
+                field,
+                value,
+                allowed,
+            } => CoreError::InvalidValue {
+                field: format!("vehicle.{field}"),
+                value,
+                allowed,
+            },
+            other => other,
+        };
         for (path, value) in &self.vehicle {
-            v.set(path, *value).map_err(|e| match e {
-                // Say where the bad path came from.
-                CoreError::InvalidValue {
-                    field,
-                    value,
-                    allowed,
-                } => CoreError::InvalidValue {
-                    field: format!("vehicle.{field}"),
-                    value,
-                    allowed,
-                },
-                other => other,
-            })?;
+            match value {
+                VehicleValue::Number(x) => v.set(path, *x).map_err(named)?,
+                VehicleValue::Numbers(xs) => {
+                    let len = vector_len(&v, path);
+                    if len != Some(xs.len()) {
+                        return Err(CoreError::invalid(
+                            format!("vehicle.{path}"),
+                            format!("a list of {} numbers", xs.len()),
+                            match len {
+                                Some(n) => format!("a list of {n} numbers"),
+                                None => "a vector field of the vehicle file".into(),
+                            },
+                        ));
+                    }
+                    for (i, x) in xs.iter().enumerate() {
+                        v.set(&format!("{path}.{i}"), *x).map_err(named)?;
+                    }
+                }
+            }
         }
         for (path, value) in [
             (K_F_PATH, self.k_f),
@@ -411,6 +471,143 @@ impl EpisodeSettings {
     }
 }
 
+/// What a `vehicle` override accepts, in words.
+const VEHICLE_VALUE_ALLOWED: &str = "a finite number, or a list of finite numbers for a vector \
+                                     field of the vehicle file";
+
+/// What a settings key accepts, in words (the `allowed` of its refusals); `None` for a key
+/// that is not a setting. Ranges come from the same constants [`EpisodeSettings::validate`]
+/// checks.
+pub fn setting_allowed(key: &str) -> Option<String> {
+    let num = |[lo, hi]: [f64; 2]| format!("a finite number in [{lo}, {hi}]");
+    let pair = |[lo, hi]: [f64; 2]| {
+        format!("null or a list [lo, hi] of two finite numbers, lo <= hi, both in [{lo}, {hi}]")
+    };
+    let own = |[lo, hi]: [f64; 2]| {
+        format!("null (the vehicle's own value) or a finite number in [{lo}, {hi}]")
+    };
+    Some(match key {
+        "k_f" => own(K_F_RANGE),
+        "c_f" | "c_r" => own(DAMPER_RANGE),
+        "vehicle_toml" => "null or a string holding a whole vehicle file (TOML)".into(),
+        "vehicle" => "a map of dotted vehicle-file paths to a number, or to a list of numbers \
+                      for a vector field"
+            .into(),
+        "initial_speed_kmh" => num(INITIAL_SPEED_RANGE_KMH),
+        "initial_speed_range_kmh" => pair(INITIAL_SPEED_RANGE_KMH),
+        "n_bumps" => format!("an integer in [{}, {}]", N_BUMPS_RANGE[0], N_BUMPS_RANGE[1]),
+        "bump_height_m" => format!("{}, below bump_width_m / 2", num(BUMP_HEIGHT_RANGE_M)),
+        "bump_height_range_m" => {
+            format!("{}, hi below bump_width_m / 2", pair(BUMP_HEIGHT_RANGE_M))
+        }
+        "bump_width_m" => format!(
+            "{}, above 2 * bump_height_m and below bump_spacing_m",
+            num(BUMP_WIDTH_RANGE_M)
+        ),
+        "bump_spacing_m" => format!("{}, above bump_width_m", num(BUMP_SPACING_RANGE_M)),
+        "bump_spacing_range_m" => {
+            format!("{}, lo above bump_width_m", pair(BUMP_SPACING_RANGE_M))
+        }
+        "first_bump_x_m" => num(FIRST_BUMP_X_RANGE_M),
+        "run_out_m" => num(RUN_OUT_RANGE_M),
+        "control_period_s" => format!(
+            "{}, an integer multiple of physics_step_s",
+            num(CONTROL_PERIOD_RANGE_S)
+        ),
+        "physics_step_s" => num(PHYSICS_STEP_RANGE_S),
+        "time_limit_s" => format!("{}, at least control_period_s", num(TIME_LIMIT_RANGE_S)),
+        "reward_measure" => "one of \"mean_abs\", \"rms\", \"wk_rms\"".into(),
+        "time_weight" => num(TIME_WEIGHT_RANGE),
+        "a_brake_max_m_per_s2" | "a_drive_max_m_per_s2" => num(ACCEL_LIMIT_RANGE),
+        "preview_horizon_m" => num(PREVIEW_HORIZON_RANGE_M),
+        _ => return None,
+    })
+}
+
+/// The refusal of `value` (as the user wrote it) for the settings key `key`: names the key,
+/// the value and what the key accepts (or, for an unknown key, the known keys).
+pub fn setting_refusal(key: &str, value: impl ToString) -> CoreError {
+    let vehicle_path = key.strip_prefix("vehicle.").is_some();
+    let allowed = setting_allowed(key).unwrap_or_else(|| {
+        if vehicle_path {
+            return VEHICLE_VALUE_ALLOWED.into();
+        }
+        let keys = serde_json::to_value(EpisodeSettings::default())
+            .ok()
+            .and_then(|v| v.as_object().map(|m| m.keys().cloned().collect::<Vec<_>>()))
+            .unwrap_or_default();
+        format!("a known setting: one of {}", keys.join(", "))
+    });
+    CoreError::invalid(key, value, allowed)
+}
+
+impl EpisodeSettings {
+    /// These settings with the fields of `overrides` (a map of settings keys to JSON values)
+    /// replaced, validated. The `vehicle` map is merged path by path instead of replaced. The
+    /// one merge of the Python bindings' reset options and the server's settings maps: every
+    /// refusal names the user's own key, its value and what the key accepts.
+    pub fn with_overrides(&self, overrides: &Map<String, Value>) -> Result<Self, CoreError> {
+        let mut merged = serde_json::to_value(self)
+            .map_err(|e| CoreError::Model(format!("settings serialisation: {e}")))?;
+        for (key, value) in overrides {
+            if setting_allowed(key).is_none() {
+                return Err(setting_refusal(key, value));
+            }
+            let Value::Object(fields) = &mut merged else {
+                return Err(CoreError::Model("settings are not a map".into()));
+            };
+            match (key.as_str(), value) {
+                ("vehicle", Value::Object(paths)) => {
+                    for (path, x) in paths {
+                        let ok = match x {
+                            Value::Number(_) => true,
+                            Value::Array(xs) => !xs.is_empty() && xs.iter().all(Value::is_number),
+                            _ => false,
+                        };
+                        if !ok {
+                            return Err(CoreError::invalid(
+                                format!("vehicle.{path}"),
+                                x,
+                                VEHICLE_VALUE_ALLOWED,
+                            ));
+                        }
+                        if let Some(Value::Object(dst)) = fields.get_mut("vehicle") {
+                            dst.insert(path.clone(), x.clone());
+                        }
+                    }
+                }
+                _ => {
+                    fields.insert(key.clone(), value.clone());
+                }
+            }
+            // Deserialise after each key so that a wrong type is blamed on its own key.
+            if serde_json::from_value::<EpisodeSettings>(merged.clone()).is_err() {
+                return Err(setting_refusal(key, value));
+            }
+        }
+        let settings: EpisodeSettings = serde_json::from_value(merged)
+            .map_err(|e| CoreError::Model(format!("settings: {e}")))?;
+        settings.validate()?;
+        Ok(settings)
+    }
+
+    /// Settings from a map of keys to JSON values, defaults for the keys not given (see
+    /// [`Self::with_overrides`]).
+    pub fn from_map(map: &Map<String, Value>) -> Result<Self, CoreError> {
+        Self::default().with_overrides(map)
+    }
+}
+
+/// Length of the array at the dotted `path` of the vehicle file, or `None` if there is none.
+fn vector_len(v: &VehicleConfig, path: &str) -> Option<usize> {
+    let root = toml::Value::try_from(v).ok()?;
+    let mut node = &root;
+    for key in path.split('.') {
+        node = node.as_table()?.get(key)?;
+    }
+    node.as_array().map(Vec::len)
+}
+
 /// The values drawn for one episode from the randomisation ranges.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpisodeDraw {
@@ -426,7 +623,7 @@ pub struct EpisodeDraw {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct BuildKey {
     vehicle_toml: Option<String>,
-    vehicle: BTreeMap<String, f64>,
+    vehicle: BTreeMap<String, VehicleValue>,
     suspension: [Option<f64>; 3],
     road: [f64; 5],
     physics_step_s: f64,

@@ -174,17 +174,21 @@ impl VecEnv {
         truncated_out: &mut [bool],
     ) -> Result<(), CoreError> {
         let n = self.envs.len();
-        check_len("actions", actions.len(), n)?;
+        if actions.len() != n {
+            return Err(CoreError::InvalidAction {
+                value: format!("{} actions", actions.len()),
+                allowed: format!("one per sub-env ({n})"),
+            });
+        }
         check_len("obs_out", obs_out.len(), n * OBS_DIM)?;
         check_len("reward_out", reward_out.len(), n)?;
         check_len("terminated_out", terminated_out.len(), n)?;
         check_len("truncated_out", truncated_out.len(), n)?;
         if let Some((i, a)) = actions.iter().enumerate().find(|(_, a)| !a.is_finite()) {
-            return Err(CoreError::invalid(
-                "action",
-                format!("{a} (sub-env {i})"),
-                "finite, in [-1, 1] (clipped)",
-            ));
+            return Err(CoreError::InvalidAction {
+                value: format!("{a} (sub-env {i})"),
+                allowed: super::ACTION_ALLOWED.into(),
+            });
         }
         #[cfg(feature = "parallel")]
         {

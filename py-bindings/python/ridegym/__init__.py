@@ -25,9 +25,11 @@ ENV_ID = "ridegym/SpeedBumps-v0"
 if ENV_ID not in gym.registry:
     gym.register(
         id=ENV_ID,
-        entry_point="ridegym.envs:SpeedBumpsEnv",
+        # The entry point applies ridegym's own passive checker (gymnasium's, surviving a
+        # refused first reset), so the spec turns the stock one off.
+        entry_point="ridegym.envs:make_env",
         vector_entry_point="ridegym.envs:make_vector_env",
-        disable_env_checker=False,
+        disable_env_checker=True,
     )
 
 __all__ = [

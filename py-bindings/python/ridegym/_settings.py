@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import secrets
 from typing import Any, Mapping
 
@@ -11,22 +12,43 @@ import numpy as np
 from . import _ridegym
 
 
-def _jsonable(value: Any) -> Any:
+def _refuse(key: str, value: Any) -> _ridegym.InvalidSettingError:
+    """The core's refusal of `value` for `key` (names the key, the value and what it accepts)."""
+    return _ridegym.InvalidSettingError(_ridegym.setting_refusal_message(key, repr(value)))
+
+
+def _plain(key: str, value: Any) -> Any:
+    """`value` as plain JSON data (numpy scalars and arrays, tuples allowed), or the refusal
+    naming `key` for what JSON cannot carry faithfully: NaN and infinities (JSON has no token
+    for them), bytes, sets and other objects."""
     if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, tuple):
-        return list(value)
-    raise TypeError(f"setting value of type {type(value).__name__} is not supported")
+        value = value.item()
+    elif isinstance(value, np.ndarray):
+        value = value.tolist()
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise _refuse(key, value)
+        return value
+    if isinstance(value, (list, tuple)):
+        try:
+            return [_plain(key, v) for v in value]
+        except _ridegym.InvalidSettingError:
+            raise _refuse(key, value) from None
+    if isinstance(value, Mapping):
+        return {str(k): _plain(f"{key}.{k}", v) for k, v in value.items()}
+    raise _refuse(key, value)
 
 
 def to_json(settings: Mapping[str, Any] | list[Mapping[str, Any] | None]) -> str:
-    """JSON text of settings (numpy scalars and arrays allowed)."""
-    try:
-        return json.dumps(settings, default=_jsonable, allow_nan=True)
-    except TypeError as e:
-        raise _ridegym.InvalidSettingError(str(e)) from None
+    """JSON text of settings (or of a list of settings dicts and Nones)."""
+    if isinstance(settings, list):
+        return json.dumps(
+            [None if s is None else {str(k): _plain(str(k), v) for k, v in s.items()} for s in settings],
+            allow_nan=False,
+        )
+    return json.dumps({str(k): _plain(str(k), v) for k, v in settings.items()}, allow_nan=False)
 
 
 def resolve(settings: Mapping[str, Any]) -> dict[str, Any]:

@@ -80,6 +80,38 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
 
 
+class EnvChecker(gym.wrappers.PassiveEnvChecker):
+    """gymnasium's passive env checker, which also survives a refused first reset.
+
+    The stock wrapper marks its reset as checked before calling it, so when the first reset
+    raises (bad options) it keeps no reset data and its first step then fails with
+    ``TypeError: cannot unpack non-iterable NoneType object``. Here a refused first reset
+    leaves the checker as it was, so the next reset is checked as the first. ``gym.make``
+    applies this one (the spec disables the stock one, which would wrap it again)."""
+
+    @property
+    def spec(self) -> Any:
+        """The registered spec as is (the stock checker's turns `disable_env_checker` off,
+        which would make ``gym.make(env.spec)`` stack the stock checker on this one)."""
+        return self.env.spec
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        first = not self.checked_reset
+        try:
+            return super().reset(seed=seed, options=options)
+        except BaseException:
+            if first:
+                self.checked_reset = False
+            raise
+
+
+def make_env(**kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
+    """``gymnasium.make``'s entry point: a :class:`SpeedBumpsEnv` under :class:`EnvChecker`."""
+    return EnvChecker(SpeedBumpsEnv(**kwargs))
+
+
 def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[str, Any]:
     """gymnasium's vector info layout: each key an array over sub-envs plus a `_key` mask.
     Per-bump arrays go in object arrays, since sub-envs may have different bump counts."""
