@@ -76,3 +76,30 @@ def test_global_pool_with_rayon_num_threads(rayon_threads):
     res = subprocess.run([sys.executable, "-c", code], cwd=here, env=env, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().endswith("ok")
+
+
+def test_v0_trajectories_match_the_fixture_recorded_before_the_hardening():
+    """SpeedBumps-v0 stays bit for bit what it was (fixtures/record_v0.py wrote the file from
+    the code before issue 12's fixes and SpeedBumps-v1): observations, rewards, flags, infos."""
+    import json
+    import math
+    from pathlib import Path
+
+    cases = json.loads((Path(__file__).parent / "fixtures" / "v0_trajectories.json").read_text())
+    assert len(cases) == 2
+    for case in cases:
+        env = ridegym.SpeedBumpsEnv(**case["settings"])
+        obs, _ = env.reset(seed=case["seed"])
+        assert obs.tolist() == case["obs"][0], case["name"]
+        for k, a in enumerate(case["actions"]):
+            # The recorder's action stream, recomputed (floats compare exactly).
+            assert a == float(np.float32(0.2 + 0.8 * math.sin(0.13 * k)))
+            obs, r, te, tr, info = env.step(np.array([a], np.float32))
+            assert obs.tolist() == case["obs"][k + 1], (case["name"], k)
+            assert (float(r), bool(te), bool(tr)) == (
+                case["rewards"][k],
+                case["terminated"][k],
+                case["truncated"][k],
+            ), (case["name"], k)
+        got = {key: (v.tolist() if isinstance(v, np.ndarray) else v) for key, v in info.items()}
+        assert got == case["info"], case["name"]
