@@ -21,4 +21,4 @@ pub mod stability;
 pub mod tyre;
 pub mod vehicle;
 
-pub use error::CoreError;
+pub use error::{CoreError, ErrorKind};
