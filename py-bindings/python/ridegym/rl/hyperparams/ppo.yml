@@ -4,13 +4,18 @@
 # linearly to 0 over the run. `ridegym-rl train --hparams FILE` takes a file of this form (or a
 # flat mapping for one env); `--hp key=value` overrides one key.
 #
-# Why these values: an episode of the default road is ~70 control steps (0.1 s each), so a
-# short horizon (gamma 0.98, ~50 steps) sees a whole bump pair, and 8 envs x 256 steps (2048
-# samples, ~30 episodes) per update keep a 10-minute budget at ~40 updates. A small MLP
+# Why these values: an episode of the default road is ~70-100 control steps (0.1 s each); 8
+# envs x 256 steps (2048 samples, ~25 episodes) per update. A small MLP
 # (64x64, tanh) is enough for 12 order-one inputs and stays small enough to ship. log_std_init
 # -1 (std 0.37) explores without banging the action at +-1 every step, which would shake the
 # body and teach only noise.
 
+# v1, measured on the env's v1 branch (seed 0, 8 envs): with gamma 0.98 the policy drifted
+# slower and slower (traverse 6.6 s -> 15.9 s, return -3.54 -> -4.12 over 22k steps): the time
+# cost is paid every step to the end of the episode (~100 steps), which gamma 0.98 discounts
+# away, while a smaller peak is paid at once. gamma 0.999 (horizon ~1000 steps, the whole
+# episode) held the return at -3.54 over its 8k steps; it is the value here, not yet validated
+# over a whole budget.
 ridegym/SpeedBumps-v1:
   n_envs: 8
   n_timesteps: !!float 2e5
@@ -19,8 +24,8 @@ ridegym/SpeedBumps-v1:
   n_steps: 256
   batch_size: 256
   n_epochs: 10
-  gamma: 0.98
-  gae_lambda: 0.95
+  gamma: 0.999
+  gae_lambda: 0.98
   learning_rate: !!float 3e-4
   clip_range: 0.2
   ent_coef: 0.0
