@@ -13,9 +13,9 @@
 # v1, measured on the env's v1 branch (seed 0, 8 envs): with gamma 0.98 the policy drifted
 # slower and slower (traverse 6.6 s -> 15.9 s, return -3.54 -> -4.12 over 22k steps): the time
 # cost is paid every step to the end of the episode (~100 steps), which gamma 0.98 discounts
-# away, while a smaller peak is paid at once. gamma 0.999 (horizon ~1000 steps, the whole
-# episode) held the return at -3.54 over its 8k steps; it is the value here, not yet validated
-# over a whole budget.
+# away, while a smaller peak is paid at once. With gamma 0.999 (horizon ~1000 steps, the whole
+# episode) and gae_lambda 0.98 the return fell more slowly (-3.537 -> -3.552 over 10k steps,
+# against -3.598 with 0.98 at 10k); still a drift, so these values are not validated yet.
 ridegym/SpeedBumps-v1:
   n_envs: 8
   n_timesteps: !!float 2e5
