@@ -40,6 +40,7 @@ fn settings(pairs: &[(&str, serde_json::Value)]) -> Settings {
 fn hello() -> Request {
     Request::Hello(HelloRequest {
         client: "test".into(),
+        ..HelloRequest::default()
     })
 }
 
@@ -222,16 +223,16 @@ async fn version_mismatch_is_refused_naming_both_versions() {
     let server = start(Limits::default());
     let mut c = connect(&server).await;
     let mut bytes = protocol::encode_request(3, &hello());
-    // protocol_version [1, 1] is encoded 0x92 0x01 0x01 right after its key.
+    // protocol_version [1, 2] is encoded 0x92 0x01 0x02 right after its key.
     let at = bytes
         .windows(3)
-        .position(|w| w == [0x92, 0x01, 0x01])
+        .position(|w| w == [0x92, 0x01, 0x02])
         .expect("version");
     bytes[at + 1] = 0x02;
     let (rid, reply) = c.raw(bytes).await.expect("reply");
     assert_eq!(rid, 3);
     let msg = expect_error(reply, ErrorCode::VersionMismatch);
-    assert!(msg.contains("2.1") && msg.contains("1.1"), "{msg}");
+    assert!(msg.contains("2.2") && msg.contains("1.2"), "{msg}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -267,11 +268,11 @@ async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
     let (rid, r) = c.raw(bytes).await.expect("reply");
     assert_eq!(rid, 77);
     assert!(expect_error(r, ErrorCode::UnknownKind).contains("teleport"));
-    // Missing body field.
+    // A bad body before hello is out of order: the session is checked before the body.
     let bytes = protocol::encode("make", 5, &serde_json::json!({"num_envs": 2}));
-    let (rid, r) = c.raw(bytes).await.expect("reply");
+    let (rid, r) = c.raw(bytes.clone()).await.expect("reply");
     assert_eq!(rid, 5);
-    assert!(expect_error(r, ErrorCode::Malformed).contains("env_id"));
+    expect_error(r, ErrorCode::OutOfOrder);
     // Two payload frames.
     c.send_frames(vec![protocol::encode_request(1, &Request::Ping), vec![1]])
         .await
@@ -286,6 +287,10 @@ async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
         c.request(&hello()).await.expect("hello"),
         Reply::Hello(_)
     ));
+    // Missing body field, after hello.
+    let (rid, r) = c.raw(bytes).await.expect("reply");
+    assert_eq!(rid, 5);
+    assert!(expect_error(r, ErrorCode::Malformed).contains("env_id"));
     // Out of order after hello.
     let r = c.request(&step(2, &[0.0, 0.0])).await.expect("reply");
     assert!(expect_error(r, ErrorCode::OutOfOrder).contains("make"));
@@ -381,11 +386,13 @@ async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
     assert!(expect_error(r, ErrorCode::InvalidArgument).contains("bytes"));
     let r = c.request(&step(2, &[f32::NAN, 0.0])).await.expect("reply");
     assert!(expect_error(r, ErrorCode::InvalidArgument).contains("finite"));
-    let unknown_dtype = protocol::encode(
-        "step",
-        8,
-        &serde_json::json!({"actions": {"dtype": "float16", "shape": [2, 1], "data": []}}),
-    );
+    // A good step with its dtype renamed to float16 (same length).
+    let mut unknown_dtype = protocol::encode_request(8, &step(2, &[0.0, 0.0]));
+    let at = unknown_dtype
+        .windows(7)
+        .position(|w| w == b"float32")
+        .expect("dtype");
+    unknown_dtype[at..at + 7].copy_from_slice(b"float16");
     let (_, r) = c.raw(unknown_dtype).await.expect("reply");
     assert!(expect_error(r, ErrorCode::Malformed).contains("float16"));
 
@@ -797,7 +804,7 @@ async fn reset_ended_resets_only_the_ended_envs_and_the_next_step_steps_them() {
     assert!(ends >= 2, "only {ends} steps with episode ends");
 }
 
-/// A 1.0 client (before `reset_ended` existed) is still served by this 1.1 server.
+/// A 1.0 client (before `reset_ended` existed) is still served by this 1.2 server.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn protocol_1_0_client_is_still_served() {
     let server = start(Limits::default());
@@ -805,7 +812,7 @@ async fn protocol_1_0_client_is_still_served() {
     let as_1_0 = |mut bytes: Vec<u8>| {
         let at = bytes
             .windows(3)
-            .position(|w| w == [0x92, 0x01, 0x01])
+            .position(|w| w == [0x92, 0x01, 0x02])
             .expect("version");
         bytes[at + 2] = 0x00;
         bytes

@@ -54,6 +54,9 @@ impl EnvBackend for FaultyEnv {
     fn reset_ended(&mut self, _obs_out: &mut [f32]) -> Result<Infos, BackendError> {
         Err(BackendError::env("not implemented"))
     }
+    fn set_settings(&mut self, _i: usize, _s: &Settings) -> Result<(), BackendError> {
+        Err(BackendError::bad_settings("no settings"))
+    }
 }
 
 impl BackendFactory for Faulty {
@@ -102,9 +105,15 @@ async fn panicking_or_inconsistent_backend_costs_only_its_client() {
     std::panic::set_hook(Box::new(|_| {}));
     let (transport, hub) = MemoryTransport::pair();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(run(transport, Limits::default(), Arc::new(Faulty), async {
-        let _ = stop_rx.await;
-    }));
+    let server = tokio::spawn(run(
+        transport,
+        Limits::default(),
+        Arc::new(Faulty),
+        None,
+        async {
+            let _ = stop_rx.await;
+        },
+    ));
     let mut a = hub.connect(b"a");
     let mut b = hub.connect(b"b");
     let hello = Request::Hello(HelloRequest::default());

@@ -9,7 +9,8 @@ use std::path::PathBuf;
 
 use ridegym::server::protocol::{
     self, BoxSpace, DType, ErrorCode, ErrorReply, HelloReply, HelloRequest, MakeRequest, NdArray,
-    Reply, Request, ResetReply, ResetRequest, Settings, SpacesReply, StepReply, StepRequest,
+    Reply, Request, ResetReply, ResetRequest, SetSettingsRequest, Settings, SpacesReply, StepReply,
+    StepRequest,
 };
 
 fn settings(pairs: &[(&str, serde_json::Value)]) -> Settings {
@@ -47,6 +48,7 @@ fn requests() -> Vec<(&'static str, u64, Request)> {
             1,
             Request::Hello(HelloRequest {
                 client: "ridegym-python 0.1.0".into(),
+                ..HelloRequest::default()
             }),
         ),
         (
@@ -80,6 +82,22 @@ fn requests() -> Vec<(&'static str, u64, Request)> {
         ("ping_request", 6, Request::Ping),
         ("close_request", 7, Request::Close),
         ("reset_ended_request", 9, Request::ResetEnded),
+        (
+            "hello_token_request",
+            10,
+            Request::Hello(HelloRequest {
+                client: "ridegym.remote".into(),
+                token: "0123456789abcdef0123456789abcdef".into(),
+            }),
+        ),
+        (
+            "set_settings_request",
+            11,
+            Request::SetSettings(SetSettingsRequest {
+                env_index: 1,
+                settings: settings(&[("max_steps", 20.into())]),
+            }),
+        ),
     ]
 }
 
@@ -145,6 +163,15 @@ fn replies() -> Vec<(&'static str, u64, Reply)> {
                 message: "step before reset: send reset first".into(),
             }),
         ),
+        (
+            "unauthorized_reply",
+            10,
+            Reply::Error(ErrorReply {
+                code: ErrorCode::Unauthorized,
+                message: "wrong token".into(),
+            }),
+        ),
+        ("set_settings_reply", 11, Reply::SetSettings),
     ]
 }
 
@@ -168,7 +195,7 @@ fn golden_request_fixtures_decode_and_reencode_byte_identically() {
             protocol::decode_request(&golden, 16 << 20).unwrap_or_else(|e| panic!("{name}: {e:?}"));
         assert_eq!(decoded.request, request, "{name}");
         assert_eq!(decoded.request_id, id, "{name}");
-        assert_eq!(decoded.protocol_version, [1, 1], "{name}");
+        assert_eq!(decoded.protocol_version, [1, 2], "{name}");
         assert_eq!(
             protocol::encode_request(id, &decoded.request),
             golden,
@@ -194,7 +221,7 @@ fn golden_reply_fixtures_decode_and_reencode_byte_identically() {
 fn ping_fixture_matches_hand_written_msgpack() {
     let mut expected = vec![0x84, 0xb0];
     expected.extend_from_slice(b"protocol_version");
-    expected.extend_from_slice(&[0x92, 0x01, 0x01, 0xa4]);
+    expected.extend_from_slice(&[0x92, 0x01, 0x02, 0xa4]);
     expected.extend_from_slice(b"kind");
     expected.push(0xa4);
     expected.extend_from_slice(b"ping");
@@ -220,7 +247,7 @@ fn step_fixture_carries_little_endian_float32_blob() {
 fn reset_ended_fixture_matches_hand_written_msgpack() {
     let mut expected = vec![0x84, 0xb0];
     expected.extend_from_slice(b"protocol_version");
-    expected.extend_from_slice(&[0x92, 0x01, 0x01, 0xa4]);
+    expected.extend_from_slice(&[0x92, 0x01, 0x02, 0xa4]);
     expected.extend_from_slice(b"kind");
     expected.push(0xab);
     expected.extend_from_slice(b"reset_ended");
@@ -240,7 +267,7 @@ fn protocol_1_0_requests_are_still_accepted() {
         let mut bytes = protocol::encode_request(id, &request);
         let at = bytes
             .windows(3)
-            .position(|w| w == [0x92, 0x01, 0x01])
+            .position(|w| w == [0x92, 0x01, 0x02])
             .expect("version");
         bytes[at + 2] = 0x00;
         let decoded =
@@ -267,6 +294,223 @@ fn envelope_fields_in_any_order_are_accepted() {
     let decoded = protocol::decode_request(&m, 1024).expect("accepted");
     assert_eq!(decoded.request, Request::Ping);
     assert_eq!(decoded.request_id, 9);
+}
+
+// ---------------------------------------------------------------------------------------
+// Strictness: requests that serde's derives would accept but PROTOCOL.md does not, written by
+// hand from the msgpack spec (so rmp-serde cannot hide a shape), each a fixture.
+
+/// msgpack fixstr.
+fn fixstr(s: &str) -> Vec<u8> {
+    assert!(s.len() < 32);
+    let mut v = vec![0xa0 | s.len() as u8];
+    v.extend_from_slice(s.as_bytes());
+    v
+}
+
+/// An envelope map `{protocol_version: version, kind, request_id, body}` with raw body bytes.
+fn envelope(version: [u8; 2], kind: &str, request_id: u8, body: &[u8]) -> Vec<u8> {
+    assert!(request_id < 128 && version[0] < 128 && version[1] < 128);
+    let mut v = vec![0x84];
+    v.extend(fixstr("protocol_version"));
+    v.extend([0x92, version[0], version[1]]);
+    v.extend(fixstr("kind"));
+    v.extend(fixstr(kind));
+    v.extend(fixstr("request_id"));
+    v.push(request_id);
+    v.extend(fixstr("body"));
+    v.extend_from_slice(body);
+    v
+}
+
+/// A step body `{actions: {dtype, shape: [2, 1], data}}` with raw dtype and data bytes.
+fn step_body(dtype: &[u8], data: &[u8]) -> Vec<u8> {
+    let mut v = vec![0x81];
+    v.extend(fixstr("actions"));
+    v.push(0x83);
+    v.extend(fixstr("dtype"));
+    v.extend_from_slice(dtype);
+    v.extend(fixstr("shape"));
+    v.extend([0x92, 0x02, 0x01]);
+    v.extend(fixstr("data"));
+    v.extend_from_slice(data);
+    v
+}
+
+/// The 8 data bytes of `[[0.5], [-1.0]]` as float32 little-endian.
+const ACTION_BYTES: [u8; 8] = [0, 0, 0, 0x3f, 0, 0, 0x80, 0xbf];
+
+/// Requests the decoder must refuse as `malformed`, and a word the message must contain.
+fn refused_requests() -> Vec<(&'static str, Vec<u8>, &'static str)> {
+    let good_data: Vec<u8> = [vec![0xc4, 8], ACTION_BYTES.to_vec()].concat();
+    let mut bin_key = vec![0x84];
+    bin_key.extend(fixstr("protocol_version"));
+    bin_key.extend([0x92, 0x01, 0x02]);
+    bin_key.extend([0xc4, 0x04]); // the key "kind" as bin 4
+    bin_key.extend_from_slice(b"kind");
+    bin_key.extend(fixstr("ping"));
+    bin_key.extend(fixstr("request_id"));
+    bin_key.push(0x0c);
+    bin_key.extend(fixstr("body"));
+    bin_key.push(0x80);
+    let mut kind_bin = envelope([1, 2], "ping", 0x0d, &[0x80]);
+    let at = kind_bin
+        .windows(5)
+        .position(|w| w == [0xa4, b'p', b'i', b'n', b'g'])
+        .expect("kind");
+    kind_bin.splice(at..at + 1, [0xc4, 0x04]);
+    let mut str_data = vec![0xa8];
+    str_data.extend_from_slice(b"abcdefgh");
+    let mut int_list = vec![0x98];
+    int_list.extend_from_slice(&[0, 0, 0, 0x3f, 0, 0, 0x7f, 0x7f]);
+    let mut settings_bin_key = vec![0x83];
+    settings_bin_key.extend(fixstr("env_id"));
+    settings_bin_key.extend(fixstr("ridegym/Toy-v0"));
+    settings_bin_key.extend(fixstr("num_envs"));
+    settings_bin_key.push(0x02);
+    settings_bin_key.extend(fixstr("settings"));
+    settings_bin_key.extend([0x91, 0x81, 0xc4, 0x06]);
+    settings_bin_key.extend_from_slice(b"target");
+    settings_bin_key.push(0x03);
+    vec![
+        // [[1, 2], "ping", 11, {}]: an array, not a map.
+        (
+            "refused_array_envelope_request",
+            [
+                vec![0x94, 0x92, 0x01, 0x02],
+                fixstr("ping"),
+                vec![0x0b, 0x80],
+            ]
+            .concat(),
+            "map",
+        ),
+        ("refused_bin_key_request", bin_key, "str"),
+        ("refused_bin_kind_request", kind_bin, "str"),
+        (
+            "refused_array_body_request",
+            envelope([1, 2], "make", 0x0e, &[0x93, 0xa0, 0x02, 0x90]),
+            "map",
+        ),
+        (
+            "refused_bin_settings_key_request",
+            envelope([1, 2], "make", 0x0f, &settings_bin_key),
+            "str",
+        ),
+        (
+            "refused_str_data_request",
+            envelope(
+                [1, 2],
+                "step",
+                0x10,
+                &step_body(&fixstr("float32"), &str_data),
+            ),
+            "bin",
+        ),
+        (
+            "refused_int_list_data_request",
+            envelope(
+                [1, 2],
+                "step",
+                0x11,
+                &step_body(&fixstr("float32"), &int_list),
+            ),
+            "bin",
+        ),
+        (
+            "refused_dtype_index_request",
+            envelope([1, 2], "step", 0x12, &step_body(&[0x05], &good_data)),
+            "str",
+        ),
+        (
+            "refused_array_actions_request",
+            envelope(
+                [1, 2],
+                "step",
+                0x13,
+                &[
+                    vec![0x81],
+                    fixstr("actions"),
+                    vec![0x93],
+                    fixstr("float32"),
+                    vec![0x92, 0x02, 0x01],
+                    good_data.clone(),
+                ]
+                .concat(),
+            ),
+            "map",
+        ),
+    ]
+}
+
+#[test]
+fn malformed_shapes_serde_would_accept_are_refused() {
+    for (name, bytes, word) in refused_requests() {
+        let golden = check_or_write(name, &bytes);
+        assert_eq!(golden, bytes, "{name}");
+        let f = protocol::decode_request(&golden, 1 << 20)
+            .map(|r| r.request)
+            .expect_err(name);
+        assert_eq!(f.error.code, ErrorCode::Malformed, "{name}: {f:?}");
+        assert!(
+            f.error.message.contains(word),
+            "{name}: {}",
+            f.error.message
+        );
+    }
+    // The same step with a proper str dtype and bin data decodes: the refusals are about
+    // the shapes alone.
+    let good_data: Vec<u8> = [vec![0xc4, 8], ACTION_BYTES.to_vec()].concat();
+    let good = envelope(
+        [1, 2],
+        "step",
+        4,
+        &step_body(&fixstr("float32"), &good_data),
+    );
+    assert_eq!(good, check_or_write("step_request", &good));
+}
+
+/// `ping` takes any body, nil included, and any protocol version.
+#[test]
+fn ping_with_nil_body_or_another_major_version_decodes() {
+    for (name, bytes, version) in [
+        (
+            "ping_nil_body_request",
+            envelope([1, 2], "ping", 0x14, &[0xc0]),
+            [1, 2],
+        ),
+        (
+            "ping_v2_request",
+            envelope([2, 0], "ping", 0x15, &[0x80]),
+            [2, 0],
+        ),
+    ] {
+        let golden = check_or_write(name, &bytes);
+        assert_eq!(golden, bytes, "{name}");
+        let r =
+            protocol::decode_request(&golden, 1 << 10).unwrap_or_else(|e| panic!("{name}: {e:?}"));
+        assert_eq!(
+            (r.request, r.protocol_version),
+            (Request::Ping, version),
+            "{name}"
+        );
+    }
+    // Any other kind from major 2 is refused.
+    let hello2 = envelope([2, 0], "hello", 0x16, &[0x80]);
+    let f = protocol::decode_request(&hello2, 1 << 10).expect_err("major 2 hello");
+    assert_eq!(f.error.code, ErrorCode::VersionMismatch);
+}
+
+/// `step {}` is malformed for the decoder alone; the server checks the session first
+/// (tests/server_strict.rs), so before hello it is `out_of_order`.
+#[test]
+fn step_with_empty_body_is_malformed_naming_actions() {
+    let bytes = check_or_write(
+        "step_empty_body_request",
+        &envelope([1, 2], "step", 0x17, &[0x80]),
+    );
+    let f = protocol::decode_request(&bytes, 1 << 10).expect_err("no actions");
+    assert_eq!(f.error.code, ErrorCode::Malformed);
+    assert!(f.error.message.contains("actions"), "{}", f.error.message);
 }
 
 // ---------------------------------------------------------------------------------------

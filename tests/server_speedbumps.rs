@@ -48,7 +48,8 @@ async fn remote_speed_bumps_equal_the_in_process_vec_env_bit_for_bit() {
     let n = 3usize;
     assert!(matches!(
         c.request(&Request::Hello(HelloRequest {
-            client: "test".into()
+            client: "test".into(),
+            ..HelloRequest::default()
         }))
         .await
         .unwrap(),
@@ -130,6 +131,7 @@ async fn bad_settings_get_an_error_naming_the_field_and_the_server_keeps_serving
         .expect("connect");
     c.request(&Request::Hello(HelloRequest {
         client: "test".into(),
+        ..HelloRequest::default()
     }))
     .await
     .unwrap();
@@ -187,6 +189,7 @@ async fn reset_ended_matches_the_in_process_autoreset_one_step_early() {
         &mut c,
         &Request::Hello(HelloRequest {
             client: "test".into(),
+            ..HelloRequest::default()
         }),
     )
     .await;

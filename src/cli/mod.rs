@@ -3,6 +3,8 @@
 pub mod evaluate;
 pub mod optimize;
 pub mod reproduce;
+pub mod serve;
+pub mod simulate;
 
 use std::path::PathBuf;
 

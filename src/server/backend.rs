@@ -1,7 +1,8 @@
 //! What the server needs of an environment: [`BackendFactory`] makes [`EnvBackend`]s.
 //!
 //! The adaptor onto `ridegym_core::env::VecEnv` lives with the CLI; the server itself knows
-//! only these traits, so tests drive it with the deterministic [`super::toy`] backend.
+//! only these traits, so tests drive it with the deterministic toy backend (`server::toy`,
+//! behind the `testing` feature).
 
 use std::fmt;
 
@@ -121,6 +122,10 @@ pub trait EnvBackend: Send {
     /// next `step` then steps those envs instead of autoresetting them. Returns the vector
     /// infos (none for the current backends).
     fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError>;
+    /// Changes the settings of sub-environment `index` (< `num_envs`, checked by the
+    /// server) from its next episode: the keys of `settings` replace the env's current
+    /// values, the others stay. A refusal (`bad_settings`) changes nothing.
+    fn set_settings(&mut self, index: usize, settings: &Settings) -> Result<(), BackendError>;
 }
 
 /// Makes vector environments by id.

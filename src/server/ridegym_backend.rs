@@ -1,6 +1,6 @@
 //! The server's backend onto ridegym's in-process vector environment
-//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0`, plus the cheap test env
-//! `ridegym/Toy-v0` of [`super::toy`].
+//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0`, plus, with the `testing`
+//! feature, the cheap test env `ridegym/Toy-v0` of `server::toy`.
 
 use ridegym_core::CoreError;
 use ridegym_core::env::{EpisodeSettings, EpisodeSummary, OBS_DIM, VecEnv, observation_bounds};
@@ -8,12 +8,14 @@ use serde_json::{Map, Value};
 
 use super::backend::{BackendError, BackendFactory, EnvBackend, Spaces, StepBuffers};
 use super::protocol::{Infos, NdArray, Settings};
+#[cfg(feature = "testing")]
 use super::toy::{TOY_ENV_ID, ToyFactory};
 
 /// The env id of the speed-bump environments (as registered in gymnasium).
 pub const SPEED_BUMPS_ENV_ID: &str = "ridegym/SpeedBumps-v0";
 
-/// Makes `ridegym/SpeedBumps-v0` vector envs (and `ridegym/Toy-v0` for tests).
+/// Makes `ridegym/SpeedBumps-v0` vector envs (and `ridegym/Toy-v0` with the `testing`
+/// feature).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct RideGymFactory;
 
@@ -55,7 +57,10 @@ fn merged(
 
 impl BackendFactory for RideGymFactory {
     fn env_ids(&self) -> Vec<String> {
-        vec![SPEED_BUMPS_ENV_ID.to_owned(), TOY_ENV_ID.to_owned()]
+        let ids = vec![SPEED_BUMPS_ENV_ID.to_owned()];
+        #[cfg(feature = "testing")]
+        let ids = [ids, vec![TOY_ENV_ID.to_owned()]].concat();
+        ids
     }
 
     fn make(
@@ -83,9 +88,11 @@ impl BackendFactory for RideGymFactory {
                     scratch: Vec::new(),
                 }))
             }
+            #[cfg(feature = "testing")]
             TOY_ENV_ID => ToyFactory.make(env_id, num_envs, settings),
             other => Err(BackendError::invalid(format!(
-                "unknown env_id `{other}` (served: {SPEED_BUMPS_ENV_ID}, {TOY_ENV_ID})"
+                "unknown env_id `{other}` (served: {})",
+                self.env_ids().join(", ")
             ))),
         }
     }
@@ -255,5 +262,14 @@ impl EnvBackend for SpeedBumpsBackend {
     fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError> {
         self.env.reset_ended(obs_out).map_err(core_error)?;
         Ok(Infos::new())
+    }
+
+    fn set_settings(&mut self, index: usize, settings: &Settings) -> Result<(), BackendError> {
+        let n = self.env.num_envs();
+        let env = self.env.env_mut(index).ok_or_else(|| {
+            BackendError::invalid(format!("env_index {index} out of range 0..{n}"))
+        })?;
+        let s = merged(env.settings(), &settings.0)?;
+        env.set_settings(s).map_err(core_error)
     }
 }

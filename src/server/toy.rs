@@ -10,6 +10,7 @@
 //! observation with reward 0 and ignores its action; `reset_ended` instead resets the
 //! finished envs at once (same first observation). At episode end the infos carry
 //! `episode_return` (float32) and `episode_length` (int64) with their `_` masks.
+//! `set_settings` takes effect when the env's next episode starts.
 //! Setting `spin_ns` burns that much CPU per env step, to stand in for physics in benchmarks.
 
 use std::time::{Duration, Instant};
@@ -51,9 +52,15 @@ impl Default for ToySettings {
 }
 
 impl ToySettings {
-    /// Parses a settings map, refusing unknown keys and out-of-range values.
+    /// Parses a settings map (keys not given take their defaults), refusing unknown keys
+    /// and out-of-range values.
     pub fn from_map(map: &Settings) -> Result<Self, BackendError> {
-        let mut s = Self::default();
+        Self::default().merged(map)
+    }
+
+    /// These settings with the keys of `map` replaced.
+    pub fn merged(self, map: &Settings) -> Result<Self, BackendError> {
+        let mut s = self;
         for (key, value) in &map.0 {
             match key.as_str() {
                 "target" => {
@@ -102,6 +109,8 @@ impl ToySettings {
 #[derive(Debug, Clone)]
 struct Sub {
     settings: ToySettings,
+    // Set by `set_settings`; becomes `settings` when the next episode starts.
+    next_settings: Option<ToySettings>,
     x: f32,
     v: f32,
     steps: u32,
@@ -120,6 +129,9 @@ fn splitmix64(state: &mut u64) -> u64 {
 
 impl Sub {
     fn start(&mut self) {
+        if let Some(s) = self.next_settings.take() {
+            self.settings = s;
+        }
         // Top 24 bits give an exactly representable f32 in [0, 1).
         self.x = (splitmix64(&mut self.rng) >> 40) as f32 / (1u64 << 24) as f32;
         self.v = 0.0;
@@ -158,6 +170,7 @@ impl ToyVecEnv {
                     .map_err(|e| BackendError::bad_settings(format!("env {i}: {e}")))?;
                 Ok(Sub {
                     settings,
+                    next_settings: None,
                     x: 0.0,
                     v: 0.0,
                     steps: 0,
@@ -270,6 +283,7 @@ impl EnvBackend for ToyVecEnv {
                 .collect::<Result<Vec<_>, _>>()?;
             for (sub, s) in self.subs.iter_mut().zip(parsed) {
                 sub.settings = s;
+                sub.next_settings = None;
             }
         }
         for (i, (sub, out)) in self
@@ -327,6 +341,15 @@ impl EnvBackend for ToyVecEnv {
         }
         self.finished.iter_mut().for_each(|f| *f = None);
         Ok(Infos::new())
+    }
+
+    fn set_settings(&mut self, index: usize, settings: &Settings) -> Result<(), BackendError> {
+        let n = self.subs.len();
+        let sub = self.subs.get_mut(index).ok_or_else(|| {
+            BackendError::invalid(format!("env_index {index} out of range 0..{n}"))
+        })?;
+        sub.next_settings = Some(sub.next_settings.unwrap_or(sub.settings).merged(settings)?);
+        Ok(())
     }
 }
 

@@ -151,6 +151,14 @@ impl ZmqTransport {
 
 /// Follows the ZMTP 3 framing of a byte stream: a 64-byte greeting, then frames of a flags
 /// byte (0x01 more, 0x02 long, 0x04 command), a 1- or 8-byte big-endian size and the body.
+///
+/// The greeting must announce the NULL mechanism: zeromq 0.7 implements no other, yet it
+/// answers any mechanism with READY, so a PLAIN or CURVE peer would believe itself
+/// authenticated (or encrypted). Such a peer is closed before its greeting is complete, so
+/// the server never sends it READY. Authentication is the hello's token instead.
+///
+/// [RFC 23](https://rfc.zeromq.org/spec/23/): signature `ff` + 8 bytes + `7f` (bytes 0-9),
+/// version (10-11), mechanism (12-31, ASCII, NUL-padded), as-server (32), filler.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FrameGuard {
     limit: u64,
@@ -176,9 +184,20 @@ impl FrameGuard {
     pub fn feed(&mut self, mut bytes: &[u8]) -> Result<(), String> {
         while !bytes.is_empty() {
             if self.greeting_left > 0 {
+                let at = (64 - self.greeting_left) as usize;
                 let take = (self.greeting_left as usize).min(bytes.len());
-                if self.greeting_left == 64 && bytes[0] != 0xff {
-                    return Err("not a ZMTP greeting".into());
+                for (i, &b) in bytes[..take].iter().enumerate() {
+                    let pos = at + i;
+                    if pos == 0 && b != 0xff {
+                        return Err("not a ZMTP greeting".into());
+                    }
+                    if (12..32).contains(&pos) && b != NULL_MECHANISM[pos - 12] {
+                        return Err(
+                            "the greeting announces a security mechanism other than NULL \
+                             (the server authenticates by the hello's token)"
+                                .into(),
+                        );
+                    }
                 }
                 self.greeting_left -= take as u64;
                 bytes = &bytes[take..];
@@ -222,6 +241,9 @@ impl FrameGuard {
         Ok(())
     }
 }
+
+/// The greeting's mechanism field for NULL: the name, NUL-padded to 20 bytes.
+const NULL_MECHANISM: [u8; 20] = *b"NULL\0\0\0\0\0\0\0\0\0\0\0\0\0\0\0\0";
 
 async fn relay(client: tokio::net::TcpStream, upstream: tokio::net::TcpStream, limit: u64) {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -402,10 +424,28 @@ impl Transport for MemoryTransport {
 mod tests {
     use super::FrameGuard;
 
-    fn greeting() -> Vec<u8> {
+    fn greeting_with(mechanism: &[u8]) -> Vec<u8> {
         let mut g = vec![0xff, 0, 0, 0, 0, 0, 0, 0, 0, 0x7f, 3, 0];
+        g.extend_from_slice(mechanism);
         g.resize(64, 0);
         g
+    }
+
+    fn greeting() -> Vec<u8> {
+        greeting_with(b"NULL")
+    }
+
+    #[test]
+    fn guard_closes_a_peer_announcing_plain_or_curve_before_its_greeting_is_complete() {
+        for mechanism in [&b"PLAIN"[..], b"CURVE", b"NULLX", b"NUL"] {
+            let g = greeting_with(mechanism);
+            // Byte by byte: the refusal comes at the first wrong mechanism byte, so the
+            // rest of the greeting (which the server needs before READY) is never relayed.
+            let mut guard = FrameGuard::new(1000);
+            let failed_at = g.iter().position(|b| guard.feed(&[*b]).is_err());
+            let at = failed_at.expect("refused");
+            assert!((12..32).contains(&at), "{mechanism:?} refused at byte {at}");
+        }
     }
 
     #[test]

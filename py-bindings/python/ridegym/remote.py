@@ -12,6 +12,10 @@ Example::
     obs, reward, terminated, truncated, infos = env.step(env.action_space.sample())
     env.close()
 
+A server started with a token (``ridegym serve --token-file``, required with
+``--allow-remote``) needs it in the handshake: pass ``token=...`` or set ``RIDEGYM_TOKEN``.
+The token authenticates; it does not encrypt (see PROTOCOL.md, section Security).
+
 Every call waits at most ``timeout_s`` seconds for the server and then raises
 :class:`RemoteTimeoutError` instead of hanging; refusals by the server raise
 :class:`RemoteError` with the server's ``code`` and ``message``.
@@ -20,6 +24,7 @@ Every call waits at most ``timeout_s`` seconds for the server and then raises
 from __future__ import annotations
 
 import itertools
+import os
 from typing import Any, Mapping, Sequence
 
 import msgpack
@@ -52,7 +57,8 @@ __all__ = [
     "decode_message",
 ]
 
-PROTOCOL_VERSION = (1, 1)
+PROTOCOL_VERSION = (1, 2)
+TOKEN_ENV_VAR = "RIDEGYM_TOKEN"
 DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
 
 _DTYPES = {
@@ -156,6 +162,10 @@ class RemoteVectorEnv(VectorEnv):
         Environment id (``hello`` lists what the server offers).
     per_env_settings:
         Optional list of ``num_envs`` settings dicts, one per sub-environment.
+    token:
+        The server's access token; default: the ``RIDEGYM_TOKEN`` environment variable, if
+        set. A wrong or missing token raises :class:`RemoteError` with code
+        ``"unauthorized"``.
     **settings:
         Episode settings for every sub-environment (same keys as the in-process env's
         reset options, e.g. ``k_f``, ``c_f``, ``c_r``).
@@ -175,6 +185,7 @@ class RemoteVectorEnv(VectorEnv):
         *,
         env_id: str = DEFAULT_ENV_ID,
         per_env_settings: Sequence[Mapping[str, Any]] | None = None,
+        token: str | None = None,
         **settings: Any,
     ):
         if timeout_s <= 0:
@@ -188,7 +199,12 @@ class RemoteVectorEnv(VectorEnv):
         self._socket.connect(address)
         self.closed = False
         try:
-            self.server_info = self._request("hello", {"client": "ridegym.remote"})
+            if token is None:
+                token = os.environ.get(TOKEN_ENV_VAR)
+            hello: dict[str, Any] = {"client": "ridegym.remote"}
+            if token:
+                hello["token"] = str(token)
+            self.server_info = self._request("hello", hello)
             if per_env_settings is not None:
                 if settings:
                     raise ValueError("give either per_env_settings or **settings, not both")
@@ -282,6 +298,15 @@ class RemoteVectorEnv(VectorEnv):
         and the infos. Needs a server speaking protocol 1.1."""
         reply = self._request("reset_ended", {})
         return decode_array(reply["obs"]), self._infos(reply["infos"])
+
+    def set_settings(self, index: int, **settings: Any) -> None:
+        """Changes sub-environment ``index``'s settings from its next episode (its next
+        reset or autoreset): the given keys replace its current values, the others stay.
+        A refused value raises :class:`RemoteError` (``bad_settings``) and changes nothing.
+        Needs a server speaking protocol 1.2."""
+        if not 0 <= int(index) < self.num_envs:
+            raise IndexError(f"sub-env index {index} out of range 0..{self.num_envs}")
+        self._request("set_settings", {"env_index": int(index), "settings": dict(settings)})
 
     def ping(self) -> None:
         """Round trip to the server (keeps an idle client alive)."""

@@ -95,7 +95,8 @@ class VecEnv(_SB3VecEnv):
 
     ``vector_env``: a :class:`ridegym.remote.RemoteVectorEnv` to run over instead of the
     in-process env (give no other arguments but ``seed``, which seeds the first reset); see
-    :meth:`from_remote`. Remote sub-envs support ``get_attr`` of their spaces only."""
+    :meth:`from_remote`. Remote sub-envs support ``get_attr`` of their spaces only, and
+    ``set_attr`` of a settings field (the server's ``set_settings``, protocol 1.2)."""
 
     def __init__(
         self,
@@ -261,10 +262,11 @@ class VecEnv(_SB3VecEnv):
         return [getattr(self._views[i], attr_name) for i in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        if self._remote is not None:
-            raise NotImplementedError("set_attr: a remote env's settings are fixed at make")
         for i in self._indices(indices):
-            self.venv.update_env_settings(i, **{attr_name: value})
+            if self._remote is not None:
+                self._remote.set_settings(i, **{attr_name: value})
+            else:
+                self.venv.update_env_settings(i, **{attr_name: value})
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any

@@ -1,15 +1,14 @@
 //! Server throughput and latency against the in-process backend, in the same run
-//! (for a `ridegym bench-server`-style command; the benchmark script calls it too).
+//! (`cargo bench -p ridegym-benchmarks --bench server` prints them).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::backend::{BackendFactory, StepBuffers};
-use super::client::RemoteClient;
-use super::protocol::{
+use ridegym::server::client::RemoteClient;
+use ridegym::server::protocol::{
     HelloRequest, MakeRequest, NdArray, Reply, Request, ResetRequest, Settings, StepRequest,
 };
-use super::{Limits, ServeOptions, spawn};
+use ridegym::server::{BackendFactory, Limits, ServeOptions, StepBuffers, spawn};
 
 /// One vector size's throughput.
 #[derive(Debug, Clone, PartialEq)]
