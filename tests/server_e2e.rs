@@ -837,3 +837,86 @@ async fn protocol_1_0_client_is_still_served() {
 fn f32s_bits(a: &NdArray) -> Vec<u32> {
     bits(&a.to_f32().expect("f32"))
 }
+
+const TOKEN: &str = "e2e-token-0123456789abcdef";
+
+/// Issue 12: `--allow-remote` served anyone. A remote bind now needs a token, and over
+/// real TCP a client without it (or with another) is refused while one with it is served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn remote_bind_needs_a_token_and_only_clients_sending_it_are_served() {
+    use ridegym::server::{ServerError, Token};
+    let mut opts = ServeOptions::new(Arc::new(ToyFactory));
+    opts.bind = "tcp://0.0.0.0:0".into();
+    opts.allow_remote = true;
+    assert!(matches!(spawn(opts), Err(ServerError::RemoteWithoutToken)));
+
+    let mut opts = ServeOptions::new(Arc::new(ToyFactory));
+    opts.bind = "tcp://0.0.0.0:0".into();
+    opts.allow_remote = true;
+    opts.token = Some(Token::new(TOKEN, "test").expect("token"));
+    let server = spawn(opts).expect("server starts");
+    let port = server
+        .endpoint()
+        .rsplit(':')
+        .next()
+        .expect("port")
+        .to_owned();
+    let endpoint = format!("tcp://127.0.0.1:{port}");
+    let mut refused = RemoteClient::connect(&endpoint, T).await.expect("connects");
+    let r = refused.request(&hello()).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::Unauthorized).contains("token"));
+    let r = refused.request(&make(2, vec![])).await.expect("reply");
+    expect_error(r, ErrorCode::OutOfOrder);
+
+    let mut accepted = RemoteClient::connect(&endpoint, T).await.expect("connects");
+    let with_token = Request::Hello(HelloRequest {
+        client: "test".into(),
+        token: TOKEN.into(),
+    });
+    assert!(matches!(
+        accepted.request(&with_token).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    let made = accepted.request(&make(2, vec![])).await.expect("make");
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    let r = accepted.request(&reset(1)).await.expect("reset");
+    assert!(matches!(r, Reply::Reset(_)), "{r:?}");
+    let r = accepted
+        .request(&step(2, &[0.5, -0.5]))
+        .await
+        .expect("step");
+    assert!(matches!(r, Reply::Step(_)), "{r:?}");
+}
+
+/// Issue 12: a peer announcing the PLAIN mechanism got READY, as if it had authenticated.
+/// Now its connection closes before the server's READY (authentication is the token).
+#[test]
+fn peer_announcing_plain_or_curve_gets_no_ready() {
+    use std::io::{Read, Write};
+    let server = start(Limits::default());
+    let addr = server.endpoint().trim_start_matches("tcp://").to_owned();
+    for mechanism in [&b"PLAIN"[..], b"CURVE"] {
+        let mut raw = std::net::TcpStream::connect(&addr).expect("tcp connect");
+        raw.set_read_timeout(Some(T)).expect("timeout");
+        let mut greeting = vec![0xff, 0, 0, 0, 0, 0, 0, 0, 0, 0x7f, 3, 0];
+        greeting.extend_from_slice(mechanism);
+        greeting.resize(64, 0);
+        // A write may fail once the server has closed: that is the expected outcome too.
+        let _ = raw.write_all(&greeting);
+        let mut seen = Vec::new();
+        let _ = raw.read_to_end(&mut seen); // returns at close
+        assert!(
+            !seen.windows(5).any(|w| w == b"READY"),
+            "{mechanism:?}: got READY"
+        );
+    }
+    // A NULL peer (the crate's own client) is served as before.
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    rt.block_on(async {
+        let mut c = connect(&server).await;
+        assert!(matches!(
+            c.request(&Request::Ping).await.expect("ping"),
+            Reply::Ping
+        ));
+    });
+}
