@@ -320,3 +320,58 @@ async fn reset_ended_matches_the_in_process_autoreset_one_step_early() {
     }
     assert!(ends >= 2, "only {ends} steps with episode ends");
 }
+
+/// Issue 12: where an episode-end info's mask is false, the SpeedBumps entries held NaN
+/// instead of PROTOCOL.md's zeros. Env 0 ends at its 1 s limit while env 1 runs on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn speed_bumps_infos_are_zero_where_the_mask_is_false() {
+    let server = start();
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
+    let mut first = short_road();
+    first.insert("time_limit_s".into(), serde_json::json!(1.0));
+    let hello = Request::Hello(HelloRequest {
+        client: "test".into(),
+        ..HelloRequest::default()
+    });
+    assert!(matches!(ask(&mut c, &hello).await, Reply::Hello(_)));
+    let make = Request::Make(MakeRequest {
+        env_id: SPEED_BUMPS_ENV_ID.into(),
+        num_envs: 2,
+        settings: vec![Settings(first), Settings(short_road())],
+    });
+    assert!(matches!(ask(&mut c, &make).await, Reply::Make(_)));
+    let reset = Request::Reset(ResetRequest {
+        seed: Some(3),
+        options: None,
+    });
+    assert!(matches!(ask(&mut c, &reset).await, Reply::Reset(_)));
+    let step = Request::Step(StepRequest {
+        actions: NdArray::from_f32(vec![2, 1], &[0.0, 0.0]),
+    });
+    for t in 0..30 {
+        let Reply::Step(s) = ask(&mut c, &step).await else {
+            panic!("step {t}")
+        };
+        let Some(mask) = s.infos.get("_mean_bump_accel_peak_m_per_s2") else {
+            continue;
+        };
+        assert_eq!(mask.to_bool().expect("mask"), vec![true, false], "step {t}");
+        let mut checked = 0;
+        for (name, array) in &s.infos {
+            if name.starts_with('_') {
+                continue;
+            }
+            let row = array.data.len() / 2;
+            assert!(
+                array.data[row..].iter().all(|b| *b == 0),
+                "{name}: env 1 (mask false) is not all zeros"
+            );
+            checked += 1;
+        }
+        assert!(checked >= 10, "{checked} infos");
+        return;
+    }
+    panic!("env 0 did not end within 30 steps of its 1 s limit");
+}

@@ -66,6 +66,16 @@ def test_step_reply_fixture_decodes_to_arrays_with_masks():
     assert infos["episode_return"][1] == np.float32(-3.25)
 
 
+def test_hello_with_token_request_bytes_match_fixture():
+    body = {"client": "ridegym.remote", "token": "0123456789abcdef0123456789abcdef"}
+    assert remote.encode_message("hello", 10, body) == fixture("hello_token_request")
+
+
+def test_set_settings_request_bytes_match_fixture():
+    body = {"env_index": 1, "settings": {"max_steps": 20}}
+    assert remote.encode_message("set_settings", 11, body) == fixture("set_settings_request")
+
+
 def test_spaces_fixture_bounds_are_infinite_float32():
     body = remote.decode_message(fixture("spaces_reply"))["body"]
     low = remote.decode_array(body["observation"]["low"])
@@ -114,14 +124,18 @@ def server_command() -> list[str] | None:
     return None
 
 
-@pytest.fixture(scope="module")
-def server():
+def start_server(token: str | None = None):
+    """Starts a server (with ``token`` in RIDEGYM_TOKEN if given); yields (address, env_id)
+    once it answers ``ping``, and stops it with SIGTERM, which it must obey promptly."""
     cmd = server_command()
     if cmd is None:
         pytest.skip("no ridegym server binary (build it or set RIDEGYM_SERVER_CMD)")
     address = f"tcp://127.0.0.1:{free_port()}"
+    env = {k: v for k, v in os.environ.items() if k != remote.TOKEN_ENV_VAR}
+    if token is not None:
+        env[remote.TOKEN_ENV_VAR] = token
     proc = subprocess.Popen(
-        [*cmd, "--bind", address], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        [*cmd, "--bind", address], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env
     )
     ctx = zmq.Context.instance()
     info = None
@@ -130,7 +144,8 @@ def server():
         s = ctx.socket(zmq.DEALER)
         s.setsockopt(zmq.LINGER, 0)
         s.connect(address)
-        s.send(remote.encode_message("hello", 1, {"client": "pytest"}))
+        hello = {"client": "pytest"} if token is None else {"client": "pytest", "token": token}
+        s.send(remote.encode_message("hello", 1, hello))
         if s.poll(300):
             info = remote.decode_message(s.recv())["body"]
         s.close(linger=0)
@@ -148,6 +163,19 @@ def server():
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+@pytest.fixture(scope="module")
+def server():
+    yield from start_server()
+
+
+TOKEN = "pytest-token-0123456789abcdef"
+
+
+@pytest.fixture(scope="module")
+def token_server():
+    yield from start_server(TOKEN)
 
 
 def rollout(env, seed: int, steps: int):
@@ -364,3 +392,72 @@ def test_short_ppo_learn_over_remote_env_completes(server):
         assert action.shape == (2, 1)
     finally:
         env.close()
+
+
+# -- authentication and remote per-env settings ---------------------------------------------
+
+
+def test_token_server_refuses_clients_without_the_token_and_serves_those_with_it(
+    token_server, monkeypatch
+):
+    address, env_id = token_server
+    monkeypatch.delenv(remote.TOKEN_ENV_VAR, raising=False)
+    with pytest.raises(remote.RemoteError) as info:
+        remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id)
+    assert info.value.code == "unauthorized"
+    with pytest.raises(remote.RemoteError) as info:
+        remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id, token=TOKEN + "x")
+    assert info.value.code == "unauthorized"
+    env = remote.RemoteVectorEnv(address, 2, timeout_s=10, env_id=env_id, token=TOKEN)
+    try:
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+    finally:
+        env.close()
+    monkeypatch.setenv(remote.TOKEN_ENV_VAR, TOKEN)  # the client reads it too
+    env = remote.RemoteVectorEnv(address, 1, timeout_s=10, env_id=env_id)
+    env.close()
+
+
+def test_sb3_set_attr_over_remote_equals_native_bit_for_bit(server):
+    """set_attr of a settings field on a remote sb3.VecEnv (the server's set_settings) does
+    what it does in process: same seed, actions and set_attr give identical trajectories."""
+    address, _ = server
+    pytest.importorskip("stable_baselines3")
+    import ridegym
+    import ridegym.sb3
+
+    n = 2
+    local = ridegym.sb3.VecEnv(n, **SB3_SHORT)
+    far = ridegym.sb3.VecEnv.from_remote(address, n, timeout_s=60, env_id=ridegym.ENV_ID, **SB3_SHORT)
+    try:
+        local.seed(4)
+        far.seed(4)
+        assert same(local.reset(), far.reset())
+        for venv in (local, far):
+            venv.set_attr("time_limit_s", 1.0, indices=[1])
+        with pytest.raises(Exception):
+            far.set_attr("time_limit_s", -1.0, indices=[0])
+        rng = np.random.default_rng(2)
+        lengths = []
+        for t in range(200):
+            actions = rng.uniform(-1.0, 1.0, size=(n, 1)).astype(np.float32)
+            local.step_async(actions)
+            far.step_async(actions)
+            a_obs, a_rew, a_done, a_inf = local.step_wait()
+            b_obs, b_rew, b_done, b_inf = far.step_wait()
+            assert same(a_obs, b_obs), t
+            assert same(a_rew, b_rew), t
+            assert same(a_done, b_done), t
+            for i in np.flatnonzero(a_done):
+                assert a_inf[i]["episode"]["l"] == b_inf[i]["episode"]["l"]
+                assert a_inf[i]["TimeLimit.truncated"] == b_inf[i]["TimeLimit.truncated"]
+                lengths.append((i, b_inf[i]["episode"]["l"], b_inf[i]["TimeLimit.truncated"]))
+        # From its second episode on, env 1 is truncated at 1 s: 10 control steps of 0.1 s
+        # (its first episode, and env 0's, run under the 3 s limit of SB3_SHORT).
+        env_1 = [(length, trunc) for i, length, trunc in lengths if i == 1]
+        assert len(env_1) >= 3 and env_1[0][0] > 10, lengths
+        assert all(e == (10, True) for e in env_1[1:]), lengths
+    finally:
+        local.close()
+        far.close()
