@@ -441,15 +441,18 @@ def test_sb3_set_attr_over_remote_equals_native_bit_for_bit(server):
 
     n = 2
     local = ridegym.sb3.VecEnv(n, **SB3_SHORT)
-    far = ridegym.sb3.VecEnv.from_remote(address, n, timeout_s=60, env_id=ridegym.ENV_ID, **SB3_SHORT)
+    far = ridegym.sb3.VecEnv.from_remote(
+        address, n, timeout_s=60, env_id=ridegym.ENV_ID, **SB3_SHORT
+    )
     try:
         local.seed(4)
         far.seed(4)
         assert same(local.reset(), far.reset())
         for venv in (local, far):
             venv.set_attr("time_limit_s", 1.0, indices=[1])
-        with pytest.raises(Exception):
-            far.set_attr("time_limit_s", -1.0, indices=[0])
+        with pytest.raises(remote.RemoteError) as info:
+            far.set_attr("time_limit_s", -1.0, indices=[0])  # refused, nothing changes
+        assert info.value.code == "bad_settings" and "time_limit_s" in info.value.message
         rng = np.random.default_rng(2)
         lengths = []
         for t in range(200):
