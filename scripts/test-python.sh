@@ -12,7 +12,8 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r py-bindings/requirements-test.txt
 # The server binary, for the remote-client tests (py-bindings/tests/test_remote.py).
-cargo build --release --locked --bin ridegym
+# The testing feature adds the toy backend (ridegym/Toy-v0) some remote tests use.
+cargo build --release --locked --bin ridegym --features testing
 # maturin develop installs into the active venv.
 VIRTUAL_ENV="$(cd "$venv" && pwd)" PATH="$(cd "$venv" && pwd)/bin:$PATH" \
     "$venv/bin/maturin" develop --release --quiet -m py-bindings/Cargo.toml
