@@ -193,6 +193,27 @@ pub struct IterationRecord {
     pub elastic: bool,
     /// Relaxation variable delta of the elastic QP (0 otherwise).
     pub delta: f64,
+    /// Directional derivative of the merit function along the search direction at x, as the
+    /// line search used it (`None` on restoration steps and on the last record).
+    pub merit_slope: Option<f64>,
+    /// Merit function at the accepted point, same penalties (`None` if no step was accepted
+    /// or on restoration steps).
+    pub merit_accepted: Option<f64>,
+    /// The quasi-Newton update made after this step, if one was.
+    pub bfgs: Option<BfgsUpdate>,
+}
+
+/// One damped-BFGS update of the Lagrangian Hessian approximation B (Powell 1978).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BfgsUpdate {
+    /// The step `s = x_{k+1} - x_k`.
+    pub s: Vec<f64>,
+    /// The change of the Lagrangian gradient `y` (both gradients with the new multipliers).
+    pub y: Vec<f64>,
+    /// `B s` before the update (after the Shanno-Phua scaling of a first update).
+    pub bs_before: Vec<f64>,
+    /// `B s` after the update: the damped `eta = theta y + (1 - theta) B s`.
+    pub bs_after: Vec<f64>,
 }
 
 /// Outcome of [`solve`]; `x` and `f` are always finite.
@@ -506,12 +527,21 @@ fn merit_slope(
     slope
 }
 
+/// Powell's threshold: the damped update keeps `s^T eta >= POWELL_DAMPING s^T B s`.
+const POWELL_DAMPING: f64 = 0.2;
+
 /// Powell's damped BFGS update of `b` with the step `s` and the Lagrangian-gradient change
-/// `y`; returns false if the update was skipped (degenerate step).
-fn damped_bfgs(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>, first: bool) -> bool {
+/// `y`; returns the `B s` of the matrix that was updated (after the Shanno-Phua scaling of a
+/// first update), or `None` if the update was skipped (degenerate step).
+fn damped_bfgs(
+    b: &mut DMatrix<f64>,
+    s: &DVector<f64>,
+    y: &DVector<f64>,
+    first: bool,
+) -> Option<DVector<f64>> {
     let ss = s.dot(s);
     if ss <= f64::MIN_POSITIVE {
-        return false;
+        return None;
     }
     let sy = s.dot(y);
     if first && sy > 0.0 {
@@ -524,25 +554,25 @@ fn damped_bfgs(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>, first: 
     let bs = &*b * s;
     let sbs = s.dot(&bs);
     if sbs <= f64::MIN_POSITIVE * 1e10 {
-        return false;
+        return None;
     }
     // Powell's damping keeps s^T eta >= 0.2 s^T B s, so B stays positive definite.
-    let theta = if sy >= 0.2 * sbs {
+    let theta = if sy >= POWELL_DAMPING * sbs {
         1.0
     } else {
-        0.8 * sbs / (sbs - sy)
+        (1.0 - POWELL_DAMPING) * sbs / (sbs - sy)
     };
     let eta = y * theta + &bs * (1.0 - theta);
     let seta = s.dot(&eta);
     if seta.is_nan() || seta <= 0.0 || !seta.is_finite() {
-        return false;
+        return None;
     }
     let upd = &*b - &bs * bs.transpose() / sbs + &eta * eta.transpose() / seta;
     if upd.iter().any(|v| !v.is_finite()) {
-        return false;
+        return None;
     }
     *b = (&upd + upd.transpose()) * 0.5;
-    true
+    Some(bs)
 }
 
 /// Above this relaxation the restoration step follows the pure feasibility QP.
@@ -555,6 +585,202 @@ const R_MIN: f64 = 1.0;
 const R_MAX: f64 = 1e12;
 /// Upper limit of the elastic QP's penalty.
 const RHO_MAX: f64 = 1e12;
+
+/// Clamps `x` into the box.
+fn project(x: &mut [f64], lower: &[f64], upper: &[f64]) {
+    for i in 0..x.len() {
+        x[i] = x[i].clamp(lower[i], upper[i]);
+    }
+}
+
+/// The current SQP iterate: the point, its function values and derivatives.
+struct Iterate {
+    x: Vec<f64>,
+    f: f64,
+    g: Vec<f64>,
+    grad: Vec<f64>,
+    jac: DMatrix<f64>,
+}
+
+/// A point accepted by a line search, with its function values.
+struct Trial {
+    /// Step length along the search direction.
+    alpha: f64,
+    x: Vec<f64>,
+    f: f64,
+    g: Vec<f64>,
+}
+
+/// The iterate's point and derivatives before [`Iterate::accept`] moved it.
+struct Previous {
+    x: Vec<f64>,
+    grad: Vec<f64>,
+    jac: DMatrix<f64>,
+}
+
+impl Iterate {
+    /// Moves to `trial` after evaluating its derivatives; `None`, without moving, if they are
+    /// not finite (the caller then stops with [`NlpqlStatus::NonFiniteValue`]).
+    fn accept<P: NlpProblem + ?Sized>(
+        &mut self,
+        ev: &mut Evaluator<'_, P>,
+        trial: Trial,
+    ) -> Option<Previous> {
+        let mut grad = vec![0.0; self.x.len()];
+        let mut jac = DMatrix::zeros(self.g.len(), self.x.len());
+        ev.derivatives(&trial.x, trial.f, &trial.g, &mut grad, &mut jac);
+        if grad.iter().chain(jac.iter()).any(|v| !v.is_finite()) {
+            return None;
+        }
+        self.f = trial.f;
+        self.g = trial.g;
+        Some(Previous {
+            x: std::mem::replace(&mut self.x, trial.x),
+            grad: std::mem::replace(&mut self.grad, grad),
+            jac: std::mem::replace(&mut self.jac, jac),
+        })
+    }
+}
+
+/// NLPQL's restoration step for an inconsistent linearisation: an Armijo search that reduces
+/// the l1 violation theta, along the elastic QP's step or, where that barely relaxes (delta
+/// near 1), along the pure feasibility QP's (min delta, objective and curvature dropped), so
+/// that a long step the elastic QP merely found too costly is still taken. The huge elastic
+/// multipliers are kept out of v and of B by the caller. `None`: not even the violation can be
+/// reduced along the linearisation's best direction, a stationary point of the violation to
+/// the accuracy reached (`Infeasible`).
+fn restoration_step<P: NlpProblem + ?Sized>(
+    ev: &mut Evaluator<'_, P>,
+    data: &QpData<'_>,
+    sol: &QpSolution,
+    it: &Iterate,
+    options: &NlpqlOptions,
+) -> Option<Trial> {
+    let (n, m, n_ineq) = (it.x.len(), it.g.len(), data.n_ineq);
+    let mut dir = sol.d.clone();
+    if sol.delta >= RESTORATION_DELTA {
+        let eye = DMatrix::<f64>::identity(n, n) * 1e-10;
+        let zero = vec![0.0; n];
+        let feas = QpData {
+            hessian: &eye,
+            grad: &zero,
+            ..*data
+        };
+        match solve_qp(&feas, Some(1.0), options.qp_max_iter, options.qp_tol) {
+            Ok(fs) if fs.delta >= INFEASIBLE_DELTA => return None,
+            Ok(fs) => dir = fs.d,
+            Err(_) => {}
+        }
+    }
+    let theta0 = l1_violation(&it.g, n_ineq);
+    let pred = theta0 - linearised_l1_violation(&it.g, &it.jac, &dir, n_ineq);
+    if pred <= 1e-12 * theta0.max(1.0) {
+        return None;
+    }
+    let mut alpha = 1.0;
+    let mut xt = vec![0.0; n];
+    let mut gt = vec![0.0; m];
+    for _ in 0..options.max_line_search {
+        for i in 0..n {
+            xt[i] = it.x[i] + alpha * dir[i];
+        }
+        project(&mut xt, ev.lower, ev.upper);
+        let ft = ev.objective(&xt);
+        ev.constraints(&xt, &mut gt);
+        if ft.is_finite()
+            && gt.iter().all(|v| v.is_finite())
+            && l1_violation(&gt, n_ineq) <= theta0 - options.armijo * alpha * pred
+        {
+            return Some(Trial {
+                alpha,
+                x: xt,
+                f: ft,
+                g: gt,
+            });
+        }
+        alpha *= 0.5;
+    }
+    None
+}
+
+/// A step accepted by [`merit_line_search`].
+struct MeritStep {
+    trial: Trial,
+    /// The multiplier estimate `v + alpha (u - v)` at the accepted point.
+    v: Vec<f64>,
+    /// The merit function there (same penalties).
+    merit: f64,
+}
+
+/// The Armijo rule `phi(alpha) <= phi(0) + mu alpha phi'(0)` on the merit function, with an
+/// allowance for the rounding of phi itself (`roundoff`) so that a step at the accuracy floor
+/// is not refused.
+fn armijo_holds(phi_alpha: f64, phi0: f64, alpha: f64, slope: f64, mu: f64, roundoff: f64) -> bool {
+    phi_alpha <= phi0 + mu * alpha * slope.min(0.0) + roundoff
+}
+
+/// Rounding of the merit function at `phi0`: the allowance of [`armijo_holds`].
+fn merit_roundoff(phi0: f64) -> f64 {
+    8.0 * f64::EPSILON * (1.0 + phi0.abs())
+}
+
+/// Armijo backtracking with safeguarded quadratic interpolation on the merit function along
+/// `(x, v) + alpha (d, u - v)`; `None` if no step of `max_line_search` trials is accepted.
+#[allow(clippy::too_many_arguments)]
+fn merit_line_search<P: NlpProblem + ?Sized>(
+    ev: &mut Evaluator<'_, P>,
+    it: &Iterate,
+    sol: &QpSolution,
+    v: &[f64],
+    r: &[f64],
+    phi0: f64,
+    slope: f64,
+    options: &NlpqlOptions,
+    n_ineq: usize,
+) -> Option<MeritStep> {
+    let (n, m) = (it.x.len(), it.g.len());
+    let roundoff = merit_roundoff(phi0);
+    let mut alpha = 1.0;
+    let mut xt = vec![0.0; n];
+    let mut gt = vec![0.0; m];
+    let mut vt = vec![0.0; m];
+    for _ in 0..options.max_line_search {
+        for i in 0..n {
+            xt[i] = it.x[i] + alpha * sol.d[i];
+        }
+        project(&mut xt, ev.lower, ev.upper);
+        for j in 0..m {
+            vt[j] = v[j] + alpha * (sol.u[j] - v[j]);
+        }
+        let ft = ev.objective(&xt);
+        ev.constraints(&xt, &mut gt);
+        if !ft.is_finite() || gt.iter().any(|v| !v.is_finite()) {
+            alpha *= 0.1;
+            continue;
+        }
+        let phit = merit(ft, &gt, &vt, r, n_ineq);
+        if armijo_holds(phit, phi0, alpha, slope, options.armijo, roundoff) {
+            return Some(MeritStep {
+                trial: Trial {
+                    alpha,
+                    x: xt,
+                    f: ft,
+                    g: gt,
+                },
+                v: vt,
+                merit: phit,
+            });
+        }
+        let denom = 2.0 * (phit - phi0 - slope * alpha);
+        let alpha_q = if slope < 0.0 && denom > 0.0 {
+            -slope * alpha * alpha / denom
+        } else {
+            0.1 * alpha
+        };
+        alpha = alpha_q.clamp(0.1 * alpha, 0.5 * alpha);
+    }
+    None
+}
 
 /// Solves the problem from `x0` (projected onto the bounds) by NLPQL.
 ///
@@ -581,11 +807,6 @@ pub fn solve<P: NlpProblem + ?Sized>(
         return Err(OptimError::NonFiniteStart { index, value });
     }
     let fixed: Vec<bool> = (0..n).map(|i| lower[i] == upper[i]).collect();
-    let project = |x: &mut [f64]| {
-        for i in 0..n {
-            x[i] = x[i].clamp(lower[i], upper[i]);
-        }
-    };
     let default_step = match options.fd {
         FiniteDiff::Forward => f64::EPSILON.sqrt(),
         FiniteDiff::Central => f64::EPSILON.cbrt(),
@@ -602,8 +823,8 @@ pub fn solve<P: NlpProblem + ?Sized>(
     };
 
     let mut x = x0.to_vec();
-    project(&mut x);
-    let mut f = ev.objective(&x);
+    project(&mut x, &lower, &upper);
+    let f = ev.objective(&x);
     let mut g = vec![0.0; m];
     ev.constraints(&x, &mut g);
     if !f.is_finite() {
@@ -627,6 +848,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
             what: "constraint Jacobian",
         });
     }
+    let mut it = Iterate { x, f, g, grad, jac };
 
     let mut hess = DMatrix::<f64>::identity(n, n);
     let mut fresh_hessian = true;
@@ -639,19 +861,19 @@ pub fn solve<P: NlpProblem + ?Sized>(
         stationarity: f64::INFINITY,
         scaled_stationarity: f64::INFINITY,
         complementarity: 0.0,
-        violation: max_violation(&g, n_ineq),
+        violation: max_violation(&it.g, n_ineq),
     };
     let mut status = NlpqlStatus::MaxIterations;
     let mut iterations = 0;
 
     for k in 0..=options.max_iter {
-        let d_lower: Vec<f64> = (0..n).map(|i| lower[i] - x[i]).collect();
-        let d_upper: Vec<f64> = (0..n).map(|i| upper[i] - x[i]).collect();
+        let d_lower: Vec<f64> = (0..n).map(|i| lower[i] - it.x[i]).collect();
+        let d_upper: Vec<f64> = (0..n).map(|i| upper[i] - it.x[i]).collect();
         let data = QpData {
             hessian: &hess,
-            grad: &grad,
-            g: &g,
-            jac: &jac,
+            grad: &it.grad,
+            g: &it.g,
+            jac: &it.jac,
             n_ineq,
             d_lower: &d_lower,
             d_upper: &d_upper,
@@ -686,110 +908,53 @@ pub fn solve<P: NlpProblem + ?Sized>(
                 break;
             }
         };
-        let kkt = kkt_measures(&x, &grad, &g, &jac, &lower, &upper, &sol, n_ineq);
+        let kkt = kkt_measures(
+            &it.x, &it.grad, &it.g, &it.jac, &lower, &upper, &sol, n_ineq,
+        );
+        let f_scale = it.f.abs().max(1.0);
         let converged = !elastic
-            && kkt.scaled_stationarity <= stationarity_tol(&ev, options) * f.abs().max(1.0)
-            && kkt.complementarity <= options.tol * f.abs().max(1.0)
+            && kkt.scaled_stationarity <= stationarity_tol(&ev, options) * f_scale
+            && kkt.complementarity <= options.tol * f_scale
             && kkt.violation <= options.feas_tol;
         let mut record = IterationRecord {
             iteration: k,
-            x: x.clone(),
-            f,
+            x: it.x.clone(),
+            f: it.f,
             max_violation: kkt.violation,
             kkt_residual: kkt.residual(),
             step_length: 0.0,
-            merit: merit(f, &g, &v, &r, n_ineq),
+            merit: merit(it.f, &it.g, &v, &r, n_ineq),
             elastic,
             delta: sol.delta,
+            merit_slope: None,
+            merit_accepted: None,
+            bfgs: None,
         };
         last_kkt = kkt;
-        if converged {
+        if converged || k == options.max_iter {
             last_sol = Some(sol);
             history.push(record);
-            status = NlpqlStatus::Converged;
-            break;
-        }
-        if k == options.max_iter {
-            last_sol = Some(sol);
-            history.push(record);
+            if converged {
+                status = NlpqlStatus::Converged;
+            }
             break;
         }
         iterations += 1;
 
         if elastic {
-            // Inconsistent linearisation: a restoration step that reduces the l1 violation
-            // theta, along the elastic QP's step or, where that barely relaxes (delta near 1),
-            // along the pure feasibility QP's (min delta, objective and curvature dropped), so
-            // that a long step the elastic QP merely found too costly is still taken. The
-            // huge elastic multipliers are kept out of v and of B.
-            let mut dir = sol.d.clone();
-            if sol.delta >= RESTORATION_DELTA {
-                let eye = DMatrix::<f64>::identity(n, n) * 1e-10;
-                let zero = vec![0.0; n];
-                let feas = QpData {
-                    hessian: &eye,
-                    grad: &zero,
-                    ..data
-                };
-                match solve_qp(&feas, Some(1.0), options.qp_max_iter, options.qp_tol) {
-                    Ok(fs) if fs.delta >= INFEASIBLE_DELTA => {
-                        last_sol = Some(sol);
-                        history.push(record);
-                        status = NlpqlStatus::Infeasible;
-                        break;
-                    }
-                    Ok(fs) => dir = fs.d,
-                    Err(_) => {}
-                }
-            }
-            let theta0 = l1_violation(&g, n_ineq);
-            let pred = theta0 - linearised_l1_violation(&g, &jac, &dir, n_ineq);
-            let mut alpha = 1.0;
-            let mut accepted = None;
-            let mut xt = vec![0.0; n];
-            let mut gt = vec![0.0; m];
-            if pred > 1e-12 * theta0.max(1.0) {
-                for _ in 0..options.max_line_search {
-                    for i in 0..n {
-                        xt[i] = x[i] + alpha * dir[i];
-                    }
-                    project(&mut xt);
-                    let ft = ev.objective(&xt);
-                    ev.constraints(&xt, &mut gt);
-                    if ft.is_finite()
-                        && gt.iter().all(|v| v.is_finite())
-                        && l1_violation(&gt, n_ineq) <= theta0 - options.armijo * alpha * pred
-                    {
-                        accepted = Some(ft);
-                        break;
-                    }
-                    alpha *= 0.5;
-                }
-            }
-            let Some(ft) = accepted else {
-                // Not even the violation can be reduced along the linearisation's best
-                // direction: a stationary point of the violation, to the accuracy reached.
-                last_sol = Some(sol);
+            let trial = restoration_step(&mut ev, &data, &sol, &it, options);
+            last_sol = Some(sol);
+            let Some(trial) = trial else {
                 history.push(record);
                 status = NlpqlStatus::Infeasible;
                 break;
             };
-            record.step_length = alpha;
+            record.step_length = trial.alpha;
             history.push(record);
-            let mut grad_t = vec![0.0; n];
-            let mut jac_t = DMatrix::zeros(m, n);
-            ev.derivatives(&xt, ft, &gt, &mut grad_t, &mut jac_t);
-            if grad_t.iter().chain(jac_t.iter()).any(|v| !v.is_finite()) {
-                last_sol = Some(sol);
+            if it.accept(&mut ev, trial).is_none() {
                 status = NlpqlStatus::NonFiniteValue;
                 break;
             }
-            x.copy_from_slice(&xt);
-            f = ft;
-            g.copy_from_slice(&gt);
-            grad = grad_t;
-            jac = jac_t;
-            last_sol = Some(sol);
             continue;
         }
 
@@ -802,56 +967,27 @@ pub fn solve<P: NlpProblem + ?Sized>(
             let need = 2.0 * m as f64 * (sol.u[j] - v[j]).powi(2) / (one_minus_delta * dbd);
             r[j] = (sigma * r[j]).max(need).clamp(R_MIN, R_MAX);
         }
-        let mut phi0 = merit(f, &g, &v, &r, n_ineq);
-        let mut slope = merit_slope(&grad, &g, &jac, &v, &r, &sol.d, &sol.u, n_ineq);
+        let slope_at = |r: &[f64]| {
+            (
+                merit(it.f, &it.g, &v, r, n_ineq),
+                merit_slope(&it.grad, &it.g, &it.jac, &v, r, &sol.d, &sol.u, n_ineq),
+            )
+        };
+        let (mut phi0, mut slope) = slope_at(&r);
         let mut raises = 0;
         while slope >= 0.0 && raises < 8 && m > 0 {
             r.iter_mut().for_each(|rj| *rj = (*rj * 10.0).min(R_MAX));
-            phi0 = merit(f, &g, &v, &r, n_ineq);
-            slope = merit_slope(&grad, &g, &jac, &v, &r, &sol.d, &sol.u, n_ineq);
+            (phi0, slope) = slope_at(&r);
             raises += 1;
         }
         record.merit = phi0;
+        record.merit_slope = Some(slope);
 
-        // Armijo backtracking with safeguarded quadratic interpolation.
-        // Rounding of the merit itself, so that a step at the accuracy floor is not refused.
-        let roundoff = 8.0 * f64::EPSILON * (1.0 + phi0.abs());
-        let mut alpha = 1.0;
-        let mut accepted = None;
-        let mut xt = vec![0.0; n];
-        let mut gt = vec![0.0; m];
-        let mut vt = vec![0.0; m];
-        for _ in 0..options.max_line_search {
-            for i in 0..n {
-                xt[i] = x[i] + alpha * sol.d[i];
-            }
-            project(&mut xt);
-            for j in 0..m {
-                vt[j] = v[j] + alpha * (sol.u[j] - v[j]);
-            }
-            let ft = ev.objective(&xt);
-            ev.constraints(&xt, &mut gt);
-            if !ft.is_finite() || gt.iter().any(|v| !v.is_finite()) {
-                alpha *= 0.1;
-                continue;
-            }
-            let phit = merit(ft, &gt, &vt, &r, n_ineq);
-            if phit <= phi0 + options.armijo * alpha * slope.min(0.0) + roundoff {
-                accepted = Some((ft, phit));
-                break;
-            }
-            let denom = 2.0 * (phit - phi0 - slope * alpha);
-            let alpha_q = if slope < 0.0 && denom > 0.0 {
-                -slope * alpha * alpha / denom
-            } else {
-                0.1 * alpha
-            };
-            alpha = alpha_q.clamp(0.1 * alpha, 0.5 * alpha);
-        }
-        let Some((ft, _)) = accepted else {
+        let step = merit_line_search(&mut ev, &it, &sol, &v, &r, phi0, slope, options, n_ineq);
+        let Some(step) = step else {
             history.push(record);
+            last_sol = Some(sol);
             if fresh_hessian {
-                last_sol = Some(sol);
                 status = NlpqlStatus::LineSearchFailed;
                 break;
             }
@@ -859,41 +995,40 @@ pub fn solve<P: NlpProblem + ?Sized>(
             hess = DMatrix::identity(n, n);
             fresh_hessian = true;
             r.iter_mut().for_each(|rj| *rj = R_MIN);
-            last_sol = Some(sol);
             continue;
         };
-        record.step_length = alpha;
-        history.push(record);
+        record.step_length = step.trial.alpha;
+        record.merit_accepted = Some(step.merit);
 
         // New point: derivatives, then the BFGS update with the new multipliers.
-        let mut grad_t = vec![0.0; n];
-        let mut jac_t = DMatrix::zeros(m, n);
-        ev.derivatives(&xt, ft, &gt, &mut grad_t, &mut jac_t);
-        if grad_t.iter().chain(jac_t.iter()).any(|v| !v.is_finite()) {
+        let Some(prev) = it.accept(&mut ev, step.trial) else {
+            history.push(record);
             last_sol = Some(sol);
             status = NlpqlStatus::NonFiniteValue;
             break;
-        }
+        };
         let u = DVector::from_column_slice(&sol.u);
-        let lag_grad_new = DVector::from_column_slice(&grad_t) - jac_t.tr_mul(&u);
-        let lag_grad_old = DVector::from_column_slice(&grad) - jac.tr_mul(&u);
-        let s = DVector::from_iterator(n, (0..n).map(|i| xt[i] - x[i]));
+        let lag_grad_new = DVector::from_column_slice(&it.grad) - it.jac.tr_mul(&u);
+        let lag_grad_old = DVector::from_column_slice(&prev.grad) - prev.jac.tr_mul(&u);
+        let s = DVector::from_iterator(n, (0..n).map(|i| it.x[i] - prev.x[i]));
         let y = lag_grad_new - lag_grad_old;
         // A step at the rounding level of x carries no curvature information, only noise.
-        let negligible = s.amax() <= 1e-13 * x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
-        if !negligible && damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
+        let negligible = s.amax() <= 1e-13 * prev.x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        if !negligible && let Some(bs) = damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
             fresh_hessian = false;
+            record.bfgs = Some(BfgsUpdate {
+                s: s.as_slice().to_vec(),
+                y: y.as_slice().to_vec(),
+                bs_before: bs.as_slice().to_vec(),
+                bs_after: (&hess * &s).as_slice().to_vec(),
+            });
         }
-        x.copy_from_slice(&xt);
-        f = ft;
-        g.copy_from_slice(&gt);
-        v.copy_from_slice(&vt);
-        grad = grad_t;
-        jac = jac_t;
+        history.push(record);
+        v = step.v;
         last_sol = Some(sol);
-        if f < options.f_unbounded {
+        if it.f < options.f_unbounded {
             status = NlpqlStatus::Unbounded;
-            last_kkt.violation = max_violation(&g, n_ineq);
+            last_kkt.violation = max_violation(&it.g, n_ineq);
             break;
         }
     }
@@ -912,9 +1047,9 @@ pub fn solve<P: NlpProblem + ?Sized>(
     let c = ev.counters;
     Ok(NlpqlResult {
         status,
-        x,
-        f,
-        constraints: g,
+        x: it.x,
+        f: it.f,
+        constraints: it.g,
         multipliers: sol.u,
         lower_bound_multipliers: sol.lam_lower,
         upper_bound_multipliers: sol.lam_upper,
@@ -944,10 +1079,10 @@ mod tests {
         let s = DVector::from_column_slice(&[0.3, -0.2]);
         let y = DVector::from_column_slice(&[0.9, -0.1]);
         assert!(s.dot(&y) >= 0.2 * s.dot(&(&b * &s)));
-        assert!(damped_bfgs(&mut b, &s, &y, false));
+        assert!(damped_bfgs(&mut b, &s, &y, false).is_some());
         assert!((&b * &s - &y).amax() < 1e-14);
         let y_neg = DVector::from_column_slice(&[-0.5, 0.4]);
-        assert!(damped_bfgs(&mut b, &s, &y_neg, false));
+        assert!(damped_bfgs(&mut b, &s, &y_neg, false).is_some());
         let eig = b.clone().symmetric_eigen().eigenvalues;
         assert!(eig.iter().all(|&l| l > 0.0), "{eig:?}");
     }

@@ -133,6 +133,103 @@ def hs118():
     return f, df, ineq, [], bounds, [float(v) for v in x0]
 
 
+def hs010():
+    f = lambda x: x[0] - x[1]
+    df = lambda x: np.array([1.0, -1.0])
+    ineq = [(lambda x: -3 * x[0] ** 2 + 2 * x[0] * x[1] - x[1] ** 2 + 1,
+             lambda x: np.array([-6 * x[0] + 2 * x[1], 2 * x[0] - 2 * x[1]]))]
+    return f, df, ineq, [], [(None, None)] * 2, [-10.0, 10.0]
+
+
+def hs012():
+    f = lambda x: 0.5 * x[0] ** 2 + x[1] ** 2 - x[0] * x[1] - 7 * x[0] - 7 * x[1]
+    df = lambda x: np.array([x[0] - x[1] - 7, 2 * x[1] - x[0] - 7])
+    ineq = [(lambda x: 25 - 4 * x[0] ** 2 - x[1] ** 2, lambda x: np.array([-8 * x[0], -2 * x[1]]))]
+    return f, df, ineq, [], [(None, None)] * 2, [0.0, 0.0]
+
+
+def hs013():
+    f = lambda x: (x[0] - 2) ** 2 + x[1] ** 2
+    df = lambda x: np.array([2 * (x[0] - 2), 2 * x[1]])
+    ineq = [(lambda x: (1 - x[0]) ** 3 - x[1], lambda x: np.array([-3 * (1 - x[0]) ** 2, -1.0]))]
+    return f, df, ineq, [], [(0, None)] * 2, [-2.0, -2.0]
+
+
+def hs014():
+    f = lambda x: (x[0] - 2) ** 2 + (x[1] - 1) ** 2
+    df = lambda x: np.array([2 * (x[0] - 2), 2 * (x[1] - 1)])
+    ineq = [(lambda x: -0.25 * x[0] ** 2 - x[1] ** 2 + 1, lambda x: np.array([-0.5 * x[0], -2 * x[1]]))]
+    eq = [(lambda x: x[0] - 2 * x[1] + 1, lambda x: np.array([1.0, -2.0]))]
+    return f, df, ineq, eq, [(None, None)] * 2, [2.0, 2.0]
+
+
+def hs018():
+    f = lambda x: 0.01 * x[0] ** 2 + x[1] ** 2
+    df = lambda x: np.array([0.02 * x[0], 2 * x[1]])
+    ineq = [(lambda x: x[0] * x[1] - 25, lambda x: np.array([x[1], x[0]])),
+            (lambda x: x[0] ** 2 + x[1] ** 2 - 25, lambda x: np.array([2 * x[0], 2 * x[1]]))]
+    return f, df, ineq, [], [(2, 50), (0, 50)], [2.0, 2.0]
+
+
+def hs022():
+    f = lambda x: (x[0] - 2) ** 2 + (x[1] - 1) ** 2
+    df = lambda x: np.array([2 * (x[0] - 2), 2 * (x[1] - 1)])
+    ineq = [(lambda x: -x[0] - x[1] + 2, lambda x: np.array([-1.0, -1.0])),
+            (lambda x: -x[0] ** 2 + x[1], lambda x: np.array([-2 * x[0], 1.0]))]
+    return f, df, ineq, [], [(None, None)] * 2, [2.0, 2.0]
+
+
+def hs029():
+    f = lambda x: -x[0] * x[1] * x[2]
+    df = lambda x: np.array([-x[1] * x[2], -x[0] * x[2], -x[0] * x[1]])
+    ineq = [(lambda x: -x[0] ** 2 - 2 * x[1] ** 2 - 4 * x[2] ** 2 + 48,
+             lambda x: np.array([-2 * x[0], -4 * x[1], -8 * x[2]]))]
+    return f, df, ineq, [], [(None, None)] * 3, [1.0, 1.0, 1.0]
+
+
+def hs043():
+    f = lambda x: x[0]**2 + x[1]**2 + 2*x[2]**2 + x[3]**2 - 5*x[0] - 5*x[1] - 21*x[2] + 7*x[3]
+    df = lambda x: np.array([2*x[0] - 5, 2*x[1] - 5, 4*x[2] - 21, 2*x[3] + 7])
+    ineq = [
+        (lambda x: 8 - x[0]**2 - x[1]**2 - x[2]**2 - x[3]**2 - x[0] + x[1] - x[2] + x[3],
+         lambda x: np.array([-2*x[0] - 1, -2*x[1] + 1, -2*x[2] - 1, -2*x[3] + 1])),
+        (lambda x: 10 - x[0]**2 - 2*x[1]**2 - x[2]**2 - 2*x[3]**2 + x[0] + x[3],
+         lambda x: np.array([-2*x[0] + 1, -4*x[1], -2*x[2], -4*x[3] + 1])),
+        (lambda x: 5 - 2*x[0]**2 - x[1]**2 - x[2]**2 - 2*x[0] + x[1] + x[3],
+         lambda x: np.array([-4*x[0] - 2, -2*x[1] + 1, -2*x[2], 1.0])),
+    ]
+    return f, df, ineq, [], [(None, None)] * 4, [0.0] * 4
+
+
+def hs065():
+    f = lambda x: (x[0] - x[1])**2 + (x[0] + x[1] - 10)**2 / 9 + (x[2] - 5)**2
+    df = lambda x: np.array([2*(x[0]-x[1]) + 2*(x[0]+x[1]-10)/9, -2*(x[0]-x[1]) + 2*(x[0]+x[1]-10)/9, 2*(x[2]-5)])
+    ineq = [(lambda x: 48 - x[0]**2 - x[1]**2 - x[2]**2, lambda x: -2 * np.asarray(x))]
+    return f, df, ineq, [], [(-4.5, 4.5), (-4.5, 4.5), (-5, 5)], [-5.0, 5.0, 0.0]
+
+
+def hs106():
+    f = lambda x: x[0] + x[1] + x[2]
+    df = lambda x: np.array([1.0, 1, 1, 0, 0, 0, 0, 0])
+    def J(rows):
+        a = np.zeros(8)
+        for i, v in rows: a[i] = v
+        return a
+    ineq = [
+        (lambda x: 1 - 0.0025 * (x[3] + x[5]), lambda x: J([(3, -0.0025), (5, -0.0025)])),
+        (lambda x: 1 - 0.0025 * (x[4] + x[6] - x[3]), lambda x: J([(3, 0.0025), (4, -0.0025), (6, -0.0025)])),
+        (lambda x: 1 - 0.01 * (x[7] - x[4]), lambda x: J([(4, 0.01), (7, -0.01)])),
+        (lambda x: x[0]*x[5] - 833.33252*x[3] - 100*x[0] + 83333.333,
+         lambda x: J([(0, x[5] - 100), (3, -833.33252), (5, x[0])])),
+        (lambda x: x[1]*x[6] - 1250*x[4] - x[1]*x[3] + 1250*x[3],
+         lambda x: J([(1, x[6] - x[3]), (3, -x[1] + 1250), (4, -1250), (6, x[1])])),
+        (lambda x: x[2]*x[7] - 1250000 - x[2]*x[4] + 2500*x[4],
+         lambda x: J([(2, x[7] - x[4]), (4, -x[2] + 2500), (7, x[2])])),
+    ]
+    bounds = [(100, 10000), (1000, 10000), (1000, 10000)] + [(10, 1000)] * 5
+    return f, df, ineq, [], bounds, [5000.0, 5000, 5000, 200, 350, 150, 225, 425]
+
+
 def surrogate_nonconvex():
     """The nonconvex quadratic surrogate of nlpql_surrogate.rs in scaled factors xi in [-1, 1]:
     a(xi) = a0 + b^T xi + xi^T Q xi, constraint 0.053 - z_c(xi) >= 0."""
@@ -147,8 +244,10 @@ def surrogate_nonconvex():
 
 
 PROBLEMS = {
-    "hs006": hs006, "hs021": hs021, "hs023": hs023, "hs035": hs035,
-    "hs044": hs044, "hs071": hs071, "hs076": hs076, "hs118": hs118,
+    "hs006": hs006, "hs010": hs010, "hs012": hs012, "hs013": hs013, "hs014": hs014,
+    "hs018": hs018, "hs021": hs021, "hs022": hs022, "hs023": hs023, "hs029": hs029,
+    "hs035": hs035, "hs043": hs043, "hs044": hs044, "hs065": hs065, "hs071": hs071,
+    "hs076": hs076, "hs106": hs106, "hs118": hs118,
     "surrogate_nonconvex": surrogate_nonconvex,
 }
 
