@@ -811,3 +811,94 @@ fn agrees_with_scipy_slsqp() {
         assert!(df <= 1e-6, "{}: |f - f_slsqp| = {df:e}", p.name);
     }
 }
+
+// Powell's damped BFGS (1978): with `theta = 1` if `s^T y >= 0.2 s^T B s`, else
+// `theta = 0.8 s^T B s / (s^T B s - s^T y)`, and `eta = theta y + (1 - theta) B s`, the update
+// satisfies the damped secant condition `B+ s = eta` exactly, so `s^T B+ s >= 0.2 s^T B s`.
+// Checked at every update of every run, from the recorded s, y and B s; the steps must include
+// both damped ones (`s^T y < 0.2 s^T B s`) and ones with `0.2 <= s^T y / s^T B s < 0.8`, where a
+// threshold of 0.8 would damp and break `B+ s = y`, so that the test can tell the two apart.
+// Tolerance: `B+ s` is formed by a rank-two update and symmetrised, rounding of a few ulps of
+// the largest term, 1e-9 relative.
+#[test]
+fn damped_bfgs_satisfies_the_damped_secant_condition_at_every_update() {
+    let (mut damped, mut undamped_below_08, mut updates) = (0, 0, 0);
+    for p in all_problems() {
+        let r = solve(&p, &p.x0, &NlpqlOptions::default()).unwrap();
+        for u in r.history.iter().filter_map(|h| h.bfgs.as_ref()) {
+            updates += 1;
+            let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+            let sbs = dot(&u.s, &u.bs_before);
+            let sy = dot(&u.s, &u.y);
+            let theta = if sy >= 0.2 * sbs {
+                if sy < 0.8 * sbs {
+                    undamped_below_08 += 1;
+                }
+                1.0
+            } else {
+                damped += 1;
+                0.8 * sbs / (sbs - sy)
+            };
+            let eta: Vec<f64> = (0..u.s.len())
+                .map(|i| theta * u.y[i] + (1.0 - theta) * u.bs_before[i])
+                .collect();
+            let scale = eta
+                .iter()
+                .chain(&u.bs_before)
+                .fold(f64::MIN_POSITIVE, |a, b| a.max(b.abs()));
+            let err = max_abs_diff(&u.bs_after, &eta);
+            assert!(
+                err <= 1e-9 * scale,
+                "{}: |B+ s - eta| = {err:e} (scale {scale:e}, theta {theta})",
+                p.name
+            );
+        }
+    }
+    eprintln!("{updates} updates, {damped} damped, {undamped_below_08} with 0.2 <= sy/sBs < 0.8");
+    assert!(damped > 0 && undamped_below_08 > 0);
+}
+
+// The Armijo rule `phi(alpha) <= phi(0) + mu alpha phi'(0)` (plus the rounding allowance
+// `8 eps (1 + |phi(0)|)`) at every step the merit line search accepted, with a descent
+// direction `phi'(0) < 0`. mu = 0.4 (the largest allowed is 0.5) makes the rule bind, so that
+// a flipped sign, which would accept steps that decrease phi by less than `mu alpha |phi'(0)|`
+// or increase it, is seen: some full steps of these runs must have been refused.
+#[test]
+fn armijo_inequality_holds_at_every_accepted_step() {
+    let mu = 0.4;
+    let options = NlpqlOptions {
+        armijo: mu,
+        ..NlpqlOptions::default()
+    };
+    let (mut accepted, mut backtracked) = (0, 0);
+    for p in all_problems() {
+        let r = solve(&p, &p.x0, &options).unwrap();
+        for h in &r.history {
+            let (Some(slope), Some(phi)) = (h.merit_slope, h.merit_accepted) else {
+                continue;
+            };
+            accepted += 1;
+            if h.step_length < 1.0 {
+                backtracked += 1;
+            }
+            assert!(
+                slope < 0.0,
+                "{} iteration {}: slope {slope}",
+                p.name,
+                h.iteration
+            );
+            let bound =
+                h.merit + mu * h.step_length * slope + 8.0 * f64::EPSILON * (1.0 + h.merit.abs());
+            assert!(
+                phi <= bound,
+                "{} iteration {}: phi(alpha) = {phi} > {bound} (phi(0) = {}, alpha {}, slope {slope})",
+                p.name,
+                h.iteration,
+                h.merit,
+                h.step_length
+            );
+        }
+    }
+    eprintln!("{accepted} accepted steps, {backtracked} after backtracking");
+    assert!(backtracked > 0);
+}

@@ -1087,6 +1087,17 @@ mod tests {
         assert!(eig.iter().all(|&l| l > 0.0), "{eig:?}");
     }
 
+    // s^T y = 0.5 s^T B s lies between Powell's threshold 0.2 and a mistaken 0.8: no damping,
+    // so the update satisfies the plain secant condition B+ s = y (to rounding).
+    #[test]
+    fn powell_threshold_is_0_2() {
+        let mut b = DMatrix::identity(2, 2);
+        let s = DVector::from_column_slice(&[1.0, 0.0]);
+        let y = DVector::from_column_slice(&[0.5, 0.3]);
+        assert!(damped_bfgs(&mut b, &s, &y, false).is_some());
+        assert!((&b * &s - &y).amax() < 1e-15, "{b}");
+    }
+
     // The analytic directional derivative of the merit function along (d, u - v) against a
     // central difference of phi(x + t d, v + t (u - v)) for a quadratic f and constraints;
     // both the J branch (g_j <= v_j / r_j) and the K branch occur. Tolerance: the central
