@@ -9,6 +9,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
+use plotters::style::colors::colormaps::ViridisRGB;
 
 use super::{CheckedPoint, PAPER_TABLE4, PAPER_TABLE5, StudyError, StudyResult};
 use ridegym_optim::rsm::RsmModel;
@@ -53,26 +54,14 @@ fn surface(model: &RsmModel, c_f: f64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// A viridis-like colour for `t` in [0, 1] (piecewise linear through five viridis stops).
+/// The viridis colour for `t` in [0, 1] (plotters' colour map); NaN gives the low end.
 fn colour(t: f64) -> RGBColor {
-    const STOPS: [(f64, f64, f64); 5] = [
-        (68.0, 1.0, 84.0),
-        (59.0, 82.0, 139.0),
-        (33.0, 145.0, 140.0),
-        (94.0, 201.0, 98.0),
-        (253.0, 231.0, 37.0),
-    ];
     let t = if t.is_finite() {
         t.clamp(0.0, 1.0)
     } else {
         0.0
     };
-    let s = t * (STOPS.len() - 1) as f64;
-    let i = (s.floor() as usize).min(STOPS.len() - 2);
-    let u = s - i as f64;
-    let (a, b) = (STOPS[i], STOPS[i + 1]);
-    let mix = |p: f64, q: f64| (p + u * (q - p)).round() as u8;
-    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+    ViridisRGB::get_color(t)
 }
 
 /// Draws one map: the surface as coloured cells (k_f to the right, c_r upwards), cells where
@@ -500,24 +489,37 @@ fn records_csv<'a>(
     names: &[String],
     rows: impl Iterator<Item = (&'a Vec<f64>, &'a super::TrueResponse)>,
 ) -> String {
-    let mut s = String::from("run,k_f_n_m_per_rad,c_f_n_s_per_m,c_r_n_s_per_m");
+    let mut header: Vec<String> = ["run", "k_f_n_m_per_rad", "c_f_n_s_per_m", "c_r_n_s_per_m"]
+        .map(String::from)
+        .to_vec();
     for (i, name) in names.iter().enumerate() {
         let unit = if i + 1 == names.len() {
             "m"
         } else {
             "m_per_s2"
         };
-        let _ = write!(s, ",{}_{unit}", name.replace(' ', "_"));
+        header.push(format!("{}_{unit}", name.replace(' ', "_")));
     }
-    s.push('\n');
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let record_err = "CSV into memory cannot fail";
+    w.write_record(&header).expect(record_err);
     for (i, (x, r)) in rows.enumerate() {
-        let _ = write!(s, "{},{},{},{}", i + 1, x[0], x[1], x[2]);
-        for v in r.responses() {
-            let _ = write!(s, ",{v}");
-        }
-        s.push('\n');
+        let mut rec = vec![
+            (i + 1).to_string(),
+            x[0].to_string(),
+            x[1].to_string(),
+            x[2].to_string(),
+        ];
+        rec.extend(r.responses().into_iter().map(|v| v.to_string()));
+        w.write_record(&rec).expect(record_err);
     }
-    s
+    csv_text(w)
+}
+
+/// The text of a CSV writer into memory.
+fn csv_text(w: csv::Writer<Vec<u8>>) -> String {
+    let bytes = w.into_inner().expect("flushing into memory cannot fail");
+    String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
 }
 
 /// Writes the report into `dir` (created if missing): `study.md` (the tables),
@@ -553,7 +555,15 @@ pub fn write_study_report(dir: &Path, result: &StudyResult) -> Result<Vec<PathBu
     let z_limit = result.scenarios.first().map(|s| s.z_limit_m);
     let zc = surface(result.constraint_model(), c_f);
     let marker = result.optimum().map(|p| (p.x[0], p.x[2]));
-    let mut csv = String::from("response,k_f_n_m_per_rad,c_f_n_s_per_m,c_r_n_s_per_m,predicted\n");
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    csv.write_record([
+        "response",
+        "k_f_n_m_per_rad",
+        "c_f_n_s_per_m",
+        "c_r_n_s_per_m",
+        "predicted",
+    ])
+    .map_err(|e| io_err(dir, e))?;
     md.push_str("\n| Map | response | min | max |\n|---|---|---|---|\n");
     for r in 0..=result.mean_peak_index() {
         let model = result.fits[r].surrogate(result.surrogate_terms);
@@ -590,15 +600,77 @@ pub fn write_study_report(dir: &Path, result: &StudyResult) -> Result<Vec<PathBu
             for (ci, v) in row.iter().enumerate() {
                 let kf = f[0].lower + f[0].range() * ci as f64 / (MAP_CELLS - 1) as f64;
                 let cr = f[2].lower + f[2].range() * ri as f64 / (MAP_CELLS - 1) as f64;
-                let _ = writeln!(csv, "{},{kf},{c_f},{cr},{v}", result.response_names[r]);
+                csv.write_record([
+                    result.response_names[r].clone(),
+                    kf.to_string(),
+                    c_f.to_string(),
+                    cr.to_string(),
+                    v.to_string(),
+                ])
+                .map_err(|e| io_err(dir, e))?;
             }
         }
     }
     let p = dir.join("surfaces.csv");
-    write_file(&p, &csv)?;
+    write_file(&p, &csv_text(csv))?;
     files.push(p);
     let p = dir.join("study.md");
     write_file(&p, &md)?;
     files.push(p);
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TrueResponse;
+
+    // The hand-written CSV put response names in unquoted: a name with a comma or a quote
+    // shifted every column after it. Read back by the csv crate's reader, each field is whole.
+    #[test]
+    fn csv_escapes_a_response_name_with_a_comma_and_a_quote() {
+        let names = vec![
+            "peak, bump \"1\"".to_string(),
+            "mean peak".to_string(),
+            "z_c".to_string(),
+        ];
+        let x = vec![4901.0, 4400.0, 7400.0];
+        let response = TrueResponse {
+            accel_peaks: vec![1.5],
+            mean_accel_peak: 1.5,
+            displacement_peaks: vec![0.03],
+            mean_displacement_peak: 0.03,
+        };
+        let text = records_csv(&names, std::iter::once((&x, &response)));
+        let mut reader = csv::Reader::from_reader(text.as_bytes());
+        let header: Vec<String> = reader.headers().unwrap().iter().map(String::from).collect();
+        assert_eq!(
+            header,
+            [
+                "run",
+                "k_f_n_m_per_rad",
+                "c_f_n_s_per_m",
+                "c_r_n_s_per_m",
+                "peak,_bump_\"1\"_m_per_s2",
+                "mean_peak_m_per_s2",
+                "z_c_m"
+            ]
+        );
+        let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(
+            rows[0].iter().collect::<Vec<_>>(),
+            ["1", "4901", "4400", "7400", "1.5", "1.5", "0.03"]
+        );
+    }
+
+    // The map colours are plotters' viridis: its ends (68, 1, 84) and (254, 232, 37), and NaN at
+    // the low end rather than a panic or an arbitrary colour.
+    #[test]
+    fn map_colours_are_viridis_with_nan_at_the_low_end() {
+        assert_eq!(colour(0.0), RGBColor(68, 1, 84));
+        assert_eq!(colour(1.0), RGBColor(254, 232, 37));
+        assert_eq!(colour(f64::NAN), colour(0.0));
+        assert_eq!(colour(2.0), colour(1.0));
+    }
 }
