@@ -8,7 +8,9 @@
 //! `tests/data/slsqp_reference.py` (scipy.optimize SLSQP, see its header for how to rerun it).
 
 use nalgebra::DMatrix;
-use ridegym_optim::nlpql::{FiniteDiff, NlpProblem, NlpqlOptions, NlpqlResult, NlpqlStatus, solve};
+use ridegym_optim::nlpql::{
+    FiniteDiff, NlpProblem, NlpqlOptions, NlpqlResult, NlpqlStatus, STALL_STEPS, solve,
+};
 
 type Fun = fn(&[f64]) -> f64;
 type VecFun = fn(&[f64], &mut [f64]);
@@ -645,6 +647,103 @@ fn hs065() -> Hs {
     }
 }
 
+/// HS013: min (x1 - 2)^2 + x2^2 s.t. (1 - x1)^3 - x2 >= 0, x >= 0; x0 = (-2, -2) (outside the
+/// bounds); x* = (1, 0), f* = 1. Degenerate: at x* the constraint's gradient (0, -1) and the
+/// bound x2 >= 0's (0, 1) are parallel, no constraint qualification holds and x* is not a KKT
+/// point (grad f = (-2, 0) is no combination of them), so the QP multipliers grow without
+/// bound as the iterates approach x*.
+fn hs013() -> Hs {
+    Hs {
+        name: "hs013",
+        n: 2,
+        n_ineq: 1,
+        n_eq: 0,
+        lower: vec![0.0; 2],
+        upper: vec![INF; 2],
+        x0: vec![-2.0, -2.0],
+        f: |x| (x[0] - 2.0).powi(2) + x[1] * x[1],
+        g: |x, g| g[0] = (1.0 - x[0]).powi(3) - x[1],
+        df: |x, d| {
+            d[0] = 2.0 * (x[0] - 2.0);
+            d[1] = 2.0 * x[1];
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -3.0 * (1.0 - x[0]).powi(2);
+            j[(0, 1)] = -1.0;
+        },
+        x_star: vec![1.0, 0.0],
+        f_star: 1.0,
+    }
+}
+
+/// HS106 (heat exchanger design): min x1 + x2 + x3 s.t. three linear and three bilinear
+/// inequalities, 100 <= x1 <= 10000, 1000 <= x2, x3 <= 10000, 10 <= x4..x8 <= 1000;
+/// x0 = (5000, 5000, 5000, 200, 350, 150, 225, 425). Badly scaled: the variables span 10 to
+/// 10^4, the bilinear constraints are of size 10^6 while the linear ones are of size 1.
+/// f* = 7049.24802052867 (Schittkowski's 306 test problems, 2009, with the constants below;
+/// the 1981 book's 7049.330923 came from rounded constants); x* to the accuracy of that table
+/// (579.3066844, 1359.970668, 5109.970668, 182.0176996, 295.6011733, 217.9823004,
+/// 286.4165263, 395.6011733).
+fn hs106() -> Hs {
+    Hs {
+        name: "hs106",
+        n: 8,
+        n_ineq: 6,
+        n_eq: 0,
+        lower: vec![100.0, 1000.0, 1000.0, 10.0, 10.0, 10.0, 10.0, 10.0],
+        upper: vec![
+            10000.0, 10000.0, 10000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0,
+        ],
+        x0: vec![5000.0, 5000.0, 5000.0, 200.0, 350.0, 150.0, 225.0, 425.0],
+        f: |x| x[0] + x[1] + x[2],
+        g: |x, g| {
+            g[0] = 1.0 - 0.0025 * (x[3] + x[5]);
+            g[1] = 1.0 - 0.0025 * (x[4] + x[6] - x[3]);
+            g[2] = 1.0 - 0.01 * (x[7] - x[4]);
+            g[3] = x[0] * x[5] - 833.33252 * x[3] - 100.0 * x[0] + 83333.333;
+            g[4] = x[1] * x[6] - 1250.0 * x[4] - x[1] * x[3] + 1250.0 * x[3];
+            g[5] = x[2] * x[7] - 1250000.0 - x[2] * x[4] + 2500.0 * x[4];
+        },
+        df: |_, d| {
+            d.fill(0.0);
+            d[0] = 1.0;
+            d[1] = 1.0;
+            d[2] = 1.0;
+        },
+        dg: |x, j| {
+            j.fill(0.0);
+            j[(0, 3)] = -0.0025;
+            j[(0, 5)] = -0.0025;
+            j[(1, 3)] = 0.0025;
+            j[(1, 4)] = -0.0025;
+            j[(1, 6)] = -0.0025;
+            j[(2, 4)] = 0.01;
+            j[(2, 7)] = -0.01;
+            j[(3, 0)] = x[5] - 100.0;
+            j[(3, 3)] = -833.33252;
+            j[(3, 5)] = x[0];
+            j[(4, 1)] = x[6] - x[3];
+            j[(4, 3)] = 1250.0 - x[1];
+            j[(4, 4)] = -1250.0;
+            j[(4, 6)] = x[1];
+            j[(5, 2)] = x[7] - x[4];
+            j[(5, 4)] = 2500.0 - x[2];
+            j[(5, 7)] = x[2];
+        },
+        x_star: vec![
+            579.3066844,
+            1359.970668,
+            5109.970668,
+            182.0176996,
+            295.6011733,
+            217.9823004,
+            286.4165263,
+            395.6011733,
+        ],
+        f_star: 7049.24802052867,
+    }
+}
+
 fn all_problems() -> Vec<Hs> {
     vec![
         hs006(),
@@ -901,4 +1000,92 @@ fn armijo_inequality_holds_at_every_accepted_step() {
     }
     eprintln!("{accepted} accepted steps, {backtracked} after backtracking");
     assert!(backtracked > 0);
+}
+
+/// The SLSQP reference of one problem: x, f and its iteration count.
+fn slsqp_reference(name: &str) -> (Vec<f64>, f64, usize) {
+    let text = include_str!("data/slsqp_reference.json");
+    let at = text
+        .find(&format!("\"{name}\":"))
+        .unwrap_or_else(|| panic!("{name}"));
+    (
+        array_after(text, at, "x"),
+        number_after(text, at, "f"),
+        number_after(text, at, "nit") as usize,
+    )
+}
+
+fn derivative_modes() -> [NlpqlOptions; 3] {
+    let fd = |fd| NlpqlOptions {
+        fd,
+        force_finite_differences: true,
+        ..NlpqlOptions::default()
+    };
+    [
+        NlpqlOptions::default(),
+        fd(FiniteDiff::Forward),
+        fd(FiniteDiff::Central),
+    ]
+}
+
+// HS106 without scaling crawled: about 2,000 iterations (MaxIterations at the default 200),
+// against SLSQP's 58. With the automatic scaling it converges, with analytic gradients and with
+// either finite difference, in no more iterations than SLSQP, to f* of Schittkowski's table
+// (1e-9 relative: the table's 12 digits, and f is a sum of the variables, so no cancellation)
+// and to SLSQP's x (1e-6 relative: SLSQP stops at ftol 1e-12 on a problem whose variables are
+// of size 10^3, its x is good to about 1e-7 relative).
+#[test]
+fn badly_scaled_hs106_converges_with_automatic_scaling() {
+    let p = hs106();
+    let (x_slsqp, _, nit_slsqp) = slsqp_reference("hs106");
+    for options in derivative_modes() {
+        let r = run(&p, &options);
+        assert_eq!(r.status, NlpqlStatus::Converged, "{:?}", options.fd);
+        assert!(r.iterations <= nit_slsqp, "{} > {nit_slsqp}", r.iterations);
+        assert!((r.f - p.f_star).abs() <= 1e-9 * p.f_star, "f = {}", r.f);
+        for i in 0..p.n {
+            let rel = (r.x[i] - x_slsqp[i]).abs() / x_slsqp[i];
+            assert!(rel <= 1e-6, "x[{i}] = {} vs SLSQP {}", r.x[i], x_slsqp[i]);
+            let rel = (r.x[i] - p.x_star[i]).abs() / p.x_star[i];
+            assert!(rel <= 1e-6, "x[{i}] = {} vs table {}", r.x[i], p.x_star[i]);
+        }
+        assert!(r.max_violation <= options.feas_tol, "{}", r.max_violation);
+    }
+    let unscaled = NlpqlOptions {
+        scaling: false,
+        ..NlpqlOptions::default()
+    };
+    assert_eq!(run(&p, &unscaled).status, NlpqlStatus::MaxIterations);
+}
+
+// HS013 is degenerate (see hs013): the KKT test can never pass. Before, NLPQL ran to the
+// iteration limit, with finite differences accepting steps of 1e-15 for 170 iterations
+// without a word. Now every derivative mode stops early with a status that says why (the
+// stalled line search, or the primal test at unbounded multipliers), having taken at most
+// STALL_STEPS negligible steps, near x*. Tolerance: at the cusp the constraint (1 - x1)^3 falls
+// below the rounding of the function values (~1e-16) for |1 - x1| < 5e-6, so x1 cannot be
+// resolved better than about eps^(1/3); 1e-5 in x and 2e-5 in f (f' = -2 at x*).
+#[test]
+fn degenerate_hs013_stops_near_the_optimum_with_a_status() {
+    let p = hs013();
+    for options in derivative_modes() {
+        let r = run(&p, &options);
+        assert!(
+            matches!(
+                r.status,
+                NlpqlStatus::LineSearchStalled | NlpqlStatus::PrimalStationary
+            ),
+            "{:?}: {:?}",
+            options.fd,
+            r.status
+        );
+        assert!(max_abs_diff(&r.x, &p.x_star) <= 1e-5, "{:?}", r.x);
+        assert!((r.f - p.f_star).abs() <= 2e-5, "{}", r.f);
+        let negligible = r
+            .history
+            .windows(2)
+            .filter(|w| max_abs_diff(&w[1].x, &w[0].x) <= 1e-13 * 2.0)
+            .count();
+        assert!(negligible <= STALL_STEPS, "{negligible} negligible steps");
+    }
 }

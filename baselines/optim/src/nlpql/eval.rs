@@ -16,11 +16,37 @@ pub(crate) struct Counters {
     pub sweeps: usize,
 }
 
-/// Wraps a problem with counters and the finite-difference settings.
+/// The solver's scaling of the problem: it works on `z = x / var`, minimises `obj f` and keeps
+/// `con_j g_j >= 0` (or `= 0`). All factors are powers of two, so scaling and unscaling are
+/// exact, and a factor of 1 leaves the arithmetic bit for bit as without scaling.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Scaling {
+    pub var: Vec<f64>,
+    pub obj: f64,
+    pub con: Vec<f64>,
+}
+
+impl Scaling {
+    /// No scaling.
+    pub fn identity(n: usize, m: usize) -> Self {
+        Self {
+            var: vec![1.0; n],
+            obj: 1.0,
+            con: vec![1.0; m],
+        }
+    }
+}
+
+/// Wraps a problem with counters, the finite-difference settings and the scaling; every
+/// point, value and derivative it takes or returns is of the scaled problem.
 pub(crate) struct Evaluator<'a, P: NlpProblem + ?Sized> {
     pub problem: &'a P,
+    /// Bounds of the scaled variables.
     pub lower: &'a [f64],
     pub upper: &'a [f64],
+    pub scaling: Scaling,
+    /// The unscaled point of the last evaluation (a buffer).
+    pub x_buf: Vec<f64>,
     pub fd: FiniteDiff,
     pub fd_rel_step: f64,
     pub force_fd: bool,
@@ -30,18 +56,30 @@ pub(crate) struct Evaluator<'a, P: NlpProblem + ?Sized> {
 }
 
 impl<P: NlpProblem + ?Sized> Evaluator<'_, P> {
+    /// The unscaled point of the scaled `z`, into the buffer.
+    fn unscale(&mut self, z: &[f64]) {
+        for i in 0..z.len() {
+            self.x_buf[i] = z[i] * self.scaling.var[i];
+        }
+    }
+
     /// Objective value, counted.
-    pub fn objective(&mut self, x: &[f64]) -> f64 {
+    pub fn objective(&mut self, z: &[f64]) -> f64 {
         self.counters.objective += 1;
-        self.problem.objective(x)
+        self.unscale(z);
+        self.scaling.obj * self.problem.objective(&self.x_buf)
     }
 
     /// Constraint values (inequalities then equalities), counted.
-    pub fn constraints(&mut self, x: &[f64], g: &mut [f64]) {
+    pub fn constraints(&mut self, z: &[f64], g: &mut [f64]) {
         g.iter_mut().for_each(|v| *v = 0.0);
         if !g.is_empty() {
             self.counters.constraints += 1;
-            self.problem.constraints(x, g);
+            self.unscale(z);
+            self.problem.constraints(&self.x_buf, g);
+            for (gj, cj) in g.iter_mut().zip(&self.scaling.con) {
+                *gj *= cj;
+            }
         }
     }
 
@@ -62,10 +100,24 @@ impl<P: NlpProblem + ?Sized> Evaluator<'_, P> {
         let mut need_jac = m > 0;
         if !self.force_fd {
             self.counters.gradient += 1;
-            need_grad = !self.problem.gradient(x, grad);
+            self.unscale(x);
+            let s = &self.scaling;
+            need_grad = !self.problem.gradient(&self.x_buf, grad);
+            if !need_grad {
+                for i in 0..grad.len() {
+                    grad[i] *= s.obj * s.var[i];
+                }
+            }
             if need_jac {
                 self.counters.jacobian += 1;
-                need_jac = !self.problem.constraint_jacobian(x, jac);
+                need_jac = !self.problem.constraint_jacobian(&self.x_buf, jac);
+                if !need_jac {
+                    for j in 0..m {
+                        for i in 0..grad.len() {
+                            jac[(j, i)] *= s.con[j] * s.var[i];
+                        }
+                    }
+                }
             }
         }
         if m == 0 {

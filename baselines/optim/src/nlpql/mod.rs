@@ -40,6 +40,10 @@
 //! - The stopping test is on the KKT conditions with the QP's multipliers at the current
 //!   point (see [`NlpqlOptions::tol`]), not on NLPQL's `d^T B d` and multiplier sums.
 //! - Start points outside the box are projected onto it, as the Fortran code does.
+//! - Variables, objective and constraints are scaled automatically ([`NlpqlOptions::scaling`]).
+//! - Two more ways to stop, where the KKT test cannot pass: a stalled line search
+//!   ([`NlpqlStatus::LineSearchStalled`]) and the primal test at unbounded multipliers
+//!   ([`NlpqlStatus::PrimalStationary`]).
 
 mod eval;
 mod qp;
@@ -49,7 +53,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::OptimError;
 
-use eval::{Counters, Evaluator};
+use eval::{Counters, Evaluator, Scaling};
 use qp::{QpData, QpFailure, QpSolution, solve_qp};
 
 /// A smooth nonlinear program `min f(x)` s.t. `g_j(x) >= 0`, `h_k(x) = 0`, `lower <= x <= upper`.
@@ -128,6 +132,19 @@ pub struct NlpqlOptions {
     pub qp_tol: f64,
     /// An objective below this value stops with [`NlpqlStatus::Unbounded`].
     pub f_unbounded: f64,
+    /// Automatic scaling: variables whose start value exceeds 100 in magnitude are divided by
+    /// it, and the objective and each constraint whose gradient at the start exceeds 100 (in
+    /// the scaled variables) are scaled down to gradients of at most 100 (Ipopt's
+    /// gradient-based rule); all factors are rounded to powers of two, so a problem that needs
+    /// none is solved exactly as without scaling. Results are reported in the problem's own
+    /// units; the tolerances [`NlpqlOptions::tol`] apply to the scaled problem, while
+    /// [`NlpqlOptions::feas_tol`] stays in the constraints' own units.
+    #[serde(default = "default_scaling")]
+    pub scaling: bool,
+}
+
+fn default_scaling() -> bool {
+    true
 }
 
 impl Default for NlpqlOptions {
@@ -146,6 +163,7 @@ impl Default for NlpqlOptions {
             qp_max_iter: 200,
             qp_tol: 1e-11,
             f_unbounded: -1e30,
+            scaling: true,
         }
     }
 }
@@ -169,9 +187,27 @@ pub enum NlpqlStatus {
     NonFiniteValue,
     /// The objective fell below [`NlpqlOptions::f_unbounded`].
     Unbounded,
+    /// The line search stalled: for [`STALL_STEPS`] iterations in a row it accepted only steps
+    /// at the rounding level of x (below 1e-13 relative) that did not lower the merit function
+    /// beyond its rounding. The iterate cannot be improved to the accuracy of the function
+    /// values (typically finite-difference derivatives on a degenerate problem).
+    LineSearchStalled,
+    /// A feasible point where the QP step vanished (below `tol` relative to each variable) while
+    /// the QP's multipliers exceed 1e6 times `max(1, |grad f|)`, so the KKT test cannot pass:
+    /// no descent direction of the linearised problem exists, yet the multipliers are
+    /// unbounded, as where active constraints have parallel gradients and no constraint
+    /// qualification holds. Optimal to first order in the primal sense, not certified by the
+    /// KKT conditions.
+    PrimalStationary,
 }
 
-/// One SQP iteration, at the iterate where its QP was solved.
+/// Iterations of negligible accepted steps after which [`NlpqlStatus::LineSearchStalled`] is
+/// reported.
+pub const STALL_STEPS: usize = 5;
+
+/// One SQP iteration, at the iterate where its QP was solved. `x`, `f` and `max_violation` are
+/// in the problem's own units; the merit values, the KKT residual and the BFGS update are of
+/// the scaled problem (see [`NlpqlOptions::scaling`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IterationRecord {
     /// Iteration index (0 = the start point).
@@ -238,9 +274,10 @@ pub struct NlpqlResult {
     pub active_inequalities: Vec<usize>,
     /// Largest constraint violation at `x`.
     pub max_violation: f64,
-    /// `||grad f - J^T u - lambda_lower + lambda_upper||_inf` at `x`.
+    /// `||grad f - J^T u - lambda_lower + lambda_upper||_inf` at `x`, of the scaled problem
+    /// (see [`NlpqlOptions::scaling`]).
     pub stationarity: f64,
-    /// `sum |u_j g_j|` plus the bounds' `lambda |x - bound|`.
+    /// `sum |u_j g_j|` plus the bounds' `lambda |x - bound|`, of the scaled problem.
     pub complementarity: f64,
     /// Max of stationarity, complementarity and violation.
     pub kkt_residual: f64,
@@ -425,10 +462,12 @@ impl Kkt {
     }
 }
 
-fn max_violation(g: &[f64], n_ineq: usize) -> f64 {
+/// The largest violation in the constraints' own units, of the scaled values `g` (see
+/// [`eval::Scaling`]).
+fn max_violation(g: &[f64], con_scale: &[f64], n_ineq: usize) -> f64 {
     g.iter()
         .enumerate()
-        .map(|(j, &v)| if j < n_ineq { (-v).max(0.0) } else { v.abs() })
+        .map(|(j, &v)| (if j < n_ineq { (-v).max(0.0) } else { v.abs() }) / con_scale[j])
         .fold(0.0, f64::max)
 }
 
@@ -457,6 +496,7 @@ fn kkt_measures(
     lower: &[f64],
     upper: &[f64],
     sol: &QpSolution,
+    con_scale: &[f64],
     n_ineq: usize,
 ) -> Kkt {
     let n = x.len();
@@ -483,7 +523,7 @@ fn kkt_measures(
         stationarity,
         scaled_stationarity,
         complementarity,
-        violation: max_violation(g, n_ineq),
+        violation: max_violation(g, con_scale, n_ineq),
     }
 }
 
@@ -585,6 +625,16 @@ const R_MIN: f64 = 1.0;
 const R_MAX: f64 = 1e12;
 /// Upper limit of the elastic QP's penalty.
 const RHO_MAX: f64 = 1e12;
+/// QP multipliers above this many times `max(1, |grad f|)` mark a degenerate point, where
+/// [`NlpqlStatus::PrimalStationary`] may be reported.
+const DEGENERATE_MULTIPLIER: f64 = 1e6;
+/// Automatic scaling acts on variables of magnitude, and on gradients of size, above this.
+const SCALE_ABOVE: f64 = 100.0;
+
+/// The power of two nearest to `v > 0` (in the logarithm).
+fn power_of_two(v: f64) -> f64 {
+    2f64.powi(v.log2().round() as i32)
+}
 
 /// Clamps `x` into the box.
 fn project(x: &mut [f64], lower: &[f64], upper: &[f64]) {
@@ -811,10 +861,28 @@ pub fn solve<P: NlpProblem + ?Sized>(
         FiniteDiff::Forward => f64::EPSILON.sqrt(),
         FiniteDiff::Central => f64::EPSILON.cbrt(),
     };
+    let mut x = x0.to_vec();
+    project(&mut x, &lower, &upper);
+    let mut scaling = Scaling::identity(n, m);
+    if options.scaling {
+        for i in 0..n {
+            if x[i].abs() > SCALE_ABOVE {
+                scaling.var[i] = power_of_two(x[i].abs());
+            }
+        }
+    }
+    // From here on the solver works in the scaled variables z = x / var.
+    let scale_bound = |b: &[f64]| -> Vec<f64> { (0..n).map(|i| b[i] / scaling.var[i]).collect() };
+    let (lower, upper) = (scale_bound(&lower), scale_bound(&upper));
+    for i in 0..n {
+        x[i] /= scaling.var[i];
+    }
     let mut ev = Evaluator {
         problem,
         lower: &lower,
         upper: &upper,
+        scaling,
+        x_buf: vec![0.0; n],
         fd: options.fd,
         fd_rel_step: options.fd_rel_step.unwrap_or(default_step),
         force_fd: options.force_finite_differences,
@@ -822,9 +890,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
         counters: Counters::default(),
     };
 
-    let mut x = x0.to_vec();
-    project(&mut x, &lower, &upper);
-    let f = ev.objective(&x);
+    let mut f = ev.objective(&x);
     let mut g = vec![0.0; m];
     ev.constraints(&x, &mut g);
     if !f.is_finite() {
@@ -848,6 +914,26 @@ pub fn solve<P: NlpProblem + ?Sized>(
             what: "constraint Jacobian",
         });
     }
+    if options.scaling {
+        // Gradient-based scaling of the functions, applied to the values already computed.
+        let down = |gmax: f64| {
+            if gmax > SCALE_ABOVE {
+                1.0 / power_of_two(gmax / SCALE_ABOVE).max(1.0)
+            } else {
+                1.0
+            }
+        };
+        let obj = down(grad.iter().fold(0.0f64, |a, b| a.max(b.abs())));
+        ev.scaling.obj = obj;
+        f *= obj;
+        grad.iter_mut().for_each(|v| *v *= obj);
+        for j in 0..m {
+            let c = down(jac.row(j).amax());
+            ev.scaling.con[j] = c;
+            g[j] *= c;
+            jac.row_mut(j).iter_mut().for_each(|v| *v *= c);
+        }
+    }
     let mut it = Iterate { x, f, g, grad, jac };
 
     let mut hess = DMatrix::<f64>::identity(n, n);
@@ -861,10 +947,11 @@ pub fn solve<P: NlpProblem + ?Sized>(
         stationarity: f64::INFINITY,
         scaled_stationarity: f64::INFINITY,
         complementarity: 0.0,
-        violation: max_violation(&it.g, n_ineq),
+        violation: max_violation(&it.g, &ev.scaling.con, n_ineq),
     };
     let mut status = NlpqlStatus::MaxIterations;
     let mut iterations = 0;
+    let mut stalled_steps = 0;
 
     for k in 0..=options.max_iter {
         let d_lower: Vec<f64> = (0..n).map(|i| lower[i] - it.x[i]).collect();
@@ -909,13 +996,30 @@ pub fn solve<P: NlpProblem + ?Sized>(
             }
         };
         let kkt = kkt_measures(
-            &it.x, &it.grad, &it.g, &it.jac, &lower, &upper, &sol, n_ineq,
+            &it.x,
+            &it.grad,
+            &it.g,
+            &it.jac,
+            &lower,
+            &upper,
+            &sol,
+            &ev.scaling.con,
+            n_ineq,
         );
         let f_scale = it.f.abs().max(1.0);
         let converged = !elastic
             && kkt.scaled_stationarity <= stationarity_tol(&ev, options) * f_scale
             && kkt.complementarity <= options.tol * f_scale
             && kkt.violation <= options.feas_tol;
+        // Where the multipliers blow up (no constraint qualification: the KKT test cannot
+        // pass), the primal test, which needs none: at a feasible point the QP finds no step
+        // (relative to each variable).
+        let u_max = sol.u.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        let grad_max = it.grad.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        let step_vanished = !elastic
+            && u_max > DEGENERATE_MULTIPLIER * grad_max
+            && kkt.violation <= options.feas_tol
+            && (0..n).all(|i| sol.d[i].abs() <= options.tol * it.x[i].abs().max(1.0));
         let mut record = IterationRecord {
             iteration: k,
             x: it.x.clone(),
@@ -931,11 +1035,13 @@ pub fn solve<P: NlpProblem + ?Sized>(
             bfgs: None,
         };
         last_kkt = kkt;
-        if converged || k == options.max_iter {
+        if converged || step_vanished || k == options.max_iter {
             last_sol = Some(sol);
             history.push(record);
             if converged {
                 status = NlpqlStatus::Converged;
+            } else if step_vanished {
+                status = NlpqlStatus::PrimalStationary;
             }
             break;
         }
@@ -1014,6 +1120,11 @@ pub fn solve<P: NlpProblem + ?Sized>(
         let y = lag_grad_new - lag_grad_old;
         // A step at the rounding level of x carries no curvature information, only noise.
         let negligible = s.amax() <= 1e-13 * prev.x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        if negligible && step.merit > phi0 - merit_roundoff(phi0) {
+            stalled_steps += 1;
+        } else {
+            stalled_steps = 0;
+        }
         if !negligible && let Some(bs) = damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
             fresh_hessian = false;
             record.bfgs = Some(BfgsUpdate {
@@ -1026,9 +1137,13 @@ pub fn solve<P: NlpProblem + ?Sized>(
         history.push(record);
         v = step.v;
         last_sol = Some(sol);
+        if stalled_steps >= STALL_STEPS {
+            status = NlpqlStatus::LineSearchStalled;
+            break;
+        }
         if it.f < options.f_unbounded {
             status = NlpqlStatus::Unbounded;
-            last_kkt.violation = max_violation(&it.g, n_ineq);
+            last_kkt.violation = max_violation(&it.g, &ev.scaling.con, n_ineq);
             break;
         }
     }
@@ -1045,14 +1160,36 @@ pub fn solve<P: NlpProblem + ?Sized>(
         .filter(|&j| sol.u[j] > options.active_tol * u_scale)
         .collect();
     let c = ev.counters;
+    let sc = ev.scaling;
+    let unscale_x = |z: &mut [f64]| z.iter_mut().zip(&sc.var).for_each(|(v, d)| *v *= d);
+    let mut x = it.x;
+    unscale_x(&mut x);
+    for h in &mut history {
+        unscale_x(&mut h.x);
+        h.f /= sc.obj;
+    }
+    let g: Vec<f64> = it.g.iter().zip(&sc.con).map(|(g, c)| g / c).collect();
+    // L = obj f - sum u_s,j con_j g_j = obj (f - sum u_j g_j) with u_j = u_s,j con_j / obj.
+    let multipliers = sol
+        .u
+        .iter()
+        .zip(&sc.con)
+        .map(|(u, c)| u * c / sc.obj)
+        .collect();
+    let bound = |lam: Vec<f64>| -> Vec<f64> {
+        lam.iter()
+            .zip(&sc.var)
+            .map(|(l, d)| l / (sc.obj * d))
+            .collect()
+    };
     Ok(NlpqlResult {
         status,
-        x: it.x,
-        f: it.f,
-        constraints: it.g,
-        multipliers: sol.u,
-        lower_bound_multipliers: sol.lam_lower,
-        upper_bound_multipliers: sol.lam_upper,
+        x,
+        f: it.f / sc.obj,
+        constraints: g,
+        multipliers,
+        lower_bound_multipliers: bound(sol.lam_lower),
+        upper_bound_multipliers: bound(sol.lam_upper),
         active_inequalities,
         max_violation: last_kkt.violation,
         stationarity: last_kkt.stationarity,
