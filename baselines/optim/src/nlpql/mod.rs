@@ -832,6 +832,132 @@ fn merit_line_search<P: NlpProblem + ?Sized>(
     None
 }
 
+/// Variable scaling factors from the (projected) start point: variables above
+/// [`SCALE_ABOVE`] in magnitude are divided by it (rounded to a power of two).
+fn variable_scaling(x: &[f64]) -> Vec<f64> {
+    x.iter()
+        .map(|v| {
+            if v.abs() > SCALE_ABOVE {
+                power_of_two(v.abs())
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// Ipopt's gradient-based scaling of the objective and of each constraint, from their values
+/// and gradients at the start (in the scaled variables), which it rescales in place: a
+/// function whose largest gradient component exceeds [`SCALE_ABOVE`] is scaled down to it
+/// (rounded to a power of two).
+fn scale_functions(
+    scaling: &mut Scaling,
+    f: &mut f64,
+    g: &mut [f64],
+    grad: &mut [f64],
+    jac: &mut DMatrix<f64>,
+) {
+    let down = |gmax: f64| {
+        if gmax > SCALE_ABOVE {
+            1.0 / power_of_two(gmax / SCALE_ABOVE).max(1.0)
+        } else {
+            1.0
+        }
+    };
+    let obj = down(grad.iter().fold(0.0f64, |a, b| a.max(b.abs())));
+    scaling.obj = obj;
+    *f *= obj;
+    grad.iter_mut().for_each(|v| *v *= obj);
+    for j in 0..g.len() {
+        let c = down(jac.row(j).amax());
+        scaling.con[j] = c;
+        g[j] *= c;
+        jac.row_mut(j).iter_mut().for_each(|v| *v *= c);
+    }
+}
+
+/// Schittkowski's (1983) update of the merit function's penalties `r` for the QP step `sol`
+/// at iteration `k`: `r_j <- max(sigma_j r_j, 2 m (u_j - v_j)^2 / ((1 - delta) d^T B d))`.
+fn update_penalties(r: &mut [f64], sol: &QpSolution, v: &[f64], hess: &DMatrix<f64>, k: usize) {
+    let m = r.len();
+    let d = DVector::from_column_slice(&sol.d);
+    let dbd = d.dot(&(hess * &d)).max(f64::MIN_POSITIVE);
+    let one_minus_delta = (1.0 - sol.delta).max(1e-8);
+    for j in 0..m {
+        let sigma = (((k + 1) as f64) / r[j].sqrt()).min(1.0);
+        let need = 2.0 * m as f64 * (sol.u[j] - v[j]).powi(2) / (one_minus_delta * dbd);
+        r[j] = (sigma * r[j]).max(need).clamp(R_MIN, R_MAX);
+    }
+}
+
+/// The result in the problem's own units, from the last iterate and QP of the scaled problem.
+#[allow(clippy::too_many_arguments)]
+fn unscaled_result(
+    sc: Scaling,
+    c: Counters,
+    status: NlpqlStatus,
+    it: Iterate,
+    last_sol: Option<QpSolution>,
+    last_kkt: Kkt,
+    iterations: usize,
+    mut history: Vec<IterationRecord>,
+    active_tol: f64,
+    n_ineq: usize,
+) -> NlpqlResult {
+    let (n, m) = (it.x.len(), it.g.len());
+    let sol = last_sol.unwrap_or_else(|| QpSolution {
+        d: vec![0.0; n],
+        u: vec![0.0; m],
+        lam_lower: vec![0.0; n],
+        lam_upper: vec![0.0; n],
+        delta: 0.0,
+    });
+    let u_scale = sol.u[..n_ineq].iter().fold(1.0f64, |a, b| a.max(b.abs()));
+    let active_inequalities = (0..n_ineq)
+        .filter(|&j| sol.u[j] > active_tol * u_scale)
+        .collect();
+    let unscale_x = |z: &mut [f64]| z.iter_mut().zip(&sc.var).for_each(|(v, d)| *v *= d);
+    let mut x = it.x;
+    unscale_x(&mut x);
+    for h in &mut history {
+        unscale_x(&mut h.x);
+        h.f /= sc.obj;
+    }
+    let g: Vec<f64> = it.g.iter().zip(&sc.con).map(|(g, c)| g / c).collect();
+    // L = obj f - sum u_s,j con_j g_j = obj (f - sum u_j g_j) with u_j = u_s,j con_j / obj.
+    let multipliers = sol
+        .u
+        .iter()
+        .zip(&sc.con)
+        .map(|(u, c)| u * c / sc.obj)
+        .collect();
+    let bound = |lam: Vec<f64>| -> Vec<f64> {
+        lam.iter()
+            .zip(&sc.var)
+            .map(|(l, d)| l / (sc.obj * d))
+            .collect()
+    };
+    NlpqlResult {
+        status,
+        x,
+        f: it.f / sc.obj,
+        constraints: g,
+        multipliers,
+        lower_bound_multipliers: bound(sol.lam_lower),
+        upper_bound_multipliers: bound(sol.lam_upper),
+        active_inequalities,
+        max_violation: last_kkt.violation,
+        stationarity: last_kkt.stationarity,
+        complementarity: last_kkt.complementarity,
+        kkt_residual: last_kkt.residual(),
+        iterations,
+        n_function_evals: c.objective,
+        n_constraint_evals: c.constraints,
+        n_gradient_evals: c.sweeps,
+        history,
+    }
+}
+
 /// Solves the problem from `x0` (projected onto the bounds) by NLPQL.
 ///
 /// Errors on bad input only; every run that starts returns a result whose `status` tells how
@@ -865,11 +991,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
     project(&mut x, &lower, &upper);
     let mut scaling = Scaling::identity(n, m);
     if options.scaling {
-        for i in 0..n {
-            if x[i].abs() > SCALE_ABOVE {
-                scaling.var[i] = power_of_two(x[i].abs());
-            }
-        }
+        scaling.var = variable_scaling(&x);
     }
     // From here on the solver works in the scaled variables z = x / var.
     let scale_bound = |b: &[f64]| -> Vec<f64> { (0..n).map(|i| b[i] / scaling.var[i]).collect() };
@@ -915,24 +1037,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
         });
     }
     if options.scaling {
-        // Gradient-based scaling of the functions, applied to the values already computed.
-        let down = |gmax: f64| {
-            if gmax > SCALE_ABOVE {
-                1.0 / power_of_two(gmax / SCALE_ABOVE).max(1.0)
-            } else {
-                1.0
-            }
-        };
-        let obj = down(grad.iter().fold(0.0f64, |a, b| a.max(b.abs())));
-        ev.scaling.obj = obj;
-        f *= obj;
-        grad.iter_mut().for_each(|v| *v *= obj);
-        for j in 0..m {
-            let c = down(jac.row(j).amax());
-            ev.scaling.con[j] = c;
-            g[j] *= c;
-            jac.row_mut(j).iter_mut().for_each(|v| *v *= c);
-        }
+        scale_functions(&mut ev.scaling, &mut f, &mut g, &mut grad, &mut jac);
     }
     let mut it = Iterate { x, f, g, grad, jac };
 
@@ -1065,14 +1170,7 @@ pub fn solve<P: NlpProblem + ?Sized>(
         }
 
         // Penalty update (Schittkowski 1983), then make sure (d, u - v) descends.
-        let d = DVector::from_column_slice(&sol.d);
-        let dbd = d.dot(&(&hess * &d)).max(f64::MIN_POSITIVE);
-        let one_minus_delta = (1.0 - sol.delta).max(1e-8);
-        for j in 0..m {
-            let sigma = (((k + 1) as f64) / r[j].sqrt()).min(1.0);
-            let need = 2.0 * m as f64 * (sol.u[j] - v[j]).powi(2) / (one_minus_delta * dbd);
-            r[j] = (sigma * r[j]).max(need).clamp(R_MIN, R_MAX);
-        }
+        update_penalties(&mut r, &sol, &v, &hess, k);
         let slope_at = |r: &[f64]| {
             (
                 merit(it.f, &it.g, &v, r, n_ineq),
@@ -1148,59 +1246,18 @@ pub fn solve<P: NlpProblem + ?Sized>(
         }
     }
 
-    let sol = last_sol.unwrap_or_else(|| QpSolution {
-        d: vec![0.0; n],
-        u: vec![0.0; m],
-        lam_lower: vec![0.0; n],
-        lam_upper: vec![0.0; n],
-        delta: 0.0,
-    });
-    let u_scale = sol.u[..n_ineq].iter().fold(1.0f64, |a, b| a.max(b.abs()));
-    let active_inequalities = (0..n_ineq)
-        .filter(|&j| sol.u[j] > options.active_tol * u_scale)
-        .collect();
-    let c = ev.counters;
-    let sc = ev.scaling;
-    let unscale_x = |z: &mut [f64]| z.iter_mut().zip(&sc.var).for_each(|(v, d)| *v *= d);
-    let mut x = it.x;
-    unscale_x(&mut x);
-    for h in &mut history {
-        unscale_x(&mut h.x);
-        h.f /= sc.obj;
-    }
-    let g: Vec<f64> = it.g.iter().zip(&sc.con).map(|(g, c)| g / c).collect();
-    // L = obj f - sum u_s,j con_j g_j = obj (f - sum u_j g_j) with u_j = u_s,j con_j / obj.
-    let multipliers = sol
-        .u
-        .iter()
-        .zip(&sc.con)
-        .map(|(u, c)| u * c / sc.obj)
-        .collect();
-    let bound = |lam: Vec<f64>| -> Vec<f64> {
-        lam.iter()
-            .zip(&sc.var)
-            .map(|(l, d)| l / (sc.obj * d))
-            .collect()
-    };
-    Ok(NlpqlResult {
+    Ok(unscaled_result(
+        ev.scaling,
+        ev.counters,
         status,
-        x,
-        f: it.f / sc.obj,
-        constraints: g,
-        multipliers,
-        lower_bound_multipliers: bound(sol.lam_lower),
-        upper_bound_multipliers: bound(sol.lam_upper),
-        active_inequalities,
-        max_violation: last_kkt.violation,
-        stationarity: last_kkt.stationarity,
-        complementarity: last_kkt.complementarity,
-        kkt_residual: last_kkt.residual(),
+        it,
+        last_sol,
+        last_kkt,
         iterations,
-        n_function_evals: c.objective,
-        n_constraint_evals: c.constraints,
-        n_gradient_evals: c.sweeps,
         history,
-    })
+        options.active_tol,
+        n_ineq,
+    ))
 }
 
 #[cfg(test)]
