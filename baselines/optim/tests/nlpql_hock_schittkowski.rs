@@ -1089,3 +1089,34 @@ fn degenerate_hs013_stops_near_the_optimum_with_a_status() {
         assert!(negligible <= STALL_STEPS, "{negligible} negligible steps");
     }
 }
+
+// The multipliers come back in the problem's own units: on HS106, which the solver scales
+// (variables by up to 4096, constraints by up to 1/8192), the returned u and bound
+// multipliers satisfy the KKT stationarity grad f - J^T u - lambda_lower + lambda_upper = 0
+// of the unscaled problem, evaluated here by the test from the problem's own derivatives.
+// Tolerance: the run stops at the scaled stationarity tol 1e-9 max(1, |f_scaled|), and
+// unscaling multiplies a component by at most 1/(obj var) = 64, so 1e-6 relative to the
+// size of the terms (|grad f| = 1, |J^T u| up to ~1e1) is ample and still far below a
+// multiplier off by a scaling factor of 2 or more.
+#[test]
+fn hs106_multipliers_are_in_the_problems_units() {
+    let p = hs106();
+    let r = run(&p, &NlpqlOptions::default());
+    assert_eq!(r.status, NlpqlStatus::Converged);
+    let mut grad = vec![0.0; p.n];
+    (p.df)(&r.x, &mut grad);
+    let mut jac = DMatrix::zeros(p.n_ineq, p.n);
+    (p.dg)(&r.x, &mut jac);
+    let mut worst = 0.0f64;
+    let mut size = 1.0f64;
+    for i in 0..p.n {
+        let jtu: f64 = (0..p.n_ineq).map(|j| jac[(j, i)] * r.multipliers[j]).sum();
+        let res = grad[i] - jtu - r.lower_bound_multipliers[i] + r.upper_bound_multipliers[i];
+        worst = worst.max(res.abs());
+        size = size.max(jtu.abs());
+    }
+    assert!(
+        worst <= 1e-6 * size,
+        "stationarity residual {worst:e} (size {size:e})"
+    );
+}
