@@ -1,10 +1,11 @@
-//! Fixed-step explicit RK4 over the vehicle's independent coordinates, the measured outputs,
-//! and whole runs over the road with their summary metrics.
+//! Fixed-step explicit Runge-Kutta over the vehicle's independent coordinates, the measured
+//! outputs, and whole runs over the road with their summary metrics.
 //!
 //! Only the independent coordinates z_i and their rates are integrated; the dependent ones are
 //! recovered at every evaluation by the multibody engine, so the loop constraints never drift.
-//! Each step costs four evaluations: the first stage of a step is the evaluation that produced
-//! the previous step's outputs, reused when the command has not changed.
+//! The first stage of a step is the evaluation that produced the previous step's outputs,
+//! reused when the command has not changed, so a step of an s-stage method costs s
+//! evaluations (the last one, at the new state, gives the outputs). See [`Integrator`].
 
 use serde::Serialize;
 
@@ -47,6 +48,40 @@ impl SimSettings {
         )?;
         check_range("run_in_m", self.run_in_m, 1.0, 1000.0)?;
         Ok(())
+    }
+}
+
+/// The fixed-step explicit method of [`Simulation::step`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub enum Integrator {
+    /// Classical 4th-order Runge-Kutta: 4 evaluations per step.
+    #[default]
+    Rk4,
+    /// Bogacki-Shampine 3rd-order, first-same-as-last: 3 evaluations per step (its 4th stage is
+    /// the evaluation at the new state, which the outputs need anyway).
+    BogackiShampine3,
+    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step.
+    Heun2,
+    /// Semi-implicit (symplectic) Euler, 1st order: `v += h a(q, v)`, then `q += h v`; 1
+    /// evaluation per step.
+    SemiImplicitEuler,
+}
+
+impl Integrator {
+    /// Butcher tableau rows `a[s]` (stage s's weights on k[0..s]) and the weights `b`.
+    fn tableau(self) -> (&'static [&'static [f64]], &'static [f64]) {
+        match self {
+            Integrator::Rk4 => (
+                &[&[0.5], &[0.0, 0.5], &[0.0, 0.0, 1.0]],
+                &[1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0],
+            ),
+            Integrator::BogackiShampine3 => {
+                (&[&[0.5], &[0.0, 0.75]], &[2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0])
+            }
+            Integrator::Heun2 => (&[&[1.0]], &[0.5, 0.5]),
+            // not a Runge-Kutta tableau: written out in `Simulation::step`
+            Integrator::SemiImplicitEuler => (&[], &[]),
+        }
     }
 }
 
@@ -97,7 +132,9 @@ pub struct Simulation {
     /// State y = [z_i; z_i'] and its initial value.
     y: Vec<f64>,
     y0: Vec<f64>,
-    /// RK4 stages and the stage state.
+    /// The integration method.
+    integrator: Integrator,
+    /// Runge-Kutta stages and the stage state.
     k: [Vec<f64>; 4],
     y_stage: Vec<f64>,
     /// Command for which k[0] holds f(y); NaN when k[0] is stale.
@@ -170,6 +207,7 @@ impl Simulation {
             n,
             y: y0.clone(),
             y0,
+            integrator: Integrator::default(),
             k: [
                 vec![0.0; 2 * n],
                 vec![0.0; 2 * n],
@@ -196,6 +234,16 @@ impl Simulation {
         self.time = 0.0;
         self.outputs = self.initial_outputs;
         self.k0_cmd = f64::NAN;
+    }
+
+    /// Chooses the integration method for the following steps (default [`Integrator::Rk4`]).
+    pub fn set_integrator(&mut self, integrator: Integrator) {
+        self.integrator = integrator;
+    }
+
+    /// The integration method.
+    pub fn integrator(&self) -> Integrator {
+        self.integrator
     }
 
     /// The settings.
@@ -273,9 +321,9 @@ impl Simulation {
         };
     }
 
-    /// One RK4 step of `physics_step_s` with the command `a_cmd_m_per_s2` held. On a
-    /// non-finite state the step is refused with [`CoreError::NonFinite`] and the state is
-    /// left at its last finite value.
+    /// One step of `physics_step_s` with the chosen [`Integrator`] and the command
+    /// `a_cmd_m_per_s2` held. On a non-finite state the step is refused with
+    /// [`CoreError::NonFinite`] and the state is left at its last finite value.
     pub fn step(&mut self, a_cmd_m_per_s2: f64) -> Result<(), CoreError> {
         if !a_cmd_m_per_s2.is_finite() {
             return Err(CoreError::invalid("a_cmd", a_cmd_m_per_s2, "finite"));
@@ -287,10 +335,16 @@ impl Simulation {
             self.refresh(a_cmd_m_per_s2)?;
         }
         self.vehicle.set_command(a_cmd_m_per_s2);
-        let c = [0.5 * h, 0.5 * h, h];
-        for s in 0..3 {
-            for i in 0..n2 {
-                self.y_stage[i] = self.y[i] + c[s] * self.k[s][i];
+        let (a, b) = self.integrator.tableau();
+        for (s, row) in a.iter().enumerate() {
+            self.y_stage[..n2].copy_from_slice(&self.y);
+            for (kj, &aj) in self.k.iter().zip(row.iter()) {
+                if aj != 0.0 {
+                    let c = aj * h;
+                    for (ys, kv) in self.y_stage.iter_mut().zip(kj) {
+                        *ys += c * kv;
+                    }
+                }
             }
             let (vel, acc) = self.k[s + 1].split_at_mut(n);
             vel.copy_from_slice(&self.y_stage[n..]);
@@ -298,9 +352,28 @@ impl Simulation {
                 .evaluate(&self.y_stage[..n], &self.y_stage[n..], acc)
                 .map_err(|e| self.non_finite_or(e))?;
         }
-        for i in 0..n2 {
-            self.y_stage[i] = self.y[i]
-                + h / 6.0 * (self.k[0][i] + 2.0 * self.k[1][i] + 2.0 * self.k[2][i] + self.k[3][i]);
+        if self.integrator == Integrator::SemiImplicitEuler {
+            for i in n..n2 {
+                self.y_stage[i] = self.y[i] + h * self.k[0][i];
+            }
+            for i in 0..n {
+                self.y_stage[i] = self.y[i] + h * self.y_stage[n + i];
+            }
+        } else if self.integrator == Integrator::Rk4 {
+            // Written out as before, so RK4 trajectories stay bit-identical.
+            for i in 0..n2 {
+                self.y_stage[i] = self.y[i]
+                    + h / 6.0
+                        * (self.k[0][i] + 2.0 * self.k[1][i] + 2.0 * self.k[2][i] + self.k[3][i]);
+            }
+        } else {
+            for i in 0..n2 {
+                let mut d = 0.0;
+                for (kj, &bj) in self.k.iter().zip(b) {
+                    d += bj * kj[i];
+                }
+                self.y_stage[i] = self.y[i] + h * d;
+            }
         }
         if let Some(i) = self.y_stage.iter().position(|v| !v.is_finite()) {
             return Err(CoreError::NonFinite {

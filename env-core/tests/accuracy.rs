@@ -1,0 +1,78 @@
+//! The accuracy contract of the default integration (method and step): the bump peaks of the
+//! CG vertical acceleration against a reference run with RK4 at 0.125 ms (8x finer than the
+//! default step; RK4's error falls 16x per halving, so the reference is ~4000x more accurate
+//! than RK4 at 1 ms and serves as the exact solution here).
+
+use ridegym_core::road::Road;
+use ridegym_core::sim::{Integrator, SimSettings, Simulation};
+use ridegym_core::vehicle::VehicleConfig;
+
+fn peaks(
+    cfg: &VehicleConfig,
+    kmh: f64,
+    step: Option<f64>,
+    integrator: Option<Integrator>,
+) -> Vec<f64> {
+    let mut s = SimSettings {
+        initial_speed_m_per_s: kmh / 3.6,
+        ..SimSettings::default()
+    };
+    if let Some(h) = step {
+        s.physics_step_s = h;
+    }
+    let mut sim = Simulation::new(cfg, &Road::paper_default(), &s).expect("vehicle assembles");
+    if let Some(i) = integrator {
+        sim.set_integrator(i);
+    }
+    let r = sim.run(|_| 0.0, 0.1, 60.0, 0).expect("run completes");
+    assert!(r.summary.completed);
+    r.summary.accel_peaks
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// The contract of issue 13: with the default settings (default step and integrator), the mean
+/// of the five bump peaks is within 0.5% and every single peak within 1% of the reference, at
+/// 25 and 45 km/h, for the stiff and the realistic tyre. The errors of the other methods at the
+/// default step are printed (with --nocapture) as the measurement behind the default's choice.
+#[test]
+fn accuracy_contract_against_rk4_eighth_ms() {
+    let cases = [
+        ("stiff tyre", VehicleConfig::paper_default()),
+        ("realistic tyre", VehicleConfig::paper_realistic_tyre()),
+    ];
+    let mut failures = Vec::new();
+    for (name, cfg) in &cases {
+        for kmh in [25.0, 45.0] {
+            let reference = peaks(cfg, kmh, Some(1.25e-4), Some(Integrator::Rk4));
+            assert_eq!(reference.len(), 5, "five bump peaks");
+            let errors = |p: &[f64]| {
+                assert_eq!(p.len(), reference.len());
+                let mean_err = (mean(p) - mean(&reference)).abs() / mean(&reference);
+                let worst = p
+                    .iter()
+                    .zip(&reference)
+                    .map(|(a, b)| (a - b).abs() / b)
+                    .fold(0.0_f64, f64::max);
+                (mean_err, worst)
+            };
+            for i in [
+                Integrator::Rk4,
+                Integrator::BogackiShampine3,
+                Integrator::Heun2,
+                Integrator::SemiImplicitEuler,
+            ] {
+                let (m, w) = errors(&peaks(cfg, kmh, None, Some(i)));
+                eprintln!("{name} {kmh} km/h {i:?}: mean peak error {m:.2e}, worst peak {w:.2e}");
+            }
+            let (m, w) = errors(&peaks(cfg, kmh, None, None));
+            eprintln!("{name} {kmh} km/h default: mean peak error {m:.2e}, worst peak {w:.2e}");
+            if !(m < 0.005 && w < 0.01) {
+                failures.push(format!("{name} {kmh} km/h: mean {m:.2e}, worst {w:.2e}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
