@@ -1,9 +1,10 @@
-//! Physics benchmarks: one derivative evaluation of the 16-DOF vehicle, one RK4 step, and a
-//! whole 25 km/h run over the five bumps (real-time factor = simulated s / wall s).
+//! Physics benchmarks: one derivative evaluation of the 16-DOF vehicle, one RK4 step and one
+//! step of the default integrator, and a whole 25 km/h run over the five bumps with the default
+//! integrator (real-time factor = simulated s / wall s).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use ridegym_core::road::Road;
-use ridegym_core::sim::{SimSettings, Simulation};
+use ridegym_core::sim::{Integrator, SimSettings, Simulation};
 use ridegym_core::vehicle::VehicleConfig;
 use std::hint::black_box;
 
@@ -30,7 +31,15 @@ fn physics(c: &mut Criterion) {
             black_box(&acc);
         })
     });
+    // The same step with RK4 (the default before Heun) and with the default integrator.
+    let mut rk4 = sim.clone();
+    rk4.set_integrator(Integrator::Rk4);
     g.bench_function("rk4_step_1ms", |b| {
+        b.iter(|| {
+            rk4.step(black_box(0.0)).unwrap();
+        })
+    });
+    g.bench_function("default_step_1ms", |b| {
         b.iter(|| {
             sim.step(black_box(0.0)).unwrap();
         })

@@ -52,19 +52,22 @@ impl SimSettings {
 }
 
 /// The fixed-step explicit method of [`Simulation::step`].
+///
+/// The default is [`Integrator::Heun2`]: at the default 1 ms step its bump peaks are as close
+/// to a converged reference as RK4's (the error at 1 ms is that of sampling the peak every
+/// step, not of the method: measured in the test `accuracy_contract_against_rk4_eighth_ms`),
+/// at half the evaluations. Its stability interval on the negative real axis is `h |lambda| <
+/// 2`, against RK4's 2.785: a stiff damper at a long step is stable for less with Heun.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub enum Integrator {
     /// Classical 4th-order Runge-Kutta: 4 evaluations per step.
-    #[default]
     Rk4,
     /// Bogacki-Shampine 3rd-order, first-same-as-last: 3 evaluations per step (its 4th stage is
     /// the evaluation at the new state, which the outputs need anyway).
     BogackiShampine3,
-    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step.
+    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step (the default).
+    #[default]
     Heun2,
-    /// Semi-implicit (symplectic) Euler, 1st order: `v += h a(q, v)`, then `q += h v`; 1
-    /// evaluation per step.
-    SemiImplicitEuler,
 }
 
 impl Integrator {
@@ -79,8 +82,6 @@ impl Integrator {
                 (&[&[0.5], &[0.0, 0.75]], &[2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0])
             }
             Integrator::Heun2 => (&[&[1.0]], &[0.5, 0.5]),
-            // not a Runge-Kutta tableau: written out in `Simulation::step`
-            Integrator::SemiImplicitEuler => (&[], &[]),
         }
     }
 }
@@ -236,7 +237,7 @@ impl Simulation {
         self.k0_cmd = f64::NAN;
     }
 
-    /// Chooses the integration method for the following steps (default [`Integrator::Rk4`]).
+    /// Chooses the integration method for the following steps (default [`Integrator::Heun2`]).
     pub fn set_integrator(&mut self, integrator: Integrator) {
         self.integrator = integrator;
     }
@@ -352,14 +353,7 @@ impl Simulation {
                 .evaluate(&self.y_stage[..n], &self.y_stage[n..], acc)
                 .map_err(|e| self.non_finite_or(e))?;
         }
-        if self.integrator == Integrator::SemiImplicitEuler {
-            for i in n..n2 {
-                self.y_stage[i] = self.y[i] + h * self.k[0][i];
-            }
-            for i in 0..n {
-                self.y_stage[i] = self.y[i] + h * self.y_stage[n + i];
-            }
-        } else if self.integrator == Integrator::Rk4 {
+        if self.integrator == Integrator::Rk4 {
             // Written out as before, so RK4 trajectories stay bit-identical.
             for i in 0..n2 {
                 self.y_stage[i] = self.y[i]

@@ -62,7 +62,6 @@ fn accuracy_contract_against_rk4_eighth_ms() {
                 Integrator::Rk4,
                 Integrator::BogackiShampine3,
                 Integrator::Heun2,
-                Integrator::SemiImplicitEuler,
             ] {
                 let (m, w) = errors(&peaks(cfg, kmh, None, Some(i)));
                 eprintln!("{name} {kmh} km/h {i:?}: mean peak error {m:.2e}, worst peak {w:.2e}");

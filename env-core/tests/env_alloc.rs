@@ -1,4 +1,9 @@
 //! No heap allocation per control step (mid-episode), counted by a wrapping allocator.
+//!
+//! Run without the libtest harness (`harness = false` in Cargo.toml): the count is
+//! process-wide, and the harness's main thread allocates while a test runs (measured: five
+//! allocations right after the test thread starts), which a faster step brought inside the
+//! counted window.
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -25,7 +30,11 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-#[test]
+fn main() {
+    env_and_serial_vec_env_steps_do_not_allocate();
+    println!("env_and_serial_vec_env_steps_do_not_allocate ... ok");
+}
+
 fn env_and_serial_vec_env_steps_do_not_allocate() {
     let mut env = Env::new(EpisodeSettings::default(), 0).expect("valid");
     env.step(0.3).expect("warm-up");
