@@ -409,17 +409,6 @@ impl ModelBuilder {
         }
         let m_all = rows;
         let mass_pattern = MassPattern::new(&self.bodies, n);
-        let ancestor = {
-            let mut a = vec![false; nb * nb];
-            for j in 0..nb {
-                let mut x = Some(j);
-                while let Some(i) = x {
-                    a[i * nb + j] = true;
-                    x = self.bodies[i].parent;
-                }
-            }
-            a
-        };
         let preferred = {
             let mut p = vec![false; n];
             for &z in &self.preferred {
@@ -439,7 +428,6 @@ impl ModelBuilder {
                 constraints,
                 m_all,
                 in_loop: vec![false; n],
-                ancestor,
             },
             state: State::new(z0, nb, m_all),
             part: Partition::new(n, nb, m_all, preferred),

@@ -220,7 +220,6 @@ impl Model {
                 self.part.nr_bodies.push(i);
             }
         }
-        self.reduced_envelope();
         self.part.generation += 1;
         self.part.lu_valid = false;
         Ok(())

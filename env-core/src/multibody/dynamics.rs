@@ -58,14 +58,6 @@ impl MassPattern {
     }
 }
 
-/// Position in the reduced matrix's storage of entry `(a, b)` (independent positions, either
-/// order): the order is reversed (leaves first), and only the upper triangle is kept.
-#[inline(always)]
-pub(super) fn reduced_index(ni: usize, a: usize, b: usize) -> usize {
-    let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
-    (ni - 1 - hi) + (ni - 1 - lo) * ni
-}
-
 /// Fills the upper triangle of M (pattern entries only) from M^S and the b columns:
 /// M_kl = b_k^T M^S_l b_l for k on the path to l (k's body an ancestor of l's, or l's own).
 /// Ancestors' coordinates have smaller indices, so k <= l.
@@ -148,23 +140,18 @@ impl Model {
 
     /// Forms the upper triangle of `R_z^T M R_z` in `mr` and `R_z^T (rhs - M S_c)` in `fr`,
     /// using that the independent rows of R_z are unit rows and the dependent rows are non-zero
-    /// only in the coupled columns `cset`. Both are stored in the reversed independent order
-    /// ([`reduced_index`]), where the tree's leaves come first and the Cholesky factor keeps
-    /// the envelope `chol_first` (no fill outside it).
+    /// only in the coupled columns `cset`.
     pub(super) fn form_reduced(&mut self) {
         let n = self.topo.n;
         let m = self.part.m;
         let ni = n - m;
         let mf = self.ws.mfull.as_slice();
         let mr = self.ws.mr.as_mut_slice();
-        let up = |a: usize, b: usize| reduced_index(ni, a, b);
         if m == 0 {
             for b in 0..n {
-                for a in 0..=b {
-                    mr[up(a, b)] = mf[a + b * n];
-                }
-                self.ws.fr[ni - 1 - b] = self.ws.rhs[b];
+                mr[b * ni..b * ni + b + 1].copy_from_slice(&mf[b * n..b * n + b + 1]);
             }
+            self.ws.fr.copy_from_slice(&self.ws.rhs);
             return;
         }
         // f = rhs - M S_c (S_c is non-zero on the dependent rows only; M symmetric, so the
@@ -180,10 +167,11 @@ impl Model {
         // M_ii, upper triangle
         for b in 0..ni {
             let col = &mf[self.part.indep[b] * n..(self.part.indep[b] + 1) * n];
-            for (a, &k) in self.part.indep[..b + 1].iter().enumerate() {
-                mr[up(a, b)] = col[k];
+            let dst = &mut mr[b * ni..b * ni + b + 1];
+            for (d, &k) in dst.iter_mut().zip(&self.part.indep[..b + 1]) {
+                *d = col[k];
             }
-            self.ws.fr[ni - 1 - b] = self.ws.frhs[self.part.indep[b]];
+            self.ws.fr[b] = self.ws.frhs[self.part.indep[b]];
         }
         let nc = self.part.cset.len();
         // Z = M[:, dep] R_dC (n x nc), column by column (contiguous axpys)
@@ -209,10 +197,10 @@ impl Model {
             // upper triangle (p <= q) of Y E_C^T + E_C Y^T, Y = Z[indep, :]:
             // column jc gets Y[p, c] for p <= jc; row jc gets Y[q, c] for q >= jc
             for p in 0..=jc {
-                mr[up(p, jc)] += zc[self.part.indep[p]];
+                mr[p + jc * ni] += zc[self.part.indep[p]];
             }
             for q in jc..ni {
-                mr[up(jc, q)] += zc[self.part.indep[q]];
+                mr[jc + q * ni] += zc[self.part.indep[q]];
             }
             // W = R_dC^T M_dd R_dC, upper triangle
             for d in 0..nc {
@@ -225,97 +213,13 @@ impl Model {
                 for r in 0..m {
                     v += rdc[r + c * ldr] * zd[self.part.dep[r]];
                 }
-                mr[up(jc, jd)] += v;
+                mr[jc + jd * ni] += v;
             }
             let mut v = 0.0;
             for r in 0..m {
                 v += rdc[r + c * ldr] * self.ws.frhs[self.part.dep[r]];
             }
-            self.ws.fr[ni - 1 - jc] += v;
-        }
-    }
-
-    /// The envelope of the reduced mass matrix in the order of [`reduced_index`]: for each
-    /// column, the first structurally non-zero row, from the tree (M_kl != 0 only when one
-    /// coordinate's body is an ancestor of the other's, or the same) and from which independent
-    /// coordinates each dependent one follows (through the constraints that share dependent
-    /// coordinates). A superset of the true pattern is safe (only slower); Cholesky fills only
-    /// inside the envelope. Allocation-free after build (capacities are n).
-    pub(super) fn reduced_envelope(&mut self) {
-        let n = self.topo.n;
-        let nb = self.topo.bodies.len();
-        let ni = self.part.indep.len();
-        let dep_on = &mut self.ws.dep_on;
-        dep_on.fill(false);
-        let is_dep = &self.ws.col_used;
-        for c in &self.topo.constraints {
-            for &(d, _) in &c.cols {
-                if is_dep[d] {
-                    for &(j, _) in &c.cols {
-                        dep_on[d * n + j] = true;
-                    }
-                }
-            }
-        }
-        // Dependent coordinates that share a constraint share their sources: close the
-        // relation (at most n passes; usually two).
-        loop {
-            let mut changed = false;
-            for c in &self.topo.constraints {
-                for &(d1, _) in &c.cols {
-                    if !is_dep[d1] {
-                        continue;
-                    }
-                    for &(d2, _) in &c.cols {
-                        if d2 == d1 || !is_dep[d2] {
-                            continue;
-                        }
-                        for j in 0..n {
-                            if dep_on[d2 * n + j] && !dep_on[d1 * n + j] {
-                                dep_on[d1 * n + j] = true;
-                                changed = true;
-                            }
-                        }
-                    }
-                }
-            }
-            if !changed {
-                break;
-            }
-        }
-        let anc = &self.topo.ancestor;
-        let cb = &self.topo.coord_body;
-        let coupled = |k: usize, l: usize| {
-            let (bk, bl) = (cb[k], cb[l]);
-            anc[bk * nb + bl] || anc[bl * nb + bk]
-        };
-        let dep = &self.part.dep;
-        let indep = &self.part.indep;
-        // coordinates moved by independent coordinate j: j itself and the dependent ones
-        // following it
-        let moves = |j: usize, k: usize| k == j || (is_dep[k] && dep_on[k * n + j]);
-        let first = &mut self.part.chol_first;
-        first.clear();
-        first.extend(0..ni);
-        for p in 0..ni {
-            for q in p + 1..ni {
-                let (jp, jq) = (indep[p], indep[q]);
-                let mut nz = coupled(jp, jq);
-                for &k in dep.iter().chain(std::iter::once(&jp)) {
-                    if nz {
-                        break;
-                    }
-                    if !moves(jp, k) {
-                        continue;
-                    }
-                    nz = coupled(k, jq) || dep.iter().any(|&l| moves(jq, l) && coupled(k, l));
-                }
-                if nz {
-                    // (p, q) sits in column ni-1-p, row ni-1-q of the reversed order
-                    let col = ni - 1 - p;
-                    first[col] = first[col].min(ni - 1 - q);
-                }
-            }
+            self.ws.fr[jc] += v;
         }
     }
 
@@ -424,14 +328,14 @@ impl Model {
         }
 
         self.form_reduced();
-        if !linalg::cholesky_factor(&mut self.ws.mr, ni, &self.part.chol_first) {
+        if !linalg::cholesky_factor(&mut self.ws.mr, ni) {
             return Err(CoreError::Singular(
                 "reduced mass matrix is not positive definite (a massless leaf body?)".into(),
             ));
         }
-        linalg::cholesky_solve(&self.ws.mr, ni, &self.part.chol_first, &mut self.ws.fr);
+        linalg::cholesky_solve(&self.ws.mr, ni, &mut self.ws.fr);
         for a in 0..ni {
-            let x = self.ws.fr[ni - 1 - a];
+            let x = self.ws.fr[a];
             if !x.is_finite() {
                 return Err(CoreError::NonFinite {
                     time: f64::NAN,
@@ -444,7 +348,7 @@ impl Model {
         for r in 0..m {
             let mut v = self.part.s[r];
             for c in 0..self.part.cset.len() {
-                v += self.part.rdc[(r, c)] * self.ws.fr[ni - 1 - self.part.cset[c]];
+                v += self.part.rdc[(r, c)] * self.ws.fr[self.part.cset[c]];
             }
             self.state.zdd[self.part.dep[r]] = v;
         }

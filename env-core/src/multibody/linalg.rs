@@ -93,29 +93,37 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, n: usize, piv: &[usize], b: &mut [f64])
 
 /// Cholesky `A = U^T U` of the leading `n x n` block of the symmetric `a`, in place, by
 /// columns of U (up-looking): every inner product runs over two contiguous column segments.
-/// Only the upper triangle is read and written. `first[i]` is the first structurally non-zero
-/// row of column `i` (its envelope; `0` everywhere for a dense matrix): entries above it are
-/// neither read nor written, since the factor has no fill outside the envelope. Returns
-/// `false` if `A` is not positive definite (a non-positive or non-finite pivot).
-pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize, first: &[usize]) -> bool {
+/// Only the upper triangle is read and written. Returns `false` if `A` is not positive
+/// definite (a non-positive or non-finite pivot).
+pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize) -> bool {
     let ld = a.nrows();
+    if ld == n && a.ncols() == n {
+        // Fixed-size instances for the usual sizes: known loop bounds let the compiler drop
+        // the bounds checks and unroll the short inner products.
+        macro_rules! fixed {
+            ($($k:literal)*) => {
+                match n {
+                    $($k => return cholesky_fixed::<$k>(a.as_mut_slice()),)*
+                    _ => {}
+                }
+            };
+        }
+        fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24);
+    }
     let s = a.as_mut_slice();
-    let first = &first[..n];
     for i in 0..n {
-        let fi = first[i];
         let (done, rest) = s.split_at_mut(i * ld);
         let ci = &mut rest[..i + 1];
-        for j in fi..i {
-            let fj = first[j].max(fi);
+        for j in 0..i {
             let cj = &done[j * ld..j * ld + j + 1];
             let mut acc = ci[j];
-            for (x, y) in ci[fj..j].iter().zip(&cj[fj..j]) {
+            for (x, y) in ci[..j].iter().zip(&cj[..j]) {
                 acc -= x * y;
             }
             ci[j] = acc / cj[j];
         }
         let mut d = ci[i];
-        for x in &ci[fi..i] {
+        for x in &ci[..i] {
             d -= x * x;
         }
         if d <= 0.0 || !d.is_finite() {
@@ -126,28 +134,51 @@ pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize, first: &[usize]) -
     true
 }
 
-/// Solves `U^T U x = b` in place with the factor of [`cholesky_factor`] and its envelope.
-pub(crate) fn cholesky_solve(a: &DMatrix<f64>, n: usize, first: &[usize], b: &mut [f64]) {
+fn cholesky_fixed<const N: usize>(s: &mut [f64]) -> bool {
+    let (cols, _) = s.as_chunks_mut::<N>();
+    for i in 0..N {
+        let (done, rest) = cols.split_at_mut(i);
+        let ci = &mut rest[0];
+        for j in 0..i {
+            let cj = &done[j];
+            let mut acc = ci[j];
+            for k in 0..j {
+                acc -= ci[k] * cj[k];
+            }
+            ci[j] = acc / cj[j];
+        }
+        let mut d = ci[i];
+        for k in 0..i {
+            d -= ci[k] * ci[k];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        ci[i] = d.sqrt();
+    }
+    true
+}
+
+/// Solves `U^T U x = b` in place with the factor of [`cholesky_factor`].
+pub(crate) fn cholesky_solve(a: &DMatrix<f64>, n: usize, b: &mut [f64]) {
     let ld = a.nrows();
     let s = a.as_slice();
     let b = &mut b[..n];
     // U^T y = b: row j of U^T is column j of U
     for j in 0..n {
-        let f = first[j];
         let col = &s[j * ld..j * ld + j + 1];
         let mut acc = b[j];
-        for (x, u) in b[f..j].iter().zip(&col[f..j]) {
+        for (x, u) in b[..j].iter().zip(col) {
             acc -= x * u;
         }
         b[j] = acc / col[j];
     }
     // U x = y
     for j in (0..n).rev() {
-        let f = first[j];
         let col = &s[j * ld..j * ld + j + 1];
         b[j] /= col[j];
         let bj = b[j];
-        for (x, u) in b[f..j].iter_mut().zip(&col[f..j]) {
+        for (x, u) in b[..j].iter_mut().zip(col) {
             *x -= u * bj;
         }
     }
@@ -185,9 +216,9 @@ mod tests {
             .map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum())
             .collect();
         let mut f = a.clone();
-        assert!(cholesky_factor(&mut f, 3, &[0; 3]));
+        assert!(cholesky_factor(&mut f, 3));
         let mut y = b.clone();
-        cholesky_solve(&f, 3, &[0; 3], &mut y);
+        cholesky_solve(&f, 3, &mut y);
         for i in 0..3 {
             assert!((y[i] - x[i]).abs() < 1e-14);
         }
@@ -195,18 +226,18 @@ mod tests {
         let mut g = a.clone();
         g[(1, 0)] = f64::NAN;
         g[(2, 0)] = 1e300;
-        assert!(cholesky_factor(&mut g, 3, &[0; 3]));
+        assert!(cholesky_factor(&mut g, 3));
         let mut z = b.clone();
-        cholesky_solve(&g, 3, &[0; 3], &mut z);
+        cholesky_solve(&g, 3, &mut z);
         assert_eq!(y, z);
         let mut bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert!(!cholesky_factor(&mut bad, 2, &[0; 2]));
+        assert!(!cholesky_factor(&mut bad, 2));
     }
 
-    /// The dense Cholesky (n = 16 and 30) agrees with nalgebra's on random SPD matrices to
-    /// 1e-12 relative.
+    /// The fixed-size (n = 16) and generic (n = 30) Cholesky paths agree with nalgebra's
+    /// Cholesky on random SPD matrices to 1e-12 relative.
     #[test]
-    fn cholesky_dense_matches_nalgebra() {
+    fn cholesky_fixed_and_generic_paths_match_nalgebra() {
         for n in [16usize, 30] {
             let mut seed = 12345u64;
             let mut rnd = || {
@@ -224,60 +255,15 @@ mod tests {
                 .unwrap()
                 .solve(&nalgebra::DVector::from_column_slice(&b));
             let mut f = a.clone();
-            assert!(cholesky_factor(&mut f, n, &vec![0; n]));
+            assert!(cholesky_factor(&mut f, n));
             let mut x = b.clone();
-            cholesky_solve(&f, n, &vec![0; n], &mut x);
+            cholesky_solve(&f, n, &mut x);
             for i in 0..n {
                 assert!(
                     (x[i] - reference[i]).abs() < 1e-12 * reference.amax(),
                     "n={n}"
                 );
             }
-        }
-    }
-
-    /// With an envelope (an arrow pattern as in a vehicle: blocks, then coupling columns),
-    /// the factor solves like nalgebra's dense Cholesky, and entries above the envelope are
-    /// never read (they hold NaN here). A = B^T B with B upper triangular inside the envelope
-    /// has exactly that envelope.
-    #[test]
-    fn cholesky_envelope_matches_dense_and_ignores_outside() {
-        let first = [0usize, 0, 2, 2, 2, 5, 0, 0, 0];
-        let n = first.len();
-        let mut seed = 99u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let bm = DMatrix::from_fn(n, n, |i, j| {
-            if i == j {
-                2.0 + rnd()
-            } else if i < j && i >= first[j] {
-                rnd()
-            } else {
-                0.0
-            }
-        });
-        let a = bm.transpose() * &bm;
-        let rhs: Vec<f64> = (0..n).map(|_| rnd()).collect();
-        let reference = a
-            .clone()
-            .cholesky()
-            .unwrap()
-            .solve(&nalgebra::DVector::from_column_slice(&rhs));
-        let mut f = a.clone();
-        for (j, &fj) in first.iter().enumerate() {
-            for i in 0..fj {
-                f[(i, j)] = f64::NAN;
-            }
-        }
-        assert!(cholesky_factor(&mut f, n, &first));
-        let mut x = rhs.clone();
-        cholesky_solve(&f, n, &first, &mut x);
-        for i in 0..n {
-            assert!((x[i] - reference[i]).abs() < 1e-12 * reference.amax());
         }
     }
 }

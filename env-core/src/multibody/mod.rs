@@ -111,8 +111,6 @@ struct Topology {
     m_all: usize,
     /// Coordinates some constraint depends on.
     in_loop: Vec<bool>,
-    /// `ancestor[i * nb + j]`: body i is body j or one of its ancestors.
-    ancestor: Vec<bool>,
 }
 
 /// The state `z`, `z'`, `z''` and what the kinematics derive from it (global frames).
@@ -185,9 +183,6 @@ struct Partition {
     rdc: DMatrix<f64>,
     /// Dependent part of S_c.
     s: Vec<f64>,
-    /// Envelope of the reduced mass matrix (first structural row of each column, in the
-    /// reversed order of `dynamics::reduced_index`).
-    chol_first: Vec<usize>,
 }
 
 impl Partition {
@@ -209,7 +204,6 @@ impl Partition {
             lu_valid: false,
             rdc: DMatrix::zeros(0, 0),
             s: Vec::new(),
-            chol_first: Vec::with_capacity(n),
         }
     }
 }

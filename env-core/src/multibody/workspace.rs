@@ -22,8 +22,6 @@ pub(super) struct Workspace {
     pub(super) part_work: DMatrix<f64>,
     pub(super) row_used: Vec<bool>,
     pub(super) col_used: Vec<bool>,
-    /// `dep_on[d * n + j]`: dependent coordinate d follows coordinate j (structurally).
-    pub(super) dep_on: Vec<bool>,
     pub(super) tmp_m: Vec<f64>,
     /// M (upper triangle, plus the dependent columns mirrored).
     pub(super) mfull: DMatrix<f64>,
@@ -51,7 +49,6 @@ impl Workspace {
             part_work: DMatrix::zeros(m_all, n),
             row_used: vec![false; m_all],
             col_used: vec![false; n],
-            dep_on: vec![false; n * n],
             tmp_m: Vec::new(),
             mfull: DMatrix::zeros(n, n),
             rhs: vec![0.0; n],
