@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from typing import Any, Mapping, SupportsFloat
+from collections.abc import Mapping, Sequence
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -80,6 +81,38 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
 
 
+class EnvChecker(gym.wrappers.PassiveEnvChecker):
+    """gymnasium's passive env checker, which also survives a refused first reset.
+
+    The stock wrapper marks its reset as checked before calling it, so when the first reset
+    raises (bad options) it keeps no reset data and its first step then fails with
+    ``TypeError: cannot unpack non-iterable NoneType object``. Here a refused first reset
+    leaves the checker as it was, so the next reset is checked as the first. ``gym.make``
+    applies this one (the spec disables the stock one, which would wrap it again)."""
+
+    @property
+    def spec(self) -> Any:
+        """The registered spec as is (the stock checker's turns `disable_env_checker` off,
+        which would make ``gym.make(env.spec)`` stack the stock checker on this one)."""
+        return self.env.spec
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        first = not self.checked_reset
+        try:
+            return super().reset(seed=seed, options=options)
+        except BaseException:
+            if first:
+                self.checked_reset = False
+            raise
+
+
+def make_env(**kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
+    """``gymnasium.make``'s entry point: a :class:`SpeedBumpsEnv` under :class:`EnvChecker`."""
+    return EnvChecker(SpeedBumpsEnv(**kwargs))
+
+
 def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[str, Any]:
     """gymnasium's vector info layout: each key an array over sub-envs plus a `_key` mask.
     Per-bump arrays go in object arrays, since sub-envs may have different bump counts."""
@@ -87,7 +120,7 @@ def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict
     for i, d in items:
         for key, value in d.items():
             if key not in info:
-                if isinstance(value, np.ndarray) or isinstance(value, str):
+                if isinstance(value, (np.ndarray, str)):
                     info[key] = np.full(num_envs, None, dtype=object)
                 else:
                     info[key] = np.zeros(num_envs, dtype=type(value))
@@ -111,7 +144,7 @@ class SpeedBumpsVectorEnv(VectorEnv):
         self,
         num_envs: int = 1,
         *,
-        per_env_settings: list[Mapping[str, Any] | None] | None = None,
+        per_env_settings: Sequence[Mapping[str, Any] | None] | None = None,
         num_threads: int = 0,
         seed: int | None = None,
         copy: bool = True,
@@ -124,7 +157,8 @@ class SpeedBumpsVectorEnv(VectorEnv):
             raise _ridegym.InvalidSettingError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if per_env_settings is not None and len(per_env_settings) != num_envs:
             raise _ridegym.InvalidSettingError(
-                f"per_env_settings must have num_envs = {num_envs} entries, got {len(per_env_settings)}"
+                f"per_env_settings must have num_envs = {num_envs} entries, "
+                f"got {len(per_env_settings)}"
             )
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -167,7 +201,11 @@ class SpeedBumpsVectorEnv(VectorEnv):
         a list with one dict (or None) per sub-env."""
         if isinstance(seed, (list, tuple)):
             # Only gymnasium's default list, [s, s+1, ...], maps onto the native seeding.
-            if seed and seed[0] is not None and list(seed) == [seed[0] + i for i in range(len(seed))]:
+            if (
+                seed
+                and seed[0] is not None
+                and list(seed) == [seed[0] + i for i in range(len(seed))]
+            ):
                 seed = seed[0]
             elif all(s is None for s in seed):
                 seed = None
@@ -177,18 +215,24 @@ class SpeedBumpsVectorEnv(VectorEnv):
         super().reset(seed=seed)
         options_json = None
         if options:
-            options_json = to_json(list(options) if isinstance(options, (list, tuple)) else dict(options))
+            options_json = to_json(
+                list(options) if isinstance(options, (list, tuple)) else dict(options)
+            )
         self._native.reset(self._obs, seed, options_json)
         return (self._obs.copy() if self.copy else self._obs), {}
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         a = np.asarray(actions, dtype=np.float32)
         if a.size != self.num_envs:
             raise _ridegym.InvalidActionError(
                 f"actions must hold num_envs = {self.num_envs} values, got shape {a.shape}"
             )
         np.copyto(self._actions, a.reshape(self.num_envs))
-        self._native.step(self._actions, self._obs, self._rewards, self._terminated, self._truncated)
+        self._native.step(
+            self._actions, self._obs, self._rewards, self._terminated, self._truncated
+        )
         info: dict[str, Any] = {}
         if self._terminated.any() or self._truncated.any():
             info = _vector_info(self.num_envs, self._native.episode_infos())

@@ -13,7 +13,8 @@ in the same step by the protocol's ``reset_ended`` request.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -133,7 +134,9 @@ class VecEnv(_SB3VecEnv):
             self._views = [_SubEnvView(self.venv, i) for i in range(num_envs)]
         self._actions = np.zeros(num_envs, dtype=np.float32)
         self._episode_start = time.time()
-        super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        super().__init__(
+            num_envs, self.venv.single_observation_space, self.venv.single_action_space
+        )
         if vector_env is not None and seed is not None:
             self.seed(seed)  # the in-process env takes it at construction; here, first reset
         # Episode return and length, counted here for the remote env (its infos may lack them).
@@ -149,7 +152,7 @@ class VecEnv(_SB3VecEnv):
         timeout_s: float = 30.0,
         seed: int | None = None,
         **kwargs: Any,
-    ) -> "VecEnv":
+    ) -> VecEnv:
         """A VecEnv over ``num_envs`` sub-envs of a ``ridegym serve`` server at ``address``;
         ``timeout_s``, ``env_id``, ``per_env_settings`` and the settings keywords as
         :class:`ridegym.remote.RemoteVectorEnv`."""
@@ -159,7 +162,7 @@ class VecEnv(_SB3VecEnv):
 
     def reset(self) -> np.ndarray:
         seeds = self._seeds
-        seed = None
+        seed: list[int | None] | None = None
         if seeds[0] is not None:
             seed = seeds  # SB3's seed() gives [s, s+1, ...], which the native seeding matches
         options: list[dict[str, Any] | None] | None = None
@@ -187,16 +190,17 @@ class VecEnv(_SB3VecEnv):
         np.copyto(self._actions, a.reshape(self.num_envs))
 
     @staticmethod
-    def _remote_seed(seeds: list[int] | None) -> int | None:
+    def _remote_seed(seeds: list[int | None] | None) -> int | None:
         # The server seeds sub-env i with seed + i, as the native env does.
         if seeds is None:
             return None
-        if list(seeds) != [seeds[0] + i for i in range(len(seeds))]:
+        first = seeds[0]
+        if first is None or list(seeds) != [first + i for i in range(len(seeds))]:
             raise _ridegym.InvalidSettingError("a list of seeds must be [s, s+1, ..., s+N-1]")
-        return int(seeds[0])
+        return int(first)
 
     @staticmethod
-    def _remote_options(options: list[dict[str, Any] | None] | None) -> list[dict] | None:
+    def _remote_options(options: list[dict[str, Any] | None] | None) -> list[dict[str, Any]] | None:
         # An empty map keeps that sub-env's settings.
         return None if options is None else [dict(o or {}) for o in options]
 
