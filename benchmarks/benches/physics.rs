@@ -1,6 +1,6 @@
-//! Physics benchmarks: one derivative evaluation of the 16-DOF vehicle, one RK4 step and one
-//! step of the default integrator, and a whole 25 km/h run over the five bumps with the default
-//! integrator (real-time factor = simulated s / wall s).
+//! Physics benchmarks: one derivative evaluation of the 16-DOF vehicle, one RK4 step (the
+//! default) and one Heun step, and a whole 25 km/h run over the five bumps with each
+//! (real-time factor = simulated s / wall s).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use ridegym_core::road::Road;
@@ -31,17 +31,17 @@ fn physics(c: &mut Criterion) {
             black_box(&acc);
         })
     });
-    // The same step with RK4 (the default before Heun) and with the default integrator.
-    let mut rk4 = sim.clone();
-    rk4.set_integrator(Integrator::Rk4);
+    // One step with the default integrator (RK4) and with Heun's method.
+    let mut heun = sim.clone();
+    heun.set_integrator(Integrator::Heun2);
     g.bench_function("rk4_step_1ms", |b| {
         b.iter(|| {
-            rk4.step(black_box(0.0)).unwrap();
+            sim.step(black_box(0.0)).unwrap();
         })
     });
-    g.bench_function("default_step_1ms", |b| {
+    g.bench_function("heun2_step_1ms", |b| {
         b.iter(|| {
-            sim.step(black_box(0.0)).unwrap();
+            heun.step(black_box(0.0)).unwrap();
         })
     });
     let mut run_sim = Simulation::new(&cfg, &road, &settings).unwrap();
@@ -58,6 +58,20 @@ fn physics(c: &mut Criterion) {
             run_sim.reset();
             black_box(
                 run_sim
+                    .run(|_| 0.0, 0.1, 60.0, 0)
+                    .unwrap()
+                    .summary
+                    .mean_accel_peak,
+            )
+        })
+    });
+    let mut heun_run = run_sim.clone();
+    heun_run.set_integrator(Integrator::Heun2);
+    g.bench_function("run_25kmh_five_bumps_heun2_sim_ms", |b| {
+        b.iter(|| {
+            heun_run.reset();
+            black_box(
+                heun_run
                     .run(|_| 0.0, 0.1, 60.0, 0)
                     .unwrap()
                     .summary

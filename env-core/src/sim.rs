@@ -53,20 +53,22 @@ impl SimSettings {
 
 /// The fixed-step explicit method of [`Simulation::step`].
 ///
-/// The default is [`Integrator::Heun2`]: at the default 1 ms step its bump peaks are as close
-/// to a converged reference as RK4's (the error at 1 ms is that of sampling the peak every
-/// step, not of the method: measured in the test `accuracy_contract_against_rk4_eighth_ms`),
-/// at half the evaluations. Its stability interval on the negative real axis is `h |lambda| <
-/// 2`, against RK4's 2.785: a stiff damper at a long step is stable for less with Heun.
+/// The default is [`Integrator::Rk4`]: the reset-time stability check
+/// (`crate::stability`) is written for RK4's stability region. [`Integrator::Heun2`] meets the
+/// accuracy contract at the default 1 ms step with half the evaluations (the error at 1 ms is
+/// that of sampling the peak once per step, not of the method: see the test
+/// `accuracy_contract_against_rk4_eighth_ms`). Its stability interval on the negative real axis
+/// is `h |lambda| < 2` (RK4: 2.785), and it slowly amplifies undamped oscillations, so it
+/// becomes the default only together with a stability check for its own region.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub enum Integrator {
-    /// Classical 4th-order Runge-Kutta: 4 evaluations per step.
+    /// Classical 4th-order Runge-Kutta: 4 evaluations per step (the default).
+    #[default]
     Rk4,
     /// Bogacki-Shampine 3rd-order, first-same-as-last: 3 evaluations per step (its 4th stage is
     /// the evaluation at the new state, which the outputs need anyway).
     BogackiShampine3,
-    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step (the default).
-    #[default]
+    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step.
     Heun2,
 }
 
@@ -237,7 +239,7 @@ impl Simulation {
         self.k0_cmd = f64::NAN;
     }
 
-    /// Chooses the integration method for the following steps (default [`Integrator::Heun2`]).
+    /// Chooses the integration method for the following steps (default [`Integrator::Rk4`]).
     pub fn set_integrator(&mut self, integrator: Integrator) {
         self.integrator = integrator;
     }

@@ -35,8 +35,9 @@ fn mean(v: &[f64]) -> f64 {
 
 /// The contract of issue 13: with the default settings (default step and integrator), the mean
 /// of the five bump peaks is within 0.5% and every single peak within 1% of the reference, at
-/// 25 and 45 km/h, for the stiff and the realistic tyre. The errors of the other methods at the
-/// default step are printed (with --nocapture) as the measurement behind the default's choice.
+/// 25 and 45 km/h, for the stiff and the realistic tyre. Heun's method at the default step is
+/// held to the same contract (it is the cheaper candidate default). The errors of every method
+/// are printed (with --nocapture).
 #[test]
 fn accuracy_contract_against_rk4_eighth_ms() {
     let cases = [
@@ -58,18 +59,18 @@ fn accuracy_contract_against_rk4_eighth_ms() {
                     .fold(0.0_f64, f64::max);
                 (mean_err, worst)
             };
-            for i in [
-                Integrator::Rk4,
-                Integrator::BogackiShampine3,
-                Integrator::Heun2,
-            ] {
+            for i in [Integrator::Rk4, Integrator::BogackiShampine3] {
                 let (m, w) = errors(&peaks(cfg, kmh, None, Some(i)));
                 eprintln!("{name} {kmh} km/h {i:?}: mean peak error {m:.2e}, worst peak {w:.2e}");
             }
-            let (m, w) = errors(&peaks(cfg, kmh, None, None));
-            eprintln!("{name} {kmh} km/h default: mean peak error {m:.2e}, worst peak {w:.2e}");
-            if !(m < 0.005 && w < 0.01) {
-                failures.push(format!("{name} {kmh} km/h: mean {m:.2e}, worst {w:.2e}"));
+            for (label, integrator) in [("default", None), ("Heun2", Some(Integrator::Heun2))] {
+                let (m, w) = errors(&peaks(cfg, kmh, None, integrator));
+                eprintln!("{name} {kmh} km/h {label}: mean peak error {m:.2e}, worst peak {w:.2e}");
+                if !(m < 0.005 && w < 0.01) {
+                    failures.push(format!(
+                        "{name} {kmh} km/h {label}: mean {m:.2e}, worst {w:.2e}"
+                    ));
+                }
             }
         }
     }
