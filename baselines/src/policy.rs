@@ -80,6 +80,17 @@ fn invalid(name: &str, value: impl std::fmt::Display, allowed: &str) -> PolicyEr
     }
 }
 
+/// An env's observation as the v0 layout the baselines read (a v1 env's is refused).
+fn v0_obs(obs: &[f32]) -> Result<[f32; OBS_DIM], PolicyError> {
+    obs.try_into().map_err(|_| {
+        invalid(
+            "observation",
+            format!("{} fields", obs.len()),
+            "the 11 fields of SpeedBumps-v0 (the baselines read v0 observations)",
+        )
+    })
+}
+
 /// A speed policy: observation -> normalised action in [-1, 1]. `Send + Sync` so that policies
 /// can run on worker threads and be held by Python objects.
 pub trait Policy: Send + Sync {
@@ -642,13 +653,13 @@ pub fn policy_by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
 /// Resets `env` (its own settings, no new seed), runs one episode with `policy` to its end and
 /// returns the summary.
 pub fn run_episode(env: &mut Env, policy: &mut dyn Policy) -> Result<EpisodeSummary, PolicyError> {
-    let mut obs = env.reset(None, None)?;
+    let mut obs = v0_obs(env.reset(None, None)?)?;
     policy.reset(env.episode_settings())?;
     let budget = env.episode_settings().max_control_steps() + 1;
     for _ in 0..budget {
         let action = policy.act(&obs)?;
         let r = env.step(action)?;
-        obs = *env.observation();
+        obs = v0_obs(env.observation())?;
         if r.terminated || r.truncated {
             return env.summary().cloned().ok_or(PolicyError::NotEnded(budget));
         }
@@ -693,7 +704,7 @@ pub fn run_episode_traced(
     let mut rows = Vec::new();
     let budget = settings.max_control_steps() + 1;
     let mut action = 0.0;
-    let mut obs = *env.observation();
+    let mut obs = v0_obs(env.observation())?;
     for k in 0..budget * hold as u64 {
         if k % hold as u64 == 0 {
             // The coarse env's observation at a control instant: its last command and time
@@ -707,7 +718,7 @@ pub fn run_episode_traced(
             action = policy.act(&obs)?;
         }
         let r = env.step(action)?;
-        obs = *env.observation();
+        obs = v0_obs(env.observation())?;
         let o = env.simulation().outputs();
         rows.push(TraceRow {
             time_s: o.time,

@@ -27,7 +27,7 @@ fn run_inside_bounds(overrides: Value, action: f32) -> f32 {
     let mut env = Env::new(settings, 3).expect("env");
     let mut min_speed = f32::INFINITY;
     loop {
-        let o = *env.observation();
+        let o = env.observation().to_vec();
         for i in 0..OBS_DIM {
             assert!(
                 o[i] >= lo[i] && o[i] <= hi[i],

@@ -18,8 +18,9 @@ use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
 use ridegym_core::env::{
-    Env, EpisodeSettings, EpisodeSummary, InfoValue, OBS_DIM, OBSERVATION_FIELDS, VecEnv,
-    observation_bounds, setting_refusal,
+    Env, EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, OBS_DIM, OBS_DIM_V1,
+    OBSERVATION_FIELDS, OBSERVATION_FIELDS_V1, STEP_INFO_FIELDS, VecEnv, observation_bounds,
+    observation_fields, setting_refusal,
 };
 use ridegym_core::{CoreError, ErrorKind};
 
@@ -136,6 +137,29 @@ fn settings_to_json(s: &EpisodeSettings) -> String {
     serde_json::to_string(s).unwrap_or_default()
 }
 
+/// `obs_out` as a mutable slice of `dim` floats.
+fn obs_slice<'a>(
+    obs_out: &'a mut PyReadwriteArray1<'_, f32>,
+    dim: usize,
+) -> PyResult<&'a mut [f32]> {
+    let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
+    if obs.len() != dim {
+        return Err(PyValueError::new_err(format!(
+            "obs_out must have length {dim}"
+        )));
+    }
+    Ok(obs)
+}
+
+fn road_dict<'py>(py: Python<'py>, env: &Env) -> PyResult<Bound<'py, PyDict>> {
+    let r = env.road_layout();
+    let d = PyDict::new(py);
+    d.set_item("bump_starts_m", r.bump_starts_m.to_vec())?;
+    d.set_item("bump_height_m", r.bump_height_m)?;
+    d.set_item("bump_width_m", r.bump_width_m)?;
+    Ok(d)
+}
+
 fn slice_err(name: &str) -> PyErr {
     PyValueError::new_err(format!(
         "`{name}` must be a C-contiguous, writeable numpy array"
@@ -186,17 +210,14 @@ impl PyEnv {
         let options = options_json
             .map(|j| merge_settings(self.inner.settings(), j))
             .transpose()?;
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        if obs.len() != OBS_DIM {
-            return Err(PyValueError::new_err(format!(
-                "obs_out must have length {OBS_DIM}"
-            )));
-        }
+        let obs = obs_slice(&mut obs_out, self.inner.obs_dim())?;
         let inner = &mut self.inner;
-        let o = py
-            .detach(|| inner.reset(seed, options.as_ref()))
-            .map_err(CoreErrorWrapper)?;
-        obs.copy_from_slice(&o);
+        py.detach(|| {
+            let o = inner.reset(seed, options.as_ref())?;
+            obs.copy_from_slice(o);
+            Ok::<_, CoreError>(())
+        })
+        .map_err(CoreErrorWrapper)?;
         Ok(())
     }
 
@@ -208,12 +229,7 @@ impl PyEnv {
         action: f32,
         mut obs_out: PyReadwriteArray1<'_, f32>,
     ) -> PyResult<(f32, bool, bool)> {
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        if obs.len() != OBS_DIM {
-            return Err(PyValueError::new_err(format!(
-                "obs_out must have length {OBS_DIM}"
-            )));
-        }
+        let obs = obs_slice(&mut obs_out, self.inner.obs_dim())?;
         let inner = &mut self.inner;
         let r = py
             .detach(|| {
@@ -223,6 +239,23 @@ impl PyEnv {
             })
             .map_err(CoreErrorWrapper)?;
         Ok((r.reward, r.terminated, r.truncated))
+    }
+
+    /// The raw physical state after the last step or reset, `STEP_INFO_FIELDS` in order.
+    fn step_info(&self) -> Vec<f64> {
+        self.inner.step_info().to_vec()
+    }
+
+    /// The running episode's road as a dict: `bump_starts_m` (list), `bump_height_m`,
+    /// `bump_width_m`.
+    fn road<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        road_dict(py, &self.inner)
+    }
+
+    /// Number of observation fields.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
     }
 
     /// The finished episode's summary as a dict, or None while it runs.
@@ -279,6 +312,29 @@ impl PyVecEnv {
     #[getter]
     fn num_envs(&self) -> usize {
         self.inner.num_envs()
+    }
+
+    /// Number of observation fields of each sub-env.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+
+    /// Writes every sub-env's raw physical state (`STEP_INFO_FIELDS`) into `out` (float64,
+    /// shape (N, 5)).
+    fn step_infos(&self, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
+        let out = out.as_slice_mut().map_err(|_| slice_err("out"))?;
+        self.inner.step_infos(out).map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+
+    /// Sub-env `index`'s running road (as `Env.road`).
+    fn road<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+        let e = self
+            .inner
+            .env(index)
+            .ok_or_else(|| index_err(index, self.inner.num_envs()))?;
+        road_dict(py, e)
     }
 
     /// Resets all sub-envs into `obs_out` (float32, shape (N, OBS_DIM)); `options_json` (one
@@ -433,10 +489,23 @@ fn index_err(index: usize, n: usize) -> PyErr {
     pyo3::exceptions::PyIndexError::new_err(format!("sub-env index {index} out of range 0..{n}"))
 }
 
-/// The default settings as JSON.
+/// The default settings of `env_version` ("v0" or "v1"; v0 if None) as JSON.
 #[pyfunction]
-fn default_settings_json() -> String {
-    settings_to_json(&EpisodeSettings::default())
+#[pyo3(signature = (env_version=None))]
+fn default_settings_json(env_version: Option<&str>) -> PyResult<String> {
+    let version = match env_version {
+        None => EnvVersion::V0,
+        Some(v) => serde_json::from_value(serde_json::Value::from(v))
+            .map_err(|_| CoreErrorWrapper(setting_refusal("env_version", format!("{v:?}"))))?,
+    };
+    Ok(settings_to_json(&EpisodeSettings::defaults_for(version)))
+}
+
+/// The observation field names of JSON settings' version.
+#[pyfunction]
+fn observation_fields_of(settings_json: &str) -> PyResult<Vec<&'static str>> {
+    let s = settings_from_json(settings_json)?;
+    Ok(observation_fields(s.env_version).to_vec())
 }
 
 /// Validates JSON settings (fields not given take their defaults) and returns them complete.
@@ -483,7 +552,7 @@ fn bench_rust_loop(
     v.set_num_threads(threads).map_err(CoreErrorWrapper)?;
     let elapsed = py
         .detach(|| {
-            let mut obs = vec![0.0; num_envs * OBS_DIM];
+            let mut obs = vec![0.0; num_envs * v.obs_dim()];
             let (mut r, mut te, mut tr) = (
                 vec![0.0; num_envs],
                 vec![false; num_envs],
@@ -512,6 +581,10 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(observation_bounds_of, m)?)?;
     m.add_function(wrap_pyfunction!(setting_refusal_message, m)?)?;
+    m.add_function(wrap_pyfunction!(observation_fields_of, m)?)?;
+    m.add("OBSERVATION_FIELDS_V1", OBSERVATION_FIELDS_V1.to_vec())?;
+    m.add("OBS_DIM_V1", OBS_DIM_V1)?;
+    m.add("STEP_INFO_FIELDS", STEP_INFO_FIELDS.to_vec())?;
     m.add_function(wrap_pyfunction!(bench_rust_loop, m)?)?;
     m.add("OBSERVATION_FIELDS", OBSERVATION_FIELDS.to_vec())?;
     m.add("OBS_DIM", OBS_DIM)?;

@@ -102,4 +102,6 @@ def test_v0_trajectories_match_the_fixture_recorded_before_the_hardening():
                 case["truncated"][k],
             ), (case["name"], k)
         got = {key: (v.tolist() if isinstance(v, np.ndarray) else v) for key, v in info.items()}
-        assert got == case["info"], case["name"]
+        # V1-SPEC adds the raw per-step state to every info (v0 too); the rest is unchanged.
+        assert set(got) - set(case["info"]) == set(ridegym.STEP_INFO_FIELDS), case["name"]
+        assert {key: got[key] for key in case["info"]} == case["info"], case["name"]

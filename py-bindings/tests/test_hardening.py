@@ -10,10 +10,12 @@ import ridegym
 from gymnasium.utils.env_checker import check_env
 
 
-def test_refused_first_reset_leaves_gym_make_env_usable():
+@pytest.mark.filterwarnings("ignore:.*out of date")
+@pytest.mark.parametrize("env_id", [ridegym.ENV_ID, ridegym.ENV_ID_V1])
+def test_refused_first_reset_leaves_gym_make_env_usable(env_id):
     # With gymnasium's checker on, reset() and step() after a refused first reset raised
     # "TypeError: cannot unpack non-iterable NoneType object".
-    env = gym.make(ridegym.ENV_ID)
+    env = gym.make(env_id)
     with pytest.raises(ridegym.InvalidSettingError, match="k_f"):
         env.reset(options={"k_f": 1.0})
     obs, info = env.reset(seed=0)
@@ -23,18 +25,20 @@ def test_refused_first_reset_leaves_gym_make_env_usable():
     # The checker still runs: it is gymnasium's, and it did check this first good reset.
     assert "EnvChecker" in str(env)
     # And it is the same trajectory as a fresh env's.
-    fresh = gym.make(ridegym.ENV_ID)
+    fresh = gym.make(env_id)
     o2, _ = fresh.reset(seed=0)
     o2, *_ = fresh.step(np.array([0.0], np.float32))
     assert np.array_equal(obs, o2)
 
 
-def test_check_env_with_warnings_as_errors_is_clean():
-    # It warned that the observation minimum was -infinity.
+@pytest.mark.parametrize("env_id", [ridegym.ENV_ID, ridegym.ENV_ID_V1])
+def test_check_env_with_warnings_as_errors_is_clean(env_id):
+    # It warned that the observation minimum was -infinity. (Made outside the filter:
+    # gymnasium's make warns that v0 has a newer version, as it should.)
+    env = gym.make(env_id).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(ridegym.ENV_ID).unwrapped, skip_render_check=True)
-        check_env(ridegym.SpeedBumpsEnv(), skip_render_check=True)
+        check_env(env, skip_render_check=True)
 
 
 def _run_vector(per_env, actions, steps):

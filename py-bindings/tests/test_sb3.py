@@ -11,9 +11,10 @@ def test_sb3_conventions():
     env = ridegym.sb3.VecEnv(2, per_env_settings=[None, {"time_limit_s": 1.0}], **SHORT)
     env.seed(4)
     obs = env.reset()
-    assert isinstance(obs, np.ndarray) and obs.shape == (2, ridegym.OBS_DIM)
+    # SpeedBumps-v1 by default.
+    assert isinstance(obs, np.ndarray) and obs.shape == (2, ridegym.OBS_DIM_V1)
     # Same seeding as the gymnasium vector env: sub-env i gets 4 + i.
-    first1 = ridegym.SpeedBumpsEnv(**dict(SHORT, time_limit_s=1.0)).reset(seed=5)[0]
+    first1 = ridegym.SpeedBumpsEnv(env_version="v1", **dict(SHORT, time_limit_s=1.0)).reset(seed=5)[0]
     assert np.array_equal(obs[1], first1)
     for _ in range(9):
         env.step_async(np.array([[-1.0], [-1.0]], np.float32))
@@ -23,7 +24,9 @@ def test_sb3_conventions():
     obs, r, dones, infos = env.step_wait()
     assert dones[1] and not dones[0]
     assert infos[1]["TimeLimit.truncated"] is True
-    assert infos[1]["terminal_observation"].shape == (ridegym.OBS_DIM,)
+    assert infos[1]["terminal_observation"].shape == (ridegym.OBS_DIM_V1,)
+    # Every step's infos carry the raw state.
+    assert set(ridegym.STEP_INFO_FIELDS) <= set(infos[0]) and infos[0]["time_s"] > 0.0
     assert infos[1]["episode"]["l"] == 10
     # Immediate reset: the returned row is the next episode's first observation.
     assert np.array_equal(obs[1], first1)

@@ -23,7 +23,10 @@ mod settings;
 mod vec_env;
 
 pub use info::InfoValue;
-pub use observation::{OBS_DIM, OBSERVATION_FIELDS, SPEED_BOUND_M_PER_S, observation_bounds};
+pub use observation::{
+    MAX_OBS_DIM, OBS_DIM, OBS_DIM_V1, OBSERVATION_FIELDS, OBSERVATION_FIELDS_V1,
+    SPEED_BOUND_M_PER_S, observation_bounds, observation_fields,
+};
 pub use settings::{
     ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, BUMP_SPACING_RANGE_M, BUMP_WIDTH_RANGE_M, C_F_PATH,
     C_R_PATH, CONTROL_PERIOD_RANGE_S, DAMPER_RANGE, EpisodeDraw, EpisodeSettings,
@@ -31,6 +34,7 @@ pub use settings::{
     PHYSICS_STEP_RANGE_S, PREVIEW_HORIZON_RANGE_M, RUN_OUT_RANGE_M, RewardMeasure,
     TIME_LIMIT_RANGE_S, TIME_WEIGHT_RANGE, VehicleValue, setting_allowed, setting_refusal,
 };
+pub use settings::{COMFORT_SCALE_RANGE_M_PER_S2, EnvVersion, MIN_SPEED_RANGE_KMH};
 pub use vec_env::VecEnv;
 
 use rand::SeedableRng;
@@ -44,6 +48,26 @@ use settings::BuildKey;
 
 /// What an action may be (the text of [`CoreError::InvalidAction`]).
 pub(crate) const ACTION_ALLOWED: &str = "finite, in [-1, 1] (clipped)";
+
+/// Names of [`Env::step_info`]'s values, the per-step info of every version.
+pub const STEP_INFO_FIELDS: [&str; 5] = [
+    "time_s",
+    "front_axle_x_m",
+    "rear_axle_x_m",
+    "speed_m_per_s",
+    "cg_accel_z_m_per_s2",
+];
+
+/// The running episode's road (see [`Env::road_layout`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadLayout<'a> {
+    /// Start x of each bump (m).
+    pub bump_starts_m: &'a [f64],
+    /// Height of the bumps (m).
+    pub bump_height_m: f64,
+    /// Chord width of the bumps (m).
+    pub bump_width_m: f64,
+}
 
 /// What one control step returned.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,7 +139,17 @@ pub struct Env {
     /// When the rear axle left the last bump (s).
     last_bump_time: Option<f64>,
     episode_return: f64,
-    obs: [f32; OBS_DIM],
+    /// The observation; its first `obs_dim` entries are the version's fields.
+    obs: [f32; MAX_OBS_DIM],
+    obs_dim: usize,
+    /// v1: the first bump whose end is still ahead of the rear axle.
+    next_bump_rear: usize,
+    /// v1: the last action, clipped to [-1, 1] (0 at reset).
+    last_action: f32,
+    /// v1: running peak |a_z| in each bump's window (the summary's peaks, sample by sample).
+    peak_running: Vec<f64>,
+    /// v1: the reward measure's running value after the last step (P_t, Wk RMS or VDV).
+    measure_prev: f64,
     ended: bool,
     summary: Option<EpisodeSummary>,
 }
@@ -148,6 +182,7 @@ impl Env {
         let key = settings.build_key(&draw);
         let sim = Self::build(&settings, &draw)?;
         let fs = 1.0 / settings.physics_step_s;
+        let settings_version = settings.env_version;
         let mut env = Env {
             episode: settings.clone(),
             base: settings,
@@ -170,7 +205,12 @@ impl Env {
             first_bump_time: None,
             last_bump_time: None,
             episode_return: 0.0,
-            obs: [0.0; OBS_DIM],
+            obs: [0.0; MAX_OBS_DIM],
+            obs_dim: observation_fields(settings_version).len(),
+            next_bump_rear: 0,
+            last_action: 0.0,
+            peak_running: Vec::new(),
+            measure_prev: 0.0,
             ended: false,
             summary: None,
         };
@@ -191,10 +231,11 @@ impl Env {
         &mut self,
         seed: Option<u64>,
         options: Option<&EpisodeSettings>,
-    ) -> Result<[f32; OBS_DIM], CoreError> {
+    ) -> Result<&[f32], CoreError> {
         let settings = options.unwrap_or(&self.base);
         if options.is_some() {
             settings.validate()?;
+            self.check_version(settings)?;
         }
         // Draw on a copy so that a failed reset leaves the RNG untouched.
         let mut rng = match seed {
@@ -222,7 +263,22 @@ impl Env {
         self.wk = wk;
         self.comfort = comfort;
         self.start_episode()?;
-        Ok(self.obs)
+        Ok(self.observation())
+    }
+
+    /// Refuses settings of another version than the env's (its observation size is fixed).
+    fn check_version(&self, settings: &EpisodeSettings) -> Result<(), CoreError> {
+        if settings.env_version != self.base.env_version {
+            return Err(CoreError::invalid(
+                "env_version",
+                format!("{:?}", settings.env_version).to_lowercase(),
+                format!(
+                    "{}, this env's version (fixed for the life of an env)",
+                    format!("{:?}", self.base.env_version).to_lowercase()
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Resets the per-episode state of an already built or reset simulation.
@@ -238,6 +294,11 @@ impl Env {
         self.last_bump_end = road.bumps().last().map_or(road.end_x(), |b| b.end_x());
         self.road_end = self.last_bump_end + self.episode.run_out_m;
         self.next_bump = 0;
+        self.next_bump_rear = 0;
+        self.last_action = 0.0;
+        self.peak_running.clear();
+        self.peak_running.resize(self.bump_start.len(), 0.0);
+        self.measure_prev = 0.0;
         self.steps_per_control = self.episode.physics_steps_per_control();
         self.max_control_steps = self.episode.max_control_steps();
         self.control_steps = 0;
@@ -261,28 +322,55 @@ impl Env {
         let o = self.sim.outputs();
         let horizon = self.episode.preview_horizon_m;
         // `next_bump` is the first bump whose end is still ahead of the front axle.
-        let front = o.front_axle_x;
-        let dist = |i: usize| -> f64 {
+        let dist = |i: usize, axle_x: f64| -> f64 {
             self.bump_start
                 .get(i)
-                .map_or(horizon, |s| (s - front).clamp(0.0, horizon))
+                .map_or(horizon, |s| (s - axle_x).clamp(0.0, horizon))
         };
         let n = self.next_bump;
-        let time_left = 1.0 - self.control_steps as f64 / self.max_control_steps as f64;
-        self.obs = [
-            o.speed as f32,
-            o.cg_disp_z as f32,
-            o.cg_vel_z as f32,
-            o.pitch as f32,
-            o.pitch_rate as f32,
-            dist(n) as f32,
-            dist(n + 1) as f32,
-            self.bump_height.get(n).copied().unwrap_or(0.0) as f32,
-            o.accel_x as f32,
-            self.last_a_cmd as f32,
-            time_left.clamp(0.0, 1.0) as f32,
-        ];
-        observation::clip_v0(&mut self.obs);
+        let time_left =
+            (1.0 - self.control_steps as f64 / self.max_control_steps as f64).clamp(0.0, 1.0);
+        let next_height = self.bump_height.get(n).copied().unwrap_or(0.0);
+        match self.episode.env_version {
+            EnvVersion::V0 => {
+                let obs = [
+                    o.speed as f32,
+                    o.cg_disp_z as f32,
+                    o.cg_vel_z as f32,
+                    o.pitch as f32,
+                    o.pitch_rate as f32,
+                    dist(n, o.front_axle_x) as f32,
+                    dist(n + 1, o.front_axle_x) as f32,
+                    next_height as f32,
+                    o.accel_x as f32,
+                    self.last_a_cmd as f32,
+                    time_left as f32,
+                ];
+                self.obs[..OBS_DIM].copy_from_slice(&obs);
+                observation::clip_v0(&mut self.obs[..OBS_DIM]);
+            }
+            EnvVersion::V1 => {
+                use observation::scale_v1 as k;
+                let obs = [
+                    o.speed / k::SPEED_M_PER_S,
+                    o.cg_disp_z / k::CG_DISP_M,
+                    o.cg_vel_z / k::CG_VEL_M_PER_S,
+                    o.pitch / k::PITCH_RAD,
+                    o.pitch_rate / k::PITCH_RATE_RAD_PER_S,
+                    dist(n, o.front_axle_x) / horizon,
+                    dist(n + 1, o.front_axle_x) / horizon,
+                    dist(self.next_bump_rear, o.rear_axle_x) / horizon,
+                    next_height / k::BUMP_HEIGHT_M,
+                    o.accel_x / k::ACCEL_X_M_PER_S2,
+                    f64::from(self.last_action),
+                    time_left,
+                ];
+                for (dst, x) in self.obs.iter_mut().zip(obs) {
+                    *dst = x as f32;
+                }
+                observation::clip_v1(&mut self.obs[..OBS_DIM_V1]);
+            }
+        }
     }
 
     /// Runs one control step with the normalised `action` (clipped to [-1, 1]). A non-finite
@@ -298,6 +386,7 @@ impl Env {
             return Err(CoreError::EpisodeEnded);
         }
         let a_cmd = self.episode.accel_of_action(action);
+        let v1 = self.episode.env_version == EnvVersion::V1;
         let dt = self.episode.physics_step_s;
         let measure_kind = self.episode.reward_measure;
         let (mut sum_abs, mut sum_sq, mut sum_wsq) = (0.0, 0.0, 0.0);
@@ -305,7 +394,8 @@ impl Env {
         let mut error = None;
         let mut reached_end = false;
         for _ in 0..self.steps_per_control {
-            if let Err(e) = self.sim.step(a_cmd) {
+            let applied = self.episode.floored_accel(a_cmd, self.sim.outputs().speed);
+            if let Err(e) = self.sim.step(applied) {
                 error = Some(e.to_string());
                 break;
             }
@@ -324,12 +414,16 @@ impl Env {
             samples += 1;
             sum_abs += az.abs();
             sum_sq += az * az;
-            if measure_kind == RewardMeasure::WkRms {
+            if !v1 && measure_kind == RewardMeasure::WkRms {
                 let w = self.wk.filter(az);
                 sum_wsq += w * w;
             }
             self.comfort.push(az);
             self.peaks.record(o.front_axle_x, az, o.cg_disp_z);
+            if v1 && let Some(k) = self.peaks.window_of(o.front_axle_x) {
+                // The same window and value as the tracker's, so P_t ends at the summary's mean.
+                self.peak_running[k] = self.peak_running[k].max(az.abs());
+            }
             if self.first_bump_time.is_none()
                 && self
                     .bump_start
@@ -346,6 +440,11 @@ impl Env {
             {
                 self.next_bump += 1;
             }
+            while self.next_bump_rear < self.bump_start.len()
+                && o.rear_axle_x >= self.bump_end(self.next_bump_rear)
+            {
+                self.next_bump_rear += 1;
+            }
             if o.rear_axle_x > self.road_end {
                 reached_end = true;
                 break;
@@ -353,17 +452,38 @@ impl Env {
         }
         self.control_steps += 1;
         self.last_a_cmd = a_cmd;
-        let n = samples.max(1) as f64;
-        let measure = match measure_kind {
-            RewardMeasure::MeanAbs => sum_abs / n,
-            RewardMeasure::Rms => (sum_sq / n).sqrt(),
-            RewardMeasure::WkRms => (sum_wsq / n).sqrt(),
-        };
+        self.last_action = action.clamp(-1.0, 1.0);
         let elapsed = samples as f64 * dt;
-        let mut reward = -(measure + self.episode.time_weight) * elapsed;
+        let (mut reward, time_only) = if v1 {
+            // The increment of the episode's measure, so the return telescopes to
+            // -(final measure / a_ref) - w_time * episode time.
+            let now = match measure_kind {
+                RewardMeasure::WkRms => self.comfort.metrics().weighted_rms,
+                RewardMeasure::Vdv => self.comfort.metrics().vdv,
+                _ => self.peak_running.iter().sum::<f64>() / self.peak_running.len().max(1) as f64,
+            };
+            let increment = now - self.measure_prev;
+            self.measure_prev = now;
+            let time = self.episode.time_weight_per_s * elapsed;
+            (
+                -(increment / self.episode.comfort_scale_m_per_s2 + time),
+                -time,
+            )
+        } else {
+            let n = samples.max(1) as f64;
+            let measure = match measure_kind {
+                RewardMeasure::Rms => (sum_sq / n).sqrt(),
+                RewardMeasure::WkRms => (sum_wsq / n).sqrt(),
+                _ => sum_abs / n,
+            };
+            (
+                -(measure + self.episode.time_weight) * elapsed,
+                -self.episode.time_weight * elapsed,
+            )
+        };
         if !reward.is_finite() {
             // Cannot happen with finite samples; kept so no NaN ever leaves the env.
-            reward = -self.episode.time_weight * elapsed;
+            reward = time_only;
         }
         self.episode_return += reward;
         if error.is_none() {
@@ -412,8 +532,30 @@ impl Env {
     }
 
     /// The observation of the current state (the last finite one after a simulation error).
-    pub fn observation(&self) -> &[f32; OBS_DIM] {
-        &self.obs
+    pub fn observation(&self) -> &[f32] {
+        &self.obs[..self.obs_dim]
+    }
+
+    /// Number of observation fields (of the env's version).
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The raw physical state a classical controller needs, [`STEP_INFO_FIELDS`] in order:
+    /// time (s), front and rear axle x (m), speed (m/s), CG vertical acceleration (m/s^2).
+    pub fn step_info(&self) -> [f64; STEP_INFO_FIELDS.len()] {
+        let o = self.sim.outputs();
+        [o.time, o.front_axle_x, o.rear_axle_x, o.speed, o.cg_accel_z]
+    }
+
+    /// The running episode's road: the start x of each bump (m, front axle starts at 0),
+    /// their height (m) and chord width (m).
+    pub fn road_layout(&self) -> RoadLayout<'_> {
+        RoadLayout {
+            bump_starts_m: &self.bump_start,
+            bump_height_m: self.draw.bump_height_m,
+            bump_width_m: self.episode.bump_width_m,
+        }
     }
 
     /// Whether the current episode has ended (terminated or truncated).
@@ -436,9 +578,11 @@ impl Env {
         &self.episode
     }
 
-    /// Replaces the env's own settings (validated); they apply from the next reset.
+    /// Replaces the env's own settings (validated, of the env's version); they apply from the
+    /// next reset.
     pub fn set_settings(&mut self, settings: EpisodeSettings) -> Result<(), CoreError> {
         settings.validate()?;
+        self.check_version(&settings)?;
         self.base = settings;
         Ok(())
     }

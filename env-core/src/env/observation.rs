@@ -2,7 +2,7 @@
 //! allowed setting (one space serves every sub-env of a vector env and every reset option).
 
 use super::settings::{
-    ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, EpisodeSettings, PREVIEW_HORIZON_RANGE_M,
+    ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, EnvVersion, EpisodeSettings, PREVIEW_HORIZON_RANGE_M,
 };
 
 /// Number of observation fields.
@@ -61,11 +61,109 @@ const PITCH_RATE_BOUND_RAD_PER_S: f32 = 10.0;
 /// Bound of |accel_x| (m/s^2): 10 g.
 const ACCEL_X_BOUND_M_PER_S2: f32 = 100.0;
 
-/// Lower and upper bounds of each observation field (see [`OBSERVATION_FIELDS`]): the same for
-/// every allowed setting, and finite.
-pub fn observation_bounds(_settings: &EpisodeSettings) -> (Vec<f32>, Vec<f32>) {
-    let (low, high) = bounds_v0();
-    (low.to_vec(), high.to_vec())
+/// Number of observation fields of v1.
+pub const OBS_DIM_V1: usize = 12;
+
+/// The most observation fields of any version (the size of an env's observation buffer).
+pub const MAX_OBS_DIM: usize = OBS_DIM_V1;
+
+/// Names of the v1 observation fields, in order: every field divided by a fixed scale so that
+/// its typical values are of order one (no VecNormalize needed), clipped into finite bounds
+/// that hold for every allowed setting (see [`observation_bounds`]):
+///
+/// | index | name | definition | bounds |
+/// |---|---|---|---|
+/// | 0 | `speed` | speed / 20 m/s | [0, 5] |
+/// | 1 | `cg_disp_z` | CG displacement / 0.05 m | [-10, 10] |
+/// | 2 | `cg_vel_z` | CG vertical velocity / 0.5 m/s | [-10, 10] |
+/// | 3 | `pitch` | pitch / 0.05 rad | [-10, 10] |
+/// | 4 | `pitch_rate` | pitch rate / 0.5 rad/s | [-10, 10] |
+/// | 5 | `front_next_bump_distance` | front axle to the next bump start / horizon | [0, 1] |
+/// | 6 | `front_second_bump_distance` | front axle to the start of the bump after / horizon | [0, 1] |
+/// | 7 | `rear_next_bump_distance` | rear axle to its next bump start / horizon | [0, 1] |
+/// | 8 | `next_bump_height` | the front axle's next bump height / 0.1 m | [0, 1.5] |
+/// | 9 | `accel_x` | measured longitudinal acceleration / 5 m/s^2 | [-10, 10] |
+/// | 10 | `last_action` | the previous step's action, clipped (0 at reset) | [-1, 1] |
+/// | 11 | `remaining_time_fraction` | 1 at reset, 0 at the time limit | [0, 1] |
+///
+/// A distance reads 1 (the horizon) when no bump is left or the bump lies beyond the horizon.
+/// The dynamic fields' bounds (10 scales) are far outside a sane run (half a metre of CG travel,
+/// 0.5 rad of pitch, 50 m/s^2), so the clip only touches a run that is already broken.
+pub const OBSERVATION_FIELDS_V1: [&str; OBS_DIM_V1] = [
+    "speed",
+    "cg_disp_z",
+    "cg_vel_z",
+    "pitch",
+    "pitch_rate",
+    "front_next_bump_distance",
+    "front_second_bump_distance",
+    "rear_next_bump_distance",
+    "next_bump_height",
+    "accel_x",
+    "last_action",
+    "remaining_time_fraction",
+];
+
+/// v1's fixed observation scales (see [`OBSERVATION_FIELDS_V1`]).
+pub(crate) mod scale_v1 {
+    /// Speed scale (m/s).
+    pub const SPEED_M_PER_S: f64 = 20.0;
+    /// CG displacement scale (m).
+    pub const CG_DISP_M: f64 = 0.05;
+    /// CG vertical velocity scale (m/s).
+    pub const CG_VEL_M_PER_S: f64 = 0.5;
+    /// Pitch scale (rad).
+    pub const PITCH_RAD: f64 = 0.05;
+    /// Pitch-rate scale (rad/s).
+    pub const PITCH_RATE_RAD_PER_S: f64 = 0.5;
+    /// Bump-height scale (m).
+    pub const BUMP_HEIGHT_M: f64 = 0.1;
+    /// Longitudinal acceleration scale (m/s^2).
+    pub const ACCEL_X_M_PER_S2: f64 = 5.0;
+}
+
+/// Bound of v1's dynamic fields, in their scales.
+const DYNAMIC_BOUND_V1: f32 = 10.0;
+
+/// The observation field names of `version`.
+pub fn observation_fields(version: EnvVersion) -> &'static [&'static str] {
+    match version {
+        EnvVersion::V0 => &OBSERVATION_FIELDS,
+        EnvVersion::V1 => &OBSERVATION_FIELDS_V1,
+    }
+}
+
+/// Lower and upper bounds of each observation field of the settings' version (see
+/// [`OBSERVATION_FIELDS`], [`OBSERVATION_FIELDS_V1`]): the same for every allowed setting of
+/// that version, and finite.
+pub fn observation_bounds(settings: &EpisodeSettings) -> (Vec<f32>, Vec<f32>) {
+    match settings.env_version {
+        EnvVersion::V0 => {
+            let (low, high) = bounds_v0();
+            (low.to_vec(), high.to_vec())
+        }
+        EnvVersion::V1 => {
+            let (low, high) = bounds_v1();
+            (low.to_vec(), high.to_vec())
+        }
+    }
+}
+
+fn bounds_v1() -> ([f32; OBS_DIM_V1], [f32; OBS_DIM_V1]) {
+    let d = DYNAMIC_BOUND_V1;
+    let speed = SPEED_BOUND_M_PER_S / scale_v1::SPEED_M_PER_S as f32;
+    let height = (BUMP_HEIGHT_RANGE_M[1] / scale_v1::BUMP_HEIGHT_M) as f32;
+    let low = [0.0, -d, -d, -d, -d, 0.0, 0.0, 0.0, 0.0, -d, -1.0, 0.0];
+    let high = [speed, d, d, d, d, 1.0, 1.0, 1.0, height, d, 1.0, 1.0];
+    (low, high)
+}
+
+/// Clips the v1 observation `obs` into its bounds.
+pub(crate) fn clip_v1(obs: &mut [f32]) {
+    let (low, high) = bounds_v1();
+    for ((o, lo), hi) in obs.iter_mut().zip(low).zip(high) {
+        *o = o.clamp(lo, hi);
+    }
 }
 
 fn bounds_v0() -> ([f32; OBS_DIM], [f32; OBS_DIM]) {
@@ -100,8 +198,8 @@ fn bounds_v0() -> ([f32; OBS_DIM], [f32; OBS_DIM]) {
     (low, high)
 }
 
-/// Clips `obs` into the bounds of [`observation_bounds`].
-pub(crate) fn clip_v0(obs: &mut [f32; OBS_DIM]) {
+/// Clips the v0 observation `obs` into its bounds.
+pub(crate) fn clip_v0(obs: &mut [f32]) {
     let (low, high) = bounds_v0();
     for ((o, lo), hi) in obs.iter_mut().zip(low).zip(high) {
         *o = o.clamp(lo, hi);

@@ -48,6 +48,10 @@ pub const TIME_LIMIT_RANGE_S: [f64; 2] = [1.0, 3600.0];
 pub const TIME_WEIGHT_RANGE: [f64; 2] = [0.0, 100.0];
 /// Allowed range of the braking and driving acceleration limits (m/s^2).
 pub const ACCEL_LIMIT_RANGE: [f64; 2] = [0.1, 10.0];
+/// Allowed range of the speed floor (km/h).
+pub const MIN_SPEED_RANGE_KMH: [f64; 2] = [0.0, 30.0];
+/// Allowed range of the comfort scale a_ref (m/s^2).
+pub const COMFORT_SCALE_RANGE_M_PER_S2: [f64; 2] = [0.1, 1000.0];
 /// Allowed range of the preview horizon (m).
 pub const PREVIEW_HORIZON_RANGE_M: [f64; 2] = [1.0, 1000.0];
 
@@ -83,9 +87,27 @@ pub enum RewardMeasure {
     MeanAbs,
     /// Root mean square of a_z over the control step (m/s^2).
     Rms,
-    /// RMS of the ISO 2631-1 Wk-weighted a_z over the control step (m/s^2); the Wk filter runs
-    /// through the whole episode, so its state carries over between control steps.
+    /// v0: RMS of the ISO 2631-1 Wk-weighted a_z over the control step (m/s^2); the Wk filter
+    /// runs through the whole episode, so its state carries over between control steps.
+    /// v1: the step's increment of the episode's running Wk-weighted RMS.
     WkRms,
+    /// v1 only: the step's increment of the mean over the bumps of the running peak |a_z| in
+    /// each bump's window (the summary's `mean_bump_accel_peak_m_per_s2`).
+    Peak,
+    /// v1 only: the step's increment of the episode's running ISO 2631-1 vibration dose value.
+    Vdv,
+}
+
+/// The environment version: `v0` (the first, kept bit for bit) or `v1` (symmetric action, no
+/// absorbing standstill, the comparison's metric as reward, order-one observations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EnvVersion {
+    /// `ridegym/SpeedBumps-v0`.
+    #[default]
+    V0,
+    /// `ridegym/SpeedBumps-v1`.
+    V1,
 }
 
 /// Settings of one episode. Every field has a default (the paper's 25 km/h run over five
@@ -151,6 +173,20 @@ pub struct EpisodeSettings {
     /// Road preview horizon (m), in [1, 1000]: bump distances beyond it (or of no bump) read as
     /// the horizon.
     pub preview_horizon_m: f64,
+    /// The environment version, which selects the defaults of the other fields and the
+    /// semantics of action, reward and observation (see the module docs). Fixed for the life
+    /// of an env: reset options and settings updates cannot change it.
+    pub env_version: EnvVersion,
+    /// Speed floor (km/h), in [0, 30]: below `min_speed_kmh + 1` the braking part of the
+    /// command fades linearly to zero at the floor, so the vehicle cannot stop (v1 default 5;
+    /// v0 default 0, where a fade to 0 km/h is only the brakes' own).
+    pub min_speed_kmh: f64,
+    /// v1: the comfort scale a_ref (m/s^2), in [0.1, 1000], that divides the acceleration
+    /// measure of the reward. Default 10.
+    pub comfort_scale_m_per_s2: f64,
+    /// v1: the time weight w_time (per s), in [0, 100]: the reward per step is
+    /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.2.
+    pub time_weight_per_s: f64,
 }
 
 impl Default for EpisodeSettings {
@@ -179,6 +215,29 @@ impl Default for EpisodeSettings {
             a_brake_max_m_per_s2: 4.0,
             a_drive_max_m_per_s2: 2.0,
             preview_horizon_m: 50.0,
+            env_version: EnvVersion::V0,
+            min_speed_kmh: 0.0,
+            comfort_scale_m_per_s2: 10.0,
+            time_weight_per_s: 0.2,
+        }
+    }
+}
+
+impl EpisodeSettings {
+    /// The defaults of `version`: v0's are [`EpisodeSettings::default`]; v1 changes the action
+    /// limits to a symmetric 2 m/s^2, the speed floor to 5 km/h and the reward measure to
+    /// `peak`.
+    pub fn defaults_for(version: EnvVersion) -> Self {
+        match version {
+            EnvVersion::V0 => Self::default(),
+            EnvVersion::V1 => EpisodeSettings {
+                env_version: EnvVersion::V1,
+                a_brake_max_m_per_s2: 2.0,
+                a_drive_max_m_per_s2: 2.0,
+                min_speed_kmh: 5.0,
+                reward_measure: RewardMeasure::Peak,
+                ..Self::default()
+            },
         }
     }
 }
@@ -312,6 +371,41 @@ impl EpisodeSettings {
         check_range("a_drive_max_m_per_s2", self.a_drive_max_m_per_s2, alo, ahi)?;
         let [vlo, vhi] = PREVIEW_HORIZON_RANGE_M;
         check_range("preview_horizon_m", self.preview_horizon_m, vlo, vhi)?;
+        let [mlo, mhi] = MIN_SPEED_RANGE_KMH;
+        check_range("min_speed_kmh", self.min_speed_kmh, mlo, mhi)?;
+        let [clo, chi] = COMFORT_SCALE_RANGE_M_PER_S2;
+        check_range(
+            "comfort_scale_m_per_s2",
+            self.comfort_scale_m_per_s2,
+            clo,
+            chi,
+        )?;
+        check_range(
+            "time_weight_per_s",
+            self.time_weight_per_s,
+            TIME_WEIGHT_RANGE[0],
+            TIME_WEIGHT_RANGE[1],
+        )?;
+        let measure_ok = match self.env_version {
+            EnvVersion::V0 => !matches!(
+                self.reward_measure,
+                RewardMeasure::Peak | RewardMeasure::Vdv
+            ),
+            EnvVersion::V1 => !matches!(
+                self.reward_measure,
+                RewardMeasure::MeanAbs | RewardMeasure::Rms
+            ),
+        };
+        if !measure_ok {
+            return Err(CoreError::invalid(
+                "reward_measure",
+                format!(
+                    "{:?} with env_version {:?}",
+                    self.reward_measure, self.env_version
+                ),
+                reward_measures_allowed(),
+            ));
+        }
         self.vehicle_config()?;
         Ok(())
     }
@@ -395,6 +489,18 @@ impl EpisodeSettings {
         } else {
             a * self.a_brake_max_m_per_s2
         }
+    }
+
+    /// The commanded acceleration `a_cmd_m_per_s2` (m/s^2) actually applied at `speed_m_per_s`:
+    /// below `min_speed_kmh + 1` km/h its braking part fades linearly to zero at the floor, so
+    /// the vehicle cannot be braked below it (driving commands pass unchanged). With a floor of
+    /// 0 (v0's default) the command is returned as is, bit for bit.
+    pub fn floored_accel(&self, a_cmd_m_per_s2: f64, speed_m_per_s: f64) -> f64 {
+        if a_cmd_m_per_s2 >= 0.0 || self.min_speed_kmh <= 0.0 {
+            return a_cmd_m_per_s2;
+        }
+        let above_floor_kmh = speed_m_per_s * 3.6 - self.min_speed_kmh;
+        a_cmd_m_per_s2 * above_floor_kmh.clamp(0.0, 1.0)
     }
 
     /// The normalised action that commands `a_cmd` (m/s^2), clipped to [-1, 1]; the inverse of
@@ -516,12 +622,22 @@ pub fn setting_allowed(key: &str) -> Option<String> {
         ),
         "physics_step_s" => num(PHYSICS_STEP_RANGE_S),
         "time_limit_s" => format!("{}, at least control_period_s", num(TIME_LIMIT_RANGE_S)),
-        "reward_measure" => "one of \"mean_abs\", \"rms\", \"wk_rms\"".into(),
+        "reward_measure" => reward_measures_allowed(),
+        "env_version" => "one of \"v0\", \"v1\", fixed for the life of an env".into(),
+        "min_speed_kmh" => num(MIN_SPEED_RANGE_KMH),
+        "comfort_scale_m_per_s2" => num(COMFORT_SCALE_RANGE_M_PER_S2),
+        "time_weight_per_s" => num(TIME_WEIGHT_RANGE),
         "time_weight" => num(TIME_WEIGHT_RANGE),
         "a_brake_max_m_per_s2" | "a_drive_max_m_per_s2" => num(ACCEL_LIMIT_RANGE),
         "preview_horizon_m" => num(PREVIEW_HORIZON_RANGE_M),
         _ => return None,
     })
+}
+
+fn reward_measures_allowed() -> String {
+    "with env_version \"v0\" one of \"mean_abs\", \"rms\", \"wk_rms\"; with \"v1\" one of \"peak\", \
+     \"wk_rms\", \"vdv\""
+        .into()
 }
 
 /// The refusal of `value` (as the user wrote it) for the settings key `key`: names the key,
@@ -547,6 +663,21 @@ impl EpisodeSettings {
     /// one merge of the Python bindings' reset options and the server's settings maps: every
     /// refusal names the user's own key, its value and what the key accepts.
     pub fn with_overrides(&self, overrides: &Map<String, Value>) -> Result<Self, CoreError> {
+        if let Some(v) = overrides.get("env_version") {
+            let version: EnvVersion =
+                serde_json::from_value(v.clone()).map_err(|_| setting_refusal("env_version", v))?;
+            if version != self.env_version {
+                return Err(CoreError::invalid(
+                    "env_version",
+                    v,
+                    format!(
+                        "{:?}, this env's version (an env's version is fixed: make a new env)",
+                        self.env_version
+                    )
+                    .to_lowercase(),
+                ));
+            }
+        }
         let mut merged = serde_json::to_value(self)
             .map_err(|e| CoreError::Model(format!("settings serialisation: {e}")))?;
         for (key, value) in overrides {
@@ -594,7 +725,14 @@ impl EpisodeSettings {
     /// Settings from a map of keys to JSON values, defaults for the keys not given (see
     /// [`Self::with_overrides`]).
     pub fn from_map(map: &Map<String, Value>) -> Result<Self, CoreError> {
-        Self::default().with_overrides(map)
+        // The version chooses the defaults of every other key.
+        let version = match map.get("env_version") {
+            Some(v) => {
+                serde_json::from_value(v.clone()).map_err(|_| setting_refusal("env_version", v))?
+            }
+            None => EnvVersion::V0,
+        };
+        Self::defaults_for(version).with_overrides(map)
     }
 }
 

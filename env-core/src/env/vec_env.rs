@@ -1,7 +1,7 @@
 //! N environments stepped together, writing into caller buffers, with gymnasium's NEXT_STEP
 //! autoreset.
 
-use super::{Env, EpisodeSettings, EpisodeSummary, OBS_DIM, StepResult};
+use super::{Env, EpisodeSettings, EpisodeSummary, StepResult};
 use crate::CoreError;
 
 /// N [`Env`]s stepped together. Sub-env `i` is seeded with `seed + i`. With the `parallel`
@@ -48,7 +48,7 @@ fn step_one(
 ) -> Result<(), CoreError> {
     if env.is_ended() {
         let o = env.reset(None, None)?;
-        obs.copy_from_slice(&o);
+        obs.copy_from_slice(o);
         *reward = 0.0;
         *terminated = false;
         *truncated = false;
@@ -71,6 +71,18 @@ impl VecEnv {
     pub fn new(settings: Vec<EpisodeSettings>, seed: u64) -> Result<Self, CoreError> {
         if settings.is_empty() {
             return Err(CoreError::invalid("num_envs", 0, "at least 1"));
+        }
+        // One observation size for all rows: one version for all sub-envs.
+        if let Some((i, s)) = settings
+            .iter()
+            .enumerate()
+            .find(|(_, s)| s.env_version != settings[0].env_version)
+        {
+            return Err(CoreError::invalid(
+                "env_version",
+                format!("{:?} (sub-env {i})", s.env_version).to_lowercase(),
+                format!("{:?}, the version of sub-env 0", settings[0].env_version).to_lowercase(),
+            ));
         }
         let envs = settings
             .into_iter()
@@ -96,6 +108,11 @@ impl VecEnv {
     /// Number of sub-envs.
     pub fn num_envs(&self) -> usize {
         self.envs.len()
+    }
+
+    /// Number of observation fields of each sub-env (one row of the observation buffers).
+    pub fn obs_dim(&self) -> usize {
+        self.envs[0].obs_dim()
     }
 
     /// Steps on a local rayon pool of `num_threads` threads; 0: rayon's global pool. Without
@@ -133,7 +150,7 @@ impl VecEnv {
 
     /// Resets every sub-env (sub-env `i` reseeded with `seed + i` if `seed` is given, with
     /// `options[i]` as its episode settings if given) and writes the observations into
-    /// `obs_out` (`num_envs * OBS_DIM`, row-major). All options are validated before any
+    /// `obs_out` (`num_envs * obs_dim`, row-major). All options are validated before any
     /// sub-env is touched.
     pub fn reset(
         &mut self,
@@ -142,28 +159,24 @@ impl VecEnv {
         obs_out: &mut [f32],
     ) -> Result<(), CoreError> {
         let n = self.envs.len();
-        check_len("obs_out", obs_out.len(), n * OBS_DIM)?;
+        let d = self.obs_dim();
+        check_len("obs_out", obs_out.len(), n * d)?;
         if let Some(opts) = options {
             check_len("options", opts.len(), n)?;
             for o in opts {
                 o.validate()?;
             }
         }
-        for (i, (env, row)) in self
-            .envs
-            .iter_mut()
-            .zip(obs_out.chunks_mut(OBS_DIM))
-            .enumerate()
-        {
+        for (i, (env, row)) in self.envs.iter_mut().zip(obs_out.chunks_mut(d)).enumerate() {
             let s = seed.map(|s| s.wrapping_add(i as u64));
             let o = env.reset(s, options.map(|opts| &opts[i]))?;
-            row.copy_from_slice(&o);
+            row.copy_from_slice(o);
         }
         Ok(())
     }
 
     /// Steps every sub-env (see the autoreset rule above) with `actions[i]`, writing into
-    /// `obs_out` (`num_envs * OBS_DIM`), `reward_out`, `terminated_out`, `truncated_out`
+    /// `obs_out` (`num_envs * obs_dim`), `reward_out`, `terminated_out`, `truncated_out`
     /// (`num_envs` each). A non-finite action anywhere is an error and no sub-env is stepped.
     pub fn step(
         &mut self,
@@ -180,7 +193,8 @@ impl VecEnv {
                 allowed: format!("one per sub-env ({n})"),
             });
         }
-        check_len("obs_out", obs_out.len(), n * OBS_DIM)?;
+        let d = self.obs_dim();
+        check_len("obs_out", obs_out.len(), n * d)?;
         check_len("reward_out", reward_out.len(), n)?;
         check_len("terminated_out", terminated_out.len(), n)?;
         check_len("truncated_out", truncated_out.len(), n)?;
@@ -198,7 +212,7 @@ impl VecEnv {
                 (
                     envs.par_iter_mut(),
                     actions.par_iter(),
-                    obs_out.par_chunks_mut(OBS_DIM),
+                    obs_out.par_chunks_mut(d),
                     reward_out.par_iter_mut(),
                     terminated_out.par_iter_mut(),
                     truncated_out.par_iter_mut(),
@@ -218,7 +232,7 @@ impl VecEnv {
                 .envs
                 .iter_mut()
                 .zip(actions)
-                .zip(obs_out.chunks_mut(OBS_DIM))
+                .zip(obs_out.chunks_mut(d))
                 .zip(reward_out.iter_mut())
                 .zip(terminated_out.iter_mut())
                 .zip(truncated_out.iter_mut())
@@ -233,16 +247,27 @@ impl VecEnv {
     /// writing their first observations into their rows of `obs_out`; other rows are left
     /// alone. Returns how many were reset.
     pub fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<usize, CoreError> {
-        check_len("obs_out", obs_out.len(), self.envs.len() * OBS_DIM)?;
+        let d = self.obs_dim();
+        check_len("obs_out", obs_out.len(), self.envs.len() * d)?;
         let mut count = 0;
-        for (env, row) in self.envs.iter_mut().zip(obs_out.chunks_mut(OBS_DIM)) {
+        for (env, row) in self.envs.iter_mut().zip(obs_out.chunks_mut(d)) {
             if env.is_ended() {
                 let o = env.reset(None, None)?;
-                row.copy_from_slice(&o);
+                row.copy_from_slice(o);
                 count += 1;
             }
         }
         Ok(count)
+    }
+
+    /// Writes every sub-env's [`Env::step_info`] into `out` (`num_envs * 5`, row-major).
+    pub fn step_infos(&self, out: &mut [f64]) -> Result<(), CoreError> {
+        let w = super::STEP_INFO_FIELDS.len();
+        check_len("step_info_out", out.len(), self.envs.len() * w)?;
+        for (env, row) in self.envs.iter().zip(out.chunks_mut(w)) {
+            row.copy_from_slice(&env.step_info());
+        }
+        Ok(())
     }
 
     /// The summary of sub-env `i`'s episode if it ended on the last step.

@@ -1,9 +1,10 @@
 """ridegym: vehicle-on-speed-bumps reinforcement-learning environments on a Rust multibody
 engine.
 
-`import ridegym` registers ``ridegym/SpeedBumps-v0``: ``gymnasium.make`` gives a
-:class:`SpeedBumpsEnv`, ``gymnasium.make_vec`` the Rust-vectorised
-:class:`SpeedBumpsVectorEnv`; :mod:`ridegym.sb3` has a stable-baselines3 ``VecEnv``.
+`import ridegym` registers ``ridegym/SpeedBumps-v1`` (the default) and
+``ridegym/SpeedBumps-v0``: ``gymnasium.make`` gives a :class:`SpeedBumpsEnv`,
+``gymnasium.make_vec`` the Rust-vectorised :class:`SpeedBumpsVectorEnv`; :mod:`ridegym.sb3`
+has a stable-baselines3 ``VecEnv`` (v1 by default).
 """
 
 from __future__ import annotations
@@ -18,24 +19,44 @@ from ._ridegym import (
     __version__,
 )
 from ._settings import default_settings
-from .envs import OBS_DIM, OBSERVATION_FIELDS, SpeedBumpsEnv, SpeedBumpsVectorEnv
+from .envs import (
+    OBS_DIM,
+    OBS_DIM_V1,
+    OBSERVATION_FIELDS,
+    OBSERVATION_FIELDS_V1,
+    STEP_INFO_FIELDS,
+    SpeedBumpsEnv,
+    SpeedBumpsVectorEnv,
+)
 
 ENV_ID = "ridegym/SpeedBumps-v0"
+"""SpeedBumps-v0, kept bit for bit (the first version)."""
+ENV_ID_V1 = "ridegym/SpeedBumps-v1"
+"""SpeedBumps-v1, the documented default: symmetric action, no absorbing standstill, the
+comparison's metric as reward, order-one observations."""
+DEFAULT_ENV_ID = ENV_ID_V1
 
-if ENV_ID not in gym.registry:
-    gym.register(
-        id=ENV_ID,
-        # The entry point applies ridegym's own passive checker (gymnasium's, surviving a
-        # refused first reset), so the spec turns the stock one off.
-        entry_point="ridegym.envs:make_env",
-        vector_entry_point="ridegym.envs:make_vector_env",
-        disable_env_checker=True,
-    )
+for _id, _version in ((ENV_ID, "v0"), (ENV_ID_V1, "v1")):
+    if _id not in gym.registry:
+        gym.register(
+            id=_id,
+            # The entry point applies ridegym's own passive checker (gymnasium's, surviving a
+            # refused first reset), so the spec turns the stock one off.
+            entry_point="ridegym.envs:make_env",
+            vector_entry_point="ridegym.envs:make_vector_env",
+            disable_env_checker=True,
+            kwargs={"env_version": _version},
+        )
 
 __all__ = [
+    "DEFAULT_ENV_ID",
     "ENV_ID",
+    "ENV_ID_V1",
     "OBS_DIM",
+    "OBS_DIM_V1",
     "OBSERVATION_FIELDS",
+    "OBSERVATION_FIELDS_V1",
+    "STEP_INFO_FIELDS",
     "InvalidActionError",
     "InvalidSettingError",
     "RideGymError",

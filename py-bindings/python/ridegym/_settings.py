@@ -56,9 +56,9 @@ def resolve(settings: Mapping[str, Any]) -> dict[str, Any]:
     return json.loads(_ridegym.resolve_settings_json(to_json(dict(settings))))
 
 
-def default_settings() -> dict[str, Any]:
-    """The default episode settings."""
-    return json.loads(_ridegym.default_settings_json())
+def default_settings(env_version: str = "v0") -> dict[str, Any]:
+    """The default episode settings of `env_version` ("v0" or "v1")."""
+    return json.loads(_ridegym.default_settings_json(env_version))
 
 
 def random_seed() -> int:

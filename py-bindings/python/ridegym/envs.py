@@ -16,6 +16,12 @@ from ._settings import check_seed, random_seed, resolve, to_json
 
 OBS_DIM: int = _ridegym.OBS_DIM
 OBSERVATION_FIELDS: tuple[str, ...] = tuple(_ridegym.OBSERVATION_FIELDS)
+OBS_DIM_V1: int = _ridegym.OBS_DIM_V1
+OBSERVATION_FIELDS_V1: tuple[str, ...] = tuple(_ridegym.OBSERVATION_FIELDS_V1)
+STEP_INFO_FIELDS: tuple[str, ...] = tuple(_ridegym.STEP_INFO_FIELDS)
+
+ENV_VERSIONS = {"ridegym/SpeedBumps-v0": "v0", "ridegym/SpeedBumps-v1": "v1"}
+"""The env version (settings key `env_version`) of each registered env id."""
 
 
 def _spaces(settings_json: str) -> tuple[spaces.Box, spaces.Box]:
@@ -35,10 +41,15 @@ def _action_scalar(action: Any) -> float:
 class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
     """A vehicle driving over a series of speed bumps; the agent commands its longitudinal
     acceleration. Keyword arguments are episode settings (see `ridegym.default_settings()`);
-    `reset(options=...)` overrides them for one episode.
+    `env_version="v1"` selects SpeedBumps-v1 (v0 by default here; `gym.make` of
+    ``ridegym/SpeedBumps-v1`` passes it). `reset(options=...)` overrides settings for one
+    episode.
 
-    Observation: `OBSERVATION_FIELDS` (float32). Action: one float32 in [-1, 1] mapped to
-    [-a_brake_max, a_drive_max] m/s^2. Reward: -(measure of |a_z| + time_weight) * dt.
+    v0: observation `OBSERVATION_FIELDS`; action [-1, 1] mapped to [-a_brake_max, a_drive_max]
+    m/s^2; reward -(measure of |a_z| + time_weight) * dt. v1: observation
+    `OBSERVATION_FIELDS_V1` (order one); action x 2 m/s^2, symmetric; a 5 km/h speed floor;
+    reward -(increment of mean bump peak / a_ref + w_time * dt). Every step's info carries the
+    raw state `STEP_INFO_FIELDS`; `road()` gives the episode's bumps.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -51,7 +62,10 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         settings_json = to_json(self._settings)
         self.observation_space, self.action_space = _spaces(settings_json)
         self._native = _ridegym.Env(settings_json, random_seed())
-        self._obs = np.zeros(OBS_DIM, dtype=np.float32)
+        self._obs = np.zeros(self._native.obs_dim, dtype=np.float32)
+        self.observation_fields: tuple[str, ...] = tuple(
+            _ridegym.observation_fields_of(settings_json)
+        )
 
     @property
     def settings(self) -> dict[str, Any]:
@@ -70,14 +84,22 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         options_json = to_json(dict(options)) if options else None
         self._native.reset(self._obs, seed, options_json)
-        return self._obs.copy(), {}
+        return self._obs.copy(), self._step_info()
+
+    def _step_info(self) -> dict[str, Any]:
+        return dict(zip(STEP_INFO_FIELDS, self._native.step_info()))
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         reward, terminated, truncated = self._native.step(_action_scalar(action), self._obs)
-        info: dict[str, Any] = {}
+        info = self._step_info()
         if terminated or truncated:
-            info = self._native.episode_info() or {}
+            info.update(self._native.episode_info() or {})
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
+
+    def road(self) -> dict[str, Any]:
+        """The running episode's road: ``bump_starts_m`` (list, m, the front axle starts at
+        x = 0), ``bump_height_m`` and ``bump_width_m`` (m)."""
+        return self._native.road()
 
 
 class EnvChecker(gym.wrappers.PassiveEnvChecker):
@@ -165,13 +187,14 @@ class SpeedBumpsVectorEnv(VectorEnv):
         jsons = [to_json({**settings, **(p or {})}) for p in per_env]
         seed = check_seed(seed)
         self._native = _ridegym.VecEnv(jsons, random_seed() if seed is None else seed, num_threads)
-        self.single_observation_space, self.single_action_space = _spaces(
-            self._native.env_settings_json(0)
-        )
+        settings0 = self._native.env_settings_json(0)
+        self.single_observation_space, self.single_action_space = _spaces(settings0)
+        self.observation_fields: tuple[str, ...] = tuple(_ridegym.observation_fields_of(settings0))
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
-        self._obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self._obs = np.zeros((n, self._native.obs_dim), dtype=np.float32)
+        self._step_infos = np.zeros((n, len(STEP_INFO_FIELDS)), dtype=np.float64)
         self._rewards = np.zeros(n, dtype=np.float32)
         self._terminated = np.zeros(n, dtype=np.bool_)
         self._truncated = np.zeros(n, dtype=np.bool_)
@@ -211,7 +234,21 @@ class SpeedBumpsVectorEnv(VectorEnv):
         if options:
             options_json = to_json(list(options) if isinstance(options, (list, tuple)) else dict(options))
         self._native.reset(self._obs, seed, options_json)
-        return (self._obs.copy() if self.copy else self._obs), {}
+        return (self._obs.copy() if self.copy else self._obs), self._raw_info()
+
+    def _raw_info(self) -> dict[str, Any]:
+        """The per-step raw state of every sub-env, in gymnasium's vector info layout."""
+        self._native.step_infos(self._step_infos)
+        info: dict[str, Any] = {}
+        ones = np.ones(self.num_envs, dtype=np.bool_)
+        for j, key in enumerate(STEP_INFO_FIELDS):
+            info[key] = self._step_infos[:, j].copy()
+            info["_" + key] = ones.copy()
+        return info
+
+    def road(self, index: int) -> dict[str, Any]:
+        """Sub-env `index`'s running road (see :meth:`SpeedBumpsEnv.road`)."""
+        return self._native.road(index)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         a = np.asarray(actions, dtype=np.float32)
@@ -221,9 +258,9 @@ class SpeedBumpsVectorEnv(VectorEnv):
             )
         np.copyto(self._actions, a.reshape(self.num_envs))
         self._native.step(self._actions, self._obs, self._rewards, self._terminated, self._truncated)
-        info: dict[str, Any] = {}
+        info = self._raw_info()
         if self._terminated.any() or self._truncated.any():
-            info = _vector_info(self.num_envs, self._native.episode_infos())
+            info.update(_vector_info(self.num_envs, self._native.episode_infos()))
         if self.copy:
             return (
                 self._obs.copy(),
@@ -240,6 +277,6 @@ class SpeedBumpsVectorEnv(VectorEnv):
 
 
 def make_vector_env(num_envs: int = 1, **kwargs: Any) -> SpeedBumpsVectorEnv:
-    """`gymnasium.make_vec`'s vector entry point."""
+    """`gymnasium.make_vec`'s vector entry point (the spec's kwargs carry `env_version`)."""
     kwargs.pop("max_episode_steps", None)
     return SpeedBumpsVectorEnv(num_envs, **kwargs)

@@ -23,7 +23,7 @@ except ImportError as e:  # pragma: no cover - exercised only without SB3
     raise ImportError("ridegym.sb3 needs stable-baselines3: pip install stable-baselines3") from e
 
 from . import _ridegym
-from .envs import SpeedBumpsVectorEnv
+from .envs import ENV_VERSIONS, STEP_INFO_FIELDS, SpeedBumpsVectorEnv
 
 if TYPE_CHECKING:  # pragma: no cover
     from .remote import RemoteVectorEnv
@@ -90,7 +90,9 @@ def _remote_episode_infos(num_envs: int, infos: dict[str, np.ndarray]) -> list[d
 
 class VecEnv(_SB3VecEnv):
     """``num_envs`` SpeedBumps envs as one stable-baselines3 VecEnv. Arguments as
-    :class:`ridegym.SpeedBumpsVectorEnv`. ``set_attr(name, value)`` of a settings field
+    :class:`ridegym.SpeedBumpsVectorEnv`; ``env_id`` picks the version (SpeedBumps-v1 by
+    default, ``ridegym/SpeedBumps-v0`` for the first one). Every step's infos carry the raw
+    state ``STEP_INFO_FIELDS`` of each sub-env. ``set_attr(name, value)`` of a settings field
     changes the sub-envs' settings from their next episode.
 
     ``vector_env``: a :class:`ridegym.remote.RemoteVectorEnv` to run over instead of the
@@ -105,6 +107,7 @@ class VecEnv(_SB3VecEnv):
         num_threads: int = 0,
         seed: int | None = None,
         vector_env: RemoteVectorEnv | None = None,
+        env_id: str = "ridegym/SpeedBumps-v1",
         **settings: Any,
     ) -> None:
         self._remote = vector_env
@@ -122,6 +125,11 @@ class VecEnv(_SB3VecEnv):
             self._views: list[Any] = [_RemoteSubEnvView(vector_env)] * num_envs
         else:
             num_envs = 1 if num_envs is None else num_envs
+            if env_id not in ENV_VERSIONS:
+                raise _ridegym.InvalidSettingError(
+                    f"env_id {env_id!r}: one of {', '.join(ENV_VERSIONS)}"
+                )
+            settings.setdefault("env_version", ENV_VERSIONS[env_id])
             self.venv = SpeedBumpsVectorEnv(
                 num_envs,
                 per_env_settings=per_env_settings,
@@ -235,7 +243,10 @@ class VecEnv(_SB3VecEnv):
         native = v._native
         native.step(self._actions, v._obs, v._rewards, v._terminated, v._truncated)
         dones = v._terminated | v._truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        native.step_infos(v._step_infos)
+        infos: list[dict[str, Any]] = [
+            dict(zip(STEP_INFO_FIELDS, row)) for row in v._step_infos.tolist()
+        ]
         if dones.any():
             now = time.time()
             for i, summary in native.episode_infos():
