@@ -52,7 +52,7 @@ fn run_singles(n: usize, acts: &[Vec<f32>]) -> Trace {
     let mut obs = vec![0.0; n * OBS_DIM];
     for (i, e) in envs.iter_mut().enumerate() {
         let o = e.reset(Some(7 + i as u64), None).expect("reset");
-        obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&o);
+        obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(o);
     }
     let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
     let mut trace = vec![(obs.clone(), r.clone(), te.clone(), tr.clone())];
@@ -60,7 +60,7 @@ fn run_singles(n: usize, acts: &[Vec<f32>]) -> Trace {
         for (i, e) in envs.iter_mut().enumerate() {
             let row = &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM];
             if e.is_ended() {
-                row.copy_from_slice(&e.reset(None, None).expect("reset"));
+                row.copy_from_slice(e.reset(None, None).expect("reset"));
                 (r[i], te[i], tr[i]) = (0.0, false, false);
             } else {
                 let s = e.step(a[i]).expect("step");
