@@ -6,8 +6,9 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-import ridegym
 from gymnasium.utils.env_checker import check_env
+
+import ridegym
 
 
 @pytest.mark.filterwarnings("ignore:.*out of date")
@@ -18,9 +19,9 @@ def test_refused_first_reset_leaves_gym_make_env_usable(env_id):
     env = gym.make(env_id)
     with pytest.raises(ridegym.InvalidSettingError, match="k_f"):
         env.reset(options={"k_f": 1.0})
-    obs, info = env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
-    obs, r, te, tr, info = env.step(np.array([0.0], np.float32))
+    obs, r, _te, _tr, _info = env.step(np.array([0.0], np.float32))
     assert env.observation_space.contains(obs) and np.isfinite(r)
     # The checker still runs: it is gymnasium's, and it did check this first good reset.
     assert "EnvChecker" in str(env)
@@ -95,14 +96,21 @@ def test_speed_observation_is_never_negative():
         ({"bump_height_m": {0.05}}, "bump_height_m", "{0.05}"),
         ({"bump_width_m": 0.1}, "bump_width_m", "0.1"),
         ({"bump_height_range_m": [0.01, float("nan")]}, "bump_height_range_m", "nan"),
-        ({"vehicle": {"chassis.inertia_kg_m2": float("nan")}}, "vehicle.chassis.inertia_kg_m2", "nan"),
+        (
+            {"vehicle": {"chassis.inertia_kg_m2": float("nan")}},
+            "vehicle.chassis.inertia_kg_m2",
+            "nan",
+        ),
     ],
 )
 def test_refusals_name_the_key_the_value_and_the_allowed_range(bad, key, value):
     # NaN gave "could not parse episode settings: expected value at line 1 column 9", a string
     # "invalid type: string ..., expected f64", bytes "setting value of type bytes is not
     # supported", bump_width_m=0.1 the internal field `series.height_m`.
-    for attempt in (lambda: ridegym.SpeedBumpsEnv(**bad), lambda: ridegym.SpeedBumpsEnv().reset(options=bad)):
+    for attempt in (
+        lambda: ridegym.SpeedBumpsEnv(**bad),
+        lambda: ridegym.SpeedBumpsEnv().reset(options=bad),
+    ):
         with pytest.raises(ridegym.InvalidSettingError) as e:
             attempt()
         msg = str(e.value)
@@ -125,7 +133,10 @@ def _random_bad_setting(rng):
     if kind == 3:
         return {key: [1.0, 2.0, 3.0]}
     if kind == 4:
-        return {"bump_width_m": float(rng.uniform(0.1, 0.11)), "bump_height_m": float(rng.uniform(0.06, 0.15))}
+        return {
+            "bump_width_m": float(rng.uniform(0.1, 0.11)),
+            "bump_height_m": float(rng.uniform(0.06, 0.15)),
+        }
     if kind == 5:
         return {"vehicle": {"chassis.inertia_kg_m2": [float(rng.uniform(-10, 0.5))] * 3}}
     return {f"no_such_{rng.integers(1000)}": 1.0}
@@ -140,7 +151,9 @@ def test_every_refusal_of_random_bad_settings_names_a_given_key():
     for _ in range(300):
         bad = _random_bad_setting(rng)
         vehicle = bad.get("vehicle")
-        given = set(bad) | ({f"vehicle.{p}" for p in vehicle} if isinstance(vehicle, dict) else set())
+        given = set(bad) | (
+            {f"vehicle.{p}" for p in vehicle} if isinstance(vehicle, dict) else set()
+        )
         try:
             env.reset(options=bad)
         except ridegym.InvalidSettingError as e:
@@ -161,7 +174,9 @@ def test_vector_vehicle_fields_can_be_overridden():
     env = gym.make(ridegym.ENV_ID, vehicle={"chassis.inertia_kg_m2": np.array(inertia)})
     assert env.unwrapped.settings["vehicle"] == {"chassis.inertia_kg_m2": inertia}
     env.reset(seed=0)
-    with pytest.raises(ridegym.InvalidSettingError, match=r"vehicle\.chassis\.inertia_kg_m2.*3 numbers"):
+    with pytest.raises(
+        ridegym.InvalidSettingError, match=r"vehicle\.chassis\.inertia_kg_m2.*3 numbers"
+    ):
         env.reset(options={"vehicle": {"chassis.inertia_kg_m2": [1.0, 2.0]}})
 
 

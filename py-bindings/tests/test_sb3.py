@@ -14,7 +14,9 @@ def test_sb3_conventions():
     # SpeedBumps-v1 by default.
     assert isinstance(obs, np.ndarray) and obs.shape == (2, ridegym.OBS_DIM_V1)
     # Same seeding as the gymnasium vector env: sub-env i gets 4 + i.
-    first1 = ridegym.SpeedBumpsEnv(env_version="v1", **dict(SHORT, time_limit_s=1.0)).reset(seed=5)[0]
+    first1 = ridegym.SpeedBumpsEnv(env_version="v1", **dict(SHORT, time_limit_s=1.0)).reset(seed=5)[
+        0
+    ]
     assert np.array_equal(obs[1], first1)
     for _ in range(9):
         env.step_async(np.array([[-1.0], [-1.0]], np.float32))

@@ -14,7 +14,9 @@ def test_next_step_autoreset_and_masked_infos():
     for _ in range(9):
         _, _, te, tr, info = v.step(np.array([-1.0, -1.0]))
         # Only the raw per-step state until an episode ends.
-        assert not tr[1] and {k for k in info if not k.startswith("_")} == set(ridegym.STEP_INFO_FIELDS)
+        assert not tr[1] and {k for k in info if not k.startswith("_")} == set(
+            ridegym.STEP_INFO_FIELDS
+        )
     obs, r, te, tr, info = v.step(np.array([-1.0, -1.0]))
     assert tr[1] and not te[1] and not tr[0]
     assert info["_episode_length"].tolist() == [False, True]

@@ -46,7 +46,10 @@ def to_json(settings: Mapping[str, Any] | list[Mapping[str, Any] | None]) -> str
     """JSON text of settings (or of a list of settings dicts and Nones)."""
     if isinstance(settings, list):
         return json.dumps(
-            [None if s is None else {str(k): _plain(str(k), v) for k, v in s.items()} for s in settings],
+            [
+                None if s is None else {str(k): _plain(str(k), v) for k, v in s.items()}
+                for s in settings
+            ],
             allow_nan=False,
         )
     return json.dumps({str(k): _plain(str(k), v) for k, v in settings.items()}, allow_nan=False)

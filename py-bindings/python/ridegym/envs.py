@@ -88,7 +88,7 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs.copy(), self._step_info()
 
     def _step_info(self) -> dict[str, Any]:
-        return dict(zip(STEP_INFO_FIELDS, self._native.step_info()))
+        return dict(zip(STEP_INFO_FIELDS, self._native.step_info(), strict=False))
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         reward, terminated, truncated = self._native.step(_action_scalar(action), self._obs)
@@ -113,7 +113,7 @@ class EnvChecker(gym.wrappers.PassiveEnvChecker):
     applies this one (the spec disables the stock one, which would wrap it again)."""
 
     @property
-    def spec(self) -> Any:
+    def spec(self) -> Any:  # type: ignore[override]  # gymnasium types it as an attribute
         """The registered spec as is (the stock checker's turns `disable_env_checker` off,
         which would make ``gym.make(env.spec)`` stack the stock checker on this one)."""
         return self.env.spec

@@ -249,7 +249,7 @@ class VecEnv(_SB3VecEnv):
         dones = v._terminated | v._truncated
         native.step_infos(v._step_infos)
         infos: list[dict[str, Any]] = [
-            dict(zip(STEP_INFO_FIELDS, row)) for row in v._step_infos.tolist()
+            dict(zip(STEP_INFO_FIELDS, row, strict=False)) for row in v._step_infos.tolist()
         ]
         if dones.any():
             now = time.time()
