@@ -65,8 +65,10 @@ fn peak_reward_sums_to_minus_mean_peak_over_a_ref_minus_time_cost() {
         (0, v1(json!({}))),
         (
             1,
-            v1(json!({"comfort_scale_m_per_s2": 3.0, "time_weight_per_s": 0.5, "n_bumps": 3,
-                       "bump_height_range_m": [0.03, 0.08]})),
+            v1(
+                json!({"comfort_scale_m_per_s2": 3.0, "time_weight_per_s": 0.5, "n_bumps": 3,
+                       "bump_height_range_m": [0.03, 0.08]}),
+            ),
         ),
     ] {
         let (ret, env, _) = run(settings.clone(), seed, |k| ((k as f32) * 0.37).sin());
@@ -99,7 +101,10 @@ fn wk_rms_and_vdv_rewards_telescope_to_the_episode_metrics() {
         };
         let want = -metric / settings.comfort_scale_m_per_s2
             - settings.time_weight_per_s * s.episode_time_s;
-        assert!((s.episode_return - want).abs() < 1e-9 * want.abs().max(1.0), "{measure}");
+        assert!(
+            (s.episode_return - want).abs() < 1e-9 * want.abs().max(1.0),
+            "{measure}"
+        );
     }
 }
 
@@ -151,6 +156,11 @@ fn env_version_is_fixed_for_the_life_of_an_env() {
         .expect_err("merge refuses the change");
     assert!(e.to_string().contains("env_version"), "{e}");
     // v0-only and v1-only measures are refused across.
-    let bad = EpisodeSettings::from_map(&Map::from_iter([("reward_measure".into(), json!("peak"))]));
-    assert!(bad.expect_err("peak on v0").to_string().contains("reward_measure"));
+    let bad =
+        EpisodeSettings::from_map(&Map::from_iter([("reward_measure".into(), json!("peak"))]));
+    assert!(
+        bad.expect_err("peak on v0")
+            .to_string()
+            .contains("reward_measure")
+    );
 }
