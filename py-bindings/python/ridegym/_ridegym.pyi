@@ -12,7 +12,10 @@ from typing_extensions import Self
 
 __all__ = [
     "OBSERVATION_FIELDS",
+    "OBSERVATION_FIELDS_V1",
     "OBS_DIM",
+    "OBS_DIM_V1",
+    "STEP_INFO_FIELDS",
     "BaselinePolicy",
     "Env",
     "InvalidActionError",
@@ -24,7 +27,9 @@ __all__ = [
     "bench_rust_loop",
     "default_settings_json",
     "observation_bounds_of",
+    "observation_fields_of",
     "resolve_settings_json",
+    "setting_refusal_message",
 ]
 
 __version__: str
