@@ -46,7 +46,10 @@ def to_json(settings: Mapping[str, Any] | list[Mapping[str, Any] | None]) -> str
     """JSON text of settings (or of a list of settings dicts and Nones)."""
     if isinstance(settings, list):
         return json.dumps(
-            [None if s is None else {str(k): _plain(str(k), v) for k, v in s.items()} for s in settings],
+            [
+                None if s is None else {str(k): _plain(str(k), v) for k, v in s.items()}
+                for s in settings
+            ],
             allow_nan=False,
         )
     return json.dumps({str(k): _plain(str(k), v) for k, v in settings.items()}, allow_nan=False)
@@ -57,9 +60,9 @@ def resolve(settings: Mapping[str, Any]) -> dict[str, Any]:
     return json.loads(_ridegym.resolve_settings_json(to_json(dict(settings))))
 
 
-def default_settings() -> dict[str, Any]:
-    """The default episode settings."""
-    return json.loads(_ridegym.default_settings_json())
+def default_settings(env_version: str = "v0") -> dict[str, Any]:
+    """The default episode settings of `env_version` ("v0" or "v1")."""
+    return json.loads(_ridegym.default_settings_json(env_version))
 
 
 def random_seed() -> int:
