@@ -375,3 +375,73 @@ async fn speed_bumps_infos_are_zero_where_the_mask_is_false() {
     }
     panic!("env 0 did not end within 30 steps of its 1 s limit");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn speed_bumps_v1_is_served_with_its_own_observation_size_bit_for_bit() {
+    use ridegym::server::ridegym_backend::SPEED_BUMPS_V1_ENV_ID;
+    use ridegym_core::env::{EnvVersion, observation_bounds};
+    let server = start();
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
+    c.request(&Request::Hello(HelloRequest {
+        client: "test".into(),
+        ..HelloRequest::default()
+    }))
+    .await
+    .unwrap();
+    let n = 2usize;
+    let made = c
+        .request(&Request::Make(MakeRequest {
+            env_id: SPEED_BUMPS_V1_ENV_ID.into(),
+            num_envs: n as u64,
+            settings: vec![Settings(short_road()); n],
+        }))
+        .await
+        .unwrap();
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    let reply = c
+        .request(&Request::Reset(ResetRequest {
+            seed: Some(5),
+            options: None,
+        }))
+        .await
+        .unwrap();
+    let Reply::Reset(r) = reply else {
+        panic!("{reply:?}")
+    };
+    let settings = EpisodeSettings::defaults_for(EnvVersion::V1)
+        .with_overrides(&short_road())
+        .unwrap();
+    let dim = observation_bounds(&settings).0.len();
+    assert_eq!(dim, 12, "v1 observes 12 fields");
+    assert_eq!(r.obs.shape, vec![n as u64, dim as u64]);
+    let mut local = VecEnv::new(vec![settings; n], 0).unwrap();
+    let mut obs = vec![0.0f32; n * dim];
+    local.reset(Some(5), None, &mut obs).unwrap();
+    assert_eq!(
+        f32s(&r.obs),
+        obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    let actions = vec![-1.0f32; n];
+    let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+    for t in 0..10 {
+        let reply = c
+            .request(&Request::Step(StepRequest {
+                actions: NdArray::from_f32(vec![n as u64, 1], &actions),
+            }))
+            .await
+            .unwrap();
+        let Reply::Step(s) = reply else {
+            panic!("{reply:?}")
+        };
+        local
+            .step(&actions, &mut obs, &mut rew, &mut te, &mut tr)
+            .unwrap();
+        assert_eq!(
+            f32s(&s.obs),
+            obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "obs at step {t}"
+        );
+    }
+}

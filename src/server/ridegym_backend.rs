@@ -1,9 +1,9 @@
 //! The server's backend onto ridegym's in-process vector environment
-//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0`, plus, with the `testing`
+//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0` and `-v1`, plus, with the `testing`
 //! feature, the cheap test env `ridegym/Toy-v0` of `server::toy`.
 
 use ridegym_core::env::{
-    EpisodeSettings, EpisodeSummary, InfoValue, OBS_DIM, VecEnv, observation_bounds,
+    EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, VecEnv, observation_bounds,
 };
 use ridegym_core::{CoreError, ErrorKind};
 use serde_json::{Map, Value};
@@ -13,10 +13,13 @@ use super::protocol::{Infos, NdArray, Settings};
 #[cfg(feature = "testing")]
 use super::toy::{TOY_ENV_ID, ToyFactory};
 
-/// The env id of the speed-bump environments (as registered in gymnasium).
+/// The env id of the speed-bump environments, version 0 (as registered in gymnasium).
 pub const SPEED_BUMPS_ENV_ID: &str = "ridegym/SpeedBumps-v0";
+/// The env id of version 1 (symmetric action, speed floor, peak reward, order-one
+/// observations): the same env on [`EpisodeSettings::defaults_for`]`(EnvVersion::V1)`.
+pub const SPEED_BUMPS_V1_ENV_ID: &str = "ridegym/SpeedBumps-v1";
 
-/// Makes `ridegym/SpeedBumps-v0` vector envs (and `ridegym/Toy-v0` with the `testing`
+/// Makes `ridegym/SpeedBumps-v0` and `-v1` vector envs (and `ridegym/Toy-v0` with the `testing`
 /// feature).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct RideGymFactory;
@@ -39,7 +42,10 @@ fn merged(
 
 impl BackendFactory for RideGymFactory {
     fn env_ids(&self) -> Vec<String> {
-        let ids = vec![SPEED_BUMPS_ENV_ID.to_owned()];
+        let ids = vec![
+            SPEED_BUMPS_ENV_ID.to_owned(),
+            SPEED_BUMPS_V1_ENV_ID.to_owned(),
+        ];
         #[cfg(feature = "testing")]
         let ids = [ids, vec![TOY_ENV_ID.to_owned()]].concat();
         ids
@@ -52,8 +58,13 @@ impl BackendFactory for RideGymFactory {
         settings: &[Settings],
     ) -> Result<Box<dyn EnvBackend>, BackendError> {
         match env_id {
-            SPEED_BUMPS_ENV_ID => {
-                let base = EpisodeSettings::default();
+            SPEED_BUMPS_ENV_ID | SPEED_BUMPS_V1_ENV_ID => {
+                let version = if env_id == SPEED_BUMPS_V1_ENV_ID {
+                    EnvVersion::V1
+                } else {
+                    EnvVersion::V0
+                };
+                let base = EpisodeSettings::defaults_for(version);
                 let per_env = settings
                     .iter()
                     .map(|s| merged(&base, &s.0))
@@ -179,8 +190,8 @@ impl EnvBackend for SpeedBumpsBackend {
             .env(0)
             .map(|e| e.settings().clone())
             .unwrap_or_default();
+        // The bounds' length is the version's observation size (11 for v0, 12 for v1).
         let (lo, hi) = observation_bounds(&s);
-        debug_assert_eq!(lo.len(), OBS_DIM);
         Spaces {
             obs_low: lo.to_vec(),
             obs_high: hi.to_vec(),
