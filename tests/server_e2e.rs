@@ -40,6 +40,7 @@ fn settings(pairs: &[(&str, serde_json::Value)]) -> Settings {
 fn hello() -> Request {
     Request::Hello(HelloRequest {
         client: "test".into(),
+        ..HelloRequest::default()
     })
 }
 
@@ -222,16 +223,16 @@ async fn version_mismatch_is_refused_naming_both_versions() {
     let server = start(Limits::default());
     let mut c = connect(&server).await;
     let mut bytes = protocol::encode_request(3, &hello());
-    // protocol_version [1, 1] is encoded 0x92 0x01 0x01 right after its key.
+    // protocol_version [1, 2] is encoded 0x92 0x01 0x02 right after its key.
     let at = bytes
         .windows(3)
-        .position(|w| w == [0x92, 0x01, 0x01])
+        .position(|w| w == [0x92, 0x01, 0x02])
         .expect("version");
     bytes[at + 1] = 0x02;
     let (rid, reply) = c.raw(bytes).await.expect("reply");
     assert_eq!(rid, 3);
     let msg = expect_error(reply, ErrorCode::VersionMismatch);
-    assert!(msg.contains("2.1") && msg.contains("1.1"), "{msg}");
+    assert!(msg.contains("2.2") && msg.contains("1.2"), "{msg}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -267,11 +268,11 @@ async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
     let (rid, r) = c.raw(bytes).await.expect("reply");
     assert_eq!(rid, 77);
     assert!(expect_error(r, ErrorCode::UnknownKind).contains("teleport"));
-    // Missing body field.
+    // A bad body before hello is out of order: the session is checked before the body.
     let bytes = protocol::encode("make", 5, &serde_json::json!({"num_envs": 2}));
-    let (rid, r) = c.raw(bytes).await.expect("reply");
+    let (rid, r) = c.raw(bytes.clone()).await.expect("reply");
     assert_eq!(rid, 5);
-    assert!(expect_error(r, ErrorCode::Malformed).contains("env_id"));
+    expect_error(r, ErrorCode::OutOfOrder);
     // Two payload frames.
     c.send_frames(vec![protocol::encode_request(1, &Request::Ping), vec![1]])
         .await
@@ -286,6 +287,10 @@ async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
         c.request(&hello()).await.expect("hello"),
         Reply::Hello(_)
     ));
+    // Missing body field, after hello.
+    let (rid, r) = c.raw(bytes).await.expect("reply");
+    assert_eq!(rid, 5);
+    assert!(expect_error(r, ErrorCode::Malformed).contains("env_id"));
     // Out of order after hello.
     let r = c.request(&step(2, &[0.0, 0.0])).await.expect("reply");
     assert!(expect_error(r, ErrorCode::OutOfOrder).contains("make"));
@@ -381,11 +386,13 @@ async fn every_bad_input_gets_an_error_reply_and_serving_goes_on() {
     assert!(expect_error(r, ErrorCode::InvalidArgument).contains("bytes"));
     let r = c.request(&step(2, &[f32::NAN, 0.0])).await.expect("reply");
     assert!(expect_error(r, ErrorCode::InvalidArgument).contains("finite"));
-    let unknown_dtype = protocol::encode(
-        "step",
-        8,
-        &serde_json::json!({"actions": {"dtype": "float16", "shape": [2, 1], "data": []}}),
-    );
+    // A good step with its dtype renamed to float16 (same length).
+    let mut unknown_dtype = protocol::encode_request(8, &step(2, &[0.0, 0.0]));
+    let at = unknown_dtype
+        .windows(7)
+        .position(|w| w == b"float32")
+        .expect("dtype");
+    unknown_dtype[at..at + 7].copy_from_slice(b"float16");
     let (_, r) = c.raw(unknown_dtype).await.expect("reply");
     assert!(expect_error(r, ErrorCode::Malformed).contains("float16"));
 
@@ -797,7 +804,7 @@ async fn reset_ended_resets_only_the_ended_envs_and_the_next_step_steps_them() {
     assert!(ends >= 2, "only {ends} steps with episode ends");
 }
 
-/// A 1.0 client (before `reset_ended` existed) is still served by this 1.1 server.
+/// A 1.0 client (before `reset_ended` existed) is still served by this 1.2 server.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn protocol_1_0_client_is_still_served() {
     let server = start(Limits::default());
@@ -805,7 +812,7 @@ async fn protocol_1_0_client_is_still_served() {
     let as_1_0 = |mut bytes: Vec<u8>| {
         let at = bytes
             .windows(3)
-            .position(|w| w == [0x92, 0x01, 0x01])
+            .position(|w| w == [0x92, 0x01, 0x02])
             .expect("version");
         bytes[at + 2] = 0x00;
         bytes
@@ -829,4 +836,87 @@ async fn protocol_1_0_client_is_still_served() {
 
 fn f32s_bits(a: &NdArray) -> Vec<u32> {
     bits(&a.to_f32().expect("f32"))
+}
+
+const TOKEN: &str = "e2e-token-0123456789abcdef";
+
+/// Issue 12: `--allow-remote` served anyone. A remote bind now needs a token, and over
+/// real TCP a client without it (or with another) is refused while one with it is served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn remote_bind_needs_a_token_and_only_clients_sending_it_are_served() {
+    use ridegym::server::{ServerError, Token};
+    let mut opts = ServeOptions::new(Arc::new(ToyFactory));
+    opts.bind = "tcp://0.0.0.0:0".into();
+    opts.allow_remote = true;
+    assert!(matches!(spawn(opts), Err(ServerError::RemoteWithoutToken)));
+
+    let mut opts = ServeOptions::new(Arc::new(ToyFactory));
+    opts.bind = "tcp://0.0.0.0:0".into();
+    opts.allow_remote = true;
+    opts.token = Some(Token::new(TOKEN, "test").expect("token"));
+    let server = spawn(opts).expect("server starts");
+    let port = server
+        .endpoint()
+        .rsplit(':')
+        .next()
+        .expect("port")
+        .to_owned();
+    let endpoint = format!("tcp://127.0.0.1:{port}");
+    let mut refused = RemoteClient::connect(&endpoint, T).await.expect("connects");
+    let r = refused.request(&hello()).await.expect("reply");
+    assert!(expect_error(r, ErrorCode::Unauthorized).contains("token"));
+    let r = refused.request(&make(2, vec![])).await.expect("reply");
+    expect_error(r, ErrorCode::OutOfOrder);
+
+    let mut accepted = RemoteClient::connect(&endpoint, T).await.expect("connects");
+    let with_token = Request::Hello(HelloRequest {
+        client: "test".into(),
+        token: TOKEN.into(),
+    });
+    assert!(matches!(
+        accepted.request(&with_token).await.expect("hello"),
+        Reply::Hello(_)
+    ));
+    let made = accepted.request(&make(2, vec![])).await.expect("make");
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    let r = accepted.request(&reset(1)).await.expect("reset");
+    assert!(matches!(r, Reply::Reset(_)), "{r:?}");
+    let r = accepted
+        .request(&step(2, &[0.5, -0.5]))
+        .await
+        .expect("step");
+    assert!(matches!(r, Reply::Step(_)), "{r:?}");
+}
+
+/// Issue 12: a peer announcing the PLAIN mechanism got READY, as if it had authenticated.
+/// Now its connection closes before the server's READY (authentication is the token).
+#[test]
+fn peer_announcing_plain_or_curve_gets_no_ready() {
+    use std::io::{Read, Write};
+    let server = start(Limits::default());
+    let addr = server.endpoint().trim_start_matches("tcp://").to_owned();
+    for mechanism in [&b"PLAIN"[..], b"CURVE"] {
+        let mut raw = std::net::TcpStream::connect(&addr).expect("tcp connect");
+        raw.set_read_timeout(Some(T)).expect("timeout");
+        let mut greeting = vec![0xff, 0, 0, 0, 0, 0, 0, 0, 0, 0x7f, 3, 0];
+        greeting.extend_from_slice(mechanism);
+        greeting.resize(64, 0);
+        // A write may fail once the server has closed: that is the expected outcome too.
+        let _ = raw.write_all(&greeting);
+        let mut seen = Vec::new();
+        let _ = raw.read_to_end(&mut seen); // returns at close
+        assert!(
+            !seen.windows(5).any(|w| w == b"READY"),
+            "{mechanism:?}: got READY"
+        );
+    }
+    // A NULL peer (the crate's own client) is served as before.
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    rt.block_on(async {
+        let mut c = connect(&server).await;
+        assert!(matches!(
+            c.request(&Request::Ping).await.expect("ping"),
+            Reply::Ping
+        ));
+    });
 }

@@ -48,7 +48,8 @@ async fn remote_speed_bumps_equal_the_in_process_vec_env_bit_for_bit() {
     let n = 3usize;
     assert!(matches!(
         c.request(&Request::Hello(HelloRequest {
-            client: "test".into()
+            client: "test".into(),
+            ..HelloRequest::default()
         }))
         .await
         .unwrap(),
@@ -130,6 +131,7 @@ async fn bad_settings_get_an_error_naming_the_field_and_the_server_keeps_serving
         .expect("connect");
     c.request(&Request::Hello(HelloRequest {
         client: "test".into(),
+        ..HelloRequest::default()
     }))
     .await
     .unwrap();
@@ -187,6 +189,7 @@ async fn reset_ended_matches_the_in_process_autoreset_one_step_early() {
         &mut c,
         &Request::Hello(HelloRequest {
             client: "test".into(),
+            ..HelloRequest::default()
         }),
     )
     .await;
@@ -316,4 +319,129 @@ async fn reset_ended_matches_the_in_process_autoreset_one_step_early() {
         }
     }
     assert!(ends >= 2, "only {ends} steps with episode ends");
+}
+
+/// Issue 12: where an episode-end info's mask is false, the SpeedBumps entries held NaN
+/// instead of PROTOCOL.md's zeros. Env 0 ends at its 1 s limit while env 1 runs on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn speed_bumps_infos_are_zero_where_the_mask_is_false() {
+    let server = start();
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
+    let mut first = short_road();
+    first.insert("time_limit_s".into(), serde_json::json!(1.0));
+    let hello = Request::Hello(HelloRequest {
+        client: "test".into(),
+        ..HelloRequest::default()
+    });
+    assert!(matches!(ask(&mut c, &hello).await, Reply::Hello(_)));
+    let make = Request::Make(MakeRequest {
+        env_id: SPEED_BUMPS_ENV_ID.into(),
+        num_envs: 2,
+        settings: vec![Settings(first), Settings(short_road())],
+    });
+    assert!(matches!(ask(&mut c, &make).await, Reply::Make(_)));
+    let reset = Request::Reset(ResetRequest {
+        seed: Some(3),
+        options: None,
+    });
+    assert!(matches!(ask(&mut c, &reset).await, Reply::Reset(_)));
+    let step = Request::Step(StepRequest {
+        actions: NdArray::from_f32(vec![2, 1], &[0.0, 0.0]),
+    });
+    for t in 0..30 {
+        let Reply::Step(s) = ask(&mut c, &step).await else {
+            panic!("step {t}")
+        };
+        let Some(mask) = s.infos.get("_mean_bump_accel_peak_m_per_s2") else {
+            continue;
+        };
+        assert_eq!(mask.to_bool().expect("mask"), vec![true, false], "step {t}");
+        let mut checked = 0;
+        for (name, array) in &s.infos {
+            if name.starts_with('_') {
+                continue;
+            }
+            let row = array.data.len() / 2;
+            assert!(
+                array.data[row..].iter().all(|b| *b == 0),
+                "{name}: env 1 (mask false) is not all zeros"
+            );
+            checked += 1;
+        }
+        assert!(checked >= 10, "{checked} infos");
+        return;
+    }
+    panic!("env 0 did not end within 30 steps of its 1 s limit");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn speed_bumps_v1_is_served_with_its_own_observation_size_bit_for_bit() {
+    use ridegym::server::ridegym_backend::SPEED_BUMPS_V1_ENV_ID;
+    use ridegym_core::env::{EnvVersion, observation_bounds};
+    let server = start();
+    let mut c = RemoteClient::connect(server.endpoint(), T)
+        .await
+        .expect("connect");
+    c.request(&Request::Hello(HelloRequest {
+        client: "test".into(),
+        ..HelloRequest::default()
+    }))
+    .await
+    .unwrap();
+    let n = 2usize;
+    let made = c
+        .request(&Request::Make(MakeRequest {
+            env_id: SPEED_BUMPS_V1_ENV_ID.into(),
+            num_envs: n as u64,
+            settings: vec![Settings(short_road()); n],
+        }))
+        .await
+        .unwrap();
+    assert!(matches!(made, Reply::Make(_)), "{made:?}");
+    let reply = c
+        .request(&Request::Reset(ResetRequest {
+            seed: Some(5),
+            options: None,
+        }))
+        .await
+        .unwrap();
+    let Reply::Reset(r) = reply else {
+        panic!("{reply:?}")
+    };
+    let settings = EpisodeSettings::defaults_for(EnvVersion::V1)
+        .with_overrides(&short_road())
+        .unwrap();
+    let dim = observation_bounds(&settings).0.len();
+    assert_eq!(dim, 12, "v1 observes 12 fields");
+    assert_eq!(r.obs.shape, vec![n as u64, dim as u64]);
+    let mut local = VecEnv::new(vec![settings; n], 0).unwrap();
+    let mut obs = vec![0.0f32; n * dim];
+    local.reset(Some(5), None, &mut obs).unwrap();
+    assert_eq!(
+        f32s(&r.obs),
+        obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    let actions = vec![-1.0f32; n];
+    let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+    for t in 0..10 {
+        let reply = c
+            .request(&Request::Step(StepRequest {
+                actions: NdArray::from_f32(vec![n as u64, 1], &actions),
+            }))
+            .await
+            .unwrap();
+        let Reply::Step(s) = reply else {
+            panic!("{reply:?}")
+        };
+        local
+            .step(&actions, &mut obs, &mut rew, &mut te, &mut tr)
+            .unwrap();
+        assert_eq!(
+            f32s(&s.obs),
+            obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "obs at step {t}"
+        );
+    }
 }

@@ -6,35 +6,40 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-import ridegym
 from gymnasium.utils.env_checker import check_env
 
+import ridegym
 
-def test_refused_first_reset_leaves_gym_make_env_usable():
+
+@pytest.mark.filterwarnings("ignore:.*out of date")
+@pytest.mark.parametrize("env_id", [ridegym.ENV_ID, ridegym.ENV_ID_V1])
+def test_refused_first_reset_leaves_gym_make_env_usable(env_id):
     # With gymnasium's checker on, reset() and step() after a refused first reset raised
     # "TypeError: cannot unpack non-iterable NoneType object".
-    env = gym.make(ridegym.ENV_ID)
+    env = gym.make(env_id)
     with pytest.raises(ridegym.InvalidSettingError, match="k_f"):
         env.reset(options={"k_f": 1.0})
-    obs, info = env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
-    obs, r, te, tr, info = env.step(np.array([0.0], np.float32))
+    obs, r, _te, _tr, _info = env.step(np.array([0.0], np.float32))
     assert env.observation_space.contains(obs) and np.isfinite(r)
     # The checker still runs: it is gymnasium's, and it did check this first good reset.
     assert "EnvChecker" in str(env)
     # And it is the same trajectory as a fresh env's.
-    fresh = gym.make(ridegym.ENV_ID)
+    fresh = gym.make(env_id)
     o2, _ = fresh.reset(seed=0)
     o2, *_ = fresh.step(np.array([0.0], np.float32))
     assert np.array_equal(obs, o2)
 
 
-def test_check_env_with_warnings_as_errors_is_clean():
-    # It warned that the observation minimum was -infinity.
+@pytest.mark.parametrize("env_id", [ridegym.ENV_ID, ridegym.ENV_ID_V1])
+def test_check_env_with_warnings_as_errors_is_clean(env_id):
+    # It warned that the observation minimum was -infinity. (Made outside the filter:
+    # gymnasium's make warns that v0 has a newer version, as it should.)
+    env = gym.make(env_id).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(ridegym.ENV_ID).unwrapped, skip_render_check=True)
-        check_env(ridegym.SpeedBumpsEnv(), skip_render_check=True)
+        check_env(env, skip_render_check=True)
 
 
 def _run_vector(per_env, actions, steps):
@@ -91,14 +96,21 @@ def test_speed_observation_is_never_negative():
         ({"bump_height_m": {0.05}}, "bump_height_m", "{0.05}"),
         ({"bump_width_m": 0.1}, "bump_width_m", "0.1"),
         ({"bump_height_range_m": [0.01, float("nan")]}, "bump_height_range_m", "nan"),
-        ({"vehicle": {"chassis.inertia_kg_m2": float("nan")}}, "vehicle.chassis.inertia_kg_m2", "nan"),
+        (
+            {"vehicle": {"chassis.inertia_kg_m2": float("nan")}},
+            "vehicle.chassis.inertia_kg_m2",
+            "nan",
+        ),
     ],
 )
 def test_refusals_name_the_key_the_value_and_the_allowed_range(bad, key, value):
     # NaN gave "could not parse episode settings: expected value at line 1 column 9", a string
     # "invalid type: string ..., expected f64", bytes "setting value of type bytes is not
     # supported", bump_width_m=0.1 the internal field `series.height_m`.
-    for attempt in (lambda: ridegym.SpeedBumpsEnv(**bad), lambda: ridegym.SpeedBumpsEnv().reset(options=bad)):
+    for attempt in (
+        lambda: ridegym.SpeedBumpsEnv(**bad),
+        lambda: ridegym.SpeedBumpsEnv().reset(options=bad),
+    ):
         with pytest.raises(ridegym.InvalidSettingError) as e:
             attempt()
         msg = str(e.value)
@@ -121,7 +133,10 @@ def _random_bad_setting(rng):
     if kind == 3:
         return {key: [1.0, 2.0, 3.0]}
     if kind == 4:
-        return {"bump_width_m": float(rng.uniform(0.1, 0.11)), "bump_height_m": float(rng.uniform(0.06, 0.15))}
+        return {
+            "bump_width_m": float(rng.uniform(0.1, 0.11)),
+            "bump_height_m": float(rng.uniform(0.06, 0.15)),
+        }
     if kind == 5:
         return {"vehicle": {"chassis.inertia_kg_m2": [float(rng.uniform(-10, 0.5))] * 3}}
     return {f"no_such_{rng.integers(1000)}": 1.0}
@@ -136,7 +151,9 @@ def test_every_refusal_of_random_bad_settings_names_a_given_key():
     for _ in range(300):
         bad = _random_bad_setting(rng)
         vehicle = bad.get("vehicle")
-        given = set(bad) | ({f"vehicle.{p}" for p in vehicle} if isinstance(vehicle, dict) else set())
+        given = set(bad) | (
+            {f"vehicle.{p}" for p in vehicle} if isinstance(vehicle, dict) else set()
+        )
         try:
             env.reset(options=bad)
         except ridegym.InvalidSettingError as e:
@@ -157,7 +174,9 @@ def test_vector_vehicle_fields_can_be_overridden():
     env = gym.make(ridegym.ENV_ID, vehicle={"chassis.inertia_kg_m2": np.array(inertia)})
     assert env.unwrapped.settings["vehicle"] == {"chassis.inertia_kg_m2": inertia}
     env.reset(seed=0)
-    with pytest.raises(ridegym.InvalidSettingError, match=r"vehicle\.chassis\.inertia_kg_m2.*3 numbers"):
+    with pytest.raises(
+        ridegym.InvalidSettingError, match=r"vehicle\.chassis\.inertia_kg_m2.*3 numbers"
+    ):
         env.reset(options={"vehicle": {"chassis.inertia_kg_m2": [1.0, 2.0]}})
 
 

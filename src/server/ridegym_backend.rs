@@ -1,21 +1,26 @@
 //! The server's backend onto ridegym's in-process vector environment
-//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0`, plus the cheap test env
-//! `ridegym/Toy-v0` of [`super::toy`].
+//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0` and `-v1`, plus, with the `testing`
+//! feature, the cheap test env `ridegym/Toy-v0` of `server::toy`.
 
 use ridegym_core::env::{
-    EpisodeSettings, EpisodeSummary, InfoValue, OBS_DIM, VecEnv, observation_bounds,
+    EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, VecEnv, observation_bounds,
 };
 use ridegym_core::{CoreError, ErrorKind};
 use serde_json::{Map, Value};
 
 use super::backend::{BackendError, BackendFactory, EnvBackend, Spaces, StepBuffers};
 use super::protocol::{Infos, NdArray, Settings};
+#[cfg(feature = "testing")]
 use super::toy::{TOY_ENV_ID, ToyFactory};
 
-/// The env id of the speed-bump environments (as registered in gymnasium).
+/// The env id of the speed-bump environments, version 0 (as registered in gymnasium).
 pub const SPEED_BUMPS_ENV_ID: &str = "ridegym/SpeedBumps-v0";
+/// The env id of version 1 (symmetric action, speed floor, peak reward, order-one
+/// observations): the same env on [`EpisodeSettings::defaults_for`]`(EnvVersion::V1)`.
+pub const SPEED_BUMPS_V1_ENV_ID: &str = "ridegym/SpeedBumps-v1";
 
-/// Makes `ridegym/SpeedBumps-v0` vector envs (and `ridegym/Toy-v0` for tests).
+/// Makes `ridegym/SpeedBumps-v0` and `-v1` vector envs (and `ridegym/Toy-v0` with the `testing`
+/// feature).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct RideGymFactory;
 
@@ -37,7 +42,13 @@ fn merged(
 
 impl BackendFactory for RideGymFactory {
     fn env_ids(&self) -> Vec<String> {
-        vec![SPEED_BUMPS_ENV_ID.to_owned(), TOY_ENV_ID.to_owned()]
+        let ids = vec![
+            SPEED_BUMPS_ENV_ID.to_owned(),
+            SPEED_BUMPS_V1_ENV_ID.to_owned(),
+        ];
+        #[cfg(feature = "testing")]
+        let ids = [ids, vec![TOY_ENV_ID.to_owned()]].concat();
+        ids
     }
 
     fn make(
@@ -47,8 +58,13 @@ impl BackendFactory for RideGymFactory {
         settings: &[Settings],
     ) -> Result<Box<dyn EnvBackend>, BackendError> {
         match env_id {
-            SPEED_BUMPS_ENV_ID => {
-                let base = EpisodeSettings::default();
+            SPEED_BUMPS_ENV_ID | SPEED_BUMPS_V1_ENV_ID => {
+                let version = if env_id == SPEED_BUMPS_V1_ENV_ID {
+                    EnvVersion::V1
+                } else {
+                    EnvVersion::V0
+                };
+                let base = EpisodeSettings::defaults_for(version);
                 let per_env = settings
                     .iter()
                     .map(|s| merged(&base, &s.0))
@@ -65,9 +81,11 @@ impl BackendFactory for RideGymFactory {
                     scratch: Vec::new(),
                 }))
             }
+            #[cfg(feature = "testing")]
             TOY_ENV_ID => ToyFactory.make(env_id, num_envs, settings),
             other => Err(BackendError::invalid(format!(
-                "unknown env_id `{other}` (served: {SPEED_BUMPS_ENV_ID}, {TOY_ENV_ID})"
+                "unknown env_id `{other}` (served: {})",
+                self.env_ids().join(", ")
             ))),
         }
     }
@@ -172,8 +190,8 @@ impl EnvBackend for SpeedBumpsBackend {
             .env(0)
             .map(|e| e.settings().clone())
             .unwrap_or_default();
+        // The bounds' length is the version's observation size (11 for v0, 12 for v1).
         let (lo, hi) = observation_bounds(&s);
-        debug_assert_eq!(lo.len(), OBS_DIM);
         Spaces {
             obs_low: lo.to_vec(),
             obs_high: hi.to_vec(),
@@ -236,5 +254,14 @@ impl EnvBackend for SpeedBumpsBackend {
     fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError> {
         self.env.reset_ended(obs_out).map_err(core_error)?;
         Ok(Infos::new())
+    }
+
+    fn set_settings(&mut self, index: usize, settings: &Settings) -> Result<(), BackendError> {
+        let n = self.env.num_envs();
+        let env = self.env.env_mut(index).ok_or_else(|| {
+            BackendError::invalid(format!("env_index {index} out of range 0..{n}"))
+        })?;
+        let s = merged(env.settings(), &settings.0)?;
+        env.set_settings(s).map_err(core_error)
     }
 }

@@ -8,7 +8,9 @@
 //! `tests/data/slsqp_reference.py` (scipy.optimize SLSQP, see its header for how to rerun it).
 
 use nalgebra::DMatrix;
-use ridegym_optim::nlpql::{FiniteDiff, NlpProblem, NlpqlOptions, NlpqlResult, NlpqlStatus, solve};
+use ridegym_optim::nlpql::{
+    FiniteDiff, NlpProblem, NlpqlOptions, NlpqlResult, NlpqlStatus, STALL_STEPS, solve,
+};
 
 type Fun = fn(&[f64]) -> f64;
 type VecFun = fn(&[f64], &mut [f64]);
@@ -382,13 +384,381 @@ fn hs118() -> Hs {
     }
 }
 
+/// HS010: min x1 - x2 s.t. -3 x1^2 + 2 x1 x2 - x2^2 + 1 >= 0; x0 = (-10, 10); x* = (0, 1),
+/// f* = -1.
+fn hs010() -> Hs {
+    Hs {
+        name: "hs010",
+        n: 2,
+        n_ineq: 1,
+        n_eq: 0,
+        lower: vec![-INF; 2],
+        upper: vec![INF; 2],
+        x0: vec![-10.0, 10.0],
+        f: |x| x[0] - x[1],
+        g: |x, g| g[0] = -3.0 * x[0] * x[0] + 2.0 * x[0] * x[1] - x[1] * x[1] + 1.0,
+        df: |_, d| {
+            d[0] = 1.0;
+            d[1] = -1.0;
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -6.0 * x[0] + 2.0 * x[1];
+            j[(0, 1)] = 2.0 * x[0] - 2.0 * x[1];
+        },
+        x_star: vec![0.0, 1.0],
+        f_star: -1.0,
+    }
+}
+
+/// HS012: min x1^2/2 + x2^2 - x1 x2 - 7 x1 - 7 x2 s.t. 25 - 4 x1^2 - x2^2 >= 0; x0 = (0, 0);
+/// x* = (2, 3), f* = -30.
+fn hs012() -> Hs {
+    Hs {
+        name: "hs012",
+        n: 2,
+        n_ineq: 1,
+        n_eq: 0,
+        lower: vec![-INF; 2],
+        upper: vec![INF; 2],
+        x0: vec![0.0, 0.0],
+        f: |x| 0.5 * x[0] * x[0] + x[1] * x[1] - x[0] * x[1] - 7.0 * x[0] - 7.0 * x[1],
+        g: |x, g| g[0] = 25.0 - 4.0 * x[0] * x[0] - x[1] * x[1],
+        df: |x, d| {
+            d[0] = x[0] - x[1] - 7.0;
+            d[1] = 2.0 * x[1] - x[0] - 7.0;
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -8.0 * x[0];
+            j[(0, 1)] = -2.0 * x[1];
+        },
+        x_star: vec![2.0, 3.0],
+        f_star: -30.0,
+    }
+}
+
+/// HS014: min (x1 - 2)^2 + (x2 - 1)^2 s.t. 1 - x1^2/4 - x2^2 >= 0, x1 - 2 x2 + 1 = 0;
+/// x0 = (2, 2); x* = ((sqrt 7 - 1)/2, (sqrt 7 + 1)/4), f* = 9 - 23 sqrt 7 / 8.
+fn hs014() -> Hs {
+    let s7 = 7f64.sqrt();
+    Hs {
+        name: "hs014",
+        n: 2,
+        n_ineq: 1,
+        n_eq: 1,
+        lower: vec![-INF; 2],
+        upper: vec![INF; 2],
+        x0: vec![2.0, 2.0],
+        f: |x| (x[0] - 2.0).powi(2) + (x[1] - 1.0).powi(2),
+        g: |x, g| {
+            g[0] = 1.0 - 0.25 * x[0] * x[0] - x[1] * x[1];
+            g[1] = x[0] - 2.0 * x[1] + 1.0;
+        },
+        df: |x, d| {
+            d[0] = 2.0 * (x[0] - 2.0);
+            d[1] = 2.0 * (x[1] - 1.0);
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -0.5 * x[0];
+            j[(0, 1)] = -2.0 * x[1];
+            j[(1, 0)] = 1.0;
+            j[(1, 1)] = -2.0;
+        },
+        x_star: vec![0.5 * (s7 - 1.0), 0.25 * (s7 + 1.0)],
+        f_star: 9.0 - 23.0 * s7 / 8.0,
+    }
+}
+
+/// HS018: min x1^2/100 + x2^2 s.t. x1 x2 - 25 >= 0, x1^2 + x2^2 - 25 >= 0, 2 <= x1 <= 50,
+/// 0 <= x2 <= 50; x0 = (2, 2); x* = (sqrt 250, sqrt 2.5), f* = 5.
+fn hs018() -> Hs {
+    Hs {
+        name: "hs018",
+        n: 2,
+        n_ineq: 2,
+        n_eq: 0,
+        lower: vec![2.0, 0.0],
+        upper: vec![50.0, 50.0],
+        x0: vec![2.0, 2.0],
+        f: |x| 0.01 * x[0] * x[0] + x[1] * x[1],
+        g: |x, g| {
+            g[0] = x[0] * x[1] - 25.0;
+            g[1] = x[0] * x[0] + x[1] * x[1] - 25.0;
+        },
+        df: |x, d| {
+            d[0] = 0.02 * x[0];
+            d[1] = 2.0 * x[1];
+        },
+        dg: |x, j| {
+            j[(0, 0)] = x[1];
+            j[(0, 1)] = x[0];
+            j[(1, 0)] = 2.0 * x[0];
+            j[(1, 1)] = 2.0 * x[1];
+        },
+        x_star: vec![250f64.sqrt(), 2.5f64.sqrt()],
+        f_star: 5.0,
+    }
+}
+
+/// HS022: min (x1 - 2)^2 + (x2 - 1)^2 s.t. 2 - x1 - x2 >= 0, x2 - x1^2 >= 0; x0 = (2, 2);
+/// x* = (1, 1), f* = 1.
+fn hs022() -> Hs {
+    Hs {
+        name: "hs022",
+        n: 2,
+        n_ineq: 2,
+        n_eq: 0,
+        lower: vec![-INF; 2],
+        upper: vec![INF; 2],
+        x0: vec![2.0, 2.0],
+        f: |x| (x[0] - 2.0).powi(2) + (x[1] - 1.0).powi(2),
+        g: |x, g| {
+            g[0] = 2.0 - x[0] - x[1];
+            g[1] = x[1] - x[0] * x[0];
+        },
+        df: |x, d| {
+            d[0] = 2.0 * (x[0] - 2.0);
+            d[1] = 2.0 * (x[1] - 1.0);
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -1.0;
+            j[(0, 1)] = -1.0;
+            j[(1, 0)] = -2.0 * x[0];
+            j[(1, 1)] = 1.0;
+        },
+        x_star: vec![1.0, 1.0],
+        f_star: 1.0,
+    }
+}
+
+/// HS029: min -x1 x2 x3 s.t. 48 - x1^2 - 2 x2^2 - 4 x3^2 >= 0; x0 = (1, 1, 1);
+/// x* = (4, 2 sqrt 2, 2) (one of four by symmetry), f* = -16 sqrt 2.
+fn hs029() -> Hs {
+    Hs {
+        name: "hs029",
+        n: 3,
+        n_ineq: 1,
+        n_eq: 0,
+        lower: vec![-INF; 3],
+        upper: vec![INF; 3],
+        x0: vec![1.0; 3],
+        f: |x| -x[0] * x[1] * x[2],
+        g: |x, g| g[0] = 48.0 - x[0] * x[0] - 2.0 * x[1] * x[1] - 4.0 * x[2] * x[2],
+        df: |x, d| {
+            d[0] = -x[1] * x[2];
+            d[1] = -x[0] * x[2];
+            d[2] = -x[0] * x[1];
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -2.0 * x[0];
+            j[(0, 1)] = -4.0 * x[1];
+            j[(0, 2)] = -8.0 * x[2];
+        },
+        x_star: vec![4.0, 2.0 * 2f64.sqrt(), 2.0],
+        f_star: -16.0 * 2f64.sqrt(),
+    }
+}
+
+/// HS043 (Rosen-Suzuki): min x1^2 + x2^2 + 2 x3^2 + x4^2 - 5 x1 - 5 x2 - 21 x3 + 7 x4 s.t.
+/// three convex quadratic inequalities; x0 = 0; x* = (0, 1, 2, -1), f* = -44.
+fn hs043() -> Hs {
+    Hs {
+        name: "hs043",
+        n: 4,
+        n_ineq: 3,
+        n_eq: 0,
+        lower: vec![-INF; 4],
+        upper: vec![INF; 4],
+        x0: vec![0.0; 4],
+        f: |x| {
+            x[0] * x[0] + x[1] * x[1] + 2.0 * x[2] * x[2] + x[3] * x[3]
+                - 5.0 * x[0]
+                - 5.0 * x[1]
+                - 21.0 * x[2]
+                + 7.0 * x[3]
+        },
+        g: |x, g| {
+            let sq = |i: usize| x[i] * x[i];
+            g[0] = 8.0 - sq(0) - sq(1) - sq(2) - sq(3) - x[0] + x[1] - x[2] + x[3];
+            g[1] = 10.0 - sq(0) - 2.0 * sq(1) - sq(2) - 2.0 * sq(3) + x[0] + x[3];
+            g[2] = 5.0 - 2.0 * sq(0) - sq(1) - sq(2) - 2.0 * x[0] + x[1] + x[3];
+        },
+        df: |x, d| {
+            d[0] = 2.0 * x[0] - 5.0;
+            d[1] = 2.0 * x[1] - 5.0;
+            d[2] = 4.0 * x[2] - 21.0;
+            d[3] = 2.0 * x[3] + 7.0;
+        },
+        dg: |x, j| {
+            let rows = [
+                [
+                    -2.0 * x[0] - 1.0,
+                    -2.0 * x[1] + 1.0,
+                    -2.0 * x[2] - 1.0,
+                    -2.0 * x[3] + 1.0,
+                ],
+                [
+                    -2.0 * x[0] + 1.0,
+                    -4.0 * x[1],
+                    -2.0 * x[2],
+                    -4.0 * x[3] + 1.0,
+                ],
+                [-4.0 * x[0] - 2.0, -2.0 * x[1] + 1.0, -2.0 * x[2], 1.0],
+            ];
+            for (r, row) in rows.iter().enumerate() {
+                for (c, v) in row.iter().enumerate() {
+                    j[(r, c)] = *v;
+                }
+            }
+        },
+        x_star: vec![0.0, 1.0, 2.0, -1.0],
+        f_star: -44.0,
+    }
+}
+
+/// HS065: min (x1 - x2)^2 + (x1 + x2 - 10)^2 / 9 + (x3 - 5)^2 s.t. 48 - |x|^2 >= 0,
+/// -4.5 <= x1, x2 <= 4.5, -5 <= x3 <= 5; x0 = (-5, 5, 0) (outside the bounds);
+/// published x* = (3.650461821, 3.65046168, 4.6204170507), f* = 0.9535288567; the x* used
+/// here, (3.6504617229, 3.6504617229, 4.6204175589), is the optimum of the symmetric reduction
+/// x1 = x2 = a, x3 = sqrt(48 - 2 a^2) to 1e-10 (the published x3 is good to 5e-7 only).
+fn hs065() -> Hs {
+    Hs {
+        name: "hs065",
+        n: 3,
+        n_ineq: 1,
+        n_eq: 0,
+        lower: vec![-4.5, -4.5, -5.0],
+        upper: vec![4.5, 4.5, 5.0],
+        x0: vec![-5.0, 5.0, 0.0],
+        f: |x| (x[0] - x[1]).powi(2) + (x[0] + x[1] - 10.0).powi(2) / 9.0 + (x[2] - 5.0).powi(2),
+        g: |x, g| g[0] = 48.0 - x.iter().map(|v| v * v).sum::<f64>(),
+        df: |x, d| {
+            let s = 2.0 * (x[0] + x[1] - 10.0) / 9.0;
+            d[0] = 2.0 * (x[0] - x[1]) + s;
+            d[1] = -2.0 * (x[0] - x[1]) + s;
+            d[2] = 2.0 * (x[2] - 5.0);
+        },
+        dg: |x, j| {
+            for i in 0..3 {
+                j[(0, i)] = -2.0 * x[i];
+            }
+        },
+        x_star: vec![3.6504617229, 3.6504617229, 4.6204175589],
+        f_star: 0.9535288568,
+    }
+}
+
+/// HS013: min (x1 - 2)^2 + x2^2 s.t. (1 - x1)^3 - x2 >= 0, x >= 0; x0 = (-2, -2) (outside the
+/// bounds); x* = (1, 0), f* = 1. Degenerate: at x* the constraint's gradient (0, -1) and the
+/// bound x2 >= 0's (0, 1) are parallel, no constraint qualification holds and x* is not a KKT
+/// point (grad f = (-2, 0) is no combination of them), so the QP multipliers grow without
+/// bound as the iterates approach x*.
+fn hs013() -> Hs {
+    Hs {
+        name: "hs013",
+        n: 2,
+        n_ineq: 1,
+        n_eq: 0,
+        lower: vec![0.0; 2],
+        upper: vec![INF; 2],
+        x0: vec![-2.0, -2.0],
+        f: |x| (x[0] - 2.0).powi(2) + x[1] * x[1],
+        g: |x, g| g[0] = (1.0 - x[0]).powi(3) - x[1],
+        df: |x, d| {
+            d[0] = 2.0 * (x[0] - 2.0);
+            d[1] = 2.0 * x[1];
+        },
+        dg: |x, j| {
+            j[(0, 0)] = -3.0 * (1.0 - x[0]).powi(2);
+            j[(0, 1)] = -1.0;
+        },
+        x_star: vec![1.0, 0.0],
+        f_star: 1.0,
+    }
+}
+
+/// HS106 (heat exchanger design): min x1 + x2 + x3 s.t. three linear and three bilinear
+/// inequalities, 100 <= x1 <= 10000, 1000 <= x2, x3 <= 10000, 10 <= x4..x8 <= 1000;
+/// x0 = (5000, 5000, 5000, 200, 350, 150, 225, 425). Badly scaled: the variables span 10 to
+/// 10^4, the bilinear constraints are of size 10^6 while the linear ones are of size 1.
+/// f* = 7049.24802052867 (Schittkowski's 306 test problems, 2009, with the constants below;
+/// the 1981 book's 7049.330923 came from rounded constants); x* to the accuracy of that table
+/// (579.3066844, 1359.970668, 5109.970668, 182.0176996, 295.6011733, 217.9823004,
+/// 286.4165263, 395.6011733).
+fn hs106() -> Hs {
+    Hs {
+        name: "hs106",
+        n: 8,
+        n_ineq: 6,
+        n_eq: 0,
+        lower: vec![100.0, 1000.0, 1000.0, 10.0, 10.0, 10.0, 10.0, 10.0],
+        upper: vec![
+            10000.0, 10000.0, 10000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0,
+        ],
+        x0: vec![5000.0, 5000.0, 5000.0, 200.0, 350.0, 150.0, 225.0, 425.0],
+        f: |x| x[0] + x[1] + x[2],
+        g: |x, g| {
+            g[0] = 1.0 - 0.0025 * (x[3] + x[5]);
+            g[1] = 1.0 - 0.0025 * (x[4] + x[6] - x[3]);
+            g[2] = 1.0 - 0.01 * (x[7] - x[4]);
+            g[3] = x[0] * x[5] - 833.33252 * x[3] - 100.0 * x[0] + 83333.333;
+            g[4] = x[1] * x[6] - 1250.0 * x[4] - x[1] * x[3] + 1250.0 * x[3];
+            g[5] = x[2] * x[7] - 1250000.0 - x[2] * x[4] + 2500.0 * x[4];
+        },
+        df: |_, d| {
+            d.fill(0.0);
+            d[0] = 1.0;
+            d[1] = 1.0;
+            d[2] = 1.0;
+        },
+        dg: |x, j| {
+            j.fill(0.0);
+            j[(0, 3)] = -0.0025;
+            j[(0, 5)] = -0.0025;
+            j[(1, 3)] = 0.0025;
+            j[(1, 4)] = -0.0025;
+            j[(1, 6)] = -0.0025;
+            j[(2, 4)] = 0.01;
+            j[(2, 7)] = -0.01;
+            j[(3, 0)] = x[5] - 100.0;
+            j[(3, 3)] = -833.33252;
+            j[(3, 5)] = x[0];
+            j[(4, 1)] = x[6] - x[3];
+            j[(4, 3)] = 1250.0 - x[1];
+            j[(4, 4)] = -1250.0;
+            j[(4, 6)] = x[1];
+            j[(5, 2)] = x[7] - x[4];
+            j[(5, 4)] = 2500.0 - x[2];
+            j[(5, 7)] = x[2];
+        },
+        x_star: vec![
+            579.3066844,
+            1359.970668,
+            5109.970668,
+            182.0176996,
+            295.6011733,
+            217.9823004,
+            286.4165263,
+            395.6011733,
+        ],
+        f_star: 7049.24802052867,
+    }
+}
+
 fn all_problems() -> Vec<Hs> {
     vec![
         hs006(),
+        hs010(),
+        hs012(),
+        hs014(),
+        hs018(),
         hs021(),
+        hs022(),
         hs023(),
+        hs029(),
         hs035(),
+        hs043(),
         hs044(),
+        hs065(),
         hs071(),
         hs076(),
         hs118(),
@@ -539,4 +909,214 @@ fn agrees_with_scipy_slsqp() {
         assert!(dx <= 1e-6, "{}: |x - x_slsqp| = {dx:e}", p.name);
         assert!(df <= 1e-6, "{}: |f - f_slsqp| = {df:e}", p.name);
     }
+}
+
+// Powell's damped BFGS (1978): with `theta = 1` if `s^T y >= 0.2 s^T B s`, else
+// `theta = 0.8 s^T B s / (s^T B s - s^T y)`, and `eta = theta y + (1 - theta) B s`, the update
+// satisfies the damped secant condition `B+ s = eta` exactly, so `s^T B+ s >= 0.2 s^T B s`.
+// Checked at every update of every run, from the recorded s, y and B s; the steps must include
+// both damped ones (`s^T y < 0.2 s^T B s`) and ones with `0.2 <= s^T y / s^T B s < 0.8`, where a
+// threshold of 0.8 would damp and break `B+ s = y`, so that the test can tell the two apart.
+// Tolerance: `B+ s` is formed by a rank-two update and symmetrised, rounding of a few ulps of
+// the largest term, 1e-9 relative.
+#[test]
+fn damped_bfgs_satisfies_the_damped_secant_condition_at_every_update() {
+    let (mut damped, mut undamped_below_08, mut updates) = (0, 0, 0);
+    for p in all_problems() {
+        let r = solve(&p, &p.x0, &NlpqlOptions::default()).unwrap();
+        for u in r.history.iter().filter_map(|h| h.bfgs.as_ref()) {
+            updates += 1;
+            let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+            let sbs = dot(&u.s, &u.bs_before);
+            let sy = dot(&u.s, &u.y);
+            let theta = if sy >= 0.2 * sbs {
+                if sy < 0.8 * sbs {
+                    undamped_below_08 += 1;
+                }
+                1.0
+            } else {
+                damped += 1;
+                0.8 * sbs / (sbs - sy)
+            };
+            let eta: Vec<f64> = (0..u.s.len())
+                .map(|i| theta * u.y[i] + (1.0 - theta) * u.bs_before[i])
+                .collect();
+            let scale = eta
+                .iter()
+                .chain(&u.bs_before)
+                .fold(f64::MIN_POSITIVE, |a, b| a.max(b.abs()));
+            let err = max_abs_diff(&u.bs_after, &eta);
+            assert!(
+                err <= 1e-9 * scale,
+                "{}: |B+ s - eta| = {err:e} (scale {scale:e}, theta {theta})",
+                p.name
+            );
+        }
+    }
+    eprintln!("{updates} updates, {damped} damped, {undamped_below_08} with 0.2 <= sy/sBs < 0.8");
+    assert!(damped > 0 && undamped_below_08 > 0);
+}
+
+// The Armijo rule `phi(alpha) <= phi(0) + mu alpha phi'(0)` (plus the rounding allowance
+// `8 eps (1 + |phi(0)|)`) at every step the merit line search accepted, with a descent
+// direction `phi'(0) < 0`. mu = 0.4 (the largest allowed is 0.5) makes the rule bind, so that
+// a flipped sign, which would accept steps that decrease phi by less than `mu alpha |phi'(0)|`
+// or increase it, is seen: some full steps of these runs must have been refused.
+#[test]
+fn armijo_inequality_holds_at_every_accepted_step() {
+    let mu = 0.4;
+    let options = NlpqlOptions {
+        armijo: mu,
+        ..NlpqlOptions::default()
+    };
+    let (mut accepted, mut backtracked) = (0, 0);
+    for p in all_problems() {
+        let r = solve(&p, &p.x0, &options).unwrap();
+        for h in &r.history {
+            let (Some(slope), Some(phi)) = (h.merit_slope, h.merit_accepted) else {
+                continue;
+            };
+            accepted += 1;
+            if h.step_length < 1.0 {
+                backtracked += 1;
+            }
+            assert!(
+                slope < 0.0,
+                "{} iteration {}: slope {slope}",
+                p.name,
+                h.iteration
+            );
+            let bound =
+                h.merit + mu * h.step_length * slope + 8.0 * f64::EPSILON * (1.0 + h.merit.abs());
+            assert!(
+                phi <= bound,
+                "{} iteration {}: phi(alpha) = {phi} > {bound} (phi(0) = {}, alpha {}, slope {slope})",
+                p.name,
+                h.iteration,
+                h.merit,
+                h.step_length
+            );
+        }
+    }
+    eprintln!("{accepted} accepted steps, {backtracked} after backtracking");
+    assert!(backtracked > 0);
+}
+
+/// The SLSQP reference of one problem: x, f and its iteration count.
+fn slsqp_reference(name: &str) -> (Vec<f64>, f64, usize) {
+    let text = include_str!("data/slsqp_reference.json");
+    let at = text
+        .find(&format!("\"{name}\":"))
+        .unwrap_or_else(|| panic!("{name}"));
+    (
+        array_after(text, at, "x"),
+        number_after(text, at, "f"),
+        number_after(text, at, "nit") as usize,
+    )
+}
+
+fn derivative_modes() -> [NlpqlOptions; 3] {
+    let fd = |fd| NlpqlOptions {
+        fd,
+        force_finite_differences: true,
+        ..NlpqlOptions::default()
+    };
+    [
+        NlpqlOptions::default(),
+        fd(FiniteDiff::Forward),
+        fd(FiniteDiff::Central),
+    ]
+}
+
+// HS106 without scaling crawled: about 2,000 iterations (MaxIterations at the default 200),
+// against SLSQP's 58. With the automatic scaling it converges, with analytic gradients and with
+// either finite difference, in no more iterations than SLSQP, to f* of Schittkowski's table
+// (1e-9 relative: the table's 12 digits, and f is a sum of the variables, so no cancellation)
+// and to SLSQP's x (1e-6 relative: SLSQP stops at ftol 1e-12 on a problem whose variables are
+// of size 10^3, its x is good to about 1e-7 relative).
+#[test]
+fn badly_scaled_hs106_converges_with_automatic_scaling() {
+    let p = hs106();
+    let (x_slsqp, _, nit_slsqp) = slsqp_reference("hs106");
+    for options in derivative_modes() {
+        let r = run(&p, &options);
+        assert_eq!(r.status, NlpqlStatus::Converged, "{:?}", options.fd);
+        assert!(r.iterations <= nit_slsqp, "{} > {nit_slsqp}", r.iterations);
+        assert!((r.f - p.f_star).abs() <= 1e-9 * p.f_star, "f = {}", r.f);
+        for i in 0..p.n {
+            let rel = (r.x[i] - x_slsqp[i]).abs() / x_slsqp[i];
+            assert!(rel <= 1e-6, "x[{i}] = {} vs SLSQP {}", r.x[i], x_slsqp[i]);
+            let rel = (r.x[i] - p.x_star[i]).abs() / p.x_star[i];
+            assert!(rel <= 1e-6, "x[{i}] = {} vs table {}", r.x[i], p.x_star[i]);
+        }
+        assert!(r.max_violation <= options.feas_tol, "{}", r.max_violation);
+    }
+    let unscaled = NlpqlOptions {
+        scaling: false,
+        ..NlpqlOptions::default()
+    };
+    assert_eq!(run(&p, &unscaled).status, NlpqlStatus::MaxIterations);
+}
+
+// HS013 is degenerate (see hs013): the KKT test can never pass. Before, NLPQL ran to the
+// iteration limit, with finite differences accepting steps of 1e-15 for 170 iterations
+// without a word. Now every derivative mode stops early with a status that says why (the
+// stalled line search, or the primal test at unbounded multipliers), having taken at most
+// STALL_STEPS negligible steps, near x*. Tolerance: at the cusp the constraint (1 - x1)^3 falls
+// below the rounding of the function values (~1e-16) for |1 - x1| < 5e-6, so x1 cannot be
+// resolved better than about eps^(1/3); 1e-5 in x and 2e-5 in f (f' = -2 at x*).
+#[test]
+fn degenerate_hs013_stops_near_the_optimum_with_a_status() {
+    let p = hs013();
+    for options in derivative_modes() {
+        let r = run(&p, &options);
+        assert!(
+            matches!(
+                r.status,
+                NlpqlStatus::LineSearchStalled | NlpqlStatus::PrimalStationary
+            ),
+            "{:?}: {:?}",
+            options.fd,
+            r.status
+        );
+        assert!(max_abs_diff(&r.x, &p.x_star) <= 1e-5, "{:?}", r.x);
+        assert!((r.f - p.f_star).abs() <= 2e-5, "{}", r.f);
+        let negligible = r
+            .history
+            .windows(2)
+            .filter(|w| max_abs_diff(&w[1].x, &w[0].x) <= 1e-13 * 2.0)
+            .count();
+        assert!(negligible <= STALL_STEPS, "{negligible} negligible steps");
+    }
+}
+
+// The multipliers come back in the problem's own units: on HS106, which the solver scales
+// (variables by up to 4096, constraints by up to 1/8192), the returned u and bound
+// multipliers satisfy the KKT stationarity grad f - J^T u - lambda_lower + lambda_upper = 0
+// of the unscaled problem, evaluated here by the test from the problem's own derivatives.
+// Tolerance: the run stops at the scaled stationarity tol 1e-9 max(1, |f_scaled|), and
+// unscaling multiplies a component by at most 1/(obj var) = 64, so 1e-6 relative to the
+// size of the terms (|grad f| = 1, |J^T u| up to ~1e1) is ample and still far below a
+// multiplier off by a scaling factor of 2 or more.
+#[test]
+fn hs106_multipliers_are_in_the_problems_units() {
+    let p = hs106();
+    let r = run(&p, &NlpqlOptions::default());
+    assert_eq!(r.status, NlpqlStatus::Converged);
+    let mut grad = vec![0.0; p.n];
+    (p.df)(&r.x, &mut grad);
+    let mut jac = DMatrix::zeros(p.n_ineq, p.n);
+    (p.dg)(&r.x, &mut jac);
+    let mut worst = 0.0f64;
+    let mut size = 1.0f64;
+    for i in 0..p.n {
+        let jtu: f64 = (0..p.n_ineq).map(|j| jac[(j, i)] * r.multipliers[j]).sum();
+        let res = grad[i] - jtu - r.lower_bound_multipliers[i] + r.upper_bound_multipliers[i];
+        worst = worst.max(res.abs());
+        size = size.max(jtu.abs());
+    }
+    assert!(
+        worst <= 1e-6 * size,
+        "stationarity residual {worst:e} (size {size:e})"
+    );
 }

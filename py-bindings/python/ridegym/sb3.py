@@ -24,7 +24,7 @@ except ImportError as e:  # pragma: no cover - exercised only without SB3
     raise ImportError("ridegym.sb3 needs stable-baselines3: pip install stable-baselines3") from e
 
 from . import _ridegym
-from .envs import SpeedBumpsVectorEnv
+from .envs import ENV_VERSIONS, STEP_INFO_FIELDS, SpeedBumpsVectorEnv
 
 if TYPE_CHECKING:  # pragma: no cover
     from .remote import RemoteVectorEnv
@@ -91,12 +91,15 @@ def _remote_episode_infos(num_envs: int, infos: dict[str, np.ndarray]) -> list[d
 
 class VecEnv(_SB3VecEnv):
     """``num_envs`` SpeedBumps envs as one stable-baselines3 VecEnv. Arguments as
-    :class:`ridegym.SpeedBumpsVectorEnv`. ``set_attr(name, value)`` of a settings field
+    :class:`ridegym.SpeedBumpsVectorEnv`; ``env_id`` picks the version (SpeedBumps-v1 by
+    default, ``ridegym/SpeedBumps-v0`` for the first one). Every step's infos carry the raw
+    state ``STEP_INFO_FIELDS`` of each sub-env. ``set_attr(name, value)`` of a settings field
     changes the sub-envs' settings from their next episode.
 
     ``vector_env``: a :class:`ridegym.remote.RemoteVectorEnv` to run over instead of the
     in-process env (give no other arguments but ``seed``, which seeds the first reset); see
-    :meth:`from_remote`. Remote sub-envs support ``get_attr`` of their spaces only."""
+    :meth:`from_remote`. Remote sub-envs support ``get_attr`` of their spaces only, and
+    ``set_attr`` of a settings field (the server's ``set_settings``, protocol 1.2)."""
 
     def __init__(
         self,
@@ -106,6 +109,7 @@ class VecEnv(_SB3VecEnv):
         num_threads: int = 0,
         seed: int | None = None,
         vector_env: RemoteVectorEnv | None = None,
+        env_id: str = "ridegym/SpeedBumps-v1",
         **settings: Any,
     ) -> None:
         self._remote = vector_env
@@ -123,6 +127,11 @@ class VecEnv(_SB3VecEnv):
             self._views: list[Any] = [_RemoteSubEnvView(vector_env)] * num_envs
         else:
             num_envs = 1 if num_envs is None else num_envs
+            if env_id not in ENV_VERSIONS:
+                raise _ridegym.InvalidSettingError(
+                    f"env_id {env_id!r}: one of {', '.join(ENV_VERSIONS)}"
+                )
+            settings.setdefault("env_version", ENV_VERSIONS[env_id])
             self.venv = SpeedBumpsVectorEnv(
                 num_envs,
                 per_env_settings=per_env_settings,
@@ -239,7 +248,10 @@ class VecEnv(_SB3VecEnv):
         native = v._native
         native.step(self._actions, v._obs, v._rewards, v._terminated, v._truncated)
         dones = v._terminated | v._truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        native.step_infos(v._step_infos)
+        infos: list[dict[str, Any]] = [
+            dict(zip(STEP_INFO_FIELDS, row, strict=False)) for row in v._step_infos.tolist()
+        ]
         if dones.any():
             now = time.time()
             for i, summary in native.episode_infos():
@@ -265,10 +277,11 @@ class VecEnv(_SB3VecEnv):
         return [getattr(self._views[i], attr_name) for i in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        if self._remote is not None:
-            raise NotImplementedError("set_attr: a remote env's settings are fixed at make")
         for i in self._indices(indices):
-            self.venv.update_env_settings(i, **{attr_name: value})
+            if self._remote is not None:
+                self._remote.set_settings(i, **{attr_name: value})
+            else:
+                self.venv.update_env_settings(i, **{attr_name: value})
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any

@@ -40,6 +40,10 @@
 //! - The stopping test is on the KKT conditions with the QP's multipliers at the current
 //!   point (see [`NlpqlOptions::tol`]), not on NLPQL's `d^T B d` and multiplier sums.
 //! - Start points outside the box are projected onto it, as the Fortran code does.
+//! - Variables, objective and constraints are scaled automatically ([`NlpqlOptions::scaling`]).
+//! - Two more ways to stop, where the KKT test cannot pass: a stalled line search
+//!   ([`NlpqlStatus::LineSearchStalled`]) and the primal test at unbounded multipliers
+//!   ([`NlpqlStatus::PrimalStationary`]).
 
 mod eval;
 mod qp;
@@ -49,7 +53,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::OptimError;
 
-use eval::{Counters, Evaluator};
+use eval::{Counters, Evaluator, Scaling};
 use qp::{QpData, QpFailure, QpSolution, solve_qp};
 
 /// A smooth nonlinear program `min f(x)` s.t. `g_j(x) >= 0`, `h_k(x) = 0`, `lower <= x <= upper`.
@@ -128,6 +132,19 @@ pub struct NlpqlOptions {
     pub qp_tol: f64,
     /// An objective below this value stops with [`NlpqlStatus::Unbounded`].
     pub f_unbounded: f64,
+    /// Automatic scaling: variables whose start value exceeds 100 in magnitude are divided by
+    /// it, and the objective and each constraint whose gradient at the start exceeds 100 (in
+    /// the scaled variables) are scaled down to gradients of at most 100 (Ipopt's
+    /// gradient-based rule); all factors are rounded to powers of two, so a problem that needs
+    /// none is solved exactly as without scaling. Results are reported in the problem's own
+    /// units; the tolerances [`NlpqlOptions::tol`] apply to the scaled problem, while
+    /// [`NlpqlOptions::feas_tol`] stays in the constraints' own units.
+    #[serde(default = "default_scaling")]
+    pub scaling: bool,
+}
+
+fn default_scaling() -> bool {
+    true
 }
 
 impl Default for NlpqlOptions {
@@ -146,6 +163,7 @@ impl Default for NlpqlOptions {
             qp_max_iter: 200,
             qp_tol: 1e-11,
             f_unbounded: -1e30,
+            scaling: true,
         }
     }
 }
@@ -169,9 +187,27 @@ pub enum NlpqlStatus {
     NonFiniteValue,
     /// The objective fell below [`NlpqlOptions::f_unbounded`].
     Unbounded,
+    /// The line search stalled: for [`STALL_STEPS`] iterations in a row it accepted only steps
+    /// at the rounding level of x (below 1e-13 relative) that did not lower the merit function
+    /// beyond its rounding. The iterate cannot be improved to the accuracy of the function
+    /// values (typically finite-difference derivatives on a degenerate problem).
+    LineSearchStalled,
+    /// A feasible point where the QP step vanished (below `tol` relative to each variable) while
+    /// the QP's multipliers exceed 1e6 times `max(1, |grad f|)`, so the KKT test cannot pass:
+    /// no descent direction of the linearised problem exists, yet the multipliers are
+    /// unbounded, as where active constraints have parallel gradients and no constraint
+    /// qualification holds. Optimal to first order in the primal sense, not certified by the
+    /// KKT conditions.
+    PrimalStationary,
 }
 
-/// One SQP iteration, at the iterate where its QP was solved.
+/// Iterations of negligible accepted steps after which [`NlpqlStatus::LineSearchStalled`] is
+/// reported.
+pub const STALL_STEPS: usize = 5;
+
+/// One SQP iteration, at the iterate where its QP was solved. `x`, `f` and `max_violation` are
+/// in the problem's own units; the merit values, the KKT residual and the BFGS update are of
+/// the scaled problem (see [`NlpqlOptions::scaling`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IterationRecord {
     /// Iteration index (0 = the start point).
@@ -193,6 +229,27 @@ pub struct IterationRecord {
     pub elastic: bool,
     /// Relaxation variable delta of the elastic QP (0 otherwise).
     pub delta: f64,
+    /// Directional derivative of the merit function along the search direction at x, as the
+    /// line search used it (`None` on restoration steps and on the last record).
+    pub merit_slope: Option<f64>,
+    /// Merit function at the accepted point, same penalties (`None` if no step was accepted
+    /// or on restoration steps).
+    pub merit_accepted: Option<f64>,
+    /// The quasi-Newton update made after this step, if one was.
+    pub bfgs: Option<BfgsUpdate>,
+}
+
+/// One damped-BFGS update of the Lagrangian Hessian approximation B (Powell 1978).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BfgsUpdate {
+    /// The step `s = x_{k+1} - x_k`.
+    pub s: Vec<f64>,
+    /// The change of the Lagrangian gradient `y` (both gradients with the new multipliers).
+    pub y: Vec<f64>,
+    /// `B s` before the update (after the Shanno-Phua scaling of a first update).
+    pub bs_before: Vec<f64>,
+    /// `B s` after the update: the damped `eta = theta y + (1 - theta) B s`.
+    pub bs_after: Vec<f64>,
 }
 
 /// Outcome of [`solve`]; `x` and `f` are always finite.
@@ -217,9 +274,10 @@ pub struct NlpqlResult {
     pub active_inequalities: Vec<usize>,
     /// Largest constraint violation at `x`.
     pub max_violation: f64,
-    /// `||grad f - J^T u - lambda_lower + lambda_upper||_inf` at `x`.
+    /// `||grad f - J^T u - lambda_lower + lambda_upper||_inf` at `x`, of the scaled problem
+    /// (see [`NlpqlOptions::scaling`]).
     pub stationarity: f64,
-    /// `sum |u_j g_j|` plus the bounds' `lambda |x - bound|`.
+    /// `sum |u_j g_j|` plus the bounds' `lambda |x - bound|`, of the scaled problem.
     pub complementarity: f64,
     /// Max of stationarity, complementarity and violation.
     pub kkt_residual: f64,
@@ -404,10 +462,12 @@ impl Kkt {
     }
 }
 
-fn max_violation(g: &[f64], n_ineq: usize) -> f64 {
+/// The largest violation in the constraints' own units, of the scaled values `g` (see
+/// [`eval::Scaling`]).
+fn max_violation(g: &[f64], con_scale: &[f64], n_ineq: usize) -> f64 {
     g.iter()
         .enumerate()
-        .map(|(j, &v)| if j < n_ineq { (-v).max(0.0) } else { v.abs() })
+        .map(|(j, &v)| (if j < n_ineq { (-v).max(0.0) } else { v.abs() }) / con_scale[j])
         .fold(0.0, f64::max)
 }
 
@@ -436,6 +496,7 @@ fn kkt_measures(
     lower: &[f64],
     upper: &[f64],
     sol: &QpSolution,
+    con_scale: &[f64],
     n_ineq: usize,
 ) -> Kkt {
     let n = x.len();
@@ -462,7 +523,7 @@ fn kkt_measures(
         stationarity,
         scaled_stationarity,
         complementarity,
-        violation: max_violation(g, n_ineq),
+        violation: max_violation(g, con_scale, n_ineq),
     }
 }
 
@@ -506,12 +567,21 @@ fn merit_slope(
     slope
 }
 
+/// Powell's threshold: the damped update keeps `s^T eta >= POWELL_DAMPING s^T B s`.
+const POWELL_DAMPING: f64 = 0.2;
+
 /// Powell's damped BFGS update of `b` with the step `s` and the Lagrangian-gradient change
-/// `y`; returns false if the update was skipped (degenerate step).
-fn damped_bfgs(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>, first: bool) -> bool {
+/// `y`; returns the `B s` of the matrix that was updated (after the Shanno-Phua scaling of a
+/// first update), or `None` if the update was skipped (degenerate step).
+fn damped_bfgs(
+    b: &mut DMatrix<f64>,
+    s: &DVector<f64>,
+    y: &DVector<f64>,
+    first: bool,
+) -> Option<DVector<f64>> {
     let ss = s.dot(s);
     if ss <= f64::MIN_POSITIVE {
-        return false;
+        return None;
     }
     let sy = s.dot(y);
     if first && sy > 0.0 {
@@ -524,25 +594,25 @@ fn damped_bfgs(b: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>, first: 
     let bs = &*b * s;
     let sbs = s.dot(&bs);
     if sbs <= f64::MIN_POSITIVE * 1e10 {
-        return false;
+        return None;
     }
     // Powell's damping keeps s^T eta >= 0.2 s^T B s, so B stays positive definite.
-    let theta = if sy >= 0.2 * sbs {
+    let theta = if sy >= POWELL_DAMPING * sbs {
         1.0
     } else {
-        0.8 * sbs / (sbs - sy)
+        (1.0 - POWELL_DAMPING) * sbs / (sbs - sy)
     };
     let eta = y * theta + &bs * (1.0 - theta);
     let seta = s.dot(&eta);
     if seta.is_nan() || seta <= 0.0 || !seta.is_finite() {
-        return false;
+        return None;
     }
     let upd = &*b - &bs * bs.transpose() / sbs + &eta * eta.transpose() / seta;
     if upd.iter().any(|v| !v.is_finite()) {
-        return false;
+        return None;
     }
     *b = (&upd + upd.transpose()) * 0.5;
-    true
+    Some(bs)
 }
 
 /// Above this relaxation the restoration step follows the pure feasibility QP.
@@ -555,6 +625,338 @@ const R_MIN: f64 = 1.0;
 const R_MAX: f64 = 1e12;
 /// Upper limit of the elastic QP's penalty.
 const RHO_MAX: f64 = 1e12;
+/// QP multipliers above this many times `max(1, |grad f|)` mark a degenerate point, where
+/// [`NlpqlStatus::PrimalStationary`] may be reported.
+const DEGENERATE_MULTIPLIER: f64 = 1e6;
+/// Automatic scaling acts on variables of magnitude, and on gradients of size, above this.
+const SCALE_ABOVE: f64 = 100.0;
+
+/// The power of two nearest to `v > 0` (in the logarithm).
+fn power_of_two(v: f64) -> f64 {
+    2f64.powi(v.log2().round() as i32)
+}
+
+/// Clamps `x` into the box.
+fn project(x: &mut [f64], lower: &[f64], upper: &[f64]) {
+    for i in 0..x.len() {
+        x[i] = x[i].clamp(lower[i], upper[i]);
+    }
+}
+
+/// The current SQP iterate: the point, its function values and derivatives.
+struct Iterate {
+    x: Vec<f64>,
+    f: f64,
+    g: Vec<f64>,
+    grad: Vec<f64>,
+    jac: DMatrix<f64>,
+}
+
+/// A point accepted by a line search, with its function values.
+struct Trial {
+    /// Step length along the search direction.
+    alpha: f64,
+    x: Vec<f64>,
+    f: f64,
+    g: Vec<f64>,
+}
+
+/// The iterate's point and derivatives before [`Iterate::accept`] moved it.
+struct Previous {
+    x: Vec<f64>,
+    grad: Vec<f64>,
+    jac: DMatrix<f64>,
+}
+
+impl Iterate {
+    /// Moves to `trial` after evaluating its derivatives; `None`, without moving, if they are
+    /// not finite (the caller then stops with [`NlpqlStatus::NonFiniteValue`]).
+    fn accept<P: NlpProblem + ?Sized>(
+        &mut self,
+        ev: &mut Evaluator<'_, P>,
+        trial: Trial,
+    ) -> Option<Previous> {
+        let mut grad = vec![0.0; self.x.len()];
+        let mut jac = DMatrix::zeros(self.g.len(), self.x.len());
+        ev.derivatives(&trial.x, trial.f, &trial.g, &mut grad, &mut jac);
+        if grad.iter().chain(jac.iter()).any(|v| !v.is_finite()) {
+            return None;
+        }
+        self.f = trial.f;
+        self.g = trial.g;
+        Some(Previous {
+            x: std::mem::replace(&mut self.x, trial.x),
+            grad: std::mem::replace(&mut self.grad, grad),
+            jac: std::mem::replace(&mut self.jac, jac),
+        })
+    }
+}
+
+/// NLPQL's restoration step for an inconsistent linearisation: an Armijo search that reduces
+/// the l1 violation theta, along the elastic QP's step or, where that barely relaxes (delta
+/// near 1), along the pure feasibility QP's (min delta, objective and curvature dropped), so
+/// that a long step the elastic QP merely found too costly is still taken. The huge elastic
+/// multipliers are kept out of v and of B by the caller. `None`: not even the violation can be
+/// reduced along the linearisation's best direction, a stationary point of the violation to
+/// the accuracy reached (`Infeasible`).
+fn restoration_step<P: NlpProblem + ?Sized>(
+    ev: &mut Evaluator<'_, P>,
+    data: &QpData<'_>,
+    sol: &QpSolution,
+    it: &Iterate,
+    options: &NlpqlOptions,
+) -> Option<Trial> {
+    let (n, m, n_ineq) = (it.x.len(), it.g.len(), data.n_ineq);
+    let mut dir = sol.d.clone();
+    if sol.delta >= RESTORATION_DELTA {
+        let eye = DMatrix::<f64>::identity(n, n) * 1e-10;
+        let zero = vec![0.0; n];
+        let feas = QpData {
+            hessian: &eye,
+            grad: &zero,
+            ..*data
+        };
+        match solve_qp(&feas, Some(1.0), options.qp_max_iter, options.qp_tol) {
+            Ok(fs) if fs.delta >= INFEASIBLE_DELTA => return None,
+            Ok(fs) => dir = fs.d,
+            Err(_) => {}
+        }
+    }
+    let theta0 = l1_violation(&it.g, n_ineq);
+    let pred = theta0 - linearised_l1_violation(&it.g, &it.jac, &dir, n_ineq);
+    if pred <= 1e-12 * theta0.max(1.0) {
+        return None;
+    }
+    let mut alpha = 1.0;
+    let mut xt = vec![0.0; n];
+    let mut gt = vec![0.0; m];
+    for _ in 0..options.max_line_search {
+        for i in 0..n {
+            xt[i] = it.x[i] + alpha * dir[i];
+        }
+        project(&mut xt, ev.lower, ev.upper);
+        let ft = ev.objective(&xt);
+        ev.constraints(&xt, &mut gt);
+        if ft.is_finite()
+            && gt.iter().all(|v| v.is_finite())
+            && l1_violation(&gt, n_ineq) <= theta0 - options.armijo * alpha * pred
+        {
+            return Some(Trial {
+                alpha,
+                x: xt,
+                f: ft,
+                g: gt,
+            });
+        }
+        alpha *= 0.5;
+    }
+    None
+}
+
+/// A step accepted by [`merit_line_search`].
+struct MeritStep {
+    trial: Trial,
+    /// The multiplier estimate `v + alpha (u - v)` at the accepted point.
+    v: Vec<f64>,
+    /// The merit function there (same penalties).
+    merit: f64,
+}
+
+/// The Armijo rule `phi(alpha) <= phi(0) + mu alpha phi'(0)` on the merit function, with an
+/// allowance for the rounding of phi itself (`roundoff`) so that a step at the accuracy floor
+/// is not refused.
+fn armijo_holds(phi_alpha: f64, phi0: f64, alpha: f64, slope: f64, mu: f64, roundoff: f64) -> bool {
+    phi_alpha <= phi0 + mu * alpha * slope.min(0.0) + roundoff
+}
+
+/// Rounding of the merit function at `phi0`: the allowance of [`armijo_holds`].
+fn merit_roundoff(phi0: f64) -> f64 {
+    8.0 * f64::EPSILON * (1.0 + phi0.abs())
+}
+
+/// Armijo backtracking with safeguarded quadratic interpolation on the merit function along
+/// `(x, v) + alpha (d, u - v)`; `None` if no step of `max_line_search` trials is accepted.
+#[allow(clippy::too_many_arguments)]
+fn merit_line_search<P: NlpProblem + ?Sized>(
+    ev: &mut Evaluator<'_, P>,
+    it: &Iterate,
+    sol: &QpSolution,
+    v: &[f64],
+    r: &[f64],
+    phi0: f64,
+    slope: f64,
+    options: &NlpqlOptions,
+    n_ineq: usize,
+) -> Option<MeritStep> {
+    let (n, m) = (it.x.len(), it.g.len());
+    let roundoff = merit_roundoff(phi0);
+    let mut alpha = 1.0;
+    let mut xt = vec![0.0; n];
+    let mut gt = vec![0.0; m];
+    let mut vt = vec![0.0; m];
+    for _ in 0..options.max_line_search {
+        for i in 0..n {
+            xt[i] = it.x[i] + alpha * sol.d[i];
+        }
+        project(&mut xt, ev.lower, ev.upper);
+        for j in 0..m {
+            vt[j] = v[j] + alpha * (sol.u[j] - v[j]);
+        }
+        let ft = ev.objective(&xt);
+        ev.constraints(&xt, &mut gt);
+        if !ft.is_finite() || gt.iter().any(|v| !v.is_finite()) {
+            alpha *= 0.1;
+            continue;
+        }
+        let phit = merit(ft, &gt, &vt, r, n_ineq);
+        if armijo_holds(phit, phi0, alpha, slope, options.armijo, roundoff) {
+            return Some(MeritStep {
+                trial: Trial {
+                    alpha,
+                    x: xt,
+                    f: ft,
+                    g: gt,
+                },
+                v: vt,
+                merit: phit,
+            });
+        }
+        let denom = 2.0 * (phit - phi0 - slope * alpha);
+        let alpha_q = if slope < 0.0 && denom > 0.0 {
+            -slope * alpha * alpha / denom
+        } else {
+            0.1 * alpha
+        };
+        alpha = alpha_q.clamp(0.1 * alpha, 0.5 * alpha);
+    }
+    None
+}
+
+/// Variable scaling factors from the (projected) start point: variables above
+/// [`SCALE_ABOVE`] in magnitude are divided by it (rounded to a power of two).
+fn variable_scaling(x: &[f64]) -> Vec<f64> {
+    x.iter()
+        .map(|v| {
+            if v.abs() > SCALE_ABOVE {
+                power_of_two(v.abs())
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// Ipopt's gradient-based scaling of the objective and of each constraint, from their values
+/// and gradients at the start (in the scaled variables), which it rescales in place: a
+/// function whose largest gradient component exceeds [`SCALE_ABOVE`] is scaled down to it
+/// (rounded to a power of two).
+fn scale_functions(
+    scaling: &mut Scaling,
+    f: &mut f64,
+    g: &mut [f64],
+    grad: &mut [f64],
+    jac: &mut DMatrix<f64>,
+) {
+    let down = |gmax: f64| {
+        if gmax > SCALE_ABOVE {
+            1.0 / power_of_two(gmax / SCALE_ABOVE).max(1.0)
+        } else {
+            1.0
+        }
+    };
+    let obj = down(grad.iter().fold(0.0f64, |a, b| a.max(b.abs())));
+    scaling.obj = obj;
+    *f *= obj;
+    grad.iter_mut().for_each(|v| *v *= obj);
+    for j in 0..g.len() {
+        let c = down(jac.row(j).amax());
+        scaling.con[j] = c;
+        g[j] *= c;
+        jac.row_mut(j).iter_mut().for_each(|v| *v *= c);
+    }
+}
+
+/// Schittkowski's (1983) update of the merit function's penalties `r` for the QP step `sol`
+/// at iteration `k`: `r_j <- max(sigma_j r_j, 2 m (u_j - v_j)^2 / ((1 - delta) d^T B d))`.
+fn update_penalties(r: &mut [f64], sol: &QpSolution, v: &[f64], hess: &DMatrix<f64>, k: usize) {
+    let m = r.len();
+    let d = DVector::from_column_slice(&sol.d);
+    let dbd = d.dot(&(hess * &d)).max(f64::MIN_POSITIVE);
+    let one_minus_delta = (1.0 - sol.delta).max(1e-8);
+    for j in 0..m {
+        let sigma = (((k + 1) as f64) / r[j].sqrt()).min(1.0);
+        let need = 2.0 * m as f64 * (sol.u[j] - v[j]).powi(2) / (one_minus_delta * dbd);
+        r[j] = (sigma * r[j]).max(need).clamp(R_MIN, R_MAX);
+    }
+}
+
+/// The result in the problem's own units, from the last iterate and QP of the scaled problem.
+#[allow(clippy::too_many_arguments)]
+fn unscaled_result(
+    sc: Scaling,
+    c: Counters,
+    status: NlpqlStatus,
+    it: Iterate,
+    last_sol: Option<QpSolution>,
+    last_kkt: Kkt,
+    iterations: usize,
+    mut history: Vec<IterationRecord>,
+    active_tol: f64,
+    n_ineq: usize,
+) -> NlpqlResult {
+    let (n, m) = (it.x.len(), it.g.len());
+    let sol = last_sol.unwrap_or_else(|| QpSolution {
+        d: vec![0.0; n],
+        u: vec![0.0; m],
+        lam_lower: vec![0.0; n],
+        lam_upper: vec![0.0; n],
+        delta: 0.0,
+    });
+    let u_scale = sol.u[..n_ineq].iter().fold(1.0f64, |a, b| a.max(b.abs()));
+    let active_inequalities = (0..n_ineq)
+        .filter(|&j| sol.u[j] > active_tol * u_scale)
+        .collect();
+    let unscale_x = |z: &mut [f64]| z.iter_mut().zip(&sc.var).for_each(|(v, d)| *v *= d);
+    let mut x = it.x;
+    unscale_x(&mut x);
+    for h in &mut history {
+        unscale_x(&mut h.x);
+        h.f /= sc.obj;
+    }
+    let g: Vec<f64> = it.g.iter().zip(&sc.con).map(|(g, c)| g / c).collect();
+    // L = obj f - sum u_s,j con_j g_j = obj (f - sum u_j g_j) with u_j = u_s,j con_j / obj.
+    let multipliers = sol
+        .u
+        .iter()
+        .zip(&sc.con)
+        .map(|(u, c)| u * c / sc.obj)
+        .collect();
+    let bound = |lam: Vec<f64>| -> Vec<f64> {
+        lam.iter()
+            .zip(&sc.var)
+            .map(|(l, d)| l / (sc.obj * d))
+            .collect()
+    };
+    NlpqlResult {
+        status,
+        x,
+        f: it.f / sc.obj,
+        constraints: g,
+        multipliers,
+        lower_bound_multipliers: bound(sol.lam_lower),
+        upper_bound_multipliers: bound(sol.lam_upper),
+        active_inequalities,
+        max_violation: last_kkt.violation,
+        stationarity: last_kkt.stationarity,
+        complementarity: last_kkt.complementarity,
+        kkt_residual: last_kkt.residual(),
+        iterations,
+        n_function_evals: c.objective,
+        n_constraint_evals: c.constraints,
+        n_gradient_evals: c.sweeps,
+        history,
+    }
+}
 
 /// Solves the problem from `x0` (projected onto the bounds) by NLPQL.
 ///
@@ -581,19 +983,28 @@ pub fn solve<P: NlpProblem + ?Sized>(
         return Err(OptimError::NonFiniteStart { index, value });
     }
     let fixed: Vec<bool> = (0..n).map(|i| lower[i] == upper[i]).collect();
-    let project = |x: &mut [f64]| {
-        for i in 0..n {
-            x[i] = x[i].clamp(lower[i], upper[i]);
-        }
-    };
     let default_step = match options.fd {
         FiniteDiff::Forward => f64::EPSILON.sqrt(),
         FiniteDiff::Central => f64::EPSILON.cbrt(),
     };
+    let mut x = x0.to_vec();
+    project(&mut x, &lower, &upper);
+    let mut scaling = Scaling::identity(n, m);
+    if options.scaling {
+        scaling.var = variable_scaling(&x);
+    }
+    // From here on the solver works in the scaled variables z = x / var.
+    let scale_bound = |b: &[f64]| -> Vec<f64> { (0..n).map(|i| b[i] / scaling.var[i]).collect() };
+    let (lower, upper) = (scale_bound(&lower), scale_bound(&upper));
+    for i in 0..n {
+        x[i] /= scaling.var[i];
+    }
     let mut ev = Evaluator {
         problem,
         lower: &lower,
         upper: &upper,
+        scaling,
+        x_buf: vec![0.0; n],
         fd: options.fd,
         fd_rel_step: options.fd_rel_step.unwrap_or(default_step),
         force_fd: options.force_finite_differences,
@@ -601,8 +1012,6 @@ pub fn solve<P: NlpProblem + ?Sized>(
         counters: Counters::default(),
     };
 
-    let mut x = x0.to_vec();
-    project(&mut x);
     let mut f = ev.objective(&x);
     let mut g = vec![0.0; m];
     ev.constraints(&x, &mut g);
@@ -627,6 +1036,10 @@ pub fn solve<P: NlpProblem + ?Sized>(
             what: "constraint Jacobian",
         });
     }
+    if options.scaling {
+        scale_functions(&mut ev.scaling, &mut f, &mut g, &mut grad, &mut jac);
+    }
+    let mut it = Iterate { x, f, g, grad, jac };
 
     let mut hess = DMatrix::<f64>::identity(n, n);
     let mut fresh_hessian = true;
@@ -639,19 +1052,20 @@ pub fn solve<P: NlpProblem + ?Sized>(
         stationarity: f64::INFINITY,
         scaled_stationarity: f64::INFINITY,
         complementarity: 0.0,
-        violation: max_violation(&g, n_ineq),
+        violation: max_violation(&it.g, &ev.scaling.con, n_ineq),
     };
     let mut status = NlpqlStatus::MaxIterations;
     let mut iterations = 0;
+    let mut stalled_steps = 0;
 
     for k in 0..=options.max_iter {
-        let d_lower: Vec<f64> = (0..n).map(|i| lower[i] - x[i]).collect();
-        let d_upper: Vec<f64> = (0..n).map(|i| upper[i] - x[i]).collect();
+        let d_lower: Vec<f64> = (0..n).map(|i| lower[i] - it.x[i]).collect();
+        let d_upper: Vec<f64> = (0..n).map(|i| upper[i] - it.x[i]).collect();
         let data = QpData {
             hessian: &hess,
-            grad: &grad,
-            g: &g,
-            jac: &jac,
+            grad: &it.grad,
+            g: &it.g,
+            jac: &it.jac,
             n_ineq,
             d_lower: &d_lower,
             d_upper: &d_upper,
@@ -686,172 +1100,98 @@ pub fn solve<P: NlpProblem + ?Sized>(
                 break;
             }
         };
-        let kkt = kkt_measures(&x, &grad, &g, &jac, &lower, &upper, &sol, n_ineq);
+        let kkt = kkt_measures(
+            &it.x,
+            &it.grad,
+            &it.g,
+            &it.jac,
+            &lower,
+            &upper,
+            &sol,
+            &ev.scaling.con,
+            n_ineq,
+        );
+        let f_scale = it.f.abs().max(1.0);
         let converged = !elastic
-            && kkt.scaled_stationarity <= stationarity_tol(&ev, options) * f.abs().max(1.0)
-            && kkt.complementarity <= options.tol * f.abs().max(1.0)
+            && kkt.scaled_stationarity <= stationarity_tol(&ev, options) * f_scale
+            && kkt.complementarity <= options.tol * f_scale
             && kkt.violation <= options.feas_tol;
+        // Where the multipliers blow up (no constraint qualification: the KKT test cannot
+        // pass), the primal test, which needs none: at a feasible point the QP finds no step
+        // (relative to each variable).
+        let u_max = sol.u.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        let grad_max = it.grad.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        let step_vanished = !elastic
+            && u_max > DEGENERATE_MULTIPLIER * grad_max
+            && kkt.violation <= options.feas_tol
+            && (0..n).all(|i| sol.d[i].abs() <= options.tol * it.x[i].abs().max(1.0));
         let mut record = IterationRecord {
             iteration: k,
-            x: x.clone(),
-            f,
+            x: it.x.clone(),
+            f: it.f,
             max_violation: kkt.violation,
             kkt_residual: kkt.residual(),
             step_length: 0.0,
-            merit: merit(f, &g, &v, &r, n_ineq),
+            merit: merit(it.f, &it.g, &v, &r, n_ineq),
             elastic,
             delta: sol.delta,
+            merit_slope: None,
+            merit_accepted: None,
+            bfgs: None,
         };
         last_kkt = kkt;
-        if converged {
+        if converged || step_vanished || k == options.max_iter {
             last_sol = Some(sol);
             history.push(record);
-            status = NlpqlStatus::Converged;
-            break;
-        }
-        if k == options.max_iter {
-            last_sol = Some(sol);
-            history.push(record);
+            if converged {
+                status = NlpqlStatus::Converged;
+            } else if step_vanished {
+                status = NlpqlStatus::PrimalStationary;
+            }
             break;
         }
         iterations += 1;
 
         if elastic {
-            // Inconsistent linearisation: a restoration step that reduces the l1 violation
-            // theta, along the elastic QP's step or, where that barely relaxes (delta near 1),
-            // along the pure feasibility QP's (min delta, objective and curvature dropped), so
-            // that a long step the elastic QP merely found too costly is still taken. The
-            // huge elastic multipliers are kept out of v and of B.
-            let mut dir = sol.d.clone();
-            if sol.delta >= RESTORATION_DELTA {
-                let eye = DMatrix::<f64>::identity(n, n) * 1e-10;
-                let zero = vec![0.0; n];
-                let feas = QpData {
-                    hessian: &eye,
-                    grad: &zero,
-                    ..data
-                };
-                match solve_qp(&feas, Some(1.0), options.qp_max_iter, options.qp_tol) {
-                    Ok(fs) if fs.delta >= INFEASIBLE_DELTA => {
-                        last_sol = Some(sol);
-                        history.push(record);
-                        status = NlpqlStatus::Infeasible;
-                        break;
-                    }
-                    Ok(fs) => dir = fs.d,
-                    Err(_) => {}
-                }
-            }
-            let theta0 = l1_violation(&g, n_ineq);
-            let pred = theta0 - linearised_l1_violation(&g, &jac, &dir, n_ineq);
-            let mut alpha = 1.0;
-            let mut accepted = None;
-            let mut xt = vec![0.0; n];
-            let mut gt = vec![0.0; m];
-            if pred > 1e-12 * theta0.max(1.0) {
-                for _ in 0..options.max_line_search {
-                    for i in 0..n {
-                        xt[i] = x[i] + alpha * dir[i];
-                    }
-                    project(&mut xt);
-                    let ft = ev.objective(&xt);
-                    ev.constraints(&xt, &mut gt);
-                    if ft.is_finite()
-                        && gt.iter().all(|v| v.is_finite())
-                        && l1_violation(&gt, n_ineq) <= theta0 - options.armijo * alpha * pred
-                    {
-                        accepted = Some(ft);
-                        break;
-                    }
-                    alpha *= 0.5;
-                }
-            }
-            let Some(ft) = accepted else {
-                // Not even the violation can be reduced along the linearisation's best
-                // direction: a stationary point of the violation, to the accuracy reached.
-                last_sol = Some(sol);
+            let trial = restoration_step(&mut ev, &data, &sol, &it, options);
+            last_sol = Some(sol);
+            let Some(trial) = trial else {
                 history.push(record);
                 status = NlpqlStatus::Infeasible;
                 break;
             };
-            record.step_length = alpha;
+            record.step_length = trial.alpha;
             history.push(record);
-            let mut grad_t = vec![0.0; n];
-            let mut jac_t = DMatrix::zeros(m, n);
-            ev.derivatives(&xt, ft, &gt, &mut grad_t, &mut jac_t);
-            if grad_t.iter().chain(jac_t.iter()).any(|v| !v.is_finite()) {
-                last_sol = Some(sol);
+            if it.accept(&mut ev, trial).is_none() {
                 status = NlpqlStatus::NonFiniteValue;
                 break;
             }
-            x.copy_from_slice(&xt);
-            f = ft;
-            g.copy_from_slice(&gt);
-            grad = grad_t;
-            jac = jac_t;
-            last_sol = Some(sol);
             continue;
         }
 
         // Penalty update (Schittkowski 1983), then make sure (d, u - v) descends.
-        let d = DVector::from_column_slice(&sol.d);
-        let dbd = d.dot(&(&hess * &d)).max(f64::MIN_POSITIVE);
-        let one_minus_delta = (1.0 - sol.delta).max(1e-8);
-        for j in 0..m {
-            let sigma = (((k + 1) as f64) / r[j].sqrt()).min(1.0);
-            let need = 2.0 * m as f64 * (sol.u[j] - v[j]).powi(2) / (one_minus_delta * dbd);
-            r[j] = (sigma * r[j]).max(need).clamp(R_MIN, R_MAX);
-        }
-        let mut phi0 = merit(f, &g, &v, &r, n_ineq);
-        let mut slope = merit_slope(&grad, &g, &jac, &v, &r, &sol.d, &sol.u, n_ineq);
+        update_penalties(&mut r, &sol, &v, &hess, k);
+        let slope_at = |r: &[f64]| {
+            (
+                merit(it.f, &it.g, &v, r, n_ineq),
+                merit_slope(&it.grad, &it.g, &it.jac, &v, r, &sol.d, &sol.u, n_ineq),
+            )
+        };
+        let (mut phi0, mut slope) = slope_at(&r);
         let mut raises = 0;
         while slope >= 0.0 && raises < 8 && m > 0 {
             r.iter_mut().for_each(|rj| *rj = (*rj * 10.0).min(R_MAX));
-            phi0 = merit(f, &g, &v, &r, n_ineq);
-            slope = merit_slope(&grad, &g, &jac, &v, &r, &sol.d, &sol.u, n_ineq);
+            (phi0, slope) = slope_at(&r);
             raises += 1;
         }
         record.merit = phi0;
+        record.merit_slope = Some(slope);
 
-        // Armijo backtracking with safeguarded quadratic interpolation.
-        // Rounding of the merit itself, so that a step at the accuracy floor is not refused.
-        let roundoff = 8.0 * f64::EPSILON * (1.0 + phi0.abs());
-        let mut alpha = 1.0;
-        let mut accepted = None;
-        let mut xt = vec![0.0; n];
-        let mut gt = vec![0.0; m];
-        let mut vt = vec![0.0; m];
-        for _ in 0..options.max_line_search {
-            for i in 0..n {
-                xt[i] = x[i] + alpha * sol.d[i];
-            }
-            project(&mut xt);
-            for j in 0..m {
-                vt[j] = v[j] + alpha * (sol.u[j] - v[j]);
-            }
-            let ft = ev.objective(&xt);
-            ev.constraints(&xt, &mut gt);
-            if !ft.is_finite() || gt.iter().any(|v| !v.is_finite()) {
-                alpha *= 0.1;
-                continue;
-            }
-            let phit = merit(ft, &gt, &vt, &r, n_ineq);
-            if phit <= phi0 + options.armijo * alpha * slope.min(0.0) + roundoff {
-                accepted = Some((ft, phit));
-                break;
-            }
-            let denom = 2.0 * (phit - phi0 - slope * alpha);
-            let alpha_q = if slope < 0.0 && denom > 0.0 {
-                -slope * alpha * alpha / denom
-            } else {
-                0.1 * alpha
-            };
-            alpha = alpha_q.clamp(0.1 * alpha, 0.5 * alpha);
-        }
-        let Some((ft, _)) = accepted else {
+        let step = merit_line_search(&mut ev, &it, &sol, &v, &r, phi0, slope, options, n_ineq);
+        let Some(step) = step else {
             history.push(record);
+            last_sol = Some(sol);
             if fresh_hessian {
-                last_sol = Some(sol);
                 status = NlpqlStatus::LineSearchFailed;
                 break;
             }
@@ -859,76 +1199,65 @@ pub fn solve<P: NlpProblem + ?Sized>(
             hess = DMatrix::identity(n, n);
             fresh_hessian = true;
             r.iter_mut().for_each(|rj| *rj = R_MIN);
-            last_sol = Some(sol);
             continue;
         };
-        record.step_length = alpha;
-        history.push(record);
+        record.step_length = step.trial.alpha;
+        record.merit_accepted = Some(step.merit);
 
         // New point: derivatives, then the BFGS update with the new multipliers.
-        let mut grad_t = vec![0.0; n];
-        let mut jac_t = DMatrix::zeros(m, n);
-        ev.derivatives(&xt, ft, &gt, &mut grad_t, &mut jac_t);
-        if grad_t.iter().chain(jac_t.iter()).any(|v| !v.is_finite()) {
+        let Some(prev) = it.accept(&mut ev, step.trial) else {
+            history.push(record);
             last_sol = Some(sol);
             status = NlpqlStatus::NonFiniteValue;
             break;
-        }
+        };
         let u = DVector::from_column_slice(&sol.u);
-        let lag_grad_new = DVector::from_column_slice(&grad_t) - jac_t.tr_mul(&u);
-        let lag_grad_old = DVector::from_column_slice(&grad) - jac.tr_mul(&u);
-        let s = DVector::from_iterator(n, (0..n).map(|i| xt[i] - x[i]));
+        let lag_grad_new = DVector::from_column_slice(&it.grad) - it.jac.tr_mul(&u);
+        let lag_grad_old = DVector::from_column_slice(&prev.grad) - prev.jac.tr_mul(&u);
+        let s = DVector::from_iterator(n, (0..n).map(|i| it.x[i] - prev.x[i]));
         let y = lag_grad_new - lag_grad_old;
         // A step at the rounding level of x carries no curvature information, only noise.
-        let negligible = s.amax() <= 1e-13 * x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
-        if !negligible && damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
-            fresh_hessian = false;
+        let negligible = s.amax() <= 1e-13 * prev.x.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+        if negligible && step.merit > phi0 - merit_roundoff(phi0) {
+            stalled_steps += 1;
+        } else {
+            stalled_steps = 0;
         }
-        x.copy_from_slice(&xt);
-        f = ft;
-        g.copy_from_slice(&gt);
-        v.copy_from_slice(&vt);
-        grad = grad_t;
-        jac = jac_t;
+        if !negligible && let Some(bs) = damped_bfgs(&mut hess, &s, &y, fresh_hessian) {
+            fresh_hessian = false;
+            record.bfgs = Some(BfgsUpdate {
+                s: s.as_slice().to_vec(),
+                y: y.as_slice().to_vec(),
+                bs_before: bs.as_slice().to_vec(),
+                bs_after: (&hess * &s).as_slice().to_vec(),
+            });
+        }
+        history.push(record);
+        v = step.v;
         last_sol = Some(sol);
-        if f < options.f_unbounded {
+        if stalled_steps >= STALL_STEPS {
+            status = NlpqlStatus::LineSearchStalled;
+            break;
+        }
+        if it.f < options.f_unbounded {
             status = NlpqlStatus::Unbounded;
-            last_kkt.violation = max_violation(&g, n_ineq);
+            last_kkt.violation = max_violation(&it.g, &ev.scaling.con, n_ineq);
             break;
         }
     }
 
-    let sol = last_sol.unwrap_or_else(|| QpSolution {
-        d: vec![0.0; n],
-        u: vec![0.0; m],
-        lam_lower: vec![0.0; n],
-        lam_upper: vec![0.0; n],
-        delta: 0.0,
-    });
-    let u_scale = sol.u[..n_ineq].iter().fold(1.0f64, |a, b| a.max(b.abs()));
-    let active_inequalities = (0..n_ineq)
-        .filter(|&j| sol.u[j] > options.active_tol * u_scale)
-        .collect();
-    let c = ev.counters;
-    Ok(NlpqlResult {
+    Ok(unscaled_result(
+        ev.scaling,
+        ev.counters,
         status,
-        x,
-        f,
-        constraints: g,
-        multipliers: sol.u,
-        lower_bound_multipliers: sol.lam_lower,
-        upper_bound_multipliers: sol.lam_upper,
-        active_inequalities,
-        max_violation: last_kkt.violation,
-        stationarity: last_kkt.stationarity,
-        complementarity: last_kkt.complementarity,
-        kkt_residual: last_kkt.residual(),
+        it,
+        last_sol,
+        last_kkt,
         iterations,
-        n_function_evals: c.objective,
-        n_constraint_evals: c.constraints,
-        n_gradient_evals: c.sweeps,
         history,
-    })
+        options.active_tol,
+        n_ineq,
+    ))
 }
 
 #[cfg(test)]
@@ -944,12 +1273,23 @@ mod tests {
         let s = DVector::from_column_slice(&[0.3, -0.2]);
         let y = DVector::from_column_slice(&[0.9, -0.1]);
         assert!(s.dot(&y) >= 0.2 * s.dot(&(&b * &s)));
-        assert!(damped_bfgs(&mut b, &s, &y, false));
+        assert!(damped_bfgs(&mut b, &s, &y, false).is_some());
         assert!((&b * &s - &y).amax() < 1e-14);
         let y_neg = DVector::from_column_slice(&[-0.5, 0.4]);
-        assert!(damped_bfgs(&mut b, &s, &y_neg, false));
+        assert!(damped_bfgs(&mut b, &s, &y_neg, false).is_some());
         let eig = b.clone().symmetric_eigen().eigenvalues;
         assert!(eig.iter().all(|&l| l > 0.0), "{eig:?}");
+    }
+
+    // s^T y = 0.5 s^T B s lies between Powell's threshold 0.2 and a mistaken 0.8: no damping,
+    // so the update satisfies the plain secant condition B+ s = y (to rounding).
+    #[test]
+    fn powell_threshold_is_0_2() {
+        let mut b = DMatrix::identity(2, 2);
+        let s = DVector::from_column_slice(&[1.0, 0.0]);
+        let y = DVector::from_column_slice(&[0.5, 0.3]);
+        assert!(damped_bfgs(&mut b, &s, &y, false).is_some());
+        assert!((&b * &s - &y).amax() < 1e-15, "{b}");
     }
 
     // The analytic directional derivative of the merit function along (d, u - v) against a
