@@ -207,7 +207,7 @@ pub fn run_mlp_episode(env: &mut Env, policy: &MlpPolicy) -> Result<EpisodeSumma
     env.reset(None, None)?;
     let budget = env.episode_settings().max_control_steps() + 1;
     for _ in 0..budget {
-        let action = policy.forward(&env.observation()[..])? as f32;
+        let action = policy.forward(env.observation())? as f32;
         let r = env.step(action)?;
         if r.terminated || r.truncated {
             return env.summary().cloned().ok_or(PolicyError::NotEnded(budget));
