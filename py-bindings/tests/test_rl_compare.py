@@ -1,0 +1,85 @@
+"""ridegym.rl comparison half (issue 9): metrics, held-out episodes, oracle, compare."""
+
+import numpy as np
+import pytest
+
+from ridegym.rl import episodes as eps
+from ridegym.rl import metrics
+
+
+# --- metrics -----------------------------------------------------------------------------
+
+
+def test_matched_time_reduction_on_a_synthetic_curve_with_a_known_answer():
+    # A piecewise-linear "constant-speed curve", given unsorted: at 6.5 s it reads 16.0
+    # (halfway between 18 at 6 s and 14 at 7 s), so a mean peak of 12.0 there is 25 % below.
+    times = [7.0, 5.0, 6.0, 8.0]
+    peaks = [14.0, 20.0, 18.0, 12.0]
+    assert metrics.curve_peak_at(6.5, times, peaks) == pytest.approx(16.0, abs=1e-12)
+    assert metrics.matched_time_reduction(12.0, 6.5, times, peaks) == pytest.approx(0.25, abs=1e-12)
+    # On a knot the curve's own point; worse than the curve is a negative reduction.
+    assert metrics.matched_time_reduction(18.0, 6.0, times, peaks) == pytest.approx(0.0, abs=1e-12)
+    assert metrics.matched_time_reduction(21.0, 5.0, times, peaks) == pytest.approx(-0.05, abs=1e-12)
+
+
+def test_matched_time_reduction_refuses_to_extrapolate_the_curve():
+    with pytest.raises(metrics.CurveRangeError, match="outside the constant-speed curve"):
+        metrics.matched_time_reduction(10.0, 9.0, [5.0, 6.0], [20.0, 18.0])
+    with pytest.raises(ValueError, match="distinct"):
+        metrics.curve_peak_at(5.5, [5.0, 5.0, 6.0], [1.0, 2.0, 3.0])
+
+
+def test_iqm_is_rliables_25_percent_trimmed_mean():
+    # 8 scores: floor(0.25 * 8) = 2 dropped at each end -> mean of 3, 4, 5, 6.
+    assert metrics.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)
+    # 10 scores: 2 dropped at each end (floor(2.5)); an outlier does not move it.
+    assert metrics.iqm(list(range(9)) + [1e9]) == pytest.approx(np.mean(range(2, 8)))
+
+
+def test_bootstrap_ci_is_deterministic_and_brackets_the_mean():
+    rng = np.random.default_rng(5)
+    x = rng.normal(1.0, 0.5, size=40)
+    lo, hi = metrics.bootstrap_ci(x, seed=3, n_resamples=4000)
+    assert (lo, hi) == metrics.bootstrap_ci(x, seed=3, n_resamples=4000)
+    assert lo < x.mean() < hi
+    # The percentile interval of a mean of 40 N(., 0.5) draws is about +-1.96 * 0.5 / sqrt(40)
+    # = +-0.155 wide; resampling noise at 4000 resamples is a few per cent of that.
+    assert (hi - lo) / 2 == pytest.approx(1.96 * x.std() / np.sqrt(40), rel=0.15)
+    assert metrics.bootstrap_ci([2.5]) == (2.5, 2.5)
+
+
+def test_aggregate_over_seeds_and_unfinished_episodes():
+    scores = np.array([[0.1, 0.2], [0.3, 0.4], [0.2, 0.2], [0.0, 0.5], [0.25, 0.35]])
+    agg = metrics.aggregate(scores, seed=1, n_resamples=2000)
+    assert agg.mean == pytest.approx(scores.mean())
+    assert agg.iqm == pytest.approx(metrics.iqm(scores.reshape(-1)))
+    assert agg.ci_low <= agg.mean <= agg.ci_high
+    assert (agg.n_runs, agg.n_episodes) == (5, 2)
+    scores[0, 0] = np.nan
+    assert np.isnan(metrics.aggregate(scores).mean)
+
+
+# --- held-out episodes ---------------------------------------------------------------------
+
+
+def test_held_out_episodes_use_seeds_never_used_in_training_and_valid_settings():
+    from ridegym._settings import resolve
+
+    episodes = eps.held_out(("paper", "random"), n_random=8)
+    assert len(episodes) == 12
+    assert all(e.seed >= eps.HELD_OUT_SEED_BASE for e in episodes)
+    assert len({e.seed for e in episodes}) == len(episodes)
+    for e in episodes:
+        resolve(e.settings)  # the env's own validation accepts every episode
+    for e in episodes[4:]:
+        s = e.settings
+        assert 15.0 <= s["initial_speed_kmh"] <= 45.0
+        assert 0.03 <= s["bump_height_m"] <= 0.10
+        assert 6.0 <= s["bump_spacing_m"] <= 20.0
+        for key, (lo, hi) in eps.SUSPENSION_BOUNDS.items():
+            assert lo <= s[key] <= hi
+    assert eps.held_out(("random",), n_random=8) == episodes[4:]
+    with pytest.raises(ValueError, match="unknown set 'nope'"):
+        eps.held_out(("nope",))
+    with pytest.raises(ValueError, match="collide"):
+        eps.random_episodes(2, seed=5)
