@@ -71,7 +71,8 @@ class Episode:
     tags: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.seed < HELD_OUT_SEED_BASE:
+        # Tuning episodes of the preview controller are training draws (tags["set"] == "training").
+        if self.tags.get("set") != "training" and self.seed < HELD_OUT_SEED_BASE:
             raise ValueError(f"held-out episode {self.name!r}: seed {self.seed} < {HELD_OUT_SEED_BASE} may collide with training seeds")
 
     def with_settings(self, **overrides: Any) -> Episode:
