@@ -83,3 +83,36 @@ def test_held_out_episodes_use_seeds_never_used_in_training_and_valid_settings()
         eps.held_out(("nope",))
     with pytest.raises(ValueError, match="collide"):
         eps.random_episodes(2, seed=5)
+
+
+# --- oracle --------------------------------------------------------------------------------
+
+# A short road (two bumps, short run-in and run-out) so that one simulation is a few ms.
+SHORT_ROAD = dict(n_bumps=2, first_bump_x_m=4.0, bump_spacing_m=6.0, run_out_m=1.0, time_limit_s=10.0)
+
+
+def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp_path):
+    from ridegym.rl import methods, oracle
+
+    episode = eps.Episode("short", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE)
+    curve = methods.constant_speed_curves([episode], ratios=(1.0,))[0]
+    target = curve.times[0] * 1.1  # 10 % slower than constant speed: the oracle must brake
+    cache = tmp_path / "oracle.json"
+    (res,) = oracle.solve([(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=lambda *_: None)
+    assert res.feasible
+    assert abs(res.traverse_time - target) <= res.tolerance == oracle.TIME_TOLERANCE_S
+    # Feasible profile: every command within the planning limits (v1's [-2, 2] m/s^2).
+    lo, hi = methods.PLANNING_ACCEL_LIMITS
+    assert res.accels and all(lo - 1e-6 <= a <= hi + 1e-6 for a in res.accels)
+    # The profile is open-loop: replayed step by step, it reproduces the episode exactly.
+    (replay,) = methods.rollout(methods.OpenLoopPolicy([res.accels]), [episode], method="replay")
+    assert replay.finished
+    assert replay.traverse_time == pytest.approx(res.traverse_time, abs=1e-9)
+    assert replay.mean_peak == pytest.approx(res.mean_peak, abs=1e-9)
+    # Never worse than its warm start (the tuned preview controller scaled to the target time),
+    # which generation 0 evaluates.
+    if abs(res.start_traverse_time - target) <= res.tolerance:
+        assert res.mean_peak <= res.start_mean_peak + 1e-12
+    # Cached: a second call reads the file instead of simulating.
+    (again,) = oracle.solve([(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=None)
+    assert again == res

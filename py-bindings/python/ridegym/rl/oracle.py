@@ -1,0 +1,337 @@
+"""The oracle: for one evaluation episode and a prescribed traverse time T*, the open-loop
+acceleration profile that minimises the mean peak, found by direct optimisation (CMA-ES, the
+``cma`` package) on the real simulator, the candidates of every problem simulated side by side
+in one Rust vector env.
+
+Parametrisation (knots over road position): a speed plan over the front-axle position with
+one crossing speed per axle impact (front and rear axle at each bump: 2 n knots), one speed
+cap per stretch between impacts (2 n knots), and the planning deceleration, the braking margin
+and the hold length of the preview controller (3 globals); between knots the plan brakes on
+constant-deceleration curves into each impact (see :mod:`ridegym.rl.preview`, of which this is
+the per-bump generalisation). A dead-beat tracker turns the plan into accelerations within
+[-2, +2] m/s^2 (v1's authority). The episode is deterministic, so the realised per-step
+acceleration sequence IS an open-loop profile: it is what the oracle returns and stores, and
+replaying it open-loop (:class:`ridegym.rl.methods.OpenLoopPolicy`) reproduces the episode
+(a test pins this).
+
+Traverse time: matched by an exact penalty, ``P + 50 * max(0, |T - T*| - tol/2)`` (50 m/s^2
+per s, 25x the constant-speed curve's slope near 25 km/h, so missing the time never pays);
+the result is the best candidate with ``|T - T*| <= tol`` (default 0.05 s).
+
+Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a solve (popsize x
+generations simulations) takes minutes; results are cached in ``<out>/oracle.json`` keyed by
+the episode's settings, T*, the budget and the seed, and ``ridegym-rl oracle`` computes them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._settings import resolve
+from . import episodes as episodes_mod
+from .episodes import Episode
+from .methods import PLANNING_ACCEL_LIMITS, Road, SpeedPlanPolicy, constant_speed_curves, rollout
+from .preview import PreviewParams, load_params
+
+__all__ = ["OracleResult", "add_arguments", "run", "solve"]
+
+#: Penalty slope on a missed traverse time (m/s^2 per s).
+TIME_PENALTY = 50.0
+#: Default traverse-time tolerance (s): 0.05 s is about 0.1 m/s^2 on the constant-speed curve
+#: near 25 km/h (slope ~2 m/s^2 per s), well under 1 % of the mean peak.
+TIME_TOLERANCE_S = 0.05
+#: Version of the parametrisation and objective, part of the cache key.
+ORACLE_VERSION = 1
+
+
+@dataclass
+class OracleResult:
+    """The oracle's solution of one (episode, target time) problem."""
+
+    episode: str
+    target_time: float
+    tolerance: float
+    feasible: bool
+    mean_peak: float
+    traverse_time: float
+    peaks: list[float]
+    accels: list[float]
+    plan: list[float]
+    evaluations: int
+    generations: int
+    popsize: int
+    seed: int
+    wall_s: float
+    key: str = ""
+    history: list[float] = field(default_factory=list)
+    start_mean_peak: float = math.nan
+    start_traverse_time: float = math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class _Plan:
+    """The decoded decision vector of one problem (speeds m/s, positions m)."""
+
+    def __init__(self, road: Road, v_initial: float, z: np.ndarray) -> None:
+        n = road.starts.size
+        lo, hi = _box(n)
+        p = lo + np.clip(z, 0.0, 1.0) * (hi - lo)
+        self.front = p[:n] * v_initial
+        self.rear = p[n : 2 * n] * v_initial
+        self.cap_mid = p[2 * n : 3 * n] * v_initial
+        self.cap_after = p[3 * n : 4 * n] * v_initial
+        self.b, self.margin, self.hold = p[4 * n :]
+        self.road = road
+        self.v_initial = v_initial
+        # Impacts in front-axle coordinates, sorted (front j, rear j, front j+1, ...).
+        self.x_imp = np.concatenate([road.starts, road.rear_impacts])
+        self.v_imp = np.concatenate([self.front, self.rear])
+
+    def speed(self, x: float) -> float:
+        r = self.road
+        if x < r.starts[0]:
+            cap = self.v_initial
+        else:
+            j = int(np.searchsorted(r.starts, x, side="right") - 1)
+            cap = self.cap_mid[j] if x < r.rear_impacts[j] else self.cap_after[j]
+        ahead = x <= self.x_imp + self.hold
+        if not ahead.any():
+            return float(cap)
+        d = np.maximum(self.x_imp[ahead] - self.margin - x, 0.0)
+        return float(min(cap, np.sqrt(self.v_imp[ahead] ** 2 + 2.0 * self.b * d).min()))
+
+
+def _box(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the decision vector: speeds as fractions of the initial speed, then b
+    (m/s^2), margin (m), hold (m)."""
+    lo = np.concatenate([np.full(2 * n, 0.25), np.full(2 * n, 0.4), [0.3, -0.5, -0.3]])
+    hi = np.concatenate([np.full(2 * n, 1.5), np.full(2 * n, 1.9), [abs(PLANNING_ACCEL_LIMITS[0]), 2.0, 1.0]])
+    return lo, hi
+
+
+def _z_of_preview(n: int, p: PreviewParams, scale: float) -> np.ndarray:
+    lo, hi = _box(n)
+    x = np.concatenate(
+        [
+            np.full(n, p.front_ratio * scale),
+            np.full(n, p.rear_ratio * scale),
+            np.full(2 * n, p.cap_ratio * scale),
+            [p.plan_decel_m_per_s2, p.margin_m, p.hold_m],
+        ]
+    )
+    return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+
+
+class _PlanPolicy(SpeedPlanPolicy):
+    """Tracks one decoded plan per sub-env."""
+
+    def __init__(self, zs: Sequence[np.ndarray]) -> None:
+        self.zs = [np.asarray(z, dtype=float) for z in zs]
+        self.plans: list[_Plan] = []
+        super().__init__(lambda i, x: self.plans[i].speed(x))
+
+    def on_settings(self) -> None:
+        self.plans = [_Plan(r, s["initial_speed_kmh"] / 3.6, z) for r, s, z in zip(self.roads, self.settings, self.zs, strict=True)]
+
+
+def _evaluate(zs: Sequence[np.ndarray], eps: Sequence[Episode], *, trace: bool = False, num_threads: int = 0) -> list[Any]:
+    return rollout(_PlanPolicy(zs), eps, method="oracle", trace=trace, num_threads=num_threads)
+
+
+def _objective(r: Any, target: float, tol: float) -> float:
+    if not r.finished:
+        return 1e6
+    return r.mean_peak + TIME_PENALTY * max(0.0, abs(r.traverse_time - target) - 0.5 * tol)
+
+
+def cache_key(episode: Episode, target: float, generations: int, popsize: int, seed: int, tol: float) -> str:
+    s = resolve(dict(episode.settings))
+    blob = json.dumps(
+        {"v": ORACLE_VERSION, "settings": s, "target": round(target, 6), "g": generations, "p": popsize, "seed": seed, "tol": tol},
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def solve(
+    problems: Sequence[tuple[Episode, float]],
+    *,
+    generations: int = 20,
+    popsize: int = 10,
+    seed: int = 0,
+    tolerance: float = TIME_TOLERANCE_S,
+    sigma0: float = 0.08,
+    cache: Path | None = None,
+    num_threads: int = 0,
+    log: Any = print,
+) -> list[OracleResult]:
+    """Solves every (episode, target traverse time) problem, CMA-ES instances in lockstep so
+    that each generation of all problems is one parallel batch. Cached in ``cache`` (a JSON
+    file) when given."""
+    import cma
+
+    cached: dict[str, Any] = json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
+    keys = [cache_key(e, t, generations, popsize, seed, tolerance) for e, t in problems]
+    todo = [k for k, key in enumerate(keys) if key not in cached]
+    t0 = time.time()
+    if todo:
+        params = load_params()
+        # Warm start: the tuned preview controller, its speeds scaled so the traverse time is
+        # near the target (one batch of scales per problem, interpolated).
+        scales = np.linspace(0.6, 1.5, 7)
+        jobs = [(k, s) for k in todo for s in scales]
+        eps = [problems[k][0] for k, _ in jobs]
+        nb = [int(resolve(dict(e.settings))["n_bumps"]) for e in eps]
+        res = _evaluate([_z_of_preview(n, params, s) for n, (_, s) in zip(nb, jobs, strict=True)], eps, num_threads=num_threads)
+        start: dict[int, np.ndarray] = {}
+        start_res: dict[int, Any] = {}
+        for k in todo:
+            rs = [(s, r) for (kk, s), r in zip(jobs, res, strict=True) if kk == k and r.finished]
+            target = problems[k][1]
+            n = int(resolve(dict(problems[k][0].settings))["n_bumps"])
+            if len(rs) >= 2:
+                ts = np.array([r.traverse_time for _, r in rs])
+                ss = np.array([s for s, _ in rs])
+                order = np.argsort(ts)
+                s_best = float(np.interp(target, ts[order], ss[order]))
+            else:
+                s_best = 1.0
+            start[k] = _z_of_preview(n, params, s_best)
+            start_res[k] = min(((s, r) for s, r in rs), key=lambda sr: abs(sr[1].traverse_time - target), default=(None, None))[1]
+        ess = {
+            k: cma.CMAEvolutionStrategy(start[k], sigma0, {"popsize": popsize, "bounds": [0.0, 1.0], "seed": seed + 1 + k, "verbose": -9})
+            for k in todo
+        }
+        best: dict[int, tuple[float, np.ndarray | None, Any]] = {k: (math.inf, None, None) for k in todo}
+        history: dict[int, list[float]] = {k: [] for k in todo}
+        evals = {k: 0 for k in todo}
+        # Generation 0 also evaluates the warm start itself, so the result is never worse.
+        for g in range(generations):
+            asks = {k: ess[k].ask() for k in todo}
+            if g == 0:
+                for k in todo:
+                    asks[k][0] = start[k].copy()
+            flat = [(k, i) for k in todo for i in range(popsize)]
+            res = _evaluate([np.asarray(asks[k][i]) for k, i in flat], [problems[k][0] for k, _ in flat], num_threads=num_threads)
+            fvals: dict[int, list[float]] = {k: [0.0] * popsize for k in todo}
+            for (k, i), r in zip(flat, res, strict=True):
+                target = problems[k][1]
+                f = _objective(r, target, tolerance)
+                fvals[k][i] = f
+                evals[k] += 1
+                if r.finished and abs(r.traverse_time - target) <= tolerance and r.mean_peak < best[k][0]:
+                    best[k] = (r.mean_peak, np.asarray(asks[k][i]), r)
+            for k in todo:
+                ess[k].tell(asks[k], fvals[k])
+                history[k].append(best[k][0])
+            log(
+                f"oracle: generation {g + 1}/{generations} ({time.time() - t0:.0f} s): "
+                + ", ".join(f"{problems[k][0].name}@{problems[k][1]:.2f}s {best[k][0]:.3f}" for k in todo)
+            )
+        # The winners' traces: the realised accelerations (the open-loop profile).
+        win = [k for k in todo if best[k][1] is not None]
+        traced = _evaluate([best[k][1] for k in win], [problems[k][0] for k in win], trace=True, num_threads=num_threads) if win else []
+        by_k = dict(zip(win, traced, strict=True))
+        wall = time.time() - t0
+        for k in todo:
+            e, target = problems[k]
+            r = by_k.get(k)
+            sr = start_res.get(k)
+            feasible = r is not None and r.finished and abs(r.traverse_time - target) <= tolerance
+            out = OracleResult(
+                episode=e.name,
+                target_time=target,
+                tolerance=tolerance,
+                feasible=bool(feasible),
+                mean_peak=r.mean_peak if r is not None else math.nan,
+                traverse_time=r.traverse_time if r is not None else math.nan,
+                peaks=r.peaks if r is not None else [],
+                accels=list(r.trace["a"]) if r is not None and r.trace else [],
+                plan=[float(v) for v in best[k][1]] if best[k][1] is not None else [],
+                evaluations=evals[k],
+                generations=generations,
+                popsize=popsize,
+                seed=seed,
+                wall_s=wall,
+                key=keys[k],
+                history=history[k],
+                start_mean_peak=sr.mean_peak if sr is not None else math.nan,
+                start_traverse_time=sr.traverse_time if sr is not None else math.nan,
+            )
+            cached[keys[k]] = out.as_dict()
+        if cache is not None:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(".tmp")
+            tmp.write_text(json.dumps(cached, indent=1) + "\n")
+            tmp.replace(cache)
+    return [OracleResult(**cached[key]) for key in keys]
+
+
+def default_targets(episodes: Sequence[Episode], factors: Sequence[float] = (1.0, 1.2, 1.4), *, num_threads: int = 0) -> dict[str, list[float]]:
+    """Target traverse times of each episode: its constant-speed traverse time at its initial
+    speed times ``factors`` (1.0 is the matched time of method A itself)."""
+    curves = constant_speed_curves(episodes, ratios=(1.0,), num_threads=num_threads)
+    return {c.episode: [c.times[0] * f for f in factors] for c in curves}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``ridegym-rl oracle`` options."""
+    p.add_argument("--episodes", default="paper", help="held-out sets, comma-separated: paper, random (default paper)")
+    p.add_argument("--only", default=None, help="comma-separated episode names to solve (default all of the sets)")
+    p.add_argument("--n-random", type=int, default=16, help="size of the random held-out set")
+    p.add_argument("--factors", default="1.0,1.2,1.4", help="target times as multiples of each episode's constant-speed traverse time")
+    p.add_argument("--generations", type=int, default=20)
+    p.add_argument("--popsize", type=int, default=10)
+    p.add_argument("--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
+    p.add_argument("--out", type=Path, default=Path("comparison"), help="output folder (cache: <out>/oracle.json)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``ridegym-rl oracle``: solves the problems (or reads them from the cache) and prints
+    the results."""
+    eps = episodes_mod.held_out([s.strip() for s in args.episodes.split(",") if s.strip()], n_random=args.n_random)
+    if args.only:
+        names = {s.strip() for s in args.only.split(",")}
+        unknown = names - {e.name for e in eps}
+        if unknown:
+            raise SystemExit(f"--only: unknown episode(s) {sorted(unknown)}; known: {[e.name for e in eps]}")
+        eps = [e for e in eps if e.name in names]
+    factors = [float(f) for f in args.factors.split(",")]
+    targets = default_targets(eps, factors, num_threads=args.threads)
+    problems = [(e, t) for e in eps for t in targets[e.name]]
+    results = solve(
+        problems,
+        generations=args.generations,
+        popsize=args.popsize,
+        seed=args.seed,
+        tolerance=args.tolerance,
+        cache=Path(args.out) / "oracle.json",
+        num_threads=args.threads,
+    )
+    for r in results:
+        print(
+            f"{r.episode} T*={r.target_time:.3f} s: mean peak {r.mean_peak:.3f} m/s^2 at {r.traverse_time:.3f} s"
+            f" ({'feasible' if r.feasible else 'INFEASIBLE'}; warm start {r.start_mean_peak:.3f} at {r.start_traverse_time:.3f} s;"
+            f" {r.evaluations} simulations)"
+        )
+    return 0 if all(r.feasible for r in results) else 1
+
+
+if __name__ == "__main__":
+    _p = argparse.ArgumentParser(prog="python -m ridegym.rl.oracle")
+    add_arguments(_p)
+    raise SystemExit(run(_p.parse_args()))
