@@ -116,3 +116,66 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
     # Cached: a second call reads the file instead of simulating.
     (again,) = oracle.solve([(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=None)
     assert again == res
+
+
+# --- compare -------------------------------------------------------------------------------
+
+
+def _tiny_run(run_dir, env_id, seed):
+    """An untrained PPO saved as ridegym-rl train lays out a run (model, meta, one checkpoint)."""
+    import gymnasium as gym
+    import json
+
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", gym.make(env_id, **SHORT_ROAD), n_steps=16, batch_size=16, seed=seed, device="cpu")
+    run_dir.mkdir(parents=True)
+    model.save(run_dir / "model.zip")
+    (run_dir / "checkpoints").mkdir()
+    model.save(run_dir / "checkpoints" / "step_16.zip")
+    (run_dir / "checkpoints" / "index.csv").write_text("env_steps,wall_s,path\n16,0.5,checkpoints/step_16.zip\n")
+    (run_dir / "meta.json").write_text(json.dumps({"env_id": env_id, "algo": "ppo", "seed": seed}))
+
+
+def _tiny_episodes():
+    return [
+        eps.Episode("short-25", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE, {"set": "paper"}),
+        eps.Episode("short-35", {"initial_speed_kmh": 35.0, "bump_height_m": 0.08, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE + 1, {"set": "random"}),
+    ]
+
+
+def test_compare_is_deterministic_for_a_seed(tmp_path):
+    from ridegym.rl import compare, methods
+
+    env_id = methods.default_env_id()
+    for s in (0, 1):
+        _tiny_run(tmp_path / "runs" / f"ppo-seed{s}", env_id, s)
+    runs = compare.find_runs([tmp_path / "runs"])
+    assert list(runs) == ["ppo"] and len(runs["ppo"]) == 2
+    docs = []
+    for k in (1, 2):
+        out = tmp_path / f"out{k}"
+        docs.append(compare.compare(_tiny_episodes(), runs=runs, out=out, seed=3, env_id=env_id, oracle="off", log=lambda *_: None))
+    a = (tmp_path / "out1" / "comparison.json").read_bytes()
+    assert a == (tmp_path / "out2" / "comparison.json").read_bytes()
+    assert (tmp_path / "out1" / "comparison.md").read_text() == (tmp_path / "out2" / "comparison.md").read_text()
+    doc = docs[0]
+    assert set(doc["methods"]) == {"constant", "pid", "lqr", "preview"}
+    # Method A at its own speed lies on its own curve: reduction 0 (to round-off).
+    for r in doc["methods"]["constant"]["episodes"]:
+        assert r["matched_time_reduction"] == pytest.approx(0.0, abs=1e-12)
+    agg = doc["learned"]["ppo"]["aggregate"]["all"]
+    assert agg["n_runs"] == 2 and agg["episodes_x_seeds"] == 4
+    assert len(doc["learning_curves"]["ppo"][0]) == 1
+    for name in ("pareto.png", "speed_profile.png", "peaks_per_bump.png", "learning_curves.png"):
+        assert (tmp_path / "out1" / name).stat().st_size > 1000
+
+
+def test_compare_refuses_a_model_trained_for_another_env_version(tmp_path):
+    from ridegym.rl import compare, methods
+
+    _tiny_run(tmp_path / "runs" / "ppo-seed0", methods.V0_ENV_ID, 0)
+    runs = compare.find_runs([tmp_path / "runs"])
+    with pytest.raises(methods.EnvVersionMismatch, match="trained for 'ridegym/SpeedBumps-v0'.*SpeedBumps-v9"):
+        compare.compare(_tiny_episodes(), runs=runs, out=tmp_path / "out", env_id="ridegym/SpeedBumps-v9", oracle="off", log=None)
+    assert not (tmp_path / "out" / "comparison.json").exists()

@@ -291,7 +291,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", default="paper", help="held-out sets, comma-separated: paper, random (default paper)")
     p.add_argument("--only", default=None, help="comma-separated episode names to solve (default all of the sets)")
     p.add_argument("--n-random", type=int, default=16, help="size of the random held-out set")
-    p.add_argument("--factors", default="1.0,1.2,1.4", help="target times as multiples of each episode's constant-speed traverse time")
+    p.add_argument("--factors", default="1.0,1.2,1.4", help="target times as multiples of each episode's constant-speed traverse time (compare looks for 1.0,1.2,1.4)")
     p.add_argument("--generations", type=int, default=20)
     p.add_argument("--popsize", type=int, default=10)
     p.add_argument("--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)")
