@@ -117,7 +117,7 @@ def _box(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the decision vector: speeds as fractions of the initial speed, then b
     (m/s^2), margin (m), hold (m)."""
     lo = np.concatenate([np.full(2 * n, 0.25), np.full(2 * n, 0.4), [0.3, -0.5, -0.3]])
-    hi = np.concatenate([np.full(2 * n, 1.5), np.full(2 * n, 1.9), [abs(PLANNING_ACCEL_LIMITS[0]), 2.0, 1.0]])
+    hi = np.concatenate([np.full(2 * n, 1.6), np.full(2 * n, 2.5), [abs(PLANNING_ACCEL_LIMITS[0]), 2.0, 1.0]])
     return lo, hi
 
 
@@ -190,7 +190,7 @@ def solve(
         params = load_params()
         # Warm start: the tuned preview controller, its speeds scaled so the traverse time is
         # near the target (one batch of scales per problem, interpolated).
-        scales = np.linspace(0.6, 1.5, 7)
+        scales = np.linspace(0.6, 2.0, 8)
         jobs = [(k, s) for k in todo for s in scales]
         eps = [problems[k][0] for k, _ in jobs]
         nb = [int(resolve(dict(e.settings))["n_bumps"]) for e in eps]
