@@ -101,7 +101,7 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
     (res,) = oracle.solve([(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=lambda *_: None)
     assert res.feasible
     assert abs(res.traverse_time - target) <= res.tolerance == oracle.TIME_TOLERANCE_S
-    # Feasible profile: every command within the planning limits (v1's [-2, 2] m/s^2).
+    # Feasible profile: every command within the planning limits (v0's [-4, 2] m/s^2).
     lo, hi = methods.PLANNING_ACCEL_LIMITS
     assert res.accels and all(lo - 1e-6 <= a <= hi + 1e-6 for a in res.accels)
     # The profile is open-loop: replayed step by step, it reproduces the episode exactly.
@@ -121,20 +121,31 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
 # --- compare -------------------------------------------------------------------------------
 
 
-def _tiny_run(run_dir, env_id, seed):
-    """An untrained PPO saved as ridegym-rl train lays out a run (model, meta, one checkpoint)."""
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    """One untrained PPO zip (made once: creating models is the slow part of these tests)."""
     import gymnasium as gym
-    import json
-
     from stable_baselines3 import PPO
 
-    model = PPO("MlpPolicy", gym.make(env_id, **SHORT_ROAD), n_steps=16, batch_size=16, seed=seed, device="cpu")
-    run_dir.mkdir(parents=True)
-    model.save(run_dir / "model.zip")
-    (run_dir / "checkpoints").mkdir()
-    model.save(run_dir / "checkpoints" / "step_16.zip")
+    from ridegym.rl import methods
+
+    env_id = methods.default_env_id()
+    model = PPO("MlpPolicy", gym.make(env_id, **SHORT_ROAD), n_steps=16, batch_size=16, seed=0, device="cpu")
+    path = tmp_path_factory.mktemp("model") / "model.zip"
+    model.save(path)
+    return path, env_id
+
+
+def _tiny_run(run_dir, zip_path, env_id, seed):
+    """A run laid out as ridegym-rl train does (model, meta, one checkpoint in index.csv)."""
+    import json
+    import shutil
+
+    (run_dir / "checkpoints").mkdir(parents=True)
+    shutil.copy(zip_path, run_dir / "model.zip")
+    shutil.copy(zip_path, run_dir / "checkpoints" / "step_16.zip")
     (run_dir / "checkpoints" / "index.csv").write_text("env_steps,wall_s,path\n16,0.5,checkpoints/step_16.zip\n")
-    (run_dir / "meta.json").write_text(json.dumps({"env_id": env_id, "algo": "ppo", "seed": seed}))
+    (run_dir / "meta.json").write_text(json.dumps({"env_id": env_id, "env_version": env_id[-2:], "algo": "ppo", "seed": seed}))
 
 
 def _tiny_episodes():
@@ -144,18 +155,23 @@ def _tiny_episodes():
     ]
 
 
-def test_compare_is_deterministic_for_a_seed(tmp_path):
-    from ridegym.rl import compare, methods
+def test_compare_is_deterministic_for_a_seed(tmp_path, tiny_model):
+    from ridegym.rl import compare
 
-    env_id = methods.default_env_id()
+    zip_path, env_id = tiny_model
     for s in (0, 1):
-        _tiny_run(tmp_path / "runs" / f"ppo-seed{s}", env_id, s)
+        _tiny_run(tmp_path / "runs" / f"ppo-seed{s}", zip_path, env_id, s)
     runs = compare.find_runs([tmp_path / "runs"])
     assert list(runs) == ["ppo"] and len(runs["ppo"]) == 2
     docs = []
     for k in (1, 2):
         out = tmp_path / f"out{k}"
-        docs.append(compare.compare(_tiny_episodes(), runs=runs, out=out, seed=3, env_id=env_id, oracle="off", log=lambda *_: None))
+        # Plots once (they are slow to draw, and not part of the determinism claim).
+        docs.append(
+            compare.compare(
+                _tiny_episodes(), runs=runs, out=out, seed=3, env_id=env_id, oracle="off", curve_ratios=(0.8, 1.0, 1.25), plots=k == 1, log=lambda *_: None
+            )
+        )
     a = (tmp_path / "out1" / "comparison.json").read_bytes()
     assert a == (tmp_path / "out2" / "comparison.json").read_bytes()
     assert (tmp_path / "out1" / "comparison.md").read_text() == (tmp_path / "out2" / "comparison.md").read_text()
@@ -171,10 +187,11 @@ def test_compare_is_deterministic_for_a_seed(tmp_path):
         assert (tmp_path / "out1" / name).stat().st_size > 1000
 
 
-def test_compare_refuses_a_model_trained_for_another_env_version(tmp_path):
+def test_compare_refuses_a_model_trained_for_another_env_version(tmp_path, tiny_model):
     from ridegym.rl import compare, methods
 
-    _tiny_run(tmp_path / "runs" / "ppo-seed0", methods.V0_ENV_ID, 0)
+    zip_path, env_id = tiny_model
+    _tiny_run(tmp_path / "runs" / "ppo-seed0", zip_path, methods.V0_ENV_ID, 0)
     runs = compare.find_runs([tmp_path / "runs"])
     with pytest.raises(methods.EnvVersionMismatch, match="trained for 'ridegym/SpeedBumps-v0'.*SpeedBumps-v9"):
         compare.compare(_tiny_episodes(), runs=runs, out=tmp_path / "out", env_id="ridegym/SpeedBumps-v9", oracle="off", log=None)

@@ -28,6 +28,7 @@ from . import metrics
 from .episodes import Episode
 from .methods import (
     V0_ENV_ID,
+    OpenLoopPolicy,
     Curve,
     EpisodeResult,
     constant_speed_curves,
@@ -134,6 +135,7 @@ def compare(
     learning_episodes: Sequence[Episode] | None = None,
     max_checkpoints: int = 8,
     baselines: Sequence[str] = ("pid", "lqr", "preview"),
+    curve_ratios: Sequence[float] | None = None,
     plots: bool = True,
     num_threads: int = 0,
     log: Any = print,
@@ -156,7 +158,7 @@ def compare(
     if len(set(names)) != len(names):
         raise ValueError(f"episode names must be unique, got {names}")
     log(f"compare: constant-speed curves of {len(episodes)} episodes")
-    curves_list = constant_speed_curves(episodes, num_threads=num_threads)
+    curves_list = constant_speed_curves(episodes, num_threads=num_threads, **({"ratios": tuple(curve_ratios)} if curve_ratios else {}))
     timing["curves_s"] = time.time() - t0
 
     results: dict[str, list[EpisodeResult]] = {}
@@ -187,11 +189,17 @@ def compare(
             timing["oracle_s"] = time.time() - t
         elif cache.exists():
             # Any cached solution for these episodes' settings and targets, whatever its budget.
-            stored = json.loads(cache.read_text())
-            for e, tgt in problems:
-                cands = [oracle_mod.OracleResult(**v) for v in stored.values() if v["episode"] == e.name and abs(v["target_time"] - tgt) < 1e-6]
-                if cands:
-                    oracle_rows.append(min(cands, key=lambda r: (not r.feasible, -r.evaluations)))
+            # Every cached solution for these episodes (same settings), whatever its target
+            # and budget: the largest budget per target.
+            from .._settings import resolve
+
+            stored = [oracle_mod.OracleResult(**v) for v in json.loads(cache.read_text()).values() if "settings" in v]
+            for e in episodes:
+                s = resolve(dict(e.settings))
+                mine = [o for o in stored if o.episode == e.name and o.settings == s]
+                for tgt in sorted({round(o.target_time, 6) for o in mine}):
+                    cands = [o for o in mine if round(o.target_time, 6) == tgt]
+                    oracle_rows.append(max(cands, key=lambda r: (r.feasible, r.evaluations, -r.mean_peak)))
 
     # Widen each constant-speed curve to cover every method's traverse time.
     needed: dict[str, list[float]] = {e.name: [] for e in episodes}
@@ -271,6 +279,27 @@ def compare(
             gaps = [_oracle_gap(r, oracle_rows) for r in doc["methods"][name]["episodes"] if r["episode"] in sets[sname]]
             s["above_oracle_mean"] = float(np.mean(gaps)) if gaps and all(np.isfinite(gaps)) else math.nan
 
+    doc["oracle_summary"] = {}
+    for sname, members in sets.items():
+        first = {}
+        for o in sorted(oracle_rows, key=lambda o: o.target_time):
+            if o.episode in members and o.episode not in first:
+                first[o.episode] = o
+        if first:
+            reds = []
+            for o in first.values():
+                c = curves[o.episode]
+                try:
+                    reds.append(metrics.matched_time_reduction(o.mean_peak, o.traverse_time, c.times, c.peaks) if o.feasible else math.nan)
+                except metrics.CurveRangeError:
+                    reds.append(math.nan)
+            doc["oracle_summary"][sname] = {
+                "matched_time_reduction": float(np.mean(reds)),
+                "feasible": int(sum(o.feasible for o in first.values())),
+                "episodes": len(first),
+                "mean_peak": float(np.mean([o.mean_peak for o in first.values()])),
+                "traverse_time": float(np.mean([o.traverse_time for o in first.values()])),
+            }
     (out / "comparison.json").write_text(json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n")
     (out / "comparison.md").write_text(_markdown(doc, sets))
     if plots:
@@ -278,6 +307,16 @@ def compare(
         from . import plots as plots_mod
 
         traces = {name: rs for name, rs in results.items() if name != "constant"}
+        # The oracle's profiles at the first target time, replayed open-loop for their traces.
+        first = {}
+        for o in sorted(oracle_rows, key=lambda o: o.target_time):
+            if o.feasible and o.episode not in first:
+                first[o.episode] = o
+        if first:
+            by_name = {e.name: e for e in episodes}
+            traces["oracle"] = rollout(
+                OpenLoopPolicy([o.accels for o in first.values()]), [by_name[n] for n in first], method="oracle", trace=True, num_threads=num_threads
+            )
         for algo, per_seed in learned_results.items():
             traces[algo] = per_seed[0]
         plots_mod.write_all(out, doc, curves, traces, oracle_rows, episodes)
@@ -326,6 +365,12 @@ def _markdown(doc: dict[str, Any], sets: dict[str, list[str]]) -> str:
                     f"| {name} | {_fmt(s['matched_time_reduction'], True)} | {s['finished']}/{s['episodes']} | {_fmt(s['mean_peak'])} | {_fmt(s['traverse_time'])} | "
                     f"{_fmt(s['wk_rms'])} | {_fmt(s['vdv'])} | {_fmt(s['mean_displacement_peak'], digits=4)} | {_fmt(s['above_oracle_mean'], True)} |"
                 )
+        orc = doc.get("oracle_summary", {}).get(sname)
+        if orc:
+            lines.append(
+                f"| oracle (T* = method A's time) | {_fmt(orc['matched_time_reduction'], True)} | {orc['feasible']}/{orc['episodes']} | {_fmt(orc['mean_peak'])} | "
+                f"{_fmt(orc['traverse_time'])} | - | - | - | 0 |"
+            )
         for algo, l in doc["learned"].items():
             a = l["aggregate"].get(sname)
             if a:

@@ -6,9 +6,10 @@ Env versions: PID, LQR, the constant-speed runs, the preview controller and the 
 ``ridegym/SpeedBumps-v0`` observations (PID and LQR are the Rust baselines as they are; the
 preview controller and the oracle read v0's raw fields by name). The physics and the episode
 settings are identical in v0 and v1, so their mean peaks and traverse times are directly
-comparable with a learned v1 policy's. The preview controller and the oracle command
-accelerations within ``PLANNING_ACCEL_LIMITS`` = [-2, +2] m/s^2, v1's authority (a subset of
-v0's [-4, +2]), so they plan with exactly what a v1 learner can command.
+comparable with a learned v1 policy's. The oracle commands accelerations within
+``PLANNING_ACCEL_LIMITS`` = v0's [-4, +2] m/s^2, the authority of PID and LQR too: it
+contains v1's [-2, +2], so the oracle is a lower bound for every method compared. The
+preview controller plans with v1's [-2, +2] (see :mod:`ridegym.rl.preview`).
 """
 
 from __future__ import annotations
@@ -41,8 +42,9 @@ __all__ = [
 ]
 
 V0_ENV_ID = "ridegym/SpeedBumps-v0"
-#: Commanded-acceleration limits (m/s^2) of the preview controller and the oracle: v1's.
-PLANNING_ACCEL_LIMITS = (-2.0, 2.0)
+#: Commanded-acceleration limits (m/s^2) of the planners (the oracle; the preview controller
+#: overrides them with v1's): v0's.
+PLANNING_ACCEL_LIMITS = (-4.0, 2.0)
 
 _V0 = {name: i for i, name in enumerate(OBSERVATION_FIELDS)}
 
@@ -379,8 +381,12 @@ def rollout(
 # --- learned policies -----------------------------------------------------------------------
 
 
-class EnvVersionMismatch(ValueError):
-    """A learned model was trained for another env id than the one it is asked to act on."""
+try:  # rltrain's (ridegym.rl.policy), so that one exception type is raised whoever loads
+    from .policy import EnvVersionMismatch
+except ImportError:  # pragma: no cover - before rltrain's branch is merged
+
+    class EnvVersionMismatch(ValueError):  # type: ignore[no-redef]
+        """A learned model was trained for another env id than the one it is asked to act on."""
 
 
 class _Sb3Policy:
@@ -408,7 +414,7 @@ def load_learned(path: str | Path, *, expected_env_id: str | None = None) -> Any
     except ImportError:
         _policy = None
     if _policy is not None and hasattr(_policy, "load"):
-        pol = _policy.load(path)
+        pol = _policy.load(path, env_id=None)
     else:
         run = path if path.is_dir() else path.parent
         zip_path = path / "model.zip" if path.is_dir() else path

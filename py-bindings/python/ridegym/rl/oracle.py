@@ -9,7 +9,8 @@ cap per stretch between impacts (2 n knots), and the planning deceleration, the 
 and the hold length of the preview controller (3 globals); between knots the plan brakes on
 constant-deceleration curves into each impact (see :mod:`ridegym.rl.preview`, of which this is
 the per-bump generalisation). A dead-beat tracker turns the plan into accelerations within
-[-2, +2] m/s^2 (v1's authority). The episode is deterministic, so the realised per-step
+v0's [-4, +2] m/s^2: the widest authority of any method compared (v1's is [-2, +2]), so the
+oracle bounds them all. The episode is deterministic, so the realised per-step
 acceleration sequence IS an open-loop profile: it is what the oracle returns and stores, and
 replaying it open-loop (:class:`ridegym.rl.methods.OpenLoopPolicy`) reproduces the episode
 (a test pins this).
@@ -18,7 +19,9 @@ Traverse time: matched by an exact penalty, ``P + 50 * max(0, |T - T*| - tol/2)`
 per s, 25x the constant-speed curve's slope near 25 km/h, so missing the time never pays);
 the result is the best candidate with ``|T - T*| <= tol`` (default 0.05 s).
 
-Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a solve (popsize x
+Warm start: the best of four plan families (the tuned preview controller, and plans that
+cross the front impacts fast and slow down only for the rear-axle impact, the largest peak),
+each scaled to meet T*. Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a solve (popsize x
 generations simulations) takes minutes; results are cached in ``<out>/oracle.json`` keyed by
 the episode's settings, T*, the budget and the seed, and ``ridegym-rl oracle`` computes them.
 """
@@ -51,7 +54,7 @@ TIME_PENALTY = 50.0
 #: near 25 km/h (slope ~2 m/s^2 per s), well under 1 % of the mean peak.
 TIME_TOLERANCE_S = 0.05
 #: Version of the parametrisation and objective, part of the cache key.
-ORACLE_VERSION = 1
+ORACLE_VERSION = 3
 
 
 @dataclass
@@ -61,6 +64,7 @@ class OracleResult:
     episode: str
     target_time: float
     tolerance: float
+    settings: dict[str, Any]
     feasible: bool
     mean_peak: float
     traverse_time: float
@@ -165,6 +169,50 @@ def cache_key(episode: Episode, target: float, generations: int, popsize: int, s
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def _family(n: int, kind: str, scale: float) -> np.ndarray:
+    """A warm-start plan of the given family at speed scale ``scale``: the tuned preview
+    controller, or "rear-r": crossing the front impacts at the cap and slowing only for the
+    rear-axle impact (the largest peak) to r times the cap, braking at 3.5 m/s^2."""
+    if kind == "preview":
+        return _z_of_preview(n, load_params(), scale)
+    r = float(kind.split("-")[1])
+    p = PreviewParams(front_ratio=scale, rear_ratio=r * scale, cap_ratio=scale, plan_decel_m_per_s2=3.5, margin_m=0.3, hold_m=0.2)
+    return _z_of_preview(n, p, 1.0)
+
+
+#: Warm-start families (see `_family`).
+FAMILIES = ("preview", "rear-0.6", "rear-0.75", "rear-0.9")
+
+
+def _warm_starts(problems: Sequence[tuple[Episode, float]], todo: Sequence[int], tol: float, num_threads: int) -> tuple[dict[int, np.ndarray], dict[int, Any]]:
+    """For each problem, each family's speed scale that meets the target time (a sweep of
+    scales, interpolated), then the best of the families at their scale: CMA-ES's start."""
+    scales = {"preview": np.linspace(0.6, 2.0, 5), **{f: np.linspace(0.6, 1.6, 5) for f in FAMILIES[1:]}}
+    nbs = {k: int(resolve(dict(problems[k][0].settings))["n_bumps"]) for k in todo}
+    jobs = [(k, f, s) for k in todo for f in FAMILIES for s in scales[f]]
+    res = _evaluate([_family(nbs[k], f, s) for k, f, s in jobs], [problems[k][0] for k, _, _ in jobs], num_threads=num_threads)
+    picks = []
+    for k in todo:
+        target = problems[k][1]
+        for f in FAMILIES:
+            pts = sorted((r.traverse_time, s) for (kk, ff, s), r in zip(jobs, res, strict=True) if kk == k and ff == f and r.finished)
+            if len(pts) >= 2 and pts[0][0] <= target <= pts[-1][0]:
+                picks.append((k, f, float(np.interp(target, [p[0] for p in pts], [p[1] for p in pts]))))
+    res2 = _evaluate([_family(nbs[k], f, s) for k, f, s in picks], [problems[k][0] for k, _, _ in picks], num_threads=num_threads)
+    start: dict[int, np.ndarray] = {}
+    start_res: dict[int, Any] = {}
+    for k in todo:
+        target = problems[k][1]
+        cands = [((k2, f, s), r) for (k2, f, s), r in zip(picks, res2, strict=True) if k2 == k and r.finished]
+        if not cands:
+            start[k] = _family(nbs[k], "preview", 1.0)
+            continue
+        (_, f, s), r = min(cands, key=lambda c: _objective(c[1], target, tol))
+        start[k] = _family(nbs[k], f, s)
+        start_res[k] = r
+    return start, start_res
+
+
 def solve(
     problems: Sequence[tuple[Episode, float]],
     *,
@@ -187,29 +235,7 @@ def solve(
     todo = [k for k, key in enumerate(keys) if key not in cached]
     t0 = time.time()
     if todo:
-        params = load_params()
-        # Warm start: the tuned preview controller, its speeds scaled so the traverse time is
-        # near the target (one batch of scales per problem, interpolated).
-        scales = np.linspace(0.6, 2.0, 8)
-        jobs = [(k, s) for k in todo for s in scales]
-        eps = [problems[k][0] for k, _ in jobs]
-        nb = [int(resolve(dict(e.settings))["n_bumps"]) for e in eps]
-        res = _evaluate([_z_of_preview(n, params, s) for n, (_, s) in zip(nb, jobs, strict=True)], eps, num_threads=num_threads)
-        start: dict[int, np.ndarray] = {}
-        start_res: dict[int, Any] = {}
-        for k in todo:
-            rs = [(s, r) for (kk, s), r in zip(jobs, res, strict=True) if kk == k and r.finished]
-            target = problems[k][1]
-            n = int(resolve(dict(problems[k][0].settings))["n_bumps"])
-            if len(rs) >= 2:
-                ts = np.array([r.traverse_time for _, r in rs])
-                ss = np.array([s for s, _ in rs])
-                order = np.argsort(ts)
-                s_best = float(np.interp(target, ts[order], ss[order]))
-            else:
-                s_best = 1.0
-            start[k] = _z_of_preview(n, params, s_best)
-            start_res[k] = min(((s, r) for s, r in rs), key=lambda sr: abs(sr[1].traverse_time - target), default=(None, None))[1]
+        start, start_res = _warm_starts(problems, todo, tolerance, num_threads)
         ess = {
             k: cma.CMAEvolutionStrategy(start[k], sigma0, {"popsize": popsize, "bounds": [0.0, 1.0], "seed": seed + 1 + k, "verbose": -9})
             for k in todo
@@ -254,6 +280,7 @@ def solve(
                 episode=e.name,
                 target_time=target,
                 tolerance=tolerance,
+                settings=resolve(dict(e.settings)),
                 feasible=bool(feasible),
                 mean_peak=r.mean_peak if r is not None else math.nan,
                 traverse_time=r.traverse_time if r is not None else math.nan,

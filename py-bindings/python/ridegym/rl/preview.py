@@ -14,7 +14,8 @@ before it, where the impacts are the front axle at each bump start (speed
 ``front_ratio * v_initial``) and the rear axle at it (front axle at bump start + wheelbase,
 speed ``rear_ratio * v_initial``), ``b`` the planning deceleration, ``v_cap = cap_ratio *
 v_initial``. A dead-beat tracker (see :class:`ridegym.rl.methods.SpeedPlanPolicy`) follows
-it within [-2, +2] m/s^2. Six parameters (:class:`PreviewParams`), tuned by :func:`tune` on
+it within v1's [-2, +2] m/s^2 (``accel_limits``: the learner's own authority, so the
+comparison with a v1 learner is on equal terms; the oracle has v0's wider [-4, +2]). Six parameters (:class:`PreviewParams`), tuned by :func:`tune` on
 TRAINING episodes (random draws with training seeds < 10**6, never the held-out sets) to
 maximise the mean matched-time reduction; the tuned values ship in ``preview_params.json``
 with the command that made them.
@@ -33,11 +34,15 @@ import numpy as np
 
 from . import metrics
 from .episodes import RANDOM_RANGES, TRAINING_SEED_LIMIT, Episode
-from .methods import PLANNING_ACCEL_LIMITS, Road, SpeedPlanPolicy, constant_speed_curves, rollout
+from .methods import Road, SpeedPlanPolicy, constant_speed_curves, rollout
 
 __all__ = ["PreviewController", "PreviewParams", "envelope", "load_params", "training_episodes", "tune"]
 
 PARAMS_FILE = Path(__file__).with_name("preview_params.json")
+
+
+#: The preview controller's commanded-acceleration limits (m/s^2): v1's, as tuned.
+PREVIEW_ACCEL_LIMITS = (-2.0, 2.0)
 
 
 @dataclass(frozen=True)
@@ -58,7 +63,7 @@ class PreviewParams:
             "front_ratio": (0.3, 1.3),
             "rear_ratio": (0.3, 1.3),
             "cap_ratio": (0.6, 1.6),
-            "plan_decel_m_per_s2": (0.3, abs(PLANNING_ACCEL_LIMITS[0])),
+            "plan_decel_m_per_s2": (0.3, abs(PREVIEW_ACCEL_LIMITS[0])),
             "margin_m": (-0.5, 2.0),
             "hold_m": (-0.3, 1.0),
         }
@@ -90,6 +95,8 @@ def envelope(road: Road, v_initial: float, p: PreviewParams, x: float) -> float:
 class PreviewController(SpeedPlanPolicy):
     """The preview controller as a policy with SB3's ``predict`` on v0 observations; call
     ``set_settings`` with the episodes' settings (the rollout does)."""
+
+    accel_limits = PREVIEW_ACCEL_LIMITS
 
     def __init__(self, params: PreviewParams | None = None) -> None:
         self.params = params or load_params()
