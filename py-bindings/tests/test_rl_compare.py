@@ -6,7 +6,6 @@ import pytest
 from ridegym.rl import episodes as eps
 from ridegym.rl import metrics
 
-
 # --- metrics -----------------------------------------------------------------------------
 
 
@@ -19,7 +18,9 @@ def test_matched_time_reduction_on_a_synthetic_curve_with_a_known_answer():
     assert metrics.matched_time_reduction(12.0, 6.5, times, peaks) == pytest.approx(0.25, abs=1e-12)
     # On a knot the curve's own point; worse than the curve is a negative reduction.
     assert metrics.matched_time_reduction(18.0, 6.0, times, peaks) == pytest.approx(0.0, abs=1e-12)
-    assert metrics.matched_time_reduction(21.0, 5.0, times, peaks) == pytest.approx(-0.05, abs=1e-12)
+    assert metrics.matched_time_reduction(21.0, 5.0, times, peaks) == pytest.approx(
+        -0.05, abs=1e-12
+    )
 
 
 def test_matched_time_reduction_refuses_to_extrapolate_the_curve():
@@ -33,7 +34,7 @@ def test_iqm_is_rliables_25_percent_trimmed_mean():
     # 8 scores: floor(0.25 * 8) = 2 dropped at each end -> mean of 3, 4, 5, 6.
     assert metrics.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)
     # 10 scores: 2 dropped at each end (floor(2.5)); an outlier does not move it.
-    assert metrics.iqm(list(range(9)) + [1e9]) == pytest.approx(np.mean(range(2, 8)))
+    assert metrics.iqm([*range(9), 1e9]) == pytest.approx(np.mean(range(2, 8)))
 
 
 def test_bootstrap_ci_is_deterministic_and_brackets_the_mean():
@@ -88,17 +89,23 @@ def test_held_out_episodes_use_seeds_never_used_in_training_and_valid_settings()
 # --- oracle --------------------------------------------------------------------------------
 
 # A short road (two bumps, short run-in and run-out) so that one simulation is a few ms.
-SHORT_ROAD = dict(n_bumps=2, first_bump_x_m=4.0, bump_spacing_m=6.0, run_out_m=1.0, time_limit_s=10.0)
+SHORT_ROAD = dict(
+    n_bumps=2, first_bump_x_m=4.0, bump_spacing_m=6.0, run_out_m=1.0, time_limit_s=10.0
+)
 
 
 def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp_path):
     from ridegym.rl import methods, oracle
 
-    episode = eps.Episode("short", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE)
+    episode = eps.Episode(
+        "short", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE
+    )
     curve = methods.constant_speed_curves([episode], ratios=(1.0,))[0]
     target = curve.times[0] * 1.1  # 10 % slower than constant speed: the oracle must brake
     cache = tmp_path / "oracle.json"
-    (res,) = oracle.solve([(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=lambda *_: None)
+    (res,) = oracle.solve(
+        [(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=lambda *_: None
+    )
     assert res.feasible
     assert abs(res.traverse_time - target) <= res.tolerance == oracle.TIME_TOLERANCE_S
     # Feasible profile: every command within the planning limits (v0's [-4, 2] m/s^2).
@@ -114,7 +121,9 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
     if abs(res.start_traverse_time - target) <= res.tolerance:
         assert res.mean_peak <= res.start_mean_peak + 1e-12
     # Cached: a second call reads the file instead of simulating.
-    (again,) = oracle.solve([(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=None)
+    (again,) = oracle.solve(
+        [(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=None
+    )
     assert again == res
 
 
@@ -130,7 +139,9 @@ def tiny_model(tmp_path_factory):
     from ridegym.rl import methods
 
     env_id = methods.default_env_id()
-    model = PPO("MlpPolicy", gym.make(env_id, **SHORT_ROAD), n_steps=16, batch_size=16, seed=0, device="cpu")
+    model = PPO(
+        "MlpPolicy", gym.make(env_id, **SHORT_ROAD), n_steps=16, batch_size=16, seed=0, device="cpu"
+    )
     path = tmp_path_factory.mktemp("model") / "model.zip"
     model.save(path)
     return path, env_id
@@ -144,14 +155,28 @@ def _tiny_run(run_dir, zip_path, env_id, seed):
     (run_dir / "checkpoints").mkdir(parents=True)
     shutil.copy(zip_path, run_dir / "model.zip")
     shutil.copy(zip_path, run_dir / "checkpoints" / "step_16.zip")
-    (run_dir / "checkpoints" / "index.csv").write_text("env_steps,wall_s,path\n16,0.5,checkpoints/step_16.zip\n")
-    (run_dir / "meta.json").write_text(json.dumps({"env_id": env_id, "env_version": env_id[-2:], "algo": "ppo", "seed": seed}))
+    (run_dir / "checkpoints" / "index.csv").write_text(
+        "env_steps,wall_s,path\n16,0.5,checkpoints/step_16.zip\n"
+    )
+    (run_dir / "meta.json").write_text(
+        json.dumps({"env_id": env_id, "env_version": env_id[-2:], "algo": "ppo", "seed": seed})
+    )
 
 
 def _tiny_episodes():
     return [
-        eps.Episode("short-25", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE, {"set": "paper"}),
-        eps.Episode("short-35", {"initial_speed_kmh": 35.0, "bump_height_m": 0.08, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE + 1, {"set": "random"}),
+        eps.Episode(
+            "short-25",
+            {"initial_speed_kmh": 25.0, **SHORT_ROAD},
+            eps.HELD_OUT_SEED_BASE,
+            {"set": "paper"},
+        ),
+        eps.Episode(
+            "short-35",
+            {"initial_speed_kmh": 35.0, "bump_height_m": 0.08, **SHORT_ROAD},
+            eps.HELD_OUT_SEED_BASE + 1,
+            {"set": "random"},
+        ),
     ]
 
 
@@ -169,12 +194,22 @@ def test_compare_is_deterministic_for_a_seed(tmp_path, tiny_model):
         # Plots once (they are slow to draw, and not part of the determinism claim).
         docs.append(
             compare.compare(
-                _tiny_episodes(), runs=runs, out=out, seed=3, env_id=env_id, oracle="off", curve_ratios=(0.8, 1.0, 1.25), plots=k == 1, log=lambda *_: None
+                _tiny_episodes(),
+                runs=runs,
+                out=out,
+                seed=3,
+                env_id=env_id,
+                oracle="off",
+                curve_ratios=(0.8, 1.0, 1.25),
+                plots=k == 1,
+                log=lambda *_: None,
             )
         )
     a = (tmp_path / "out1" / "comparison.json").read_bytes()
     assert a == (tmp_path / "out2" / "comparison.json").read_bytes()
-    assert (tmp_path / "out1" / "comparison.md").read_text() == (tmp_path / "out2" / "comparison.md").read_text()
+    assert (tmp_path / "out1" / "comparison.md").read_text() == (
+        tmp_path / "out2" / "comparison.md"
+    ).read_text()
     doc = docs[0]
     assert set(doc["methods"]) == {"constant", "pid", "lqr", "preview"}
     # Method A at its own speed lies on its own curve: reduction 0 (to round-off).
@@ -190,9 +225,18 @@ def test_compare_is_deterministic_for_a_seed(tmp_path, tiny_model):
 def test_compare_refuses_a_model_trained_for_another_env_version(tmp_path, tiny_model):
     from ridegym.rl import compare, methods
 
-    zip_path, env_id = tiny_model
+    zip_path, _ = tiny_model
     _tiny_run(tmp_path / "runs" / "ppo-seed0", zip_path, methods.V0_ENV_ID, 0)
     runs = compare.find_runs([tmp_path / "runs"])
-    with pytest.raises(methods.EnvVersionMismatch, match="trained for 'ridegym/SpeedBumps-v0'.*SpeedBumps-v9"):
-        compare.compare(_tiny_episodes(), runs=runs, out=tmp_path / "out", env_id="ridegym/SpeedBumps-v9", oracle="off", log=None)
+    with pytest.raises(
+        methods.EnvVersionMismatch, match=r"trained for 'ridegym/SpeedBumps-v0'.*SpeedBumps-v9"
+    ):
+        compare.compare(
+            _tiny_episodes(),
+            runs=runs,
+            out=tmp_path / "out",
+            env_id="ridegym/SpeedBumps-v9",
+            oracle="off",
+            log=None,
+        )
     assert not (tmp_path / "out" / "comparison.json").exists()

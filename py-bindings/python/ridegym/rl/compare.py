@@ -27,10 +27,11 @@ from . import episodes as episodes_mod
 from . import metrics
 from .episodes import Episode
 from .methods import (
+    CURVE_SPEED_RATIOS,
     V0_ENV_ID,
-    OpenLoopPolicy,
     Curve,
     EpisodeResult,
+    OpenLoopPolicy,
     constant_speed_curves,
     default_env_id,
     extend_curves,
@@ -51,7 +52,9 @@ def find_runs(paths: Sequence[str | Path]) -> dict[str, list[Path]]:
         elif p.is_dir():
             found += sorted(d for d in p.iterdir() if (d / "model.zip").exists())
         else:
-            raise SystemExit(f"--runs: {p} is neither a run directory (with model.zip) nor a folder of them")
+            raise SystemExit(
+                f"--runs: {p} is neither a run directory (with model.zip) nor a folder of them"
+            )
     groups: dict[str, list[Path]] = {}
     for d in found:
         meta = json.loads((d / "meta.json").read_text()) if (d / "meta.json").exists() else {}
@@ -76,7 +79,9 @@ def _matched(r: EpisodeResult, curve: Curve) -> float:
     if not r.finished:
         return math.nan
     try:
-        return metrics.matched_time_reduction(r.mean_peak, r.traverse_time, curve.times, curve.peaks)
+        return metrics.matched_time_reduction(
+            r.mean_peak, r.traverse_time, curve.times, curve.peaks
+        )
     except metrics.CurveRangeError:
         return math.nan
 
@@ -88,7 +93,14 @@ def _row(r: EpisodeResult, curve: Curve) -> dict[str, Any]:
     return d
 
 
-def _learning_curve(run_dir: Path, episodes: Sequence[Episode], curves: dict[str, Curve], env_id: str, max_points: int, num_threads: int) -> list[dict[str, Any]]:
+def _learning_curve(
+    run_dir: Path,
+    episodes: Sequence[Episode],
+    curves: dict[str, Curve],
+    env_id: str,
+    max_points: int,
+    num_threads: int,
+) -> list[dict[str, Any]]:
     index = run_dir / "checkpoints" / "index.csv"
     if not index.exists():
         return []
@@ -101,7 +113,9 @@ def _learning_curve(run_dir: Path, episodes: Sequence[Episode], curves: dict[str
     for row in rows:
         path = Path(row["path"])
         if not path.is_absolute():
-            path = run_dir / path if (run_dir / path).exists() else run_dir / "checkpoints" / path.name
+            path = (
+                run_dir / path if (run_dir / path).exists() else run_dir / "checkpoints" / path.name
+            )
         pol = load_learned(path, expected_env_id=env_id)
         res = rollout(pol, episodes, method="learned", env_id=env_id, num_threads=num_threads)
         scores = [_matched(r, curves[r.episode]) for r in res]
@@ -144,7 +158,7 @@ def compare(
     the plots. Returns the JSON document."""
     from ..baselines import LQR, PID
     from . import oracle as oracle_mod
-    from .preview import PreviewController, load_params
+    from .preview import PreviewController
 
     out.mkdir(parents=True, exist_ok=True)
     env_id = env_id or default_env_id()
@@ -152,13 +166,16 @@ def compare(
     timing: dict[str, float] = {}
     t0 = time.time()
     # Learned policies first, so a model for another env version is refused before any work.
-    learned: dict[str, list[Any]] = {algo: [load_learned(d, expected_env_id=env_id) for d in dirs] for algo, dirs in runs.items()}
+    learned: dict[str, list[Any]] = {
+        algo: [load_learned(d, expected_env_id=env_id) for d in dirs] for algo, dirs in runs.items()
+    }
 
     names = [e.name for e in episodes]
     if len(set(names)) != len(names):
         raise ValueError(f"episode names must be unique, got {names}")
     log(f"compare: constant-speed curves of {len(episodes)} episodes")
-    curves_list = constant_speed_curves(episodes, num_threads=num_threads, **({"ratios": tuple(curve_ratios)} if curve_ratios else {}))
+    ratios = tuple(curve_ratios) if curve_ratios else CURVE_SPEED_RATIOS
+    curves_list = constant_speed_curves(episodes, ratios=ratios, num_threads=num_threads)
     timing["curves_s"] = time.time() - t0
 
     results: dict[str, list[EpisodeResult]] = {}
@@ -168,24 +185,45 @@ def compare(
     for name in baselines:
         t = time.time()
         log(f"compare: {name}")
-        results[name] = rollout(factories[name](), episodes, method=name, env_id=V0_ENV_ID, trace=True, num_threads=num_threads)
+        results[name] = rollout(
+            factories[name](),
+            episodes,
+            method=name,
+            env_id=V0_ENV_ID,
+            trace=True,
+            num_threads=num_threads,
+        )
         timing[f"{name}_s"] = time.time() - t
     learned_results: dict[str, list[list[EpisodeResult]]] = {}
     for algo, pols in learned.items():
         t = time.time()
         log(f"compare: {algo} ({len(pols)} seeds)")
-        learned_results[algo] = [rollout(p, episodes, method=algo, env_id=env_id, trace=True, num_threads=num_threads) for p in pols]
+        learned_results[algo] = [
+            rollout(p, episodes, method=algo, env_id=env_id, trace=True, num_threads=num_threads)
+            for p in pols
+        ]
         timing[f"{algo}_s"] = time.time() - t
 
     # Oracle: cached solutions at the episodes' default targets, or solve the missing ones.
     oracle_rows: list[Any] = []
     if oracle != "off":
         cache = out / "oracle.json"
-        targets = {c.episode: [c.times[k] * f for f in ORACLE_TIME_FACTORS] for c, k in zip(curves_list, own, strict=True)}
+        targets = {
+            c.episode: [c.times[k] * f for f in ORACLE_TIME_FACTORS]
+            for c, k in zip(curves_list, own, strict=True)
+        }
         problems = [(e, t) for e in episodes for t in targets[e.name]]
         if oracle == "compute":
             t = time.time()
-            oracle_rows = oracle_mod.solve(problems, generations=oracle_generations, popsize=oracle_popsize, seed=seed, cache=cache, num_threads=num_threads, log=log)
+            oracle_rows = oracle_mod.solve(
+                problems,
+                generations=oracle_generations,
+                popsize=oracle_popsize,
+                seed=seed,
+                cache=cache,
+                num_threads=num_threads,
+                log=log,
+            )
             timing["oracle_s"] = time.time() - t
         elif cache.exists():
             # Any cached solution for these episodes' settings and targets, whatever its budget.
@@ -193,13 +231,19 @@ def compare(
             # and budget: the largest budget per target.
             from .._settings import resolve
 
-            stored = [oracle_mod.OracleResult(**v) for v in json.loads(cache.read_text()).values() if "settings" in v]
+            stored = [
+                oracle_mod.OracleResult(**v)
+                for v in json.loads(cache.read_text()).values()
+                if "settings" in v
+            ]
             for e in episodes:
                 s = resolve(dict(e.settings))
                 mine = [o for o in stored if o.episode == e.name and o.settings == s]
                 for tgt in sorted({round(o.target_time, 6) for o in mine}):
                     cands = [o for o in mine if round(o.target_time, 6) == tgt]
-                    oracle_rows.append(max(cands, key=lambda r: (r.feasible, r.evaluations, -r.mean_peak)))
+                    oracle_rows.append(
+                        max(cands, key=lambda r: (r.feasible, r.evaluations, -r.mean_peak))
+                    )
 
     # Widen each constant-speed curve to cover every method's traverse time.
     needed: dict[str, list[float]] = {e.name: [] for e in episodes}
@@ -212,12 +256,19 @@ def compare(
     curves = {c.episode: c for c in curves_list}
 
     # Learning curves on the paper's episodes present in the set (or the given ones).
-    lc_eps = list(learning_episodes) if learning_episodes is not None else [e for e in episodes if e.tags.get("set") == "paper"] or list(episodes)
+    lc_eps = (
+        list(learning_episodes)
+        if learning_episodes is not None
+        else [e for e in episodes if e.tags.get("set") == "paper"] or list(episodes)
+    )
     learning: dict[str, list[list[dict[str, Any]]]] = {}
     if max_checkpoints > 0:
         t = time.time()
         for algo, dirs in runs.items():
-            learning[algo] = [_learning_curve(d, lc_eps, curves, env_id, max_checkpoints, num_threads) for d in dirs]
+            learning[algo] = [
+                _learning_curve(d, lc_eps, curves, env_id, max_checkpoints, num_threads)
+                for d in dirs
+            ]
         timing["learning_curves_s"] = time.time() - t
 
     sets = {"all": names}
@@ -234,7 +285,16 @@ def compare(
                 "matched_time_reduction": float(np.mean([r["matched_time_reduction"] for r in rs])),
                 "finished": int(sum(r["finished"] for r in rs)),
                 "episodes": len(rs),
-                **{k: float(np.mean([r[k] for r in rs])) for k in ("mean_peak", "traverse_time", "wk_rms", "vdv", "mean_displacement_peak")},
+                **{
+                    k: float(np.mean([r[k] for r in rs]))
+                    for k in (
+                        "mean_peak",
+                        "traverse_time",
+                        "wk_rms",
+                        "vdv",
+                        "mean_displacement_peak",
+                    )
+                },
             }
         return by_set
 
@@ -257,7 +317,9 @@ def compare(
         agg = {}
         for sname, members in sets.items():
             idx = [i for i, n in enumerate(names) if n in members]
-            scores = np.array([[rows[i]["matched_time_reduction"] for i in idx] for rows in rows_by_seed])
+            scores = np.array(
+                [[rows[i]["matched_time_reduction"] for i in idx] for rows in rows_by_seed]
+            )
             agg[sname] = metrics.aggregate(scores, seed=seed).as_dict()
             # Against the oracle at the same traverse time (where the oracle's curve covers it).
             gaps = []
@@ -265,8 +327,12 @@ def compare(
                 for i in idx:
                     g = _oracle_gap(rows[i], oracle_rows)
                     gaps.append(g)
-            agg[sname]["above_oracle_mean"] = float(np.mean(gaps)) if gaps and all(np.isfinite(gaps)) else math.nan
-            agg[sname]["finished"] = int(sum(rows[i]["finished"] for rows in rows_by_seed for i in idx))
+            agg[sname]["above_oracle_mean"] = (
+                float(np.mean(gaps)) if gaps and all(np.isfinite(gaps)) else math.nan
+            )
+            agg[sname]["finished"] = int(
+                sum(rows[i]["finished"] for rows in rows_by_seed for i in idx)
+            )
             agg[sname]["episodes_x_seeds"] = len(idx) * len(rows_by_seed)
         doc["learned"][algo] = {
             "runs": [str(d) for d in runs[algo]],
@@ -276,8 +342,14 @@ def compare(
         }
     for name in doc["methods"]:
         for sname, s in doc["methods"][name]["summary"].items():
-            gaps = [_oracle_gap(r, oracle_rows) for r in doc["methods"][name]["episodes"] if r["episode"] in sets[sname]]
-            s["above_oracle_mean"] = float(np.mean(gaps)) if gaps and all(np.isfinite(gaps)) else math.nan
+            gaps = [
+                _oracle_gap(r, oracle_rows)
+                for r in doc["methods"][name]["episodes"]
+                if r["episode"] in sets[sname]
+            ]
+            s["above_oracle_mean"] = (
+                float(np.mean(gaps)) if gaps and all(np.isfinite(gaps)) else math.nan
+            )
 
     doc["oracle_summary"] = {}
     for sname, members in sets.items():
@@ -290,7 +362,13 @@ def compare(
             for o in first.values():
                 c = curves[o.episode]
                 try:
-                    reds.append(metrics.matched_time_reduction(o.mean_peak, o.traverse_time, c.times, c.peaks) if o.feasible else math.nan)
+                    reds.append(
+                        metrics.matched_time_reduction(
+                            o.mean_peak, o.traverse_time, c.times, c.peaks
+                        )
+                        if o.feasible
+                        else math.nan
+                    )
                 except metrics.CurveRangeError:
                     reds.append(math.nan)
             doc["oracle_summary"][sname] = {
@@ -300,7 +378,9 @@ def compare(
                 "mean_peak": float(np.mean([o.mean_peak for o in first.values()])),
                 "traverse_time": float(np.mean([o.traverse_time for o in first.values()])),
             }
-    (out / "comparison.json").write_text(json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n")
+    (out / "comparison.json").write_text(
+        json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n"
+    )
     (out / "comparison.md").write_text(_markdown(doc, sets))
     if plots:
         t = time.time()
@@ -315,7 +395,11 @@ def compare(
         if first:
             by_name = {e.name: e for e in episodes}
             traces["oracle"] = rollout(
-                OpenLoopPolicy([o.accels for o in first.values()]), [by_name[n] for n in first], method="oracle", trace=True, num_threads=num_threads
+                OpenLoopPolicy([o.accels for o in first.values()]),
+                [by_name[n] for n in first],
+                method="oracle",
+                trace=True,
+                num_threads=num_threads,
             )
         for algo, per_seed in learned_results.items():
             traces[algo] = per_seed[0]
@@ -329,7 +413,11 @@ def compare(
 def _oracle_gap(row: dict[str, Any], oracle_rows: Sequence[Any]) -> float:
     """How far ``row``'s mean peak lies above the oracle's curve of its episode, interpolated
     at its traverse time (fraction); NaN outside the oracle's solved range."""
-    pts = sorted((o.traverse_time, o.mean_peak) for o in oracle_rows if o.episode == row["episode"] and o.feasible)
+    pts = sorted(
+        (o.traverse_time, o.mean_peak)
+        for o in oracle_rows
+        if o.episode == row["episode"] and o.feasible
+    )
     if len(pts) < 1 or not row["finished"]:
         return math.nan
     ts = [p[0] for p in pts]
@@ -346,76 +434,169 @@ def _oracle_gap(row: dict[str, Any], oracle_rows: Sequence[Any]) -> float:
     return row["mean_peak"] / ref - 1.0
 
 
+def _tr(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+_HEADER = [
+    "method",
+    "matched-time reduction",
+    "finished",
+    "mean peak (m/s^2)",
+    "traverse time (s)",
+    "Wk RMS (m/s^2)",
+    "VDV (m/s^1.75)",
+    "disp. peak (m)",
+    "above oracle",
+]
+
+
+def _pct(v: float) -> str:
+    return _fmt(v, True)
+
+
 def _markdown(doc: dict[str, Any], sets: dict[str, list[str]]) -> str:
     lines = ["# Comparison (ridegym-rl compare)", ""]
     lines += [
-        f"Learned policies act on `{doc['env_id_learned']}`; constant speed, PID, LQR, the preview controller and the oracle on "
-        f"`{doc['env_id_baselines']}` (identical physics and episode settings). Headline: the mean peak at matched traverse time, "
-        "the reduction against the episode's constant-speed curve interpolated at the method's own traverse time (positive = better). "
-        "Above oracle: how far the mean peak lies above the oracle's curve at the same traverse time (where it is solved).",
+        f"Learned policies act on `{doc['env_id_learned']}`; constant speed, PID, LQR, the "
+        f"preview controller and the oracle on `{doc['env_id_baselines']}` (identical physics "
+        "and episode settings). Headline: the mean peak at matched traverse time, the reduction "
+        "against the episode's constant-speed curve interpolated at the method's own traverse "
+        "time (positive = better). Above oracle: how far the mean peak lies above the oracle's "
+        "curve at the same traverse time (where it is solved).",
         "",
     ]
     for sname, members in sets.items():
         lines += [f"## Set `{sname}` ({len(members)} episodes)", ""]
-        lines += ["| method | matched-time reduction | finished | mean peak (m/s^2) | traverse time (s) | Wk RMS (m/s^2) | VDV (m/s^1.75) | disp. peak (m) | above oracle |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += [_tr(_HEADER), _tr(["---"] * len(_HEADER))]
         for name, m in doc["methods"].items():
             s = m["summary"].get(sname)
             if s:
                 lines.append(
-                    f"| {name} | {_fmt(s['matched_time_reduction'], True)} | {s['finished']}/{s['episodes']} | {_fmt(s['mean_peak'])} | {_fmt(s['traverse_time'])} | "
-                    f"{_fmt(s['wk_rms'])} | {_fmt(s['vdv'])} | {_fmt(s['mean_displacement_peak'], digits=4)} | {_fmt(s['above_oracle_mean'], True)} |"
+                    _tr(
+                        [
+                            name,
+                            _pct(s["matched_time_reduction"]),
+                            f"{s['finished']}/{s['episodes']}",
+                            _fmt(s["mean_peak"]),
+                            _fmt(s["traverse_time"]),
+                            _fmt(s["wk_rms"]),
+                            _fmt(s["vdv"]),
+                            _fmt(s["mean_displacement_peak"], digits=4),
+                            _pct(s["above_oracle_mean"]),
+                        ]
+                    )
                 )
         orc = doc.get("oracle_summary", {}).get(sname)
         if orc:
             lines.append(
-                f"| oracle (T* = method A's time) | {_fmt(orc['matched_time_reduction'], True)} | {orc['feasible']}/{orc['episodes']} | {_fmt(orc['mean_peak'])} | "
-                f"{_fmt(orc['traverse_time'])} | - | - | - | 0 |"
-            )
-        for algo, l in doc["learned"].items():
-            a = l["aggregate"].get(sname)
-            if a:
-                rows = [r for rows in l["episodes"] for r in rows if r["episode"] in members]
-                mean = lambda k: float(np.mean([r[k] for r in rows]))  # noqa: E731
-                lines.append(
-                    f"| {algo} ({a['n_runs']} seeds) | {_fmt(a['mean'], True)} [{_fmt(a['ci_low'], True)}, {_fmt(a['ci_high'], True)}], IQM {_fmt(a['iqm'], True)} | "
-                    f"{a['finished']}/{a['episodes_x_seeds']} | {_fmt(mean('mean_peak'))} | {_fmt(mean('traverse_time'))} | {_fmt(mean('wk_rms'))} | {_fmt(mean('vdv'))} | "
-                    f"{_fmt(mean('mean_displacement_peak'), digits=4)} | {_fmt(a['above_oracle_mean'], True)} |"
+                _tr(
+                    [
+                        "oracle (T* = method A's time)",
+                        _pct(orc["matched_time_reduction"]),
+                        f"{orc['feasible']}/{orc['episodes']}",
+                        _fmt(orc["mean_peak"]),
+                        _fmt(orc["traverse_time"]),
+                        "-",
+                        "-",
+                        "-",
+                        "0",
+                    ]
                 )
+            )
+        for algo, learned in doc["learned"].items():
+            a = learned["aggregate"].get(sname)
+            if not a:
+                continue
+            rows = [r for rs in learned["episodes"] for r in rs if r["episode"] in members]
+            means = {
+                k: float(np.mean([r[k] for r in rows]))
+                for k in ("mean_peak", "traverse_time", "wk_rms", "vdv", "mean_displacement_peak")
+            }
+            lines.append(
+                _tr(
+                    [
+                        f"{algo} ({a['n_runs']} seeds)",
+                        f"{_pct(a['mean'])} [{_pct(a['ci_low'])}, {_pct(a['ci_high'])}], "
+                        f"IQM {_pct(a['iqm'])}",
+                        f"{a['finished']}/{a['episodes_x_seeds']}",
+                        _fmt(means["mean_peak"]),
+                        _fmt(means["traverse_time"]),
+                        _fmt(means["wk_rms"]),
+                        _fmt(means["vdv"]),
+                        _fmt(means["mean_displacement_peak"], digits=4),
+                        _pct(a["above_oracle_mean"]),
+                    ]
+                )
+            )
         lines.append("")
     lines += ["## Per episode (mean peak m/s^2 at traverse time s; matched-time reduction)", ""]
     methods = list(doc["methods"])
-    lines += ["| episode | " + " | ".join(methods) + " | oracle |", "|---" * (len(methods) + 2) + "|"]
+    lines += [_tr(["episode", *methods, "oracle"]), _tr(["---"] * (len(methods) + 2))]
     for e in doc["episodes"]:
-        cells = []
+        cells = [e["name"]]
         for name in methods:
             r = next(r for r in doc["methods"][name]["episodes"] if r["episode"] == e["name"])
-            cells.append(f"{_fmt(r['mean_peak'])} at {_fmt(r['traverse_time'])} ({_fmt(r['matched_time_reduction'], True)})")
-        orc = [o for o in doc["oracle"] if o["episode"] == e["name"] and o["feasible"]]
+            cells.append(
+                f"{_fmt(r['mean_peak'])} at {_fmt(r['traverse_time'])} "
+                f"({_pct(r['matched_time_reduction'])})"
+            )
         curve = doc["curves"][e["name"]]
         ocells = []
-        for o in orc:
+        for o in doc["oracle"]:
+            if o["episode"] != e["name"] or not o["feasible"]:
+                continue
             try:
-                red = metrics.matched_time_reduction(o["mean_peak"], o["traverse_time"], curve["times"], curve["peaks"])
+                red = metrics.matched_time_reduction(
+                    o["mean_peak"], o["traverse_time"], curve["times"], curve["peaks"]
+                )
             except metrics.CurveRangeError:
                 red = math.nan
-            ocells.append(f"{o['mean_peak']:.2f} at {o['traverse_time']:.2f} ({_fmt(red, True)})")
-        lines.append(f"| {e['name']} | " + " | ".join(cells) + " | " + ("; ".join(ocells) or "-") + " |")
-    lines += ["", "Oracle budgets: " + ("; ".join(f"{o['episode']}@{o['target_time']:.2f}s: {o['evaluations']} simulations" for o in doc["oracle"]) or "none cached (run `ridegym-rl oracle`)"), ""]
+            ocells.append(f"{o['mean_peak']:.2f} at {o['traverse_time']:.2f} ({_pct(red)})")
+        cells.append("; ".join(ocells) or "-")
+        lines.append(_tr(cells))
+    budgets = "; ".join(
+        f"{o['episode']}@{o['target_time']:.2f}s: {o['evaluations']} simulations"
+        for o in doc["oracle"]
+    )
+    lines += ["", "Oracle budgets: " + (budgets or "none cached (run `ridegym-rl oracle`)"), ""]
     return "\n".join(lines)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``ridegym-rl compare`` options."""
-    p.add_argument("--runs", nargs="*", default=[], metavar="DIR", help="training run directories (with model.zip), or folders of them")
-    p.add_argument("--episodes", default="paper,random", help="held-out sets, comma-separated: paper, random")
+    p.add_argument(
+        "--runs",
+        nargs="*",
+        default=[],
+        metavar="DIR",
+        help="training run directories (with model.zip), or folders of them",
+    )
+    p.add_argument(
+        "--episodes", default="paper,random", help="held-out sets, comma-separated: paper, random"
+    )
     p.add_argument("--n-random", type=int, default=16, help="size of the random held-out set")
     p.add_argument("--out", type=Path, default=Path("comparison"))
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap intervals")
-    p.add_argument("--env-id", default=None, help="env id the learned policies must have been trained on (default: ridegym.rl's)")
-    p.add_argument("--oracle", choices=("cache", "compute", "off"), default="cache", help="use cached oracle solutions, solve missing ones, or none")
+    p.add_argument(
+        "--env-id",
+        default=None,
+        help="env id the learned policies must have been trained on (default: ridegym.rl's)",
+    )
+    p.add_argument(
+        "--oracle",
+        choices=("cache", "compute", "off"),
+        default="cache",
+        help="use cached oracle solutions, solve missing ones, or none",
+    )
     p.add_argument("--oracle-generations", type=int, default=20)
     p.add_argument("--oracle-popsize", type=int, default=10)
-    p.add_argument("--max-checkpoints", type=int, default=8, help="checkpoints per run evaluated for the learning curves (0: none)")
+    p.add_argument(
+        "--max-checkpoints",
+        type=int,
+        default=8,
+        help="checkpoints per run evaluated for the learning curves (0: none)",
+    )
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
 
@@ -424,7 +605,9 @@ def run(args: argparse.Namespace) -> int:
     """``ridegym-rl compare``."""
     from .methods import EnvVersionMismatch
 
-    eps = episodes_mod.held_out([s.strip() for s in args.episodes.split(",") if s.strip()], n_random=args.n_random)
+    eps = episodes_mod.held_out(
+        [s.strip() for s in args.episodes.split(",") if s.strip()], n_random=args.n_random
+    )
     try:
         compare(
             eps,

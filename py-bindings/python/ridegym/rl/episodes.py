@@ -73,7 +73,10 @@ class Episode:
     def __post_init__(self) -> None:
         # Tuning episodes of the preview controller are training draws (tags["set"] == "training").
         if self.tags.get("set") != "training" and self.seed < HELD_OUT_SEED_BASE:
-            raise ValueError(f"held-out episode {self.name!r}: seed {self.seed} < {HELD_OUT_SEED_BASE} may collide with training seeds")
+            raise ValueError(
+                f"held-out episode {self.name!r}: seed {self.seed} < {HELD_OUT_SEED_BASE} "
+                "may collide with training seeds"
+            )
 
     def with_settings(self, **overrides: Any) -> Episode:
         """The same episode (name, seed) with some settings replaced (e.g. the cruise speed of
@@ -81,7 +84,12 @@ class Episode:
         return Episode(self.name, {**self.settings, **overrides}, self.seed, self.tags)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "settings": dict(self.settings), "seed": self.seed, "tags": dict(self.tags)}
+        return {
+            "name": self.name,
+            "settings": dict(self.settings),
+            "seed": self.seed,
+            "tags": dict(self.tags),
+        }
 
 
 def paper_episodes(seed: int = HELD_OUT_SEED_BASE) -> list[Episode]:
@@ -106,7 +114,9 @@ def random_episodes(n: int = 16, seed: int = HELD_OUT_SEED_BASE + 1_000) -> list
     """``n`` randomised held-out episodes drawn from ``RANDOM_RANGES`` with numpy's PCG64
     seeded by ``seed`` (>= 10**9); episode i gets reset seed ``seed + i``."""
     if seed < HELD_OUT_SEED_BASE:
-        raise ValueError(f"random held-out seed {seed} < {HELD_OUT_SEED_BASE} may collide with training seeds")
+        raise ValueError(
+            f"random held-out seed {seed} < {HELD_OUT_SEED_BASE} may collide with training seeds"
+        )
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     rng = np.random.default_rng(seed)
@@ -126,7 +136,9 @@ def random_episodes(n: int = 16, seed: int = HELD_OUT_SEED_BASE + 1_000) -> list
     return out
 
 
-def held_out(names: Iterable[str] = SET_NAMES, *, n_random: int = 16, seed: int | None = None) -> list[Episode]:
+def held_out(
+    names: Iterable[str] = SET_NAMES, *, n_random: int = 16, seed: int | None = None
+) -> list[Episode]:
     """The held-out episodes of the named sets, in order. ``seed`` (>= 10**9) shifts the seeds
     of every set (default: the fixed seeds above)."""
     out: list[Episode] = []
@@ -134,7 +146,11 @@ def held_out(names: Iterable[str] = SET_NAMES, *, n_random: int = 16, seed: int 
         if name == "paper":
             out += paper_episodes() if seed is None else paper_episodes(seed)
         elif name == "random":
-            out += random_episodes(n_random) if seed is None else random_episodes(n_random, seed + 1_000)
+            out += (
+                random_episodes(n_random)
+                if seed is None
+                else random_episodes(n_random, seed + 1_000)
+            )
         else:
             raise ValueError(f"episodes: unknown set {name!r}; allowed: {', '.join(SET_NAMES)}")
     return out

@@ -14,23 +14,25 @@ preview controller plans with v1's [-2, +2] (see :mod:`ridegym.rl.preview`).
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
 
 from .._settings import resolve
-from ..envs import OBSERVATION_FIELDS
+from ..envs import OBSERVATION_FIELDS, SpeedBumpsVectorEnv
 from .episodes import Episode
 
 __all__ = [
-    "V0_ENV_ID",
     "PLANNING_ACCEL_LIMITS",
+    "V0_ENV_ID",
+    "EnvVersionMismatch",
     "EpisodeResult",
     "OpenLoopPolicy",
     "Policy",
@@ -63,21 +65,23 @@ _IDLE_SETTINGS = {
 def default_env_id() -> str:
     """The default env id of learned policies: ``ridegym.rl.DEFAULT_ENV_ID`` when
     ``ridegym.rl`` defines it, else v1 if registered, else v0."""
-    try:
-        from . import DEFAULT_ENV_ID  # type: ignore[attr-defined]
+    configured = getattr(importlib.import_module("ridegym.rl"), "DEFAULT_ENV_ID", None)
+    if configured is not None:
+        return str(configured)
+    import ridegym  # noqa: F401  (registers the ids)
 
-        return str(DEFAULT_ENV_ID)
-    except ImportError:
-        import ridegym  # noqa: F401  (registers the ids)
-
-        return "ridegym/SpeedBumps-v1" if "ridegym/SpeedBumps-v1" in gym.registry else V0_ENV_ID
+    return "ridegym/SpeedBumps-v1" if "ridegym/SpeedBumps-v1" in gym.registry else V0_ENV_ID
 
 
 class Policy(Protocol):
     """What the rollout needs: SB3's ``predict`` on a batch of observations."""
 
     def predict(
-        self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None, deterministic: bool = True
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]: ...
 
 
@@ -123,7 +127,14 @@ class Road:
         n = int(s["n_bumps"])
         starts = s["first_bump_x_m"] + s["bump_spacing_m"] * np.arange(n, dtype=float)
         end = float(starts[-1] + s["bump_width_m"] + s["run_out_m"] + wheelbase)
-        return cls(starts, float(s["bump_width_m"]), float(s["bump_height_m"]), wheelbase, float(s["preview_horizon_m"]), end)
+        return cls(
+            starts,
+            float(s["bump_width_m"]),
+            float(s["bump_height_m"]),
+            wheelbase,
+            float(s["preview_horizon_m"]),
+            end,
+        )
 
     @property
     def rear_impacts(self) -> np.ndarray:
@@ -140,8 +151,11 @@ def wheelbase_of(settings: Mapping[str, Any]) -> float:
     """Front-to-rear axle distance (m) of the episode's vehicle (the paper's; other vehicles
     are refused, since the planners would plan the rear impacts at the wrong place)."""
     if settings.get("vehicle_toml") or settings.get("vehicle"):
-        raise ValueError("the preview controller and the oracle know only the paper vehicle's wheelbase (4.1 m); "
-                         "episodes with 'vehicle_toml' or 'vehicle' overrides are not supported")
+        raise ValueError(
+            "the preview controller and the oracle know only the paper vehicle's wheelbase "
+            "(4.1 m); "
+            "episodes with 'vehicle_toml' or 'vehicle' overrides are not supported"
+        )
     return PAPER_WHEELBASE_M
 
 
@@ -178,7 +192,9 @@ class PositionEstimator:
                 else:
                     # On a bump: between the start and the end of the nearest one.
                     j = int(np.argmin(np.abs(road.starts + 0.5 * road.width - self.x[i])))
-                    self.x[i] = float(np.clip(self.x[i], road.starts[j], road.starts[j] + road.width))
+                    self.x[i] = float(
+                        np.clip(self.x[i], road.starts[j], road.starts[j] + road.width)
+                    )
         return self.x.copy()
 
 
@@ -215,13 +231,19 @@ class _V0Planner:
         return np.clip(np.where(a >= 0.0, a / drive, a / brake), -1.0, 1.0).astype(np.float32)
 
     def predict(
-        self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None, deterministic: bool = True
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
         obs = np.asarray(observation, dtype=np.float32)
         single = obs.ndim == 1
         batch = obs.reshape(1, -1) if single else obs
         if self.pos is None or batch.shape[0] != len(self.roads):
-            raise ValueError(f"{type(self).__name__}: call set_settings with one settings dict per sub-env first")
+            raise ValueError(
+                f"{type(self).__name__}: call set_settings with one settings dict per sub-env first"
+            )
         if episode_start is not None:
             for i in np.nonzero(np.asarray(episode_start).reshape(-1))[0]:
                 self.reset(int(i))
@@ -267,7 +289,13 @@ class OpenLoopPolicy:
         else:
             self.k[index] = 0
 
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
         n = len(self.accels)
         out = np.zeros((n, 1), dtype=np.float32)
         for i in range(n):
@@ -275,7 +303,11 @@ class OpenLoopPolicy:
             a = seq[self.k[i]] if self.k[i] < seq.size else 0.0
             self.k[i] += 1
             s = self.settings[i]
-            out[i, 0] = np.clip(a / s["a_drive_max_m_per_s2"] if a >= 0 else a / s["a_brake_max_m_per_s2"], -1.0, 1.0)
+            out[i, 0] = np.clip(
+                a / s["a_drive_max_m_per_s2"] if a >= 0 else a / s["a_brake_max_m_per_s2"],
+                -1.0,
+                1.0,
+            )
         return out, None
 
 
@@ -307,25 +339,35 @@ def rollout(
     if settings_overrides is not None:
         per_env = [{**s, **dict(o)} for s, o in zip(per_env, settings_overrides, strict=True)]
     venv = gym.make_vec(
-        env_id, num_envs=n, vectorization_mode="vector_entry_point", per_env_settings=per_env, num_threads=num_threads
+        env_id,
+        num_envs=n,
+        vectorization_mode="vector_entry_point",
+        per_env_settings=per_env,
+        num_threads=num_threads,
     )
     try:
-        resolved = [venv.unwrapped.env_settings(i) for i in range(n)]
+        native = cast(SpeedBumpsVectorEnv, venv.unwrapped)
+        resolved = [native.env_settings(i) for i in range(n)]
         if hasattr(policy, "set_settings"):
-            policy.set_settings(resolved)  # type: ignore[attr-defined]
+            policy.set_settings(resolved)
         if hasattr(policy, "reset"):
-            policy.reset()  # type: ignore[attr-defined]
+            policy.reset()
         # The episodes' settings are fixed values (no randomisation ranges): the seed only
         # fixes the env's RNG state, recorded for the record.
         obs, _ = venv.reset(seed=int(episodes[0].seed))
         for i in range(n):
             # Applied at the autoreset after the episode ends (see _IDLE_SETTINGS).
-            venv.unwrapped.update_env_settings(i, **_IDLE_SETTINGS)
+            native.update_env_settings(i, **_IDLE_SETTINGS)
         results: list[EpisodeResult | None] = [None] * n
         starts = np.ones(n, dtype=bool)
-        traces = [{"t": [], "x": [], "v": [], "a": []} for _ in range(n)] if trace else None
+        traces: list[dict[str, list[float]]] | None = (
+            [{"t": [], "x": [], "v": [], "a": []} for _ in range(n)] if trace else None
+        )
         v0_obs = obs.shape[1] == len(OBSERVATION_FIELDS)
-        est = PositionEstimator([Road.of(s, wheelbase_of(s)) for s in resolved], [s["control_period_s"] for s in resolved])
+        est = PositionEstimator(
+            [Road.of(s, wheelbase_of(s)) for s in resolved],
+            [s["control_period_s"] for s in resolved],
+        )
         # Position and speed at each decision: v1 infos carry them; on v0 they are estimated
         # from the observation (see PositionEstimator).
         x_now = np.zeros(n)
@@ -345,32 +387,49 @@ def rollout(
                         traces[i]["t"].append(step * s["control_period_s"])
                         traces[i]["x"].append(float(x_now[i]))
                         traces[i]["v"].append(float(v_now[i]))
-                        traces[i]["a"].append(a * (s["a_drive_max_m_per_s2"] if a >= 0 else s["a_brake_max_m_per_s2"]))
+                        traces[i]["a"].append(
+                            a * (s["a_drive_max_m_per_s2"] if a >= 0 else s["a_brake_max_m_per_s2"])
+                        )
             obs, _r, term, trunc, info = venv.step(actions)
             if not v0_obs and "front_axle_x_m" in info:
                 x_now = np.asarray(info["front_axle_x_m"], dtype=float)
                 v_now = np.asarray(info["speed_m_per_s"], dtype=float)
             starts = np.zeros(n, dtype=bool)
             step += 1
-            for i in np.nonzero(term | trunc)[0]:
+            for i in map(int, np.nonzero(term | trunc)[0]):
                 if results[i] is not None:
                     continue
                 tt = _info_value(info, "traverse_time_s", i)
-                finished = bool(term[i]) and tt is not None and np.isfinite(tt) and not _info_value(info, "error", i, False)
+                finished = (
+                    bool(term[i])
+                    and tt is not None
+                    and np.isfinite(tt)
+                    and not _info_value(info, "error", i, False)
+                )
                 results[i] = EpisodeResult(
                     episode=episodes[i].name,
                     method=method,
                     finished=finished,
                     mean_peak=float(_info_value(info, "mean_bump_accel_peak_m_per_s2", i)),
                     traverse_time=float(tt) if finished else math.nan,
-                    peaks=[float(p) for p in np.asarray(_info_value(info, "bump_accel_peaks_m_per_s2", i, []), dtype=float)],
-                    mean_displacement_peak=float(_info_value(info, "mean_bump_displacement_peak_m", i)),
+                    peaks=[
+                        float(p)
+                        for p in np.asarray(
+                            _info_value(info, "bump_accel_peaks_m_per_s2", i, []), dtype=float
+                        )
+                    ],
+                    mean_displacement_peak=float(
+                        _info_value(info, "mean_bump_displacement_peak_m", i)
+                    ),
                     wk_rms=float(_info_value(info, "weighted_rms_m_per_s2", i)),
                     vdv=float(_info_value(info, "vdv_m_per_s1_75", i)),
                     episode_time=float(_info_value(info, "episode_time_s", i)),
                     final_speed=float(_info_value(info, "final_speed_m_per_s", i)),
                     env_id=env_id,
-                    settings=dict(episodes[i].settings, **(dict(settings_overrides[i]) if settings_overrides else {})),
+                    settings=dict(
+                        episodes[i].settings,
+                        **(dict(settings_overrides[i]) if settings_overrides else {}),
+                    ),
                     trace=traces[i] if traces is not None else None,
                 )
         return [r for r in results if r is not None]
@@ -381,27 +440,58 @@ def rollout(
 # --- learned policies -----------------------------------------------------------------------
 
 
-try:  # rltrain's (ridegym.rl.policy), so that one exception type is raised whoever loads
-    from .policy import EnvVersionMismatch
-except ImportError:  # pragma: no cover - before rltrain's branch is merged
+def _rltrain_policy() -> Any:
+    """rltrain's ``ridegym.rl.policy`` module, or None before its branch is merged (imported
+    by name so that type checking does not depend on it)."""
+    try:
+        return importlib.import_module("ridegym.rl.policy")
+    except ImportError:
+        return None
 
-    class EnvVersionMismatch(ValueError):  # type: ignore[no-redef]
-        """A learned model was trained for another env id than the one it is asked to act on."""
+
+class _LocalEnvVersionMismatch(ValueError):
+    """A learned model was trained for another env id than the one it is asked to act on."""
+
+
+# rltrain's exception when it exists, so that one type is raised whoever loads the model.
+EnvVersionMismatch: type[ValueError] = getattr(
+    _rltrain_policy(), "EnvVersionMismatch", _LocalEnvVersionMismatch
+)
 
 
 class _Sb3Policy:
     """Local shim until ``ridegym.rl.policy.load`` exists: an SB3 zip (+ its
     ``vecnormalize.pkl``) acting on raw observations."""
 
-    def __init__(self, model: Any, obs_rms: Any, clip_obs: float, epsilon: float, env_id: str, meta: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        model: Any,
+        obs_rms: Any,
+        clip_obs: float,
+        epsilon: float,
+        env_id: str,
+        meta: dict[str, Any],
+    ) -> None:
         self.model, self.obs_rms, self.clip_obs, self.epsilon = model, obs_rms, clip_obs, epsilon
         self.env_id, self.meta = env_id, meta
 
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> tuple[np.ndarray, Any]:
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, dtype=np.float32)
         if self.obs_rms is not None:
-            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs).astype(np.float32)
-        return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+            obs = np.clip(
+                (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
+                -self.clip_obs,
+                self.clip_obs,
+            ).astype(np.float32)
+        return self.model.predict(
+            obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
 
 
 def load_learned(path: str | Path, *, expected_env_id: str | None = None) -> Any:
@@ -409,28 +499,30 @@ def load_learned(path: str | Path, *, expected_env_id: str | None = None) -> Any
     exists (rltrain's), else a local shim. Refuses (``EnvVersionMismatch``) a model trained for
     another env id than ``expected_env_id``."""
     path = Path(path)
-    try:
-        from . import policy as _policy  # type: ignore[attr-defined]
-    except ImportError:
-        _policy = None
+    _policy = _rltrain_policy()
     if _policy is not None and hasattr(_policy, "load"):
         pol = _policy.load(path, env_id=None)
     else:
-        run = path if path.is_dir() else path.parent
         zip_path = path / "model.zip" if path.is_dir() else path
-        meta_path = run / "meta.json"
-        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        # A run's meta.json is next to model.zip, or one up from checkpoints/step_N.zip.
+        metas = [d / "meta.json" for d in (zip_path.parent, zip_path.parent.parent)]
+        meta_path = next((m for m in metas if m.exists()), None)
+        meta = json.loads(meta_path.read_text()) if meta_path is not None else {}
         env_id = meta.get("env_id", default_env_id())
         from stable_baselines3.common.base_class import BaseAlgorithm
         from stable_baselines3.common.save_util import load_from_zip_file
 
         data, _, _ = load_from_zip_file(zip_path, device="cpu")
-        algo_name = (meta.get("algo") or _algo_of(data)).upper()
+        algo_name = (meta.get("algo") or _algo_of(data or {})).upper()
         import stable_baselines3 as sb3
 
         algo: type[BaseAlgorithm] = getattr(sb3, algo_name)
         model = algo.load(zip_path, device="cpu")
-        vn = zip_path.with_name(zip_path.stem.replace("model", "vecnormalize") + ".pkl") if zip_path.stem == "model" else zip_path.with_name(zip_path.stem + "_vecnormalize.pkl")
+        vn = (
+            zip_path.with_name(zip_path.stem.replace("model", "vecnormalize") + ".pkl")
+            if zip_path.stem == "model"
+            else zip_path.with_name(zip_path.stem + "_vecnormalize.pkl")
+        )
         obs_rms, clip_obs, eps = None, 10.0, 1e-8
         if vn.exists():
             import pickle
@@ -442,7 +534,8 @@ def load_learned(path: str | Path, *, expected_env_id: str | None = None) -> Any
         pol = _Sb3Policy(model, obs_rms, clip_obs, eps, env_id, meta)
     if expected_env_id is not None and getattr(pol, "env_id", expected_env_id) != expected_env_id:
         raise EnvVersionMismatch(
-            f"{path}: this model was trained for {pol.env_id!r}, but the comparison runs learned policies on {expected_env_id!r}; "
+            f"{path}: this model was trained for {pol.env_id!r}, but the comparison runs "
+            f"learned policies on {expected_env_id!r}; "
             f"retrain it on {expected_env_id!r} (ridegym-rl train) or pass --env-id {pol.env_id}"
         )
     return pol
@@ -477,7 +570,12 @@ class Curve:
         return bool(ok) and min(ok) <= t <= max(ok)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"episode": self.episode, "speeds_kmh": self.speeds_kmh, "times": self.times, "peaks": self.peaks}
+        return {
+            "episode": self.episode,
+            "speeds_kmh": self.speeds_kmh,
+            "times": self.times,
+            "peaks": self.peaks,
+        }
 
 
 def constant_speed_curves(
@@ -495,7 +593,10 @@ def constant_speed_curves(
     for k, e in enumerate(episodes):
         v0 = float(resolve(dict(e.settings))["initial_speed_kmh"])
         speeds = {round(min(80.0, max(1.0, r * v0)), 3) for r in ratios}
-        speeds |= {round(min(80.0, max(1.0, float(v))), 3) for v in (extra_speeds_kmh or {}).get(e.name, ())}
+        speeds |= {
+            round(min(80.0, max(1.0, float(v))), 3)
+            for v in (extra_speeds_kmh or {}).get(e.name, ())
+        }
         jobs += [(k, v) for v in sorted(speeds)]
     runs = rollout(
         ConstantSpeed(),
@@ -514,7 +615,13 @@ def constant_speed_curves(
     return curves
 
 
-def extend_curves(curves: list[Curve], episodes: Sequence[Episode], needed: Mapping[str, Sequence[float]], *, num_threads: int = 0) -> list[Curve]:
+def extend_curves(
+    curves: list[Curve],
+    episodes: Sequence[Episode],
+    needed: Mapping[str, Sequence[float]],
+    *,
+    num_threads: int = 0,
+) -> list[Curve]:
     """Widens the curves whose sweep does not cover every traverse time in ``needed[episode]``
     (traverse time is about inversely proportional to speed), up to twice."""
     by_name = {c.episode: c for c in curves}
@@ -522,7 +629,7 @@ def extend_curves(curves: list[Curve], episodes: Sequence[Episode], needed: Mapp
         extra: dict[str, list[float]] = {}
         for name, times in needed.items():
             c = by_name[name]
-            fin = [(t, v) for t, v in zip(c.times, c.speeds_kmh) if np.isfinite(t)]
+            fin = [(t, v) for t, v in zip(c.times, c.speeds_kmh, strict=True) if np.isfinite(t)]
             if not fin:
                 continue
             t_lo, v_hi = min(fin)
@@ -536,10 +643,21 @@ def extend_curves(curves: list[Curve], episodes: Sequence[Episode], needed: Mapp
             break
         eps_extra = [e for e in episodes if e.name in extra]
         # Only the extra speeds: ratios=() so the sweep is not run again.
-        new = constant_speed_curves(eps_extra, ratios=(), extra_speeds_kmh=extra, num_threads=num_threads)
+        new = constant_speed_curves(
+            eps_extra, ratios=(), extra_speeds_kmh=extra, num_threads=num_threads
+        )
         for c in new:
             old = by_name[c.episode]
-            merged = sorted(zip(old.speeds_kmh + c.speeds_kmh, old.times + c.times, old.peaks + c.peaks, old.results + c.results), key=lambda z: z[0])
+            merged = sorted(
+                zip(
+                    old.speeds_kmh + c.speeds_kmh,
+                    old.times + c.times,
+                    old.peaks + c.peaks,
+                    old.results + c.results,
+                    strict=True,
+                ),
+                key=lambda z: z[0],
+            )
             old.speeds_kmh = [m[0] for m in merged]
             old.times = [m[1] for m in merged]
             old.peaks = [m[2] for m in merged]

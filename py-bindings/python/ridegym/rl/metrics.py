@@ -37,12 +37,15 @@ class CurveRangeError(ValueError):
     (its shape beyond the sweep is unknown), so the sweep must be widened instead."""
 
 
-def _curve(curve_times: Sequence[float], curve_peaks: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+def _curve(
+    curve_times: Sequence[float], curve_peaks: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray]:
     t = np.asarray(curve_times, dtype=float).reshape(-1)
     p = np.asarray(curve_peaks, dtype=float).reshape(-1)
     if t.size != p.size or t.size < 2:
         raise ValueError(
-            f"the constant-speed curve needs >= 2 points with as many times as peaks, got {t.size} times and {p.size} peaks"
+            "the constant-speed curve needs >= 2 points with as many times as peaks, "
+            f"got {t.size} times and {p.size} peaks"
         )
     keep = np.isfinite(t) & np.isfinite(p)
     t, p = t[keep], p[keep]
@@ -51,7 +54,9 @@ def _curve(curve_times: Sequence[float], curve_peaks: Sequence[float]) -> tuple[
     order = np.argsort(t, kind="stable")
     t, p = t[order], p[order]
     if np.any(np.diff(t) <= 0.0):
-        raise ValueError(f"the constant-speed curve's traverse times must be distinct, got {t.tolist()}")
+        raise ValueError(
+            f"the constant-speed curve's traverse times must be distinct, got {t.tolist()}"
+        )
     return t, p
 
 
@@ -63,7 +68,8 @@ def curve_peak_at(time: float, curve_times: Sequence[float], curve_peaks: Sequen
     time = float(time)
     if not np.isfinite(time) or time < t[0] or time > t[-1]:
         raise CurveRangeError(
-            f"traverse time {time} s is outside the constant-speed curve's range [{t[0]:.4g}, {t[-1]:.4g}] s"
+            f"traverse time {time} s is outside the constant-speed curve's range "
+            f"[{t[0]:.4g}, {t[-1]:.4g}] s"
         )
     return float(np.interp(time, t, p))
 
@@ -76,7 +82,9 @@ def matched_time_reduction(
     0.14 means 14 % below the curve; negative is worse than constant speed at equal time."""
     reference = curve_peak_at(time, curve_times, curve_peaks)
     if not reference > 0.0:
-        raise ValueError(f"the constant-speed curve's peak at {time} s is {reference}, not positive")
+        raise ValueError(
+            f"the constant-speed curve's peak at {time} s is {reference}, not positive"
+        )
     return 1.0 - float(peak) / reference
 
 
@@ -132,7 +140,9 @@ class Aggregate:
         return asdict(self)
 
 
-def aggregate(scores: Sequence[Sequence[float]] | np.ndarray, *, seed: int = 0, n_resamples: int = 10_000) -> Aggregate:
+def aggregate(
+    scores: Sequence[Sequence[float]] | np.ndarray, *, seed: int = 0, n_resamples: int = 10_000
+) -> Aggregate:
     """Mean, 95 % bootstrap interval of the mean (runs resampled) and IQM of a runs x episodes
     array of scores (e.g. matched-time reductions). NaN scores (unfinished episodes) make
     the aggregate NaN: an unfinished episode has no traverse time to match."""

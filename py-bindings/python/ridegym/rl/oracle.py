@@ -21,7 +21,8 @@ the result is the best candidate with ``|T - T*| <= tol`` (default 0.05 s).
 
 Warm start: the best of four plan families (the tuned preview controller, and plans that
 cross the front impacts fast and slow down only for the rear-axle impact, the largest peak),
-each scaled to meet T*. Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a solve (popsize x
+each scaled to meet T*. Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a
+solve (popsize x
 generations simulations) takes minutes; results are cached in ``<out>/oracle.json`` keyed by
 the episode's settings, T*, the budget and the seed, and ``ridegym-rl oracle`` computes them.
 """
@@ -121,7 +122,9 @@ def _box(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the decision vector: speeds as fractions of the initial speed, then b
     (m/s^2), margin (m), hold (m)."""
     lo = np.concatenate([np.full(2 * n, 0.25), np.full(2 * n, 0.4), [0.3, -0.5, -0.3]])
-    hi = np.concatenate([np.full(2 * n, 1.6), np.full(2 * n, 2.5), [abs(PLANNING_ACCEL_LIMITS[0]), 2.0, 1.0]])
+    hi = np.concatenate(
+        [np.full(2 * n, 1.6), np.full(2 * n, 2.5), [abs(PLANNING_ACCEL_LIMITS[0]), 2.0, 1.0]]
+    )
     return lo, hi
 
 
@@ -147,10 +150,15 @@ class _PlanPolicy(SpeedPlanPolicy):
         super().__init__(lambda i, x: self.plans[i].speed(x))
 
     def on_settings(self) -> None:
-        self.plans = [_Plan(r, s["initial_speed_kmh"] / 3.6, z) for r, s, z in zip(self.roads, self.settings, self.zs, strict=True)]
+        self.plans = [
+            _Plan(r, s["initial_speed_kmh"] / 3.6, z)
+            for r, s, z in zip(self.roads, self.settings, self.zs, strict=True)
+        ]
 
 
-def _evaluate(zs: Sequence[np.ndarray], eps: Sequence[Episode], *, trace: bool = False, num_threads: int = 0) -> list[Any]:
+def _evaluate(
+    zs: Sequence[np.ndarray], eps: Sequence[Episode], *, trace: bool = False, num_threads: int = 0
+) -> list[Any]:
     return rollout(_PlanPolicy(zs), eps, method="oracle", trace=trace, num_threads=num_threads)
 
 
@@ -160,10 +168,20 @@ def _objective(r: Any, target: float, tol: float) -> float:
     return r.mean_peak + TIME_PENALTY * max(0.0, abs(r.traverse_time - target) - 0.5 * tol)
 
 
-def cache_key(episode: Episode, target: float, generations: int, popsize: int, seed: int, tol: float) -> str:
+def cache_key(
+    episode: Episode, target: float, generations: int, popsize: int, seed: int, tol: float
+) -> str:
     s = resolve(dict(episode.settings))
     blob = json.dumps(
-        {"v": ORACLE_VERSION, "settings": s, "target": round(target, 6), "g": generations, "p": popsize, "seed": seed, "tol": tol},
+        {
+            "v": ORACLE_VERSION,
+            "settings": s,
+            "target": round(target, 6),
+            "g": generations,
+            "p": popsize,
+            "seed": seed,
+            "tol": tol,
+        },
         sort_keys=True,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -176,7 +194,14 @@ def _family(n: int, kind: str, scale: float) -> np.ndarray:
     if kind == "preview":
         return _z_of_preview(n, load_params(), scale)
     r = float(kind.split("-")[1])
-    p = PreviewParams(front_ratio=scale, rear_ratio=r * scale, cap_ratio=scale, plan_decel_m_per_s2=3.5, margin_m=0.3, hold_m=0.2)
+    p = PreviewParams(
+        front_ratio=scale,
+        rear_ratio=r * scale,
+        cap_ratio=scale,
+        plan_decel_m_per_s2=3.5,
+        margin_m=0.3,
+        hold_m=0.2,
+    )
     return _z_of_preview(n, p, 1.0)
 
 
@@ -184,26 +209,49 @@ def _family(n: int, kind: str, scale: float) -> np.ndarray:
 FAMILIES = ("preview", "rear-0.6", "rear-0.75", "rear-0.9")
 
 
-def _warm_starts(problems: Sequence[tuple[Episode, float]], todo: Sequence[int], tol: float, num_threads: int) -> tuple[dict[int, np.ndarray], dict[int, Any]]:
+def _warm_starts(
+    problems: Sequence[tuple[Episode, float]], todo: Sequence[int], tol: float, num_threads: int
+) -> tuple[dict[int, np.ndarray], dict[int, Any]]:
     """For each problem, each family's speed scale that meets the target time (a sweep of
     scales, interpolated), then the best of the families at their scale: CMA-ES's start."""
-    scales = {"preview": np.linspace(0.6, 2.0, 5), **{f: np.linspace(0.6, 1.6, 5) for f in FAMILIES[1:]}}
+    scales = {
+        "preview": np.linspace(0.6, 2.0, 5),
+        **{f: np.linspace(0.6, 1.6, 5) for f in FAMILIES[1:]},
+    }
     nbs = {k: int(resolve(dict(problems[k][0].settings))["n_bumps"]) for k in todo}
     jobs = [(k, f, s) for k in todo for f in FAMILIES for s in scales[f]]
-    res = _evaluate([_family(nbs[k], f, s) for k, f, s in jobs], [problems[k][0] for k, _, _ in jobs], num_threads=num_threads)
+    res = _evaluate(
+        [_family(nbs[k], f, s) for k, f, s in jobs],
+        [problems[k][0] for k, _, _ in jobs],
+        num_threads=num_threads,
+    )
     picks = []
     for k in todo:
         target = problems[k][1]
         for f in FAMILIES:
-            pts = sorted((r.traverse_time, s) for (kk, ff, s), r in zip(jobs, res, strict=True) if kk == k and ff == f and r.finished)
+            pts = sorted(
+                (r.traverse_time, s)
+                for (kk, ff, s), r in zip(jobs, res, strict=True)
+                if kk == k and ff == f and r.finished
+            )
             if len(pts) >= 2 and pts[0][0] <= target <= pts[-1][0]:
-                picks.append((k, f, float(np.interp(target, [p[0] for p in pts], [p[1] for p in pts]))))
-    res2 = _evaluate([_family(nbs[k], f, s) for k, f, s in picks], [problems[k][0] for k, _, _ in picks], num_threads=num_threads)
+                picks.append(
+                    (k, f, float(np.interp(target, [p[0] for p in pts], [p[1] for p in pts])))
+                )
+    res2 = _evaluate(
+        [_family(nbs[k], f, s) for k, f, s in picks],
+        [problems[k][0] for k, _, _ in picks],
+        num_threads=num_threads,
+    )
     start: dict[int, np.ndarray] = {}
     start_res: dict[int, Any] = {}
     for k in todo:
         target = problems[k][1]
-        cands = [((k2, f, s), r) for (k2, f, s), r in zip(picks, res2, strict=True) if k2 == k and r.finished]
+        cands = [
+            ((k2, f, s), r)
+            for (k2, f, s), r in zip(picks, res2, strict=True)
+            if k2 == k and r.finished
+        ]
         if not cands:
             start[k] = _family(nbs[k], "preview", 1.0)
             continue
@@ -228,21 +276,28 @@ def solve(
     """Solves every (episode, target traverse time) problem, CMA-ES instances in lockstep so
     that each generation of all problems is one parallel batch. Cached in ``cache`` (a JSON
     file) when given."""
-    import cma
+    import cma  # type: ignore[import-untyped]
 
-    cached: dict[str, Any] = json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
+    cached: dict[str, Any] = (
+        json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
+    )
     keys = [cache_key(e, t, generations, popsize, seed, tolerance) for e, t in problems]
     todo = [k for k, key in enumerate(keys) if key not in cached]
     t0 = time.time()
     if todo:
         start, start_res = _warm_starts(problems, todo, tolerance, num_threads)
         ess = {
-            k: cma.CMAEvolutionStrategy(start[k], sigma0, {"popsize": popsize, "bounds": [0.0, 1.0], "seed": seed + 1 + k, "verbose": -9})
+            k: cma.CMAEvolutionStrategy(
+                start[k],
+                sigma0,
+                {"popsize": popsize, "bounds": [0.0, 1.0], "seed": seed + 1 + k, "verbose": -9},
+            )
             for k in todo
         }
-        best: dict[int, tuple[float, np.ndarray | None, Any]] = {k: (math.inf, None, None) for k in todo}
+        nobest: tuple[float, np.ndarray | None, Any] = (math.inf, None, None)
+        best = dict.fromkeys(todo, nobest)
         history: dict[int, list[float]] = {k: [] for k in todo}
-        evals = {k: 0 for k in todo}
+        evals = dict.fromkeys(todo, 0)
         # Generation 0 also evaluates the warm start itself, so the result is never worse.
         for g in range(generations):
             asks = {k: ess[k].ask() for k in todo}
@@ -250,25 +305,45 @@ def solve(
                 for k in todo:
                     asks[k][0] = start[k].copy()
             flat = [(k, i) for k in todo for i in range(popsize)]
-            res = _evaluate([np.asarray(asks[k][i]) for k, i in flat], [problems[k][0] for k, _ in flat], num_threads=num_threads)
+            res = _evaluate(
+                [np.asarray(asks[k][i]) for k, i in flat],
+                [problems[k][0] for k, _ in flat],
+                num_threads=num_threads,
+            )
             fvals: dict[int, list[float]] = {k: [0.0] * popsize for k in todo}
             for (k, i), r in zip(flat, res, strict=True):
                 target = problems[k][1]
                 f = _objective(r, target, tolerance)
                 fvals[k][i] = f
                 evals[k] += 1
-                if r.finished and abs(r.traverse_time - target) <= tolerance and r.mean_peak < best[k][0]:
+                if (
+                    r.finished
+                    and abs(r.traverse_time - target) <= tolerance
+                    and r.mean_peak < best[k][0]
+                ):
                     best[k] = (r.mean_peak, np.asarray(asks[k][i]), r)
             for k in todo:
                 ess[k].tell(asks[k], fvals[k])
                 history[k].append(best[k][0])
             log(
                 f"oracle: generation {g + 1}/{generations} ({time.time() - t0:.0f} s): "
-                + ", ".join(f"{problems[k][0].name}@{problems[k][1]:.2f}s {best[k][0]:.3f}" for k in todo)
+                + ", ".join(
+                    f"{problems[k][0].name}@{problems[k][1]:.2f}s {best[k][0]:.3f}" for k in todo
+                )
             )
         # The winners' traces: the realised accelerations (the open-loop profile).
-        win = [k for k in todo if best[k][1] is not None]
-        traced = _evaluate([best[k][1] for k in win], [problems[k][0] for k in win], trace=True, num_threads=num_threads) if win else []
+        winners = {k: z for k in todo if (z := best[k][1]) is not None}
+        win = list(winners)
+        traced = (
+            _evaluate(
+                list(winners.values()),
+                [problems[k][0] for k in win],
+                trace=True,
+                num_threads=num_threads,
+            )
+            if win
+            else []
+        )
         by_k = dict(zip(win, traced, strict=True))
         wall = time.time() - t0
         for k in todo:
@@ -286,7 +361,7 @@ def solve(
                 traverse_time=r.traverse_time if r is not None else math.nan,
                 peaks=r.peaks if r is not None else [],
                 accels=list(r.trace["a"]) if r is not None and r.trace else [],
-                plan=[float(v) for v in best[k][1]] if best[k][1] is not None else [],
+                plan=[float(v) for v in winners[k]] if k in winners else [],
                 evaluations=evals[k],
                 generations=generations,
                 popsize=popsize,
@@ -306,7 +381,9 @@ def solve(
     return [OracleResult(**cached[key]) for key in keys]
 
 
-def default_targets(episodes: Sequence[Episode], factors: Sequence[float] = (1.0, 1.2, 1.4), *, num_threads: int = 0) -> dict[str, list[float]]:
+def default_targets(
+    episodes: Sequence[Episode], factors: Sequence[float] = (1.0, 1.2, 1.4), *, num_threads: int = 0
+) -> dict[str, list[float]]:
     """Target traverse times of each episode: its constant-speed traverse time at its initial
     speed times ``factors`` (1.0 is the matched time of method A itself)."""
     curves = constant_speed_curves(episodes, ratios=(1.0,), num_threads=num_threads)
@@ -315,27 +392,50 @@ def default_targets(episodes: Sequence[Episode], factors: Sequence[float] = (1.0
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``ridegym-rl oracle`` options."""
-    p.add_argument("--episodes", default="paper", help="held-out sets, comma-separated: paper, random (default paper)")
-    p.add_argument("--only", default=None, help="comma-separated episode names to solve (default all of the sets)")
+    p.add_argument(
+        "--episodes",
+        default="paper",
+        help="held-out sets, comma-separated: paper, random (default paper)",
+    )
+    p.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated episode names to solve (default all of the sets)",
+    )
     p.add_argument("--n-random", type=int, default=16, help="size of the random held-out set")
-    p.add_argument("--factors", default="1.0,1.2,1.4", help="target times as multiples of each episode's constant-speed traverse time (compare looks for 1.0,1.2,1.4)")
+    p.add_argument(
+        "--factors",
+        default="1.0,1.2,1.4",
+        help="target times as multiples of each episode's constant-speed traverse time",
+    )
     p.add_argument("--generations", type=int, default=20)
     p.add_argument("--popsize", type=int, default=10)
-    p.add_argument("--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)")
+    p.add_argument(
+        "--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
-    p.add_argument("--out", type=Path, default=Path("comparison"), help="output folder (cache: <out>/oracle.json)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("comparison"),
+        help="output folder (cache: <out>/oracle.json)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     """``ridegym-rl oracle``: solves the problems (or reads them from the cache) and prints
     the results."""
-    eps = episodes_mod.held_out([s.strip() for s in args.episodes.split(",") if s.strip()], n_random=args.n_random)
+    eps = episodes_mod.held_out(
+        [s.strip() for s in args.episodes.split(",") if s.strip()], n_random=args.n_random
+    )
     if args.only:
         names = {s.strip() for s in args.only.split(",")}
         unknown = names - {e.name for e in eps}
         if unknown:
-            raise SystemExit(f"--only: unknown episode(s) {sorted(unknown)}; known: {[e.name for e in eps]}")
+            raise SystemExit(
+                f"--only: unknown episode(s) {sorted(unknown)}; known: {[e.name for e in eps]}"
+            )
         eps = [e for e in eps if e.name in names]
     factors = [float(f) for f in args.factors.split(",")]
     targets = default_targets(eps, factors, num_threads=args.threads)
@@ -351,8 +451,9 @@ def run(args: argparse.Namespace) -> int:
     )
     for r in results:
         print(
-            f"{r.episode} T*={r.target_time:.3f} s: mean peak {r.mean_peak:.3f} m/s^2 at {r.traverse_time:.3f} s"
-            f" ({'feasible' if r.feasible else 'INFEASIBLE'}; warm start {r.start_mean_peak:.3f} at {r.start_traverse_time:.3f} s;"
+            f"{r.episode} T*={r.target_time:.3f} s: mean peak {r.mean_peak:.3f} m/s^2"
+            f" at {r.traverse_time:.3f} s ({'feasible' if r.feasible else 'INFEASIBLE'};"
+            f" warm start {r.start_mean_peak:.3f} at {r.start_traverse_time:.3f} s;"
             f" {r.evaluations} simulations)"
         )
     return 0 if all(r.feasible for r in results) else 1

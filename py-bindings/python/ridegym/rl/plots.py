@@ -30,18 +30,34 @@ def _save(fig: Any, path: Path) -> None:
     _plt().close(fig)
 
 
-def pareto(out: Path, doc: Mapping[str, Any], curves: Mapping[str, Curve], oracle_rows: Sequence[Any], episodes: Sequence[Episode]) -> Path:
+def pareto(
+    out: Path,
+    doc: Mapping[str, Any],
+    curves: Mapping[str, Curve],
+    oracle_rows: Sequence[Any],
+    episodes: Sequence[Episode],
+) -> Path:
     """Mean peak against traverse time, one panel per episode (up to 4): the constant-speed
     curve, the oracle's curve and each method's point (learned: one point per seed)."""
     plt = _plt()
     shown = [e for e in episodes if e.tags.get("set") == "paper"][:4] or list(episodes)[:4]
     fig, axes = plt.subplots(1, len(shown), figsize=(4.2 * len(shown), 3.8), squeeze=False)
     markers = "osD^v<>Pp*"
-    for ax, e in zip(axes[0], shown):
+    for ax, e in zip(axes[0], shown, strict=False):
         c = curves[e.name]
         order = np.argsort(c.times)
-        ax.plot(np.array(c.times)[order], np.array(c.peaks)[order], "-", color="0.4", label="constant speed")
-        orc = sorted((o.traverse_time, o.mean_peak) for o in oracle_rows if o.episode == e.name and o.feasible)
+        ax.plot(
+            np.array(c.times)[order],
+            np.array(c.peaks)[order],
+            "-",
+            color="0.4",
+            label="constant speed",
+        )
+        orc = sorted(
+            (o.traverse_time, o.mean_peak)
+            for o in oracle_rows
+            if o.episode == e.name and o.feasible
+        )
         if orc:
             ax.plot([o[0] for o in orc], [o[1] for o in orc], "k--*", label="oracle")
         k = 0
@@ -50,10 +66,21 @@ def pareto(out: Path, doc: Mapping[str, Any], curves: Mapping[str, Curve], oracl
             if r["finished"]:
                 ax.plot(r["traverse_time"], r["mean_peak"], markers[k % len(markers)], label=name)
             k += 1
-        for algo, l in doc["learned"].items():
-            pts = [(r["traverse_time"], r["mean_peak"]) for rows in l["episodes"] for r in rows if r["episode"] == e.name and r["finished"]]
+        for algo, learned in doc["learned"].items():
+            pts = [
+                (r["traverse_time"], r["mean_peak"])
+                for rows in learned["episodes"]
+                for r in rows
+                if r["episode"] == e.name and r["finished"]
+            ]
             if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], markers[k % len(markers)], alpha=0.7, label=f"{algo} (seeds)")
+                ax.plot(
+                    [p[0] for p in pts],
+                    [p[1] for p in pts],
+                    markers[k % len(markers)],
+                    alpha=0.7,
+                    label=f"{algo} (seeds)",
+                )
             k += 1
         ax.set_title(e.name, fontsize=9)
         ax.set_xlabel("traverse time (s)")
@@ -87,7 +114,13 @@ def learning_curves(out: Path, doc: Mapping[str, Any]) -> Path | None:
             s = m["summary"].get("paper") or m["summary"]["all"]
             for ax in (a1, a2):
                 ax.axhline(100 * s["matched_time_reduction"], ls=":", color="0.5")
-                ax.text(ax.get_xlim()[0], 100 * s["matched_time_reduction"], name, fontsize=7, va="bottom")
+                ax.text(
+                    ax.get_xlim()[0],
+                    100 * s["matched_time_reduction"],
+                    name,
+                    fontsize=7,
+                    va="bottom",
+                )
     a1.set_xlabel("env steps")
     a2.set_xlabel("wall time (s)")
     for ax in (a1, a2):
@@ -106,13 +139,15 @@ def _bumps(ax: Any, e: Episode) -> None:
         ax.axvline(s + road.wheelbase, color="orange", ls=":", lw=0.8)
 
 
-def speed_profiles(out: Path, traces: Mapping[str, Sequence[EpisodeResult]], episodes: Sequence[Episode]) -> Path:
+def speed_profiles(
+    out: Path, traces: Mapping[str, Sequence[EpisodeResult]], episodes: Sequence[Episode]
+) -> Path:
     """Speed against front-axle position on the first two paper episodes (or the first two),
     bumps shaded, the front-axle position of each rear impact dotted."""
     plt = _plt()
     shown = [e for e in episodes if e.tags.get("set") == "paper"][:2] or list(episodes)[:2]
     fig, axes = plt.subplots(len(shown), 1, figsize=(9, 3.2 * len(shown)), squeeze=False)
-    for ax, e in zip(axes[:, 0], shown):
+    for ax, e in zip(axes[:, 0], shown, strict=False):
         _bumps(ax, e)
         for name, rs in traces.items():
             r = next((r for r in rs if r.episode == e.name), None)
@@ -128,18 +163,22 @@ def speed_profiles(out: Path, traces: Mapping[str, Sequence[EpisodeResult]], epi
     return path
 
 
-def peaks_per_bump(out: Path, doc: Mapping[str, Any], oracle_rows: Sequence[Any], episodes: Sequence[Episode]) -> Path:
+def peaks_per_bump(
+    out: Path, doc: Mapping[str, Any], oracle_rows: Sequence[Any], episodes: Sequence[Episode]
+) -> Path:
     """Peak |a_z| at each bump, per method, on the first paper episode (or the first)."""
     plt = _plt()
     e = next((e for e in episodes if e.tags.get("set") == "paper"), episodes[0])
     rows: list[tuple[str, list[float]]] = []
     for name, m in doc["methods"].items():
         rows.append((name, next(r for r in m["episodes"] if r["episode"] == e.name)["peaks"]))
-    for algo, l in doc["learned"].items():
-        per = [r["peaks"] for rs in l["episodes"] for r in rs if r["episode"] == e.name]
+    for algo, learned in doc["learned"].items():
+        per = [r["peaks"] for rs in learned["episodes"] for r in rs if r["episode"] == e.name]
         if per and all(len(p) == len(per[0]) for p in per):
             rows.append((f"{algo} (mean of seeds)", list(np.mean(per, axis=0))))
-    orc = sorted((o for o in oracle_rows if o.episode == e.name and o.feasible), key=lambda o: o.target_time)
+    orc = sorted(
+        (o for o in oracle_rows if o.episode == e.name and o.feasible), key=lambda o: o.target_time
+    )
     if orc:
         rows.append((f"oracle @ {orc[0].traverse_time:.2f} s", orc[0].peaks))
     fig, ax = plt.subplots(figsize=(8, 3.8))
@@ -157,8 +196,19 @@ def peaks_per_bump(out: Path, doc: Mapping[str, Any], oracle_rows: Sequence[Any]
     return path
 
 
-def write_all(out: Path, doc: Mapping[str, Any], curves: Mapping[str, Curve], traces: Mapping[str, Sequence[EpisodeResult]], oracle_rows: Sequence[Any], episodes: Sequence[Episode]) -> list[Path]:
+def write_all(
+    out: Path,
+    doc: Mapping[str, Any],
+    curves: Mapping[str, Curve],
+    traces: Mapping[str, Sequence[EpisodeResult]],
+    oracle_rows: Sequence[Any],
+    episodes: Sequence[Episode],
+) -> list[Path]:
     """Every plot of the comparison into ``out``."""
-    paths = [pareto(out, doc, curves, oracle_rows, episodes), speed_profiles(out, traces, episodes), peaks_per_bump(out, doc, oracle_rows, episodes)]
+    paths = [
+        pareto(out, doc, curves, oracle_rows, episodes),
+        speed_profiles(out, traces, episodes),
+        peaks_per_bump(out, doc, oracle_rows, episodes),
+    ]
     lc = learning_curves(out, doc)
     return paths + ([lc] if lc else [])

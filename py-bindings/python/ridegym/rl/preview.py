@@ -15,7 +15,8 @@ before it, where the impacts are the front axle at each bump start (speed
 speed ``rear_ratio * v_initial``), ``b`` the planning deceleration, ``v_cap = cap_ratio *
 v_initial``. A dead-beat tracker (see :class:`ridegym.rl.methods.SpeedPlanPolicy`) follows
 it within v1's [-2, +2] m/s^2 (``accel_limits``: the learner's own authority, so the
-comparison with a v1 learner is on equal terms; the oracle has v0's wider [-4, +2]). Six parameters (:class:`PreviewParams`), tuned by :func:`tune` on
+comparison with a v1 learner is on equal terms; the oracle has v0's wider [-4, +2]).
+Six parameters (:class:`PreviewParams`), tuned by :func:`tune` on
 TRAINING episodes (random draws with training seeds < 10**6, never the held-out sets) to
 maximise the mean matched-time reduction; the tuned values ship in ``preview_params.json``
 with the command that made them.
@@ -36,7 +37,14 @@ from . import metrics
 from .episodes import RANDOM_RANGES, TRAINING_SEED_LIMIT, Episode
 from .methods import Road, SpeedPlanPolicy, constant_speed_curves, rollout
 
-__all__ = ["PreviewController", "PreviewParams", "envelope", "load_params", "training_episodes", "tune"]
+__all__ = [
+    "PreviewController",
+    "PreviewParams",
+    "envelope",
+    "load_params",
+    "training_episodes",
+    "tune",
+]
 
 PARAMS_FILE = Path(__file__).with_name("preview_params.json")
 
@@ -72,7 +80,7 @@ class PreviewParams:
         return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
 
     @classmethod
-    def from_vector(cls, x: Sequence[float]) -> PreviewParams:
+    def from_vector(cls, x: Sequence[float] | np.ndarray) -> PreviewParams:
         b = cls.bounds()
         names = [f.name for f in fields(cls)]
         return cls(**{n: float(np.clip(v, *b[n])) for n, v in zip(names, x, strict=True)})
@@ -149,7 +157,7 @@ def tune(
     """CMA-ES (the ``cma`` package) over the six parameters, maximising the mean matched-time
     reduction over ``episodes``; every generation's candidates x episodes run in one vector
     env. Returns the best parameters, their score and the history."""
-    import cma
+    import cma  # type: ignore[import-untyped]
 
     curves = constant_speed_curves(episodes, num_threads=num_threads)
     b = PreviewParams.bounds()
@@ -159,7 +167,9 @@ def tune(
     start = (x0 or PreviewParams()).as_vector()
     # CMA-ES in the box scaled to [0, 1] per parameter.
     es = cma.CMAEvolutionStrategy(
-        (start - lo) / (hi - lo), 0.2, {"popsize": popsize, "bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9}
+        (start - lo) / (hi - lo),
+        0.2,
+        {"popsize": popsize, "bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9},
     )
     best: tuple[float, PreviewParams] = (-math.inf, PreviewParams.from_vector(start))
     history = []
@@ -177,7 +187,14 @@ def tune(
         i = int(np.argmax(scores))
         if scores[i] > best[0]:
             best = (float(scores[i]), cands[i])
-        history.append({"generation": g, "best": float(scores[i]), "mean": float(scores.mean()), "params": asdict(cands[i])})
+        history.append(
+            {
+                "generation": g,
+                "best": float(scores[i]),
+                "mean": float(scores.mean()),
+                "params": asdict(cands[i]),
+            }
+        )
         log(f"preview tune: generation {g}: best {scores[i]:.4f}, mean {scores.mean():.4f}")
     return best[1], best[0], history
 
@@ -193,7 +210,9 @@ class _PerEnvPreview(PreviewController):
         return envelope(self.roads[i], self._v_initial[i], self.per_env[i], x)
 
 
-def _rollout_params(params: Sequence[PreviewParams], episodes: Sequence[Episode], *, num_threads: int = 0) -> list[Any]:
+def _rollout_params(
+    params: Sequence[PreviewParams], episodes: Sequence[Episode], *, num_threads: int = 0
+) -> list[Any]:
     return rollout(_PerEnvPreview(params), episodes, method="preview", num_threads=num_threads)
 
 
@@ -207,18 +226,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--generations", type=int, default=8)
     ap.add_argument("--popsize", type=int, default=8)
     ap.add_argument("--episodes", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=7, help="training seed of the tuning episodes (< 10**6)")
+    ap.add_argument(
+        "--seed", type=int, default=7, help="training seed of the tuning episodes (< 10**6)"
+    )
     ap.add_argument("--out", type=Path, default=PARAMS_FILE)
     args = ap.parse_args(argv)
     eps = training_episodes(args.episodes, args.seed)
-    best, value, history = tune(eps, generations=args.generations, popsize=args.popsize, seed=args.seed)
+    best, value, history = tune(
+        eps, generations=args.generations, popsize=args.popsize, seed=args.seed
+    )
     args.out.write_text(
         json.dumps(
             {
                 "params": asdict(best),
                 "training_score_matched_time_reduction": value,
                 "tuning_episodes": [e.as_dict() for e in eps],
-                "command": "python -m ridegym.rl.preview " + " ".join(sys.argv[1:] if argv is None else argv),
+                "command": "python -m ridegym.rl.preview "
+                + " ".join(sys.argv[1:] if argv is None else argv),
                 "history": history,
             },
             indent=1,
