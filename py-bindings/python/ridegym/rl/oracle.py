@@ -168,22 +168,32 @@ def _objective(r: Any, target: float, tol: float) -> float:
     return r.mean_peak + TIME_PENALTY * max(0.0, abs(r.traverse_time - target) - 0.5 * tol)
 
 
+#: CMA-ES's default initial step size, in the decision box scaled to [0, 1].
+SIGMA0 = 0.08
+
+
 def cache_key(
-    episode: Episode, target: float, generations: int, popsize: int, seed: int, tol: float
+    episode: Episode,
+    target: float,
+    generations: int,
+    popsize: int,
+    seed: int,
+    tol: float,
+    sigma0: float = SIGMA0,
 ) -> str:
     s = resolve(dict(episode.settings))
-    blob = json.dumps(
-        {
-            "v": ORACLE_VERSION,
-            "settings": s,
-            "target": round(target, 6),
-            "g": generations,
-            "p": popsize,
-            "seed": seed,
-            "tol": tol,
-        },
-        sort_keys=True,
-    )
+    fields: dict[str, Any] = {
+        "v": ORACLE_VERSION,
+        "settings": s,
+        "target": round(target, 6),
+        "g": generations,
+        "p": popsize,
+        "seed": seed,
+        "tol": tol,
+    }
+    if sigma0 != SIGMA0:  # keys of default-step solves stay as they were
+        fields["sigma0"] = sigma0
+    blob = json.dumps(fields, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -268,7 +278,7 @@ def solve(
     popsize: int = 10,
     seed: int = 0,
     tolerance: float = TIME_TOLERANCE_S,
-    sigma0: float = 0.08,
+    sigma0: float = SIGMA0,
     cache: Path | None = None,
     num_threads: int = 0,
     log: Any = print,
@@ -281,7 +291,7 @@ def solve(
     cached: dict[str, Any] = (
         json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
     )
-    keys = [cache_key(e, t, generations, popsize, seed, tolerance) for e, t in problems]
+    keys = [cache_key(e, t, generations, popsize, seed, tolerance, sigma0) for e, t in problems]
     todo = [k for k, key in enumerate(keys) if key not in cached]
     t0 = time.time()
     if todo:
@@ -413,6 +423,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)"
     )
+    p.add_argument("--sigma0", type=float, default=SIGMA0, help="CMA-ES initial step (box [0, 1])")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
     p.add_argument(
@@ -445,6 +456,7 @@ def run(args: argparse.Namespace) -> int:
         generations=args.generations,
         popsize=args.popsize,
         seed=args.seed,
+        sigma0=args.sigma0,
         tolerance=args.tolerance,
         cache=Path(args.out) / "oracle.json",
         num_threads=args.threads,
