@@ -15,8 +15,10 @@ acceleration sequence IS an open-loop profile: it is what the oracle returns and
 replaying it open-loop (:class:`ridegym.rl.methods.OpenLoopPolicy`) reproduces the episode
 (a test pins this).
 
-Traverse time: matched by an exact penalty, ``P + 50 * max(0, |T - T*| - tol/2)`` (50 m/s^2
-per s, 25x the constant-speed curve's slope near 25 km/h, so missing the time never pays);
+Traverse time: matched by an exact penalty, ``P + lambda * max(0, |T - T*| - tol/2)``
+(default lambda = 50 m/s^2 per s, 25x the constant-speed curve's slope near 25 km/h, so missing
+the time never pays; ``--time-penalty`` sets it: a smaller slope, still above the curve's,
+gives CMA-ES a less steep valley to follow);
 the result is the best candidate with ``|T - T*| <= tol`` (default 0.05 s).
 
 Warm start: the best of four plan families (the tuned preview controller, and plans that
@@ -162,10 +164,10 @@ def _evaluate(
     return rollout(_PlanPolicy(zs), eps, method="oracle", trace=trace, num_threads=num_threads)
 
 
-def _objective(r: Any, target: float, tol: float) -> float:
+def _objective(r: Any, target: float, tol: float, penalty: float = TIME_PENALTY) -> float:
     if not r.finished:
         return 1e6
-    return r.mean_peak + TIME_PENALTY * max(0.0, abs(r.traverse_time - target) - 0.5 * tol)
+    return r.mean_peak + penalty * max(0.0, abs(r.traverse_time - target) - 0.5 * tol)
 
 
 #: CMA-ES's default initial step size, in the decision box scaled to [0, 1].
@@ -180,6 +182,7 @@ def cache_key(
     seed: int,
     tol: float,
     sigma0: float = SIGMA0,
+    time_penalty: float = TIME_PENALTY,
 ) -> str:
     s = resolve(dict(episode.settings))
     fields: dict[str, Any] = {
@@ -193,6 +196,8 @@ def cache_key(
     }
     if sigma0 != SIGMA0:  # keys of default-step solves stay as they were
         fields["sigma0"] = sigma0
+    if time_penalty != TIME_PENALTY:
+        fields["time_penalty"] = time_penalty
     blob = json.dumps(fields, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -279,6 +284,7 @@ def solve(
     seed: int = 0,
     tolerance: float = TIME_TOLERANCE_S,
     sigma0: float = SIGMA0,
+    time_penalty: float = TIME_PENALTY,
     cache: Path | None = None,
     num_threads: int = 0,
     log: Any = print,
@@ -291,7 +297,10 @@ def solve(
     cached: dict[str, Any] = (
         json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
     )
-    keys = [cache_key(e, t, generations, popsize, seed, tolerance, sigma0) for e, t in problems]
+    keys = [
+        cache_key(e, t, generations, popsize, seed, tolerance, sigma0, time_penalty)
+        for e, t in problems
+    ]
     todo = [k for k, key in enumerate(keys) if key not in cached]
     t0 = time.time()
     if todo:
@@ -323,7 +332,7 @@ def solve(
             fvals: dict[int, list[float]] = {k: [0.0] * popsize for k in todo}
             for (k, i), r in zip(flat, res, strict=True):
                 target = problems[k][1]
-                f = _objective(r, target, tolerance)
+                f = _objective(r, target, tolerance, time_penalty)
                 fvals[k][i] = f
                 evals[k] += 1
                 if (
@@ -424,6 +433,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)"
     )
     p.add_argument("--sigma0", type=float, default=SIGMA0, help="CMA-ES initial step (box [0, 1])")
+    p.add_argument(
+        "--time-penalty",
+        type=float,
+        default=TIME_PENALTY,
+        help="penalty slope on a missed traverse time (m/s^2 per s)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
     p.add_argument(
@@ -457,6 +472,7 @@ def run(args: argparse.Namespace) -> int:
         popsize=args.popsize,
         seed=args.seed,
         sigma0=args.sigma0,
+        time_penalty=args.time_penalty,
         tolerance=args.tolerance,
         cache=Path(args.out) / "oracle.json",
         num_threads=args.threads,
