@@ -21,7 +21,8 @@ the time never pays; ``--time-penalty`` sets it: a smaller slope, still above th
 gives CMA-ES a less steep valley to follow);
 the result is the best candidate with ``|T - T*| <= tol`` (default 0.05 s).
 
-Warm start: the best of four plan families (the tuned preview controller, and plans that
+Warm start: the best cached solution of the same problem, if any (so successive solves
+refine); else the best of four plan families (the tuned preview controller, and plans that
 cross the front impacts fast and slow down only for the rear-axle impact, the largest peak),
 each scaled to meet T*. Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a
 solve (popsize x
@@ -305,6 +306,24 @@ def solve(
     t0 = time.time()
     if todo:
         start, start_res = _warm_starts(problems, todo, tolerance, num_threads)
+        # A cached solution of the same problem (any budget) is a better start: solves refine.
+        for k in todo:
+            e, target = problems[k]
+            s = resolve(dict(e.settings))
+            prior = [
+                OracleResult(**v)
+                for v in cached.values()
+                if v.get("settings") == s
+                and abs(v["target_time"] - target) < 1e-6
+                and v["feasible"]
+                and v["plan"]
+            ]
+            if prior:
+                p = min(prior, key=lambda o: o.mean_peak)
+                r0 = start_res.get(k)
+                if r0 is None or p.mean_peak < _objective(r0, target, tolerance):
+                    start[k] = np.asarray(p.plan, dtype=float)
+                    start_res[k] = p
         ess = {
             k: cma.CMAEvolutionStrategy(
                 start[k],
