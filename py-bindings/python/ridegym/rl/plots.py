@@ -25,6 +25,7 @@ def _plt() -> Any:
 
 
 def _save(fig: Any, path: Path) -> None:
+    fig.tight_layout()  # titles of stacked panels clear the axis labels above them
     # No timestamp in the metadata, so a re-run writes the same bytes.
     fig.savefig(path, dpi=110, bbox_inches="tight", metadata={"Software": None})
     _plt().close(fig)
