@@ -152,7 +152,8 @@ def speed_profiles(
         _bumps(ax, e)
         for name, rs in traces.items():
             r = next((r for r in rs if r.episode == e.name), None)
-            if r is not None and r.trace and r.trace["x"]:
+            # A v1 run without per-step positions in its infos has no x to plot.
+            if r is not None and r.trace and r.trace["x"] and np.ptp(r.trace["x"]) > 0.0:
                 ax.plot(r.trace["x"], np.array(r.trace["v"]) * 3.6, label=name, lw=1.2)
         ax.set_title(f"{e.name}: bumps shaded, rear-axle impacts dotted", fontsize=9)
         ax.set_xlabel("front-axle position (m)")
