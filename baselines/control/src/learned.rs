@@ -3,7 +3,7 @@
 //! initial suspension, like method A, and its peaks are set beside A's. No training: the
 //! weights ship with the package.
 
-use ridegym_core::env::{Env, EpisodeSettings};
+use ridegym_core::env::{Env, EnvVersion, EpisodeSettings};
 use serde::Serialize;
 
 use crate::mlp::{MlpPolicy, run_mlp_episode};
@@ -37,11 +37,27 @@ pub fn settings_for_env_id(
 ) -> Result<EpisodeSettings, PolicyError> {
     match env_id {
         "ridegym/SpeedBumps-v0" => Ok(base.clone()),
+        "ridegym/SpeedBumps-v1" => Ok(with_version_fields(base, EnvVersion::V1)),
         other => Err(PolicyError::Invalid {
             name: "mlp.env_id".into(),
             value: other.into(),
-            allowed: "ridegym/SpeedBumps-v0".into(),
+            allowed: "ridegym/SpeedBumps-v0 or ridegym/SpeedBumps-v1".into(),
         }),
+    }
+}
+
+/// `base` with the fields that `version` gives other defaults (env version, action limits,
+/// speed floor, reward measure; see [`EpisodeSettings::defaults_for`]): the physics, road and
+/// suspension stay `base`'s, so the learned row drives the same episode as method A.
+pub fn with_version_fields(base: &EpisodeSettings, version: EnvVersion) -> EpisodeSettings {
+    let v = EpisodeSettings::defaults_for(version);
+    EpisodeSettings {
+        env_version: v.env_version,
+        a_brake_max_m_per_s2: v.a_brake_max_m_per_s2,
+        a_drive_max_m_per_s2: v.a_drive_max_m_per_s2,
+        min_speed_kmh: v.min_speed_kmh,
+        reward_measure: v.reward_measure,
+        ..base.clone()
     }
 }
 

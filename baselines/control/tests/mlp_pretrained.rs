@@ -11,6 +11,7 @@ const META: &str = include_str!("../../../py-bindings/python/ridegym/rl/weights/
 fn settings_of(env_id: &str) -> EpisodeSettings {
     match env_id {
         "ridegym/SpeedBumps-v0" => EpisodeSettings::default(),
+        "ridegym/SpeedBumps-v1" => EpisodeSettings::defaults_for(ridegym_core::env::EnvVersion::V1),
         other => panic!("no Rust settings for {other}"),
     }
 }
