@@ -347,7 +347,7 @@ def test_sb3_vecenv_over_remote_equals_native_bit_for_bit(server):
 
     n = 3
     per_env = [None, {"time_limit_s": 1.0}, {"time_limit_s": 2.0}]
-    local = ridegym.sb3.VecEnv(n, per_env_settings=per_env, **SB3_SHORT)
+    local = ridegym.sb3.VecEnv(n, env_id=ridegym.ENV_ID, per_env_settings=per_env, **SB3_SHORT)
     far = ridegym.sb3.VecEnv.from_remote(
         address,
         n,
@@ -440,7 +440,7 @@ def test_sb3_set_attr_over_remote_equals_native_bit_for_bit(server):
     import ridegym.sb3
 
     n = 2
-    local = ridegym.sb3.VecEnv(n, **SB3_SHORT)
+    local = ridegym.sb3.VecEnv(n, env_id=ridegym.ENV_ID, **SB3_SHORT)
     far = ridegym.sb3.VecEnv.from_remote(
         address, n, timeout_s=60, env_id=ridegym.ENV_ID, **SB3_SHORT
     )

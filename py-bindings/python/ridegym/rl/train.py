@@ -563,7 +563,8 @@ class Trainer:
         formats = [_resumable_csv(self.cfg.run_dir / "progress.csv", self.env_steps0)]
         try:
             formats.append(TensorBoardOutputFormat(str(self.cfg.run_dir / "tb")))
-        except ImportError:
+        except (ImportError, AssertionError):
+            # SB3 asserts (rather than raising ImportError) when tensorboard is missing.
             print(
                 "ridegym-rl: tensorboard is not installed: no TensorBoard logs "
                 "(pip install tensorboard)",
