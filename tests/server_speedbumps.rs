@@ -8,7 +8,7 @@ use std::time::Duration;
 use ridegym::server::client::RemoteClient;
 use ridegym::server::protocol::{
     ErrorCode, HelloRequest, MakeRequest, NdArray, Reply, Request, ResetRequest, Settings,
-    StepRequest,
+    StepReply, StepRequest,
 };
 use ridegym::server::ridegym_backend::{RideGymFactory, SPEED_BUMPS_ENV_ID};
 use ridegym::server::{ServeOptions, ServerHandle, spawn};
@@ -30,6 +30,20 @@ fn short_road() -> serde_json::Map<String, serde_json::Value> {
 
 fn action(t: usize, i: usize) -> f32 {
     (((t * 7 + i * 13) % 17) as f32 - 8.0) / 8.0
+}
+
+/// One step request of `actions` (one per env), its step reply.
+async fn step(c: &mut RemoteClient, actions: &[f32]) -> StepReply {
+    let reply = c
+        .request(&Request::Step(StepRequest {
+            actions: NdArray::from_f32(vec![actions.len() as u64, 1], actions),
+        }))
+        .await
+        .unwrap();
+    let Reply::Step(s) = reply else {
+        panic!("{reply:?}")
+    };
+    s
 }
 
 fn f32s(a: &NdArray) -> Vec<u32> {
@@ -81,37 +95,18 @@ async fn remote_speed_bumps_equal_the_in_process_vec_env_bit_for_bit() {
     let mut local = VecEnv::new(vec![settings; n], 0).unwrap();
     let mut obs = vec![0.0f32; n * OBS_DIM];
     local.reset(Some(seed), None, &mut obs).unwrap();
-    assert_eq!(
-        f32s(&r.obs),
-        obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
-    );
+    assert_eq!(f32s(&r.obs), bits(&obs));
 
     let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
     let mut ended = 0;
     for t in 0..40 {
         let actions: Vec<f32> = (0..n).map(|i| action(t, i)).collect();
-        let reply = c
-            .request(&Request::Step(StepRequest {
-                actions: NdArray::from_f32(vec![n as u64, 1], &actions),
-            }))
-            .await
-            .unwrap();
-        let Reply::Step(s) = reply else {
-            panic!("{reply:?}")
-        };
+        let s = step(&mut c, &actions).await;
         local
             .step(&actions, &mut obs, &mut rew, &mut te, &mut tr)
             .unwrap();
-        assert_eq!(
-            f32s(&s.obs),
-            obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            "obs at step {t}"
-        );
-        assert_eq!(
-            f32s(&s.reward),
-            rew.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            "reward at step {t}"
-        );
+        assert_eq!(f32s(&s.obs), bits(&obs), "obs at step {t}");
+        assert_eq!(f32s(&s.reward), bits(&rew), "reward at step {t}");
         if te.iter().chain(&tr).any(|&d| d) {
             ended += 1;
             assert!(
@@ -419,29 +414,14 @@ async fn speed_bumps_v1_is_served_with_its_own_observation_size_bit_for_bit() {
     let mut local = VecEnv::new(vec![settings; n], 0).unwrap();
     let mut obs = vec![0.0f32; n * dim];
     local.reset(Some(5), None, &mut obs).unwrap();
-    assert_eq!(
-        f32s(&r.obs),
-        obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
-    );
+    assert_eq!(f32s(&r.obs), bits(&obs));
     let actions = vec![-1.0f32; n];
     let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
     for t in 0..10 {
-        let reply = c
-            .request(&Request::Step(StepRequest {
-                actions: NdArray::from_f32(vec![n as u64, 1], &actions),
-            }))
-            .await
-            .unwrap();
-        let Reply::Step(s) = reply else {
-            panic!("{reply:?}")
-        };
+        let s = step(&mut c, &actions).await;
         local
             .step(&actions, &mut obs, &mut rew, &mut te, &mut tr)
             .unwrap();
-        assert_eq!(
-            f32s(&s.obs),
-            obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            "obs at step {t}"
-        );
+        assert_eq!(f32s(&s.obs), bits(&obs), "obs at step {t}");
     }
 }
