@@ -20,6 +20,7 @@ restore is the envs' mid-episode state: the resumed run starts fresh episodes, s
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -28,7 +29,9 @@ import shlex
 import shutil
 import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -485,18 +488,24 @@ class Trainer:
         _write_json(self.cfg.run_dir / "meta.json", self.meta(env_steps, wall_s, "running"))
 
     def checkpoint(self, model: Any, env_steps: int, wall_s: float) -> None:
-        """A learning-curve checkpoint (listed in index.csv) and the resume state."""
-        path = self.ckpt_dir / f"step_{env_steps}.zip"
-        self.save_model(model, path)
-        index = self.ckpt_dir / "index.csv"
-        new = not index.exists()
-        with index.open("a", newline="") as f:
-            w = csv.writer(f)
-            if new:
-                w.writerow(["env_steps", "wall_s", "path"])
-            w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{path.name}"])
-        self.save_resume_state(model, env_steps, wall_s)
-        self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
+        """A learning-curve checkpoint (listed in index.csv) and the resume state.
+
+        A stop signal that arrives while it is written takes effect once it is complete, and
+        the resume state is written before the index row: a row in index.csv therefore always
+        has a resume state at or past it (the interrupt test relied on that, and lost the race
+        when SIGINT landed between the row and the state)."""
+        with _signals_deferred():
+            path = self.ckpt_dir / f"step_{env_steps}.zip"
+            self.save_model(model, path)
+            self.save_resume_state(model, env_steps, wall_s)
+            index = self.ckpt_dir / "index.csv"
+            new = not index.exists()
+            with index.open("a", newline="") as f:
+                w = csv.writer(f)
+                if new:
+                    w.writerow(["env_steps", "wall_s", "path"])
+                w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{path.name}"])
+            self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
 
     def _trim_index(self, env_steps: int) -> None:
         """Drops index rows past the resume state (written after it, before a kill)."""
@@ -600,7 +609,7 @@ class Trainer:
         callback = _Callback(self, remaining_wall)
         self.started = time.perf_counter()
         # SIGINT too: a background job of a non-interactive shell starts with it ignored.
-        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+        previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
         for s in previous:
             signal.signal(s, _raise_interrupt)
         try:
@@ -656,8 +665,32 @@ class Trainer:
         return meta
 
 
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+
 def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Holds SIGINT/SIGTERM while a checkpoint is written, then raises KeyboardInterrupt if
+    one came (only where the trainer installed `_raise_interrupt`)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
+    active = [s for s, h in previous.items() if h is _raise_interrupt]
+    for s in active:
+        signal.signal(s, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        for s in active:
+            signal.signal(s, previous[s])
+    if pending:
+        raise KeyboardInterrupt
 
 
 def _callback_base() -> Any:
