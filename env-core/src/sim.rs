@@ -7,7 +7,7 @@
 //! reused when the command has not changed, so a step of an s-stage method costs s
 //! evaluations (the last one, at the new state, gives the outputs). See [`Integrator`].
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::comfort::{BumpPeakTracker, ComfortAccumulator, ComfortMetrics};
 use crate::driveline::Driveline;
@@ -51,30 +51,57 @@ impl SimSettings {
     }
 }
 
-/// The fixed-step explicit method of [`Simulation::step`].
+/// The fixed-step explicit method of [`Simulation::step`], chosen by the episode setting
+/// `integrator` (`"rk4"` or `"heun"`).
 ///
-/// The default is [`Integrator::Rk4`]: the reset-time stability check
-/// (`crate::stability`) is written for RK4's stability region. [`Integrator::Heun2`] meets the
-/// accuracy contract at the default 1 ms step with half the evaluations (the error at 1 ms is
-/// that of sampling the peak once per step, not of the method: see the test
-/// `accuracy_contract_against_rk4_eighth_ms`). Its stability interval on the negative real axis
-/// is `h |lambda| < 2` (RK4: 2.785), and it slowly amplifies undamped oscillations, so it
-/// becomes the default only together with a stability check for its own region.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+/// [`Integrator::Rk4`] is the default of [`Simulation`] and of SpeedBumps-v0 (whose trajectories
+/// stay bit for bit). [`Integrator::Heun2`] meets the accuracy contract at the default 1 ms step
+/// with half the evaluations (the error at 1 ms is that of sampling the peak once per step, not
+/// of the method: see the test `accuracy_contract_against_rk4_eighth_ms`). Its stability region
+/// is smaller (`h |lambda| < 2` on the negative real axis against RK4's 2.785, and none of the
+/// imaginary axis), so the reset-time check (`crate::stability`) tests each method against its
+/// own region, from its Butcher tableau.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Integrator {
-    /// Classical 4th-order Runge-Kutta: 4 evaluations per step (the default).
+    /// Classical 4th-order Runge-Kutta: 4 evaluations per step (the default). Setting `"rk4"`.
     #[default]
     Rk4,
     /// Bogacki-Shampine 3rd-order, first-same-as-last: 3 evaluations per step (its 4th stage is
-    /// the evaluation at the new state, which the outputs need anyway).
+    /// the evaluation at the new state, which the outputs need anyway). Not an episode setting
+    /// (no cheaper than Heun at equal accuracy, see benchmarks/PROFILE.md).
+    #[serde(skip)]
     BogackiShampine3,
-    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step.
+    /// Heun's 2nd-order method (explicit trapezoid): 2 evaluations per step. Setting `"heun"`.
+    #[serde(rename = "heun")]
     Heun2,
 }
 
 impl Integrator {
-    /// Butcher tableau rows `a[s]` (stage s's weights on k[0..s]) and the weights `b`.
-    fn tableau(self) -> (&'static [&'static [f64]], &'static [f64]) {
+    /// The values of the episode setting `integrator`, as the user writes them.
+    pub const SETTING_VALUES: [&'static str; 2] = ["rk4", "heun"];
+
+    /// The setting's value of this method (`None` for a method that is not a setting).
+    pub fn setting_name(self) -> Option<&'static str> {
+        match self {
+            Integrator::Rk4 => Some("rk4"),
+            Integrator::Heun2 => Some("heun"),
+            Integrator::BogackiShampine3 => None,
+        }
+    }
+
+    /// The method's name in messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Integrator::Rk4 => "explicit RK4",
+            Integrator::BogackiShampine3 => "explicit Bogacki-Shampine 3",
+            Integrator::Heun2 => "explicit Heun (RK2)",
+        }
+    }
+
+    /// Butcher tableau rows `a[s]` (stage s+1's weights on k[0..=s]; stage 0 is f(y)) and the
+    /// weights `b`.
+    pub fn tableau(self) -> (&'static [&'static [f64]], &'static [f64]) {
         match self {
             Integrator::Rk4 => (
                 &[&[0.5], &[0.0, 0.5], &[0.0, 0.0, 1.0]],
@@ -125,7 +152,8 @@ pub struct Outputs {
     pub a_cmd: f64,
 }
 
-/// One vehicle on one road, integrated with fixed-step RK4.
+/// One vehicle on one road, integrated with a fixed-step explicit [`Integrator`] (RK4 unless
+/// [`Simulation::set_integrator`] chooses another).
 #[derive(Debug, Clone)]
 pub struct Simulation {
     settings: SimSettings,

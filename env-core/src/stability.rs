@@ -1,17 +1,22 @@
-//! Whether explicit RK4 is stable at a simulation's physics step: the vehicle's equations of
-//! motion, linearised at the initial state (static equilibrium, tyres in contact), must have
-//! every eigenvalue lambda with lambda h inside RK4's absolute stability region
-//! |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1.
+//! Whether a simulation's explicit integrator (RK4 or Heun, see `crate::sim::Integrator`) is
+//! stable at its physics step: the vehicle's equations of motion, linearised at the initial
+//! state (static equilibrium, tyres in contact, and lifted off the ground), must have every
+//! eigenvalue lambda with lambda h inside the method's absolute stability region
+//! |R(z)| <= 1, R the amplification polynomial of its Butcher tableau
+//! ([`amplification_polynomial`]: RK4 1 + z + z^2/2 + z^3/6 + z^4/24, Heun 1 + z + z^2/2).
 //!
 //! The stiff modes are the wheel hops (tyre radial stiffness and damping against the unsprung
 //! masses) and the damper modes (c_f, c_r against the unsprung masses): with a stiff damper or a
 //! long step their lambda h leaves the region and the state grows without bound within a few
 //! steps. Checking at reset refuses such settings with the largest stable step instead.
+//! Heun's region is smaller (2 on the negative real axis against 2.785, no part of the
+//! imaginary axis), so it refuses more: see [`NEUTRAL_GROWTH_PER_S`] and the README's settings
+//! table.
 
 use nalgebra::{Complex, DMatrix, DVector, Schur};
 
 use crate::error::CoreError;
-use crate::sim::Simulation;
+use crate::sim::{Integrator, Simulation};
 
 /// Fraction of the linearised stability limit that a physics step may use. The limit is exact
 /// for the two linearisations (in contact and airborne); over a bump the modes move with the
@@ -21,23 +26,78 @@ use crate::sim::Simulation;
 /// up at 1.1 of it; 0.9 keeps that 10% as the margin.
 pub const STABLE_STEP_FRACTION: f64 = 0.9;
 
-/// RK4's amplification factor |R(z)| = |1 + z + z^2/2 + z^3/6 + z^4/24| for the test equation
-/// y' = lambda y with z = lambda h.
-pub fn rk4_amplification(z: Complex<f64>) -> f64 {
-    let one = Complex::new(1.0, 0.0);
-    (one + z * (one + z * (0.5 + z * (1.0 / 6.0 + z / 24.0)))).norm()
+/// Coefficients c_k of the amplification polynomial R(z) = sum_k c_k z^k of an explicit
+/// Runge-Kutta method, from its Butcher tableau (y' = lambda y, z = lambda h: one step maps
+/// y to R(z) y). Each stage's h k_j is a polynomial in z: h k_0 = z, h k_{s+1} = z (1 +
+/// sum_j a_sj h k_j), and R = 1 + sum_j b_j h k_j. RK4 gives 1 + z + z^2/2 + z^3/6 + z^4/24,
+/// Heun 1 + z + z^2/2.
+pub fn amplification_polynomial(integrator: Integrator) -> Vec<f64> {
+    let (a, b) = integrator.tableau();
+    let degree = b.len();
+    // z times the polynomial `p`.
+    let times_z = |p: &[f64]| {
+        let mut q = vec![0.0; degree + 1];
+        q[1..].copy_from_slice(&p[..degree]);
+        q
+    };
+    let mut one = vec![0.0; degree + 1];
+    one[0] = 1.0;
+    let mut stages = vec![times_z(&one)];
+    for row in a {
+        let mut y = one.clone();
+        for (k, &w) in stages.iter().zip(row.iter()) {
+            for (yi, ki) in y.iter_mut().zip(k) {
+                *yi += w * ki;
+            }
+        }
+        stages.push(times_z(&y));
+    }
+    let mut r = one;
+    for (k, &w) in stages.iter().zip(b) {
+        for (ri, ki) in r.iter_mut().zip(k) {
+            *ri += w * ki;
+        }
+    }
+    r
 }
 
-/// Distance from the origin to the boundary of RK4's stability region along the ray of
-/// direction `direction` (any non-zero complex number; only its angle matters): the largest s
-/// with |R(t d)| <= 1 for every t in [0, s], d = direction / |direction|. 2.785 on the negative
-/// real axis, 2 sqrt(2) on the imaginary axis.
-pub fn rk4_stability_radius(direction: Complex<f64>) -> f64 {
-    let d = direction / direction.norm();
-    // Round-off of |R| near the imaginary axis, where |R|^2 = 1 - y^6/72 + ... touches 1.
-    let inside = |t: f64| rk4_amplification(d * t) <= 1.0 + 1e-12;
-    // The region lies within |z| < 3 and, in the left half-plane, is star-shaped about the
-    // origin: scan in steps of 0.01, then bisect.
+/// |R(z)| for the amplification polynomial `poly` (coefficients from degree 0 up).
+pub fn amplification(poly: &[f64], z: Complex<f64>) -> f64 {
+    poly.iter()
+        .rev()
+        .fold(Complex::new(0.0, 0.0), |acc, &c| acc * z + c)
+        .norm()
+}
+
+/// Growth rate (1/s) that the integrator may add to an undamped mode (Re lambda >= 0): e over
+/// 1000 s, 6% over the default 60 s episode. Explicit methods of order 1-2 have no part of the
+/// imaginary axis in their region (Heun: |R(iy)|^2 = 1 + y^4/4, a growth rate of about
+/// omega^4 h^3 / 8), so a strict region test would refuse every undamped oscillation at every
+/// step; below this rate the spurious growth is far below the physics' own over an episode.
+/// In contact the tyre damps every mode; undamped modes are those of a wheel off the ground
+/// with a zero damper (c_f or c_r = 0).
+pub const NEUTRAL_GROWTH_PER_S: f64 = 1e-3;
+
+/// Largest step h (s) at which the method with amplification polynomial `poly` is stable for
+/// the mode `lambda` (1/s): for every h' in (0, h], |R(h' lambda~)| <= exp(g h'), with lambda~
+/// = lambda with its real part clamped at 0 (a growing mode is checked as undamped: its growth
+/// is the physics', not the integrator's) and g = [`NEUTRAL_GROWTH_PER_S`]. For a damped mode
+/// this is the boundary of the region {z : |R(z)| <= 1} along lambda's ray, to within g h
+/// (1e-6 at 1 ms); in units of h |lambda|: RK4 2.785 on the negative real axis and 2 sqrt(2)
+/// on the imaginary one, Heun 2 on the negative real axis.
+pub fn max_stable_step(poly: &[f64], lambda: Complex<f64>) -> f64 {
+    let z = Complex::new(lambda.re.min(0.0), lambda.im);
+    let w = z.norm();
+    if w == 0.0 {
+        return f64::INFINITY;
+    }
+    let d = z / w;
+    // 1e-12: round-off of |R| near the imaginary axis, where RK4's |R|^2 = 1 - y^6/72 + ...
+    // touches 1.
+    let inside =
+        |t: f64| amplification(poly, d * t) <= (NEUTRAL_GROWTH_PER_S * t / w).exp() + 1e-12;
+    // The regions of the methods here lie within |z| < 3 and, in the left half-plane, are
+    // star-shaped about the origin: scan t = h |lambda| in steps of 0.01, then bisect.
     let dt = 1e-2;
     let mut lo = 0.0;
     while lo < 4.0 && inside(lo + dt) {
@@ -52,7 +112,7 @@ pub fn rk4_stability_radius(direction: Complex<f64>) -> f64 {
             hi = mid;
         }
     }
-    lo
+    lo / w
 }
 
 /// Which part of the vehicle a mode lives in (by its largest coordinates).
@@ -79,10 +139,12 @@ impl ModeGroup {
     }
 }
 
-/// The largest stable RK4 step of a simulation and the mode that sets it.
+/// The largest stable step of a simulation's integrator and the mode that sets it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepLimit {
-    /// Largest step h (s) with every lambda h inside RK4's stability region (no margin).
+    /// The method whose stability region was checked (the simulation's).
+    pub integrator: Integrator,
+    /// Largest step h (s) with every lambda h inside the method's stability region (no margin).
     pub max_stable_step_s: f64,
     /// The eigenvalue that sets it (1/s).
     pub limiting_eigenvalue: Complex<f64>,
@@ -138,7 +200,7 @@ pub fn state_jacobian(sim: &Simulation, y0: &[f64]) -> Result<DMatrix<f64>, Core
     Ok(jac)
 }
 
-/// The largest stable RK4 step of `sim`'s vehicle, from the eigenvalues of
+/// The largest stable step of `sim`'s vehicle under `sim`'s integrator, from the eigenvalues of
 /// [`state_jacobian`] at two states: the initial positions at rest (static equilibrium, tyres
 /// in contact) and the same state lifted 0.5 m, all wheels off the ground. A wheel that leaves the road
 /// over a bump loses its tyre spring, and its damper mode becomes the faster
@@ -148,7 +210,8 @@ pub fn state_jacobian(sim: &Simulation, y0: &[f64]) -> Result<DMatrix<f64>, Core
 ///
 /// Modes with a positive real part (the neutral rigid-body modes, within round-off) are
 /// checked on the imaginary axis: their growth is the physics', not the integrator's, but
-/// their oscillation still must not leave the region. The wheel-spin modes are those of the
+/// the integrator must not add more than [`NEUTRAL_GROWTH_PER_S`] to it (see
+/// [`max_stable_step`]). The wheel-spin modes are those of the
 /// simulation's own step (the vehicle bounds their rate by 1.5 / h through the slip reference
 /// floor, so they never refuse it); the other modes do not depend on the step.
 pub fn step_limit(sim: &Simulation) -> Result<StepLimit, CoreError> {
@@ -163,7 +226,10 @@ pub fn step_limit(sim: &Simulation) -> Result<StepLimit, CoreError> {
     if let Some(i) = vm.model().independent().iter().position(|&k| k == heave) {
         lifted[i] += 0.5;
     }
+    let integrator = sim.integrator();
+    let poly = amplification_polynomial(integrator);
     let mut best = StepLimit {
+        integrator,
         max_stable_step_s: f64::INFINITY,
         limiting_eigenvalue: Complex::new(0.0, 0.0),
         limiting_mode: ModeGroup::Body,
@@ -183,13 +249,12 @@ pub fn step_limit(sim: &Simulation) -> Result<StepLimit, CoreError> {
             .complex_eigenvalues();
         let mut limiting = None;
         for &lambda in eig.iter() {
-            let z = Complex::new(lambda.re.min(0.0), lambda.im);
             // Modes slower than 1e-6 1/s take 1e6 s to move: no step of at most 10 ms is
             // limited by them.
-            if z.norm() < 1e-6 {
+            if Complex::new(lambda.re.min(0.0), lambda.im).norm() < 1e-6 {
                 continue;
             }
-            let h = rk4_stability_radius(z) / z.norm();
+            let h = max_stable_step(&poly, lambda);
             if h < best.max_stable_step_s {
                 best.max_stable_step_s = h;
                 best.limiting_eigenvalue = lambda;
@@ -259,10 +324,11 @@ fn mode_group(sim: &Simulation, jac: &DMatrix<f64>, lambda: Complex<f64>) -> Mod
     groups[best]
 }
 
-/// Refuses a simulation whose physics step is above [`StepLimit::allowed_step_s`], with a
-/// [`CoreError::InvalidValue`] naming `physics_step_s`, its value, the largest stable step and
-/// the settings that set the limiting mode (episode keys `c_f`, `c_r`, `k_f` and the vehicle
-/// paths of the tyre); else returns the limit.
+/// Refuses a simulation whose physics step is above [`StepLimit::allowed_step_s`] for its
+/// integrator, with a [`CoreError::InvalidValue`] naming `physics_step_s`, its value, the
+/// largest stable step and the settings that set the limiting mode (episode keys `c_f`, `c_r`,
+/// `k_f`, the vehicle paths of the tyre, and `integrator` unless it is RK4); else returns the
+/// limit.
 pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
     let limit = step_limit(sim)?;
     let h = sim.settings().physics_step_s;
@@ -303,13 +369,18 @@ pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
         ),
     };
     let l = limit.limiting_eigenvalue;
+    let integrator = match limit.integrator.setting_name() {
+        Some(name) => format!(" with integrator = \"{name}\""),
+        None => String::new(),
+    };
     Err(CoreError::invalid(
         "physics_step_s",
         h,
         format!(
-            "at most {allowed} s for these settings: explicit RK4 is unstable above {:.3e} s \
-             (the {}{}, eigenvalue {:.0}{:+.0}i 1/s, set by {culprits}); physics_step_s may use \
-             {STABLE_STEP_FRACTION} of that limit. Lower physics_step_s, or soften those settings",
+            "at most {allowed} s for these settings: {} is unstable above {:.3e} s \
+             (the {}{}, eigenvalue {:.0}{:+.0}i 1/s, set by {culprits}{integrator}); physics_step_s may use \
+             {STABLE_STEP_FRACTION} of that limit. Lower physics_step_s, or soften those settings{}",
+            limit.integrator.describe(),
             limit.max_stable_step_s,
             limit.limiting_mode.describe(),
             if limit.airborne {
@@ -319,6 +390,11 @@ pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
             },
             l.re,
             l.im,
+            if limit.integrator == Integrator::Rk4 {
+                ""
+            } else {
+                ", or choose integrator = \"rk4\" (a larger stability region)"
+            },
         ),
     ))
 }
@@ -328,15 +404,62 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rk4_region_meets_the_axes_at_the_textbook_limits() {
-        // Real axis: the root of 1 + z + z^2/2 + z^3/6 + z^4/24 = -1 near -2.785 (Hairer &
-        // Wanner); imaginary axis: |R(iy)|^2 = 1 - y^6/72 + y^8/576 = 1 at y = 2 sqrt 2.
-        let real = rk4_stability_radius(Complex::new(-1.0, 0.0));
-        assert!((real - 2.7853).abs() < 1e-4, "{real}");
-        let imag = rk4_stability_radius(Complex::new(0.0, 1.0));
-        assert!((imag - 8f64.sqrt()).abs() < 1e-6, "{imag}");
-        assert!(rk4_amplification(Complex::new(-2.7, 0.0)) < 1.0);
-        assert!(rk4_amplification(Complex::new(-2.9, 0.0)) > 1.0);
+    fn tableau_amplification_polynomials_are_the_textbook_ones() {
+        // Independent: the Taylor polynomial of e^z to the method's order (Hairer, Norsett &
+        // Wanner I, II.2; an explicit s-stage method of order s = 1..4 has R = that polynomial).
+        let taylor = |p: usize| (0..=p).map(|k| 1.0 / (1..=k).product::<usize>() as f64);
+        for (integrator, order) in [
+            (Integrator::Rk4, 4),
+            (Integrator::BogackiShampine3, 3),
+            (Integrator::Heun2, 2),
+        ] {
+            let poly = amplification_polynomial(integrator);
+            let mut expected: Vec<f64> = taylor(order).collect();
+            expected.resize(poly.len(), 0.0);
+            for (c, e) in poly.iter().zip(&expected) {
+                assert!(
+                    (c - e).abs() < 1e-15,
+                    "{integrator:?}: {poly:?} against {expected:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn stability_regions_meet_the_axes_at_the_textbook_limits() {
+        // RK4, real axis: the root of 1 + z + z^2/2 + z^3/6 + z^4/24 = -1 near -2.785 (Hairer &
+        // Wanner); imaginary axis: |R(iy)|^2 = 1 - y^6/72 + y^8/576 = 1 at y = 2 sqrt 2. Heun,
+        // real axis: 1 + z + z^2/2 = 1 at z = -2. Checked on modes of |lambda| = 1e4 1/s, where
+        // the growth allowance exp(g h) moves the limits by less than 1e-6.
+        let rk4 = amplification_polynomial(Integrator::Rk4);
+        let heun = amplification_polynomial(Integrator::Heun2);
+        let step =
+            |poly: &[f64], re: f64, im: f64| 1e4 * max_stable_step(poly, Complex::new(re, im));
+        assert!((step(&rk4, -1e4, 0.0) - 2.7853).abs() < 1e-4);
+        assert!((step(&rk4, 0.0, 1e4) - 8f64.sqrt()).abs() < 1e-6);
+        assert!((step(&heun, -1e4, 0.0) - 2.0).abs() < 1e-6);
+        assert!(amplification(&rk4, Complex::new(-2.7, 0.0)) < 1.0);
+        assert!(amplification(&rk4, Complex::new(-2.9, 0.0)) > 1.0);
+        assert!(amplification(&heun, Complex::new(-1.99, 0.0)) < 1.0);
+        assert!(amplification(&heun, Complex::new(-2.01, 0.0)) > 1.0);
+    }
+
+    #[test]
+    fn heun_allows_an_undamped_mode_its_growth_budget_only() {
+        // On the imaginary axis |R(iy)| = sqrt(1 + y^4 / 4): the largest step is where the
+        // growth rate ln|R(i omega h)| / h reaches NEUTRAL_GROWTH_PER_S, about
+        // omega h = (8 g / omega)^(1/3) (from |R| ~ 1 + y^4 / 8).
+        let heun = amplification_polynomial(Integrator::Heun2);
+        let omega = 80.0;
+        let h = max_stable_step(&heun, Complex::new(0.0, omega));
+        let predicted = (8.0 * NEUTRAL_GROWTH_PER_S / omega).cbrt() / omega;
+        assert!(
+            (h / predicted - 1.0).abs() < 1e-3,
+            "{h} against {predicted}"
+        );
+        let growth = |h: f64| amplification(&heun, Complex::new(0.0, omega * h)).ln() / h;
+        assert!(growth(0.999 * h) <= NEUTRAL_GROWTH_PER_S);
+        assert!(growth(1.01 * h) > NEUTRAL_GROWTH_PER_S);
     }
 
     #[test]

@@ -1,12 +1,13 @@
-//! The physics step against RK4's stability limit (issue 12, "allowed settings that blow up"):
-//! settings whose linearised modes leave RK4's stability region at the chosen step are refused
-//! at reset, naming `physics_step_s` and the largest stable step; the prediction is checked
-//! against runs of the simulation itself, bypassing the check.
+//! The physics step against the integrator's stability limit (issue 12, "allowed settings that
+//! blow up"; issue 13, Heun's smaller region): settings whose linearised modes leave the
+//! method's stability region at the chosen step are refused at reset, naming `physics_step_s`
+//! and the largest stable step; the prediction is checked against runs of the simulation
+//! itself, bypassing the check, for RK4 and for Heun.
 
 use ridegym_core::CoreError;
 use ridegym_core::env::{Env, EpisodeSettings};
 use ridegym_core::road::Road;
-use ridegym_core::sim::{SimSettings, Simulation};
+use ridegym_core::sim::{Integrator, SimSettings, Simulation};
 use ridegym_core::stability::{StepLimit, check_physics_step, step_limit};
 
 fn settings(c_f: Option<f64>, c_r: Option<f64>, k_f: Option<f64>, step: f64) -> EpisodeSettings {
@@ -19,19 +20,32 @@ fn settings(c_f: Option<f64>, c_r: Option<f64>, k_f: Option<f64>, step: f64) -> 
     }
 }
 
-/// The paper's road and run at step `h` with the vehicle of `s`, built directly (no check).
+/// The paper's road and run at step `h` with the vehicle of `s`, built directly (no check),
+/// with RK4.
 fn simulation(s: &EpisodeSettings, h: f64) -> Result<Simulation, CoreError> {
+    simulation_with(s, h, Integrator::Rk4)
+}
+
+/// As [`simulation`], integrated with `integrator`.
+fn simulation_with(
+    s: &EpisodeSettings,
+    h: f64,
+    integrator: Integrator,
+) -> Result<Simulation, CoreError> {
     let sim_settings = SimSettings {
         physics_step_s: h,
         ..SimSettings::default()
     };
-    Simulation::new(&s.vehicle_config()?, &Road::paper_default(), &sim_settings)
+    let mut sim = Simulation::new(&s.vehicle_config()?, &Road::paper_default(), &sim_settings)?;
+    sim.set_integrator(integrator);
+    Ok(sim)
 }
 
 /// The limit of the modes that do not depend on the step: built at the longest allowed step,
-/// 10 ms, where the wheel-spin modes (bounded by 1.5 / h, limit >= 18.6 ms) cannot set it.
-fn limit_of(s: &EpisodeSettings) -> StepLimit {
-    step_limit(&simulation(s, 1e-2).unwrap()).unwrap()
+/// 10 ms, where the wheel-spin modes (bounded by 1.5 / h; RK4's limit >= 18.6 ms, Heun's
+/// 13.3 ms) cannot set it.
+fn limit_of(s: &EpisodeSettings, integrator: Integrator) -> StepLimit {
+    step_limit(&simulation_with(s, 1e-2, integrator).unwrap()).unwrap()
 }
 
 fn refusal(options: &EpisodeSettings) -> String {
@@ -93,35 +107,89 @@ fn default_settings_and_the_suspension_box_pass_at_1_ms() {
     assert!(Env::new(cases[cases.len() - 1].clone(), 1).is_ok());
 }
 
+/// The simulation itself, built directly (no check), over the paper's five bumps at 25 km/h
+/// with `integrator`: just inside the accepted step the whole run is finite; 25% beyond the
+/// linearised limit the state blows up (the simulation reports a non-finite state).
+fn check_limit_against_runs(s: &EpisodeSettings, integrator: Integrator) {
+    let label = format!("{integrator:?} c_f {:?} c_r {:?}", s.c_f, s.c_r);
+    let limit = limit_of(s, integrator);
+    let inside = limit.allowed_step_s();
+    let sim = simulation_with(s, inside, integrator).unwrap();
+    assert!(check_physics_step(&sim).is_ok());
+    let mut sim = sim;
+    let run = sim
+        .run(|_| 0.0, 0.1, 60.0, 0)
+        .unwrap_or_else(|e| panic!("{label}: {inside} s inside the limit {limit:?} blew up: {e}"));
+    assert!(run.summary.completed && run.summary.mean_accel_peak.is_finite());
+    let outside = 1.25 * limit.max_stable_step_s;
+    let mut sim = simulation_with(s, outside, integrator).unwrap();
+    assert!(check_physics_step(&sim).is_err());
+    match sim.run(|_| 0.0, 0.1, 60.0, 0) {
+        Err(CoreError::NonFinite { .. }) => {}
+        other => panic!("{label}: {outside} s outside the limit did not blow up: {other:?}"),
+    }
+}
+
 #[test]
 fn predicted_limit_separates_finite_episodes_from_blow_ups() {
-    // Independent check of the prediction: the simulation itself, built directly (no check),
-    // over the paper's five bumps at 25 km/h. Just inside the accepted step the whole run is
-    // finite; 25% beyond the linearised limit the state blows up (the simulation reports a
-    // non-finite state).
     for (c_f, c_r) in [
         (Some(20000.0), None),
         (Some(50000.0), None),
         (None, Some(50000.0)),
     ] {
+        check_limit_against_runs(&settings(c_f, c_r, None, 1e-3), Integrator::Rk4);
+    }
+}
+
+#[test]
+fn heun_at_its_accepted_step_near_the_edge_stays_finite_and_blows_up_past_its_limit() {
+    // Heun's limit is its own (about 0.72 of RK4's for the real damper modes, 2 / 2.785): the
+    // stiffest dampers at Heun's accepted step run the whole road finite, and past Heun's
+    // limit (still inside RK4's for c_f = 50000: 1.25 x 1.79 ms < 2.49 ms) they blow up.
+    for (c_f, c_r) in [(Some(50000.0), None), (None, Some(50000.0))] {
         let s = settings(c_f, c_r, None, 1e-3);
-        let limit = limit_of(&s);
-        let inside = limit.allowed_step_s();
-        let sim = simulation(&s, inside).unwrap();
-        assert!(check_physics_step(&sim).is_ok());
-        let mut sim = sim;
-        let run = sim.run(|_| 0.0, 0.1, 60.0, 0).unwrap_or_else(|e| {
-            panic!("c_f {c_f:?} c_r {c_r:?}: {inside} s inside the limit {limit:?} blew up: {e}")
-        });
-        assert!(run.summary.completed && run.summary.mean_accel_peak.is_finite());
-        let outside = 1.25 * limit.max_stable_step_s;
-        let mut sim = simulation(&s, outside).unwrap();
-        assert!(check_physics_step(&sim).is_err());
-        match sim.run(|_| 0.0, 0.1, 60.0, 0) {
-            Err(CoreError::NonFinite { .. }) => {}
-            other => panic!(
-                "c_f {c_f:?} c_r {c_r:?}: {outside} s outside the limit did not blow up: {other:?}"
-            ),
+        check_limit_against_runs(&s, Integrator::Heun2);
+    }
+}
+
+#[test]
+fn heun_refuses_settings_rk4_accepts_naming_the_keys() {
+    // Measured edges at 1 ms (README settings table): Heun refuses an undamped front corner
+    // (c_f = 0) with k_f above about 7200 N m/rad (the airborne wheel's undamped mode, whose
+    // growth under Heun exceeds NEUTRAL_GROWTH_PER_S), and a tyre stiffer than about 1.1e7 N/m;
+    // at longer steps, the stiff dampers' real modes at 0.72 of RK4's limit.
+    let mut stiff_tyre = settings(None, None, None, 1e-3);
+    stiff_tyre
+        .vehicle
+        .insert("tyre.radial_stiffness_n_per_m".into(), 3e7.into());
+    let cases = [
+        (
+            settings(Some(0.0), None, Some(20000.0), 1e-3),
+            vec!["c_f = 0", "k_f = 20000"],
+        ),
+        (
+            settings(Some(50000.0), None, None, 2e-3),
+            vec!["c_f = 50000"],
+        ),
+        (
+            stiff_tyre,
+            vec!["vehicle.tyre.radial_stiffness_n_per_m = 30000000"],
+        ),
+    ];
+    for (s, keys) in &cases {
+        let h = s.physics_step_s;
+        let rk4 = simulation_with(s, h, Integrator::Rk4).unwrap();
+        check_physics_step(&rk4).unwrap_or_else(|e| panic!("RK4 refused {s:?}: {e}"));
+        let heun = simulation_with(s, h, Integrator::Heun2).unwrap();
+        let msg = match check_physics_step(&heun) {
+            Err(e @ CoreError::InvalidValue { .. }) => e.to_string(),
+            other => panic!("Heun accepted {s:?}: {other:?}"),
+        };
+        assert!(msg.contains("physics_step_s"), "{msg}");
+        assert!(msg.contains("integrator = \"heun\""), "{msg}");
+        for key in keys {
+            assert!(msg.contains(key), "{key} not in {msg}");
         }
+        assert!(stated_maximum(&msg) < h, "{msg}");
     }
 }
