@@ -130,22 +130,33 @@ async fn bad_settings_get_an_error_naming_the_field_and_the_server_keeps_serving
     }))
     .await
     .unwrap();
-    let mut bad = serde_json::Map::new();
-    bad.insert("c_r".into(), serde_json::json!(-5.0));
-    let reply = c
-        .request(&Request::Make(MakeRequest {
-            env_id: SPEED_BUMPS_ENV_ID.into(),
-            num_envs: 1,
-            settings: vec![Settings(bad)],
-        }))
-        .await
-        .unwrap();
-    match reply {
-        Reply::Error(e) => {
-            assert_eq!(e.code, ErrorCode::BadSettings);
-            assert!(e.message.contains("c_r"), "{}", e.message);
+    // A value out of range, and the integrator setting (its allowed values named).
+    for (key, value, named) in [
+        ("c_r", serde_json::json!(-5.0), "c_r"),
+        (
+            "integrator",
+            serde_json::json!("euler"),
+            "one of \"rk4\", \"heun\"",
+        ),
+    ] {
+        let mut bad = serde_json::Map::new();
+        bad.insert(key.into(), value);
+        let reply = c
+            .request(&Request::Make(MakeRequest {
+                env_id: SPEED_BUMPS_ENV_ID.into(),
+                num_envs: 1,
+                settings: vec![Settings(bad)],
+            }))
+            .await
+            .unwrap();
+        match reply {
+            Reply::Error(e) => {
+                assert_eq!(e.code, ErrorCode::BadSettings);
+                assert!(e.message.contains(key), "{}", e.message);
+                assert!(e.message.contains(named), "{}", e.message);
+            }
+            other => panic!("{other:?}"),
         }
-        other => panic!("{other:?}"),
     }
     let ok = c
         .request(&Request::Make(MakeRequest {

@@ -24,6 +24,8 @@ pub struct SimSettings {
     pub initial_speed_m_per_s: f64,
     /// Distance from the front axle's start position to the first bump's start, m (default 10).
     pub run_in_m: f64,
+    /// The integration method (default RK4).
+    pub integrator: Integrator,
 }
 
 impl Default for SimSettings {
@@ -32,6 +34,7 @@ impl Default for SimSettings {
             physics_step_s: 1e-3,
             initial_speed_m_per_s: 25.0 / 3.6,
             run_in_m: 10.0,
+            integrator: Integrator::Rk4,
         }
     }
 }
@@ -90,12 +93,12 @@ impl Integrator {
         }
     }
 
-    /// The method's name in messages.
-    pub fn describe(self) -> &'static str {
+    /// The method's name in reports and messages.
+    pub fn name(self) -> &'static str {
         match self {
-            Integrator::Rk4 => "explicit RK4",
-            Integrator::BogackiShampine3 => "explicit Bogacki-Shampine 3",
-            Integrator::Heun2 => "explicit Heun (RK2)",
+            Integrator::Rk4 => "RK4",
+            Integrator::BogackiShampine3 => "Bogacki-Shampine 3",
+            Integrator::Heun2 => "Heun",
         }
     }
 
@@ -238,7 +241,7 @@ impl Simulation {
             n,
             y: y0.clone(),
             y0,
-            integrator: Integrator::default(),
+            integrator: settings.integrator,
             k: [
                 vec![0.0; 2 * n],
                 vec![0.0; 2 * n],
@@ -267,9 +270,11 @@ impl Simulation {
         self.k0_cmd = f64::NAN;
     }
 
-    /// Chooses the integration method for the following steps (default [`Integrator::Rk4`]).
+    /// Chooses the integration method for the following steps (default: the settings', RK4
+    /// unless they say otherwise). The stability check (`crate::stability`) reads it.
     pub fn set_integrator(&mut self, integrator: Integrator) {
         self.integrator = integrator;
+        self.settings.integrator = integrator;
     }
 
     /// The integration method.

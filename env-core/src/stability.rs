@@ -377,10 +377,10 @@ pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
         "physics_step_s",
         h,
         format!(
-            "at most {allowed} s for these settings: {} is unstable above {:.3e} s \
+            "at most {allowed} s for these settings: explicit {} is unstable above {:.3e} s \
              (the {}{}, eigenvalue {:.0}{:+.0}i 1/s, set by {culprits}{integrator}); physics_step_s may use \
              {STABLE_STEP_FRACTION} of that limit. Lower physics_step_s, or soften those settings{}",
-            limit.integrator.describe(),
+            limit.integrator.name(),
             limit.max_stable_step_s,
             limit.limiting_mode.describe(),
             if limit.airborne {

@@ -259,3 +259,99 @@ fn settings_round_trip_through_serde_and_reject_unknown_fields() {
     assert_eq!(back, s);
     assert!(toml::from_str::<EpisodeSettings>("no_such_setting = 1.0").is_err());
 }
+
+#[test]
+fn integrator_setting_names_its_key_and_allowed_values() {
+    use ridegym_core::env::EnvVersion;
+    use ridegym_core::sim::Integrator;
+    use serde_json::{Map, Value, json};
+    // v0 keeps RK4 (its trajectories bit for bit); v1 defaults to Heun.
+    assert_eq!(EpisodeSettings::default().integrator, Integrator::Rk4);
+    let v1 = EpisodeSettings::defaults_for(EnvVersion::V1);
+    assert_eq!(v1.integrator, Integrator::Heun2);
+    let map = |v: Value| -> Map<String, Value> { v.as_object().unwrap().clone() };
+    let s = EpisodeSettings::from_map(&map(json!({"integrator": "heun"}))).unwrap();
+    assert_eq!(s.integrator, Integrator::Heun2);
+    let s = v1
+        .with_overrides(&map(json!({"integrator": "rk4"})))
+        .unwrap();
+    assert_eq!(s.integrator, Integrator::Rk4);
+    for bad in [json!("rk45"), json!("RK4"), json!(4), json!(null)] {
+        match EpisodeSettings::from_map(&map(json!({ "integrator": bad }))) {
+            Err(CoreError::InvalidValue { field, allowed, .. }) => {
+                assert_eq!(field, "integrator");
+                assert_eq!(allowed, "one of \"rk4\", \"heun\"");
+            }
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+    // A method that exists in the core but is not a setting is refused by name too.
+    let bs3 = EpisodeSettings {
+        integrator: Integrator::BogackiShampine3,
+        ..EpisodeSettings::default()
+    };
+    assert_eq!(field_of(bs3.validate().unwrap_err()), "integrator");
+}
+
+#[test]
+fn heun_reset_refuses_a_step_rk4_accepts_and_the_env_stays_usable() {
+    // c_f = 50000 at 2 ms: inside RK4's region (at most 2.24 ms), outside Heun's (1.61 ms).
+    let s = EpisodeSettings {
+        c_f: Some(50000.0),
+        physics_step_s: 2e-3,
+        ..EpisodeSettings::default()
+    };
+    let mut env = Env::new(s.clone(), 3).unwrap();
+    let heun = EpisodeSettings {
+        integrator: ridegym_core::sim::Integrator::Heun2,
+        ..s
+    };
+    let err = env.reset(None, Some(&heun)).unwrap_err();
+    let msg = err.to_string();
+    assert_eq!(field_of(err), "physics_step_s");
+    assert!(
+        msg.contains("c_f = 50000") && msg.contains("integrator = \"heun\""),
+        "{msg}"
+    );
+    assert!(env.step(0.0).is_ok());
+    // The reset with the integrator changed rebuilds (the integrator is part of the build key).
+    assert!(Env::new(heun, 3).is_err());
+}
+
+#[test]
+fn integrator_setting_reaches_the_simulation() {
+    // The same episode under each setting against a Simulation stepped directly with that
+    // method: equal bit for bit, and the two methods differ.
+    use ridegym_core::road::Road;
+    use ridegym_core::sim::{Integrator, SimSettings, Simulation};
+    let mut last = Vec::new();
+    for integrator in [Integrator::Rk4, Integrator::Heun2] {
+        let s = EpisodeSettings {
+            integrator,
+            control_period_s: 1e-3,
+            ..EpisodeSettings::default()
+        };
+        let mut env = Env::new(s, 0).unwrap();
+        let mut sim = Simulation::new(
+            &ridegym_core::vehicle::VehicleConfig::paper_default(),
+            &Road::from_toml_str(
+                "[series]\ncount = 5\nheight_m = 0.06\nwidth_m = 0.4\nspacing_m = 10.0\nfirst_bump_x_m = 10.2\n",
+            )
+            .unwrap(),
+            &SimSettings {
+                integrator,
+                ..SimSettings::default()
+            },
+        )
+        .unwrap();
+        let mut speeds = Vec::new();
+        for _ in 0..300 {
+            env.step(0.0).unwrap();
+            sim.step(0.0).unwrap();
+            speeds.push(env.step_info()[3]);
+            assert_eq!(env.step_info()[3].to_bits(), sim.outputs().speed.to_bits());
+        }
+        assert_ne!(speeds, last);
+        last = speeds;
+    }
+}

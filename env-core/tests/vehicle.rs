@@ -217,6 +217,7 @@ fn rigid_wheel_centre_follows_the_arc_bump_closed_form() {
         physics_step_s: 5e-4,
         initial_speed_m_per_s: 0.6,
         run_in_m: 1.0,
+        ..SimSettings::default()
     };
     let mut sim = Simulation::new(&cfg, &road, &settings).unwrap();
     let (h, w, r) = (0.06, 0.4, cfg.tyre.radius_m);

@@ -8,6 +8,7 @@ use ridegym_control::learned::{LearnedRun, learned_markdown, run_learned_all};
 use ridegym_control::mlp::MlpPolicy;
 use ridegym_control::protocol::{ProtocolConfig, ProtocolResult, Suspension, run_protocol};
 use ridegym_core::env::EpisodeSettings;
+use ridegym_core::sim::Integrator;
 
 /// Options shared by `evaluate` and `reproduce`.
 #[derive(Args, Debug, Clone)]
@@ -30,6 +31,9 @@ pub struct ProtocolArgs {
     /// (`ridegym.rl.pretrained()`), run on the initial suspension beside method A.
     #[arg(long)]
     pub rl: bool,
+    /// Integrator: rk4 or heun (the episode setting `integrator`).
+    #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
+    pub integrator: Integrator,
 }
 
 impl ProtocolArgs {
@@ -54,7 +58,10 @@ impl ProtocolArgs {
                 .map_err(|e| format!("--suspension-file {}: {e}", p.display()))?;
             config.optimal_source = format!("file {}", p.display());
         }
-        let mut base = EpisodeSettings::default();
+        let mut base = EpisodeSettings {
+            integrator: self.integrator,
+            ..EpisodeSettings::default()
+        };
         if self.vehicle != "paper" {
             let cfg = super::load_vehicle(&self.vehicle).map_err(|e| format!("--vehicle: {e}"))?;
             base.vehicle_toml = Some(cfg.to_toml_string());

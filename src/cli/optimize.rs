@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use ridegym_core::sim::Integrator;
 use ridegym_study::{
     PAPER_Z_LIMIT_M, StudyResult, SuspensionStudy, ZLimit, run_study, write_study_report,
 };
@@ -31,9 +32,12 @@ pub struct OptimizeArgs {
     /// Initial speed, km/h (the paper: 25).
     #[arg(long, default_value_t = 25.0)]
     pub speed_kmh: f64,
-    /// Integration step (RK4), ms.
+    /// Integration step, ms.
     #[arg(long, default_value_t = 1.0)]
     pub step_ms: f64,
+    /// Integrator: rk4 or heun (the episode setting `integrator`).
+    #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
+    pub integrator: Integrator,
     /// Displacement limit of the constraint z_c <= limit, m (the paper: 0.05 + 0.003).
     #[arg(long, default_value_t = PAPER_Z_LIMIT_M, allow_negative_numbers = true)]
     pub z_limit: f64,
@@ -93,6 +97,7 @@ pub fn study_of(args: &OptimizeArgs) -> Result<SuspensionStudy, String> {
         n_samples: args.samples,
         speed_kmh: args.speed_kmh,
         physics_step_s: args.step_ms * 1e-3,
+        integrator: args.integrator,
         vehicle: super::load_vehicle(&args.vehicle)?,
         road: super::load_road(&args.road)?,
         full_factorial_levels: args.levels,

@@ -52,6 +52,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
             threads: args.threads,
             no_true_factorial: args.no_true_factorial,
             vehicle: args.protocol.vehicle.clone(),
+            integrator: args.protocol.integrator,
             quiet: args.quiet,
             ..OptimizeArgs::default()
         };

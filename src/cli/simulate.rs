@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_core::sim::{Outputs, RunSummary, SimSettings, Simulation};
+use ridegym_core::sim::{Integrator, Outputs, RunSummary, SimSettings, Simulation};
 use ridegym_core::vehicle::VehicleConfig;
 
 /// Flags of `ridegym simulate`.
@@ -28,9 +28,12 @@ pub struct SimulateArgs {
     /// Road: a TOML road file (default: the paper's five 60 mm x 400 mm bumps, 10 m apart).
     #[arg(long)]
     road: Option<PathBuf>,
-    /// Integration step (RK4), ms.
+    /// Integration step, ms.
     #[arg(long, default_value_t = 1.0)]
     step_ms: f64,
+    /// Integrator: rk4 or heun (the episode setting `integrator`).
+    #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
+    integrator: Integrator,
     /// Simulated-time limit, s.
     #[arg(long, default_value_t = 60.0)]
     time_limit_s: f64,
@@ -122,6 +125,7 @@ pub fn run(a: &SimulateArgs) -> Result<(), String> {
     let settings = SimSettings {
         physics_step_s: a.step_ms * 1e-3,
         initial_speed_m_per_s: a.speed_kmh / 3.6,
+        integrator: a.integrator,
         ..SimSettings::default()
     };
     if !(a.speed_kmh.is_finite() && (0.0..=144.0).contains(&a.speed_kmh)) {

@@ -421,8 +421,10 @@ impl ProtocolResult {
     /// Every table, Markdown.
     pub fn to_markdown(&self) -> String {
         let mut out = format!(
-            "Vehicle: {}. Initial suspension {:.0}/{:.0}/{:.0}; optimal suspension {:.0}/{:.0}/{:.0} ({}).\n\n",
+            "Vehicle: {}. Integrator {}, step {} ms. Initial suspension {:.0}/{:.0}/{:.0}; optimal suspension {:.0}/{:.0}/{:.0} ({}).\n\n",
             self.vehicle,
+            self.config.base.integrator.name(),
+            self.config.base.physics_step_s * 1e3,
             self.config.initial.k_f,
             self.config.initial.c_f,
             self.config.initial.c_r,

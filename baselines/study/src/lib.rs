@@ -56,7 +56,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use ridegym_core::road::Road;
-use ridegym_core::sim::{SimSettings, Simulation};
+use ridegym_core::sim::{Integrator, SimSettings, Simulation};
 use ridegym_core::vehicle::VehicleConfig;
 use ridegym_optim::OptimError;
 use ridegym_optim::doe::{
@@ -233,8 +233,10 @@ pub struct SuspensionStudy {
     pub n_samples: usize,
     /// Initial (and, with the constant-speed driver, nominal) speed, km/h (the paper: 25).
     pub speed_kmh: f64,
-    /// RK4 step, s (default 1 ms).
+    /// Integration step, s (default 1 ms).
     pub physics_step_s: f64,
+    /// The fixed-step integrator (default RK4; the CLI's default is Heun).
+    pub integrator: Integrator,
     /// Simulated-time limit of each run, s.
     pub time_limit_s: f64,
     /// The vehicle; its k_f, c_f, c_r are the initial suspension.
@@ -270,6 +272,7 @@ impl Default for SuspensionStudy {
             n_samples: 40,
             speed_kmh: 25.0,
             physics_step_s: 1e-3,
+            integrator: Integrator::Rk4,
             time_limit_s: 60.0,
             vehicle: VehicleConfig::paper_default(),
             road: Road::paper_default(),
@@ -378,6 +381,7 @@ impl SuspensionStudy {
         SimSettings {
             physics_step_s: self.physics_step_s,
             initial_speed_m_per_s: self.speed_kmh / 3.6,
+            integrator: self.integrator,
             ..SimSettings::default()
         }
     }
@@ -650,8 +654,10 @@ pub struct StudyResult {
     pub seed: u64,
     /// Speed, km/h.
     pub speed_kmh: f64,
-    /// RK4 step, s.
+    /// Integration step, s.
     pub physics_step_s: f64,
+    /// The integrator.
+    pub integrator: Integrator,
     /// Bumps on the road.
     pub n_bumps: usize,
     /// Levels per factor of the full factorials.
@@ -915,6 +921,7 @@ fn run_in_pool(
         seed: study.seed,
         speed_kmh: study.speed_kmh,
         physics_step_s: study.physics_step_s,
+        integrator: study.integrator,
         n_bumps,
         full_factorial_levels: levels,
         design_metrics: design.metrics(),

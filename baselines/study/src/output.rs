@@ -218,7 +218,7 @@ impl StudyResult {
              {} samples of an optimal Latin hypercube (seed {}, ESE on phi_{}: \
              phi_p {:.4} -> {:.4}), {} levels per factor over Table 2's ranges \
              (k_f {}-{} N m/rad, c_f {}-{} N s/m, c_r {}-{} N s/m); each simulated with the \
-             constant-speed driver at {} km/h, RK4 step {} ms, over {} bumps. Design metrics: \
+             constant-speed driver at {} km/h, {} step {} ms, over {} bumps. Design metrics: \
              minimum distance {:.4}, phi_p {:.4}, largest |column correlation| {:.4}, centred \
              L2 discrepancy {:.5}.\n",
             self.samples.len(),
@@ -234,6 +234,7 @@ impl StudyResult {
             f[2].lower,
             f[2].upper,
             self.speed_kmh,
+            self.integrator.name(),
             self.physics_step_s * 1e3,
             self.n_bumps,
             self.design_metrics.min_distance,

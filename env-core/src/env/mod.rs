@@ -223,7 +223,7 @@ impl Env {
         let road = Road::from_config(&settings.road_config(draw))?;
         let sim = Simulation::new(&vehicle, &road, &settings.sim_settings(draw))?;
         // Once per build (resets with the same build key reuse the simulation): refuse a
-        // physics step at which RK4 would blow up for this vehicle.
+        // physics step at which the chosen integrator would blow up for this vehicle.
         crate::stability::check_physics_step(&sim)?;
         Ok(sim)
     }

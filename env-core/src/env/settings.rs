@@ -10,7 +10,7 @@ use serde_json::{Map, Value};
 use crate::CoreError;
 use crate::error::check_range;
 use crate::road::{BumpSeries, RoadConfig};
-use crate::sim::SimSettings;
+use crate::sim::{Integrator, SimSettings};
 use crate::vehicle::VehicleConfig;
 
 /// Dotted vehicle path of the front torsion-bar stiffness, the paper's k_f (N m/rad).
@@ -187,6 +187,10 @@ pub struct EpisodeSettings {
     /// v1: the time weight w_time (per s), in [0, 100]: the reward per step is
     /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.2.
     pub time_weight_per_s: f64,
+    /// The fixed-step integrator of the physics: `rk4` (v0's default, kept bit for bit) or
+    /// `heun` (v1's default: the accuracy contract at half the evaluations). `physics_step_s`
+    /// is checked against this method's stability region at reset.
+    pub integrator: Integrator,
 }
 
 impl Default for EpisodeSettings {
@@ -219,14 +223,15 @@ impl Default for EpisodeSettings {
             min_speed_kmh: 0.0,
             comfort_scale_m_per_s2: 10.0,
             time_weight_per_s: 0.2,
+            integrator: Integrator::Rk4,
         }
     }
 }
 
 impl EpisodeSettings {
     /// The defaults of `version`: v0's are [`EpisodeSettings::default`]; v1 changes the action
-    /// limits to a symmetric 2 m/s^2, the speed floor to 5 km/h and the reward measure to
-    /// `peak`.
+    /// limits to a symmetric 2 m/s^2, the speed floor to 5 km/h, the reward measure to `peak`
+    /// and the integrator to Heun.
     pub fn defaults_for(version: EnvVersion) -> Self {
         match version {
             EnvVersion::V0 => Self::default(),
@@ -236,6 +241,7 @@ impl EpisodeSettings {
                 a_drive_max_m_per_s2: 2.0,
                 min_speed_kmh: 5.0,
                 reward_measure: RewardMeasure::Peak,
+                integrator: Integrator::Heun2,
                 ..Self::default()
             },
         }
@@ -406,6 +412,12 @@ impl EpisodeSettings {
                 reward_measures_allowed(),
             ));
         }
+        if self.integrator.setting_name().is_none() {
+            return Err(setting_refusal(
+                "integrator",
+                format!("{:?}", self.integrator),
+            ));
+        }
         self.vehicle_config()?;
         Ok(())
     }
@@ -548,6 +560,7 @@ impl EpisodeSettings {
             ],
             physics_step_s: self.physics_step_s,
             initial_speed_kmh: draw.initial_speed_kmh,
+            integrator: self.integrator,
         }
     }
 
@@ -573,6 +586,7 @@ impl EpisodeSettings {
             physics_step_s: self.physics_step_s,
             initial_speed_m_per_s: draw.initial_speed_kmh / 3.6,
             run_in_m: self.first_bump_x_m,
+            integrator: self.integrator,
         }
     }
 }
@@ -630,6 +644,12 @@ pub fn setting_allowed(key: &str) -> Option<String> {
         "time_weight" => num(TIME_WEIGHT_RANGE),
         "a_brake_max_m_per_s2" | "a_drive_max_m_per_s2" => num(ACCEL_LIMIT_RANGE),
         "preview_horizon_m" => num(PREVIEW_HORIZON_RANGE_M),
+        "integrator" => format!(
+            "one of {}",
+            Integrator::SETTING_VALUES
+                .map(|v| format!("\"{v}\""))
+                .join(", ")
+        ),
         _ => return None,
     })
 }
@@ -766,4 +786,5 @@ pub(crate) struct BuildKey {
     road: [f64; 5],
     physics_step_s: f64,
     initial_speed_kmh: f64,
+    integrator: Integrator,
 }
