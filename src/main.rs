@@ -38,6 +38,9 @@ enum Command {
     /// Serve vector environments over ZeroMQ + msgpack (see PROTOCOL.md): many clients, each
     /// with its own environments, stepped on the rayon pool. Stops cleanly on SIGINT/SIGTERM.
     Serve(cli::serve::ServeArgs),
+    /// A short headless benchmark: derivative evaluation, physics step and the 25 km/h run per
+    /// integrator, vector-env env steps/s at 1 and N threads (medians; --json, --compare).
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +51,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => cli::reproduce::run(a),
         Command::Optimize(a) => cli::optimize::run(a),
         Command::Serve(a) => cli::serve::run(a),
+        Command::Bench(a) => cli::bench::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,84 +1,52 @@
-//! Physics benchmarks: one derivative evaluation of the 16-DOF vehicle, one RK4 step (the
-//! default) and one Heun step, and a whole 25 km/h run over the five bumps with each
-//! (real-time factor = simulated s / wall s).
+//! Physics benchmarks: one derivative evaluation of the 16-DOF vehicle, one RK4 step and one
+//! Heun step, and a whole 25 km/h run over the five bumps with each (real-time factor =
+//! simulated s / wall s). The states and loops are `ridegym_core::bench`'s, which
+//! `ridegym bench` times too.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ridegym_core::road::Road;
-use ridegym_core::sim::{Integrator, SimSettings, Simulation};
-use ridegym_core::vehicle::VehicleConfig;
+use ridegym_core::bench::{
+    EvaluationFixture, paper_run_simulation, run_paper_road, simulation_on_first_bump,
+};
+use ridegym_core::sim::Integrator;
 use std::hint::black_box;
 
 fn physics(c: &mut Criterion) {
-    let cfg = VehicleConfig::paper_default();
-    let road = Road::paper_default();
-    let settings = SimSettings::default();
-    let mut sim = Simulation::new(&cfg, &road, &settings).unwrap();
-    // Drive onto the first bump so the tyres and loops are in a representative state.
-    while sim.outputs().front_axle_x < road.bumps()[0].centre_x {
-        sim.step(0.0).unwrap();
-    }
-    let n = sim.vehicle().dof();
-    let y = sim.state().to_vec();
-    let mut vm = sim.vehicle().clone();
-    let mut acc = vec![0.0; n];
-
+    let mut evaluation = EvaluationFixture::on_first_bump().unwrap();
     let mut g = c.benchmark_group("vehicle");
     g.throughput(Throughput::Elements(1));
     g.bench_function("derivative_evaluation", |b| {
         b.iter(|| {
-            vm.evaluate(black_box(&y[..n]), black_box(&y[n..]), &mut acc)
-                .unwrap();
-            black_box(&acc);
+            evaluation.evaluate().unwrap();
+            black_box(&evaluation.accelerations);
         })
     });
-    // One step with the default integrator (RK4) and with Heun's method.
-    let mut heun = sim.clone();
-    heun.set_integrator(Integrator::Heun2);
-    g.bench_function("rk4_step_1ms", |b| {
-        b.iter(|| {
-            sim.step(black_box(0.0)).unwrap();
-        })
-    });
-    g.bench_function("heun2_step_1ms", |b| {
-        b.iter(|| {
-            heun.step(black_box(0.0)).unwrap();
-        })
-    });
-    let mut run_sim = Simulation::new(&cfg, &road, &settings).unwrap();
-    let simulated = {
-        let r = run_sim.run(|_| 0.0, 0.1, 60.0, 0).unwrap();
-        r.summary.final_time_s
-    };
-    // Throughput in simulated milliseconds: criterion's elements/s divided by 1000 is the
-    // real-time factor.
-    g.throughput(Throughput::Elements((simulated * 1000.0).round() as u64));
+    // One step with RK4 (v0's default) and with Heun's method (v1's and the CLI's).
+    for (name, integrator) in [
+        ("rk4_step_1ms", Integrator::Rk4),
+        ("heun2_step_1ms", Integrator::Heun2),
+    ] {
+        let mut sim = simulation_on_first_bump(integrator).unwrap();
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                sim.step(black_box(0.0)).unwrap();
+            })
+        });
+    }
     g.sample_size(10);
-    g.bench_function("run_25kmh_five_bumps_sim_ms", |b| {
-        b.iter(|| {
-            run_sim.reset();
-            black_box(
-                run_sim
-                    .run(|_| 0.0, 0.1, 60.0, 0)
-                    .unwrap()
-                    .summary
-                    .mean_accel_peak,
-            )
-        })
-    });
-    let mut heun_run = run_sim.clone();
-    heun_run.set_integrator(Integrator::Heun2);
-    g.bench_function("run_25kmh_five_bumps_heun2_sim_ms", |b| {
-        b.iter(|| {
-            heun_run.reset();
-            black_box(
-                heun_run
-                    .run(|_| 0.0, 0.1, 60.0, 0)
-                    .unwrap()
-                    .summary
-                    .mean_accel_peak,
-            )
-        })
-    });
+    for (name, integrator) in [
+        ("run_25kmh_five_bumps_sim_ms", Integrator::Rk4),
+        ("run_25kmh_five_bumps_heun2_sim_ms", Integrator::Heun2),
+    ] {
+        let mut sim = paper_run_simulation(integrator).unwrap();
+        run_paper_road(&mut sim).unwrap();
+        // Throughput in simulated milliseconds: criterion's elements/s divided by 1000 is the
+        // real-time factor.
+        let simulated = sim.outputs().time;
+        g.throughput(Throughput::Elements((simulated * 1000.0).round() as u64));
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(run_paper_road(&mut sim).unwrap()))
+        });
+    }
     g.finish();
 }
 

@@ -10,6 +10,7 @@
 //! Python or sockets.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod comfort;
 pub mod driveline;
 pub mod env;

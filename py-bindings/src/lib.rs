@@ -10,8 +10,6 @@
 
 mod baselines;
 
-use std::time::Instant;
-
 use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
@@ -548,23 +546,9 @@ fn bench_rust_loop(
         Some(j) => settings_from_json(j)?,
         None => EpisodeSettings::default(),
     };
-    let mut v = VecEnv::uniform(settings, num_envs, seed).map_err(CoreErrorWrapper)?;
-    v.set_num_threads(threads).map_err(CoreErrorWrapper)?;
     let elapsed = py
         .detach(|| {
-            let mut obs = vec![0.0; num_envs * v.obs_dim()];
-            let (mut r, mut te, mut tr) = (
-                vec![0.0; num_envs],
-                vec![false; num_envs],
-                vec![false; num_envs],
-            );
-            let actions = vec![action; num_envs];
-            v.reset(Some(seed), None, &mut obs)?;
-            let t0 = Instant::now();
-            for _ in 0..steps {
-                v.step(&actions, &mut obs, &mut r, &mut te, &mut tr)?;
-            }
-            Ok::<_, CoreError>(t0.elapsed().as_secs_f64())
+            ridegym_core::bench::vec_env_loop_s(&settings, num_envs, steps, threads, action, seed)
         })
         .map_err(CoreErrorWrapper)?;
     Ok((num_envs * steps) as f64 / elapsed.max(1e-12))

@@ -1,5 +1,6 @@
 //! Subcommands of the `ridegym` command line that live in their own files.
 
+pub mod bench;
 pub mod evaluate;
 pub mod optimize;
 pub mod reproduce;

@@ -1,0 +1,330 @@
+//! `ridegym bench`: a short headless benchmark for small machines. Medians of `--repeats`
+//! runs of: one derivative evaluation, one physics step with each integrator, the paper's
+//! 25 km/h run with each (wall time, real-time factor), and the vector env's env steps/s at
+//! 1 and `--threads` threads. The states and loops are `ridegym_core::bench`'s, the ones the
+//! criterion benches time. A Markdown table on stdout; `--json` writes the figures,
+//! `--compare` prints the ratios against an earlier JSON.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ridegym_core::bench::{
+    EvaluationFixture, paper_run_simulation, run_paper_road, simulation_on_first_bump,
+    vec_env_loop_s,
+};
+use ridegym_core::env::{EnvVersion, EpisodeSettings};
+use ridegym_core::sim::Integrator;
+use serde::{Deserialize, Serialize};
+
+/// Options of `ridegym bench`.
+#[derive(Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Repeats of every measurement (the figures are their medians), at least 1.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Threads of the vector env's second measurement (default: one per CPU).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Vector-env sizes (sub-envs), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1, 16, 64])]
+    pub num_envs: Vec<usize>,
+    /// Control steps (0.1 s each) per vector-env measurement.
+    #[arg(long, default_value_t = 10)]
+    pub vec_steps: usize,
+    /// The vector env's integrator: rk4 or heun (SpeedBumps-v1's default settings otherwise).
+    #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
+    pub integrator: Integrator,
+    /// Write the figures as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Print the ratios of this run's figures to those of an earlier `--json` file.
+    #[arg(long)]
+    pub compare: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One integrator's figures.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct IntegratorFigures {
+    /// The integrator (the `integrator` setting's value).
+    pub integrator: String,
+    /// One 1 ms step on the first bump, us.
+    pub step_us: f64,
+    /// The whole 25 km/h run over the five bumps, wall time, s.
+    pub run_25kmh_wall_s: f64,
+    /// Its real-time factor: simulated s / wall s.
+    pub run_25kmh_real_time_factor: f64,
+}
+
+/// One vector-env measurement.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct VecEnvFigure {
+    /// Sub-envs.
+    pub num_envs: usize,
+    /// Threads.
+    pub threads: usize,
+    /// Env steps (control steps x sub-envs) per second of wall time.
+    pub env_steps_per_s: f64,
+}
+
+/// Everything `ridegym bench` measured (the `--json` file).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// When the run started, s since the Unix epoch (UTC).
+    pub unix_time_s: u64,
+    /// The 1-minute load average at the start (Linux `/proc/loadavg`; `None` elsewhere).
+    pub load_average_1min: Option<f64>,
+    /// CPUs available to the process.
+    pub cpus: usize,
+    /// Repeats per figure (each figure is their median).
+    pub repeats: usize,
+    /// Simulated time of the 25 km/h run, s.
+    pub run_25kmh_simulated_s: f64,
+    /// One derivative evaluation of the 16-DOF vehicle on the first bump, us.
+    pub derivative_evaluation_us: f64,
+    /// Per integrator: RK4, then Heun.
+    pub integrators: Vec<IntegratorFigures>,
+    /// The vector env's integrator.
+    pub vec_env_integrator: String,
+    /// The vector env, each size at 1 and at `threads` threads.
+    pub vec_env: Vec<VecEnvFigure>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Median over `repeats` of `once()` (each a measured time or rate).
+fn median_of(
+    repeats: usize,
+    bar: &ProgressBar,
+    mut once: impl FnMut() -> Result<f64, String>,
+) -> Result<f64, String> {
+    let mut v = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        v.push(once()?);
+        bar.inc(1);
+    }
+    Ok(median(v))
+}
+
+/// Wall time per call of `f`, us, over a batch of `n` calls.
+fn per_call_us(
+    n: usize,
+    mut f: impl FnMut() -> Result<(), ridegym_core::CoreError>,
+) -> Result<f64, String> {
+    let t0 = Instant::now();
+    for _ in 0..n {
+        f().map_err(|e| e.to_string())?;
+    }
+    Ok(t0.elapsed().as_secs_f64() * 1e6 / n as f64)
+}
+
+fn load_average() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// Measures everything (see the module docs).
+pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
+    if args.repeats == 0 {
+        return Err("--repeats: 0 (allowed: at least 1)".into());
+    }
+    if args.num_envs.contains(&0) {
+        return Err("--num-envs: 0 (allowed: at least 1 sub-env per size)".into());
+    }
+    if args.vec_steps == 0 {
+        return Err("--vec-steps: 0 (allowed: at least 1)".into());
+    }
+    if args.threads == Some(0) {
+        return Err("--threads: 0 (allowed: at least 1, or unset for one per CPU)".into());
+    }
+    let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+    let threads = args.threads.unwrap_or(cpus);
+    let mut thread_counts = vec![1];
+    if threads != 1 {
+        thread_counts.push(threads);
+    }
+    let unix_time_s = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let load_average_1min = load_average();
+    let integrators = [Integrator::Rk4, Integrator::Heun2];
+    let measurements = 1 + 2 * integrators.len() + args.num_envs.len() * thread_counts.len();
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new((measurements * args.repeats) as u64);
+        b.set_style(
+            ProgressStyle::with_template("{spinner} bench {msg} [{bar:40}] {pos}/{len}")
+                .map_err(|e| e.to_string())?
+                .progress_chars("=> "),
+        );
+        b.enable_steady_tick(Duration::from_millis(200));
+        b
+    };
+    let core = |e: ridegym_core::CoreError| e.to_string();
+
+    bar.set_message("derivative evaluation");
+    let mut fixture = EvaluationFixture::on_first_bump().map_err(core)?;
+    let derivative_evaluation_us = median_of(args.repeats, &bar, || {
+        per_call_us(2000, || fixture.evaluate())
+    })?;
+
+    let mut figures = Vec::new();
+    let mut simulated = 0.0;
+    for integrator in integrators {
+        let name = integrator.setting_name().unwrap_or("?");
+        bar.set_message(format!("{name} step"));
+        let start = simulation_on_first_bump(integrator).map_err(core)?;
+        let step_us = median_of(args.repeats, &bar, || {
+            // 200 steps (0.2 s) from the bump's centre, from the same state each repeat.
+            let mut sim = start.clone();
+            per_call_us(200, || sim.step(0.0))
+        })?;
+        bar.set_message(format!("{name} 25 km/h run"));
+        let mut sim = paper_run_simulation(integrator).map_err(core)?;
+        let wall = median_of(args.repeats, &bar, || {
+            let t0 = Instant::now();
+            run_paper_road(&mut sim).map_err(core)?;
+            Ok(t0.elapsed().as_secs_f64())
+        })?;
+        simulated = sim.outputs().time;
+        figures.push(IntegratorFigures {
+            integrator: name.into(),
+            step_us,
+            run_25kmh_wall_s: wall,
+            run_25kmh_real_time_factor: simulated / wall,
+        });
+    }
+
+    let settings = EpisodeSettings {
+        integrator: args.integrator,
+        ..EpisodeSettings::defaults_for(EnvVersion::V1)
+    };
+    let mut vec_env = Vec::new();
+    for &n in &args.num_envs {
+        for &t in &thread_counts {
+            bar.set_message(format!("vector env N = {n}, {t} thread(s)"));
+            let rate = median_of(args.repeats, &bar, || {
+                let s = vec_env_loop_s(&settings, n, args.vec_steps, t, 0.3, 0).map_err(core)?;
+                Ok((n * args.vec_steps) as f64 / s.max(1e-12))
+            })?;
+            vec_env.push(VecEnvFigure {
+                num_envs: n,
+                threads: t,
+                env_steps_per_s: rate,
+            });
+        }
+    }
+    bar.finish_and_clear();
+    Ok(BenchReport {
+        unix_time_s,
+        load_average_1min,
+        cpus,
+        repeats: args.repeats,
+        run_25kmh_simulated_s: simulated,
+        derivative_evaluation_us,
+        integrators: figures,
+        vec_env_integrator: args.integrator.setting_name().unwrap_or("?").to_owned(),
+        vec_env,
+    })
+}
+
+/// Every figure with its name, in the order of the table (the keys `--compare` matches).
+fn figures(r: &BenchReport) -> Vec<(String, f64, &'static str)> {
+    let mut out = vec![(
+        "derivative evaluation".to_owned(),
+        r.derivative_evaluation_us,
+        "us",
+    )];
+    for f in &r.integrators {
+        let i = &f.integrator;
+        out.push((format!("{i} step (1 ms)"), f.step_us, "us"));
+        out.push((format!("{i} 25 km/h run"), f.run_25kmh_wall_s * 1e3, "ms"));
+        out.push((
+            format!("{i} 25 km/h real-time factor"),
+            f.run_25kmh_real_time_factor,
+            "x",
+        ));
+    }
+    for v in &r.vec_env {
+        out.push((
+            format!(
+                "vector env ({}) N = {}, {} thread(s)",
+                r.vec_env_integrator, v.num_envs, v.threads
+            ),
+            v.env_steps_per_s,
+            "env steps/s",
+        ));
+    }
+    out
+}
+
+/// The report as a Markdown table; with `old`, a column of this run's figure / the old one.
+pub fn to_markdown(r: &BenchReport, old: Option<&BenchReport>) -> String {
+    let load = r
+        .load_average_1min
+        .map_or("unknown".to_owned(), |l| format!("{l:.2}"));
+    let mut s = format!(
+        "ridegym bench: medians of {} repeats, {} CPUs, load average {load} at the start \
+         (unix time {}); the 25 km/h run is {:.2} s simulated.\n\n",
+        r.repeats, r.cpus, r.unix_time_s, r.run_25kmh_simulated_s
+    );
+    let old_figures = old.map(figures);
+    if old.is_some() {
+        s.push_str("| figure | value | unit | this / old |\n|---|---|---|---|\n");
+    } else {
+        s.push_str("| figure | value | unit |\n|---|---|---|\n");
+    }
+    for (name, value, unit) in figures(r) {
+        let shown = if value >= 100.0 {
+            format!("{value:.0}")
+        } else {
+            format!("{value:.2}")
+        };
+        match &old_figures {
+            None => s.push_str(&format!("| {name} | {shown} | {unit} |\n")),
+            Some(o) => {
+                let ratio = o
+                    .iter()
+                    .find(|(n, _, _)| *n == name)
+                    .map_or("-".to_owned(), |(_, v, _)| format!("{:.2}", value / v));
+                s.push_str(&format!("| {name} | {shown} | {unit} | {ratio} |\n"));
+            }
+        }
+    }
+    s
+}
+
+/// Runs `ridegym bench`.
+pub fn run(args: &BenchArgs) -> Result<(), String> {
+    // Read the old run first, so that a bad --compare file fails before the measurements.
+    let old = match &args.compare {
+        None => None,
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| format!("--compare {}: {e}", p.display()))?;
+            Some(serde_json::from_str::<BenchReport>(&text).map_err(|e| {
+                format!("--compare {}: not a `ridegym bench` JSON: {e}", p.display())
+            })?)
+        }
+    };
+    let report = measure(args)?;
+    if let Some(p) = &args.json {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        std::fs::write(p, text + "\n").map_err(|e| format!("--json {}: {e}", p.display()))?;
+    }
+    print!("{}", to_markdown(&report, old.as_ref()));
+    Ok(())
+}
