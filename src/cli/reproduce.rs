@@ -4,12 +4,13 @@
 //! 45 km/h) with our optimum as the "optimal suspension" of methods C and D.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use clap::Args;
 use ridegym_control::learned::learned_markdown;
 use ridegym_control::protocol::{Suspension, explain_differences, run_protocol};
 use ridegym_study::report::{ReportSection, append_section, write_report};
-use ridegym_study::write_study_report;
+use ridegym_study::{StudyResult, write_study_report};
 
 use super::evaluate::ProtocolArgs;
 use super::optimize::{OptimizeArgs, run_with_progress, study_of};
@@ -43,6 +44,7 @@ pub struct ReproduceArgs {
 
 /// Runs the study, writes the report and prints where it is.
 pub fn run(args: &ReproduceArgs) -> Result<(), String> {
+    let t0 = Instant::now();
     let mut config = args.protocol.config(true)?;
     let mut study_result = None;
     if !args.skip_optimizer {
@@ -71,9 +73,12 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
         study_result = Some(result);
     }
     eprintln!("protocol (methods A-D) ...");
+    let t = Instant::now();
     let result = run_protocol(&config).map_err(|e| e.to_string())?;
+    let protocol_s = t.elapsed().as_secs_f64();
     let path = write_report(&args.out, &result, &explain_differences(&result))
         .map_err(|e| e.to_string())?;
+    let t = Instant::now();
     let learned = if args.protocol.rl {
         let runs = super::evaluate::learned_runs(&result)?;
         let markdown = learned_markdown(&result, &runs);
@@ -90,6 +95,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
     } else {
         None
     };
+    let learned_s = learned.as_ref().map(|_| t.elapsed().as_secs_f64());
     if let Some(study) = &study_result {
         let files = write_study_report(&args.out, study).map_err(|e| e.to_string())?;
         let files = files
@@ -113,12 +119,92 @@ pub fn run(args: &ReproduceArgs) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
         print!("{}", study.to_markdown());
     }
+    let timing = timing_markdown(
+        args,
+        study_result.as_ref(),
+        protocol_s,
+        learned_s,
+        t0.elapsed().as_secs_f64(),
+    );
+    append_section(
+        &args.out,
+        ReportSection {
+            title: "Timing of this run".into(),
+            markdown: timing.clone(),
+            files: Vec::new(),
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    eprint!("{timing}");
     println!("{}", result.to_markdown());
     if let Some(m) = &learned {
         println!("{m}");
     }
     println!("report written to {}", path.display());
     Ok(())
+}
+
+/// The wall time of each stage of this run, measured in it (s), as a Markdown table.
+fn timing_markdown(
+    args: &ReproduceArgs,
+    study: Option<&StudyResult>,
+    protocol_s: f64,
+    learned_s: Option<f64>,
+    total_s: f64,
+) -> String {
+    let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+    let threads = args.threads.unwrap_or(cpus);
+    let mut s = format!(
+        "Wall-clock times of this run (not deterministic: they depend on the machine and its \
+         load), integrator {}, {threads} simulation thread(s) on {cpus} CPU(s).\n\n\
+         | stage | wall time (s) |\n|---|---|\n",
+        args.protocol.integrator.name()
+    );
+    if let Some(r) = study {
+        let t = &r.timings;
+        let n = r.samples.len();
+        for (stage, secs) in [
+            ("DOE: optimal Latin hypercube (ESE)".to_owned(), t.design_s),
+            (
+                format!("true simulations of the {n} DOE samples and the initial point"),
+                t.samples_s,
+            ),
+            ("RSM: response-surface fits".to_owned(), t.fits_s),
+            (
+                "NLPQL on the surrogates, every limit".to_owned(),
+                t.optimisation_s,
+            ),
+            (
+                format!(
+                    "true simulations: the full factorial and the optima ({} runs)",
+                    t.simulations.saturating_sub(n + 1)
+                ),
+                t.checks_s,
+            ),
+            (
+                format!("suspension study, total ({} simulations)", t.simulations),
+                t.total_s,
+            ),
+        ] {
+            s.push_str(&format!("| {stage} | {secs:.3} |\n"));
+        }
+    }
+    s.push_str(&format!(
+        "| protocol: methods A-D at {} km/h | {protocol_s:.2} |\n",
+        args.protocol
+            .speeds_kmh
+            .iter()
+            .map(f64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
+    if let Some(l) = learned_s {
+        s.push_str(&format!("| learned row (--rl) | {l:.2} |\n"));
+    }
+    s.push_str(&format!(
+        "| **whole `ridegym reproduce`** (up to this section) | **{total_s:.1}** |\n"
+    ));
+    s
 }
 
 /// `md` without a leading `## ` heading line.
