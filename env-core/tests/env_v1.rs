@@ -50,7 +50,7 @@ fn v1_defaults_are_the_specs() {
     assert_eq!((s.a_brake_max_m_per_s2, s.a_drive_max_m_per_s2), (2.0, 2.0));
     assert_eq!(s.min_speed_kmh, 5.0);
     assert_eq!(s.reward_measure, RewardMeasure::Peak);
-    assert_eq!((s.comfort_scale_m_per_s2, s.time_weight_per_s), (10.0, 0.2));
+    assert_eq!((s.comfort_scale_m_per_s2, s.time_weight_per_s), (10.0, 0.14));
     // Symmetric: zero-mean exploration does not brake on average.
     assert_eq!(s.accel_of_action(-0.5), -s.accel_of_action(0.5));
     // v0 keeps its own.
@@ -162,5 +162,20 @@ fn env_version_is_fixed_for_the_life_of_an_env() {
         bad.expect_err("peak on v0")
             .to_string()
             .contains("reward_measure")
+    );
+}
+
+/// The first default w_time (0.2 /s) was documented as making the paper's 25 km/h the best
+/// cruise; measured, it made 30-40 km/h the best, where speed planning has the least room.
+/// The default is now the constant-speed curve's slope at 25 km/h: holding 25 km/h (action 0)
+/// must return more than holding 3 km/h slower or faster. The margin is about 0.01 in return
+/// (0.1 m/s^2 of mean peak, 0.6 %), above the integrators' 0.5 % accuracy contract.
+#[test]
+fn default_time_weight_makes_25_kmh_the_best_cruise() {
+    let ret_at = |kmh: f64| run(v1(json!({ "initial_speed_kmh": kmh })), 0, |_| 0.0).0;
+    let (slow, paper, fast) = (ret_at(22.0), ret_at(25.0), ret_at(28.0));
+    assert!(
+        paper > slow && paper > fast,
+        "returns at 22, 25, 28 km/h: {slow}, {paper}, {fast}"
     );
 }

@@ -185,7 +185,10 @@ pub struct EpisodeSettings {
     /// measure of the reward. Default 10.
     pub comfort_scale_m_per_s2: f64,
     /// v1: the time weight w_time (per s), in [0, 100]: the reward per step is
-    /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.2.
+    /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.14: the slope of the
+    /// constant-speed curve (mean peak / a_ref against episode time) at the paper's 25 km/h, so
+    /// that 25 km/h is the best cruise on the paper's road (0.2, the first value, made it
+    /// 30-40 km/h, where speed planning has the least room).
     pub time_weight_per_s: f64,
 }
 
@@ -218,7 +221,7 @@ impl Default for EpisodeSettings {
             env_version: EnvVersion::V0,
             min_speed_kmh: 0.0,
             comfort_scale_m_per_s2: 10.0,
-            time_weight_per_s: 0.2,
+            time_weight_per_s: 0.14,
         }
     }
 }

@@ -36,6 +36,9 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
+# The package's default env id (v1), one definition for local and remote envs.
+from . import DEFAULT_ENV_ID
+
 try:  # The package root defines the common error base when the native module is built.
     from . import RideGymError as _ErrorBase
 except ImportError:  # pragma: no cover - depends on how the package is installed
@@ -61,7 +64,6 @@ __all__ = [
 
 PROTOCOL_VERSION = (1, 2)
 TOKEN_ENV_VAR = "RIDEGYM_TOKEN"
-DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
 
 _DTYPES: dict[str, np.dtype[Any]] = {
     "float32": np.dtype("<f4"),
