@@ -15,8 +15,9 @@ from __future__ import annotations
 
 from typing import Any
 
-#: The env id that training, loading and the pretrained policy use by default.
-DEFAULT_ENV_ID = "ridegym/SpeedBumps-v0"
+#: The env id that training, loading and the pretrained policy use by default: the package's
+#: documented default (SpeedBumps-v1), defined once in ``ridegym``.
+from .. import DEFAULT_ENV_ID
 
 #: The settings that select each env id's version (passed to the native envs).
 ENV_VERSION_SETTINGS: dict[str, dict[str, Any]] = {

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "COMPARISON_PHYSICS",
     "HELD_OUT_SEED_BASE",
     "INITIAL_SUSPENSION",
     "OPTIMISED_SUSPENSION",
@@ -58,6 +59,11 @@ RANDOM_RANGES = {
 }
 
 SET_NAMES = ("paper", "random")
+
+#: The physics every method of the comparison runs with, whatever env version it acts on
+#: (baselines on v0, learners on v1): v1's default integrator, so the two versions integrate
+#: the same equations the same way and the methods' episodes differ only in their actions.
+COMPARISON_PHYSICS: Mapping[str, Any] = {"integrator": "heun"}
 
 
 @dataclass(frozen=True)
@@ -101,7 +107,7 @@ def paper_episodes(seed: int = HELD_OUT_SEED_BASE) -> list[Episode]:
             out.append(
                 Episode(
                     f"paper-{speed:.0f}kmh-{label}",
-                    {"initial_speed_kmh": speed, **susp},
+                    {"initial_speed_kmh": speed, **susp, **COMPARISON_PHYSICS},
                     seed + i,
                     {"set": "paper", "suspension": label},
                 )
@@ -131,6 +137,7 @@ def random_episodes(n: int = 16, seed: int = HELD_OUT_SEED_BASE + 1_000) -> list
             "k_f": round(draw["k_f"], 1),
             "c_f": round(draw["c_f"], 1),
             "c_r": round(draw["c_r"], 1),
+            **COMPARISON_PHYSICS,
         }
         out.append(Episode(f"random-{i:02d}", settings, seed + i, {"set": "random"}))
     return out

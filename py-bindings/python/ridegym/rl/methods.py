@@ -59,6 +59,8 @@ _IDLE_SETTINGS = {
     "physics_step_s": 0.01,
     "control_period_s": 0.01,
     "time_limit_s": 1.0,
+    # RK4: its region admits the 10 ms idle step, Heun's does not (refused at reset).
+    "integrator": "rk4",
 }
 
 
