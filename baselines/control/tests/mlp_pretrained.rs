@@ -63,10 +63,18 @@ fn learned_row_is_the_reference_episode_beside_method_a() {
     use ridegym_control::learned::{learned_markdown, run_learned_all};
     use ridegym_control::protocol::{Method, ProtocolConfig, run_protocol};
 
-    let config = ProtocolConfig {
+    // The reference episode was recorded on the policy's env defaults; the protocol keeps its
+    // own physics, so it is given that env's integrator (as `reproduce`, whose default is v1's).
+    let mut config = ProtocolConfig {
         speeds_kmh: vec![25.0],
         ..ProtocolConfig::default()
     };
+    config.base.integrator = settings_of(
+        serde_json::from_str::<serde_json::Value>(META).unwrap()["env_id"]
+            .as_str()
+            .unwrap(),
+    )
+    .integrator;
     let result = run_protocol(&config).unwrap();
     let policy = MlpPolicy::pretrained().unwrap();
     let runs = run_learned_all(&result, &policy).unwrap();
