@@ -223,16 +223,18 @@ async fn version_mismatch_is_refused_naming_both_versions() {
     let server = start(Limits::default());
     let mut c = connect(&server).await;
     let mut bytes = protocol::encode_request(3, &hello());
-    // protocol_version [1, 2] is encoded 0x92 0x01 0x02 right after its key.
+    // protocol_version [1, minor] is encoded 0x92 0x01 minor right after its key.
+    let minor = protocol::PROTOCOL_VERSION[1] as u8;
     let at = bytes
         .windows(3)
-        .position(|w| w == [0x92, 0x01, 0x02])
+        .position(|w| w == [0x92, 0x01, minor])
         .expect("version");
     bytes[at + 1] = 0x02;
     let (rid, reply) = c.raw(bytes).await.expect("reply");
     assert_eq!(rid, 3);
     let msg = expect_error(reply, ErrorCode::VersionMismatch);
-    assert!(msg.contains("2.2") && msg.contains("1.2"), "{msg}");
+    let ours = format!("1.{minor}");
+    assert!(msg.contains(&format!("2.{minor}")) && msg.contains(&ours), "{msg}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -804,15 +806,16 @@ async fn reset_ended_resets_only_the_ended_envs_and_the_next_step_steps_them() {
     assert!(ends >= 2, "only {ends} steps with episode ends");
 }
 
-/// A 1.0 client (before `reset_ended` existed) is still served by this 1.2 server.
+/// A 1.0 client (before `reset_ended` existed) is still served by this 1.x server.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn protocol_1_0_client_is_still_served() {
     let server = start(Limits::default());
     let mut c = connect(&server).await;
+    let minor = protocol::PROTOCOL_VERSION[1] as u8;
     let as_1_0 = |mut bytes: Vec<u8>| {
         let at = bytes
             .windows(3)
-            .position(|w| w == [0x92, 0x01, 0x02])
+            .position(|w| w == [0x92, 0x01, minor])
             .expect("version");
         bytes[at + 2] = 0x00;
         bytes

@@ -195,7 +195,7 @@ fn golden_request_fixtures_decode_and_reencode_byte_identically() {
             protocol::decode_request(&golden, 16 << 20).unwrap_or_else(|e| panic!("{name}: {e:?}"));
         assert_eq!(decoded.request, request, "{name}");
         assert_eq!(decoded.request_id, id, "{name}");
-        assert_eq!(decoded.protocol_version, [1, 2], "{name}");
+        assert_eq!(decoded.protocol_version, protocol::PROTOCOL_VERSION, "{name}");
         assert_eq!(
             protocol::encode_request(id, &decoded.request),
             golden,
@@ -221,7 +221,7 @@ fn golden_reply_fixtures_decode_and_reencode_byte_identically() {
 fn ping_fixture_matches_hand_written_msgpack() {
     let mut expected = vec![0x84, 0xb0];
     expected.extend_from_slice(b"protocol_version");
-    expected.extend_from_slice(&[0x92, 0x01, 0x02, 0xa4]);
+    expected.extend_from_slice(&[0x92, 0x01, 0x03, 0xa4]); // [1, 3]
     expected.extend_from_slice(b"kind");
     expected.push(0xa4);
     expected.extend_from_slice(b"ping");
@@ -247,7 +247,7 @@ fn step_fixture_carries_little_endian_float32_blob() {
 fn reset_ended_fixture_matches_hand_written_msgpack() {
     let mut expected = vec![0x84, 0xb0];
     expected.extend_from_slice(b"protocol_version");
-    expected.extend_from_slice(&[0x92, 0x01, 0x02, 0xa4]);
+    expected.extend_from_slice(&[0x92, 0x01, 0x03, 0xa4]); // [1, 3]
     expected.extend_from_slice(b"kind");
     expected.push(0xab);
     expected.extend_from_slice(b"reset_ended");
@@ -267,7 +267,7 @@ fn protocol_1_0_requests_are_still_accepted() {
         let mut bytes = protocol::encode_request(id, &request);
         let at = bytes
             .windows(3)
-            .position(|w| w == [0x92, 0x01, 0x02])
+            .position(|w| w == [0x92, 0x01, 0x03])
             .expect("version");
         bytes[at + 2] = 0x00;
         let decoded =
@@ -279,7 +279,7 @@ fn protocol_1_0_requests_are_still_accepted() {
 
 #[test]
 fn envelope_fields_in_any_order_are_accepted() {
-    // {kind: "ping", body: {}, request_id: 9, protocol_version: [1, 3]} (newer minor).
+    // {kind: "ping", body: {}, request_id: 9, protocol_version: [1, 9]} (newer minor).
     let mut m = vec![0x84, 0xa4];
     m.extend_from_slice(b"kind");
     m.push(0xa4);
@@ -290,7 +290,7 @@ fn envelope_fields_in_any_order_are_accepted() {
     m.extend_from_slice(b"request_id");
     m.extend_from_slice(&[0x09, 0xb0]);
     m.extend_from_slice(b"protocol_version");
-    m.extend_from_slice(&[0x92, 0x01, 0x03]);
+    m.extend_from_slice(&[0x92, 0x01, 0x09]);
     let decoded = protocol::decode_request(&m, 1024).expect("accepted");
     assert_eq!(decoded.request, Request::Ping);
     assert_eq!(decoded.request_id, 9);
@@ -461,7 +461,7 @@ fn malformed_shapes_serde_would_accept_are_refused() {
     // the shapes alone.
     let good_data: Vec<u8> = [vec![0xc4, 8], ACTION_BYTES.to_vec()].concat();
     let good = envelope(
-        [1, 2],
+        [1, 3],
         "step",
         4,
         &step_body(&fixstr("float32"), &good_data),

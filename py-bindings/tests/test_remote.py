@@ -464,6 +464,10 @@ def test_sb3_set_attr_over_remote_equals_native_bit_for_bit(server):
             assert same(a_obs, b_obs), t
             assert same(a_rew, b_rew), t
             assert same(a_done, b_done), t
+            # Every step's raw state (protocol 1.3), the final one where an episode ended.
+            for i in range(n):
+                for key in ridegym.STEP_INFO_FIELDS:
+                    assert a_inf[i][key] == b_inf[i][key], (t, i, key)
             for i in np.flatnonzero(a_done):
                 assert a_inf[i]["episode"]["l"] == b_inf[i]["episode"]["l"]
                 assert a_inf[i]["TimeLimit.truncated"] == b_inf[i]["TimeLimit.truncated"]

@@ -3,7 +3,8 @@
 //! feature, the cheap test env `ridegym/Toy-v0` of `server::toy`.
 
 use ridegym_core::env::{
-    EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, VecEnv, observation_bounds,
+    EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, STEP_INFO_FIELDS, VecEnv,
+    observation_bounds,
 };
 use ridegym_core::{CoreError, ErrorKind};
 use serde_json::{Map, Value};
@@ -79,6 +80,7 @@ impl BackendFactory for RideGymFactory {
                 Ok(Box::new(SpeedBumpsBackend {
                     env,
                     scratch: Vec::new(),
+                    step_info: Vec::new(),
                 }))
             }
             #[cfg(feature = "testing")]
@@ -96,6 +98,8 @@ struct SpeedBumpsBackend {
     env: VecEnv,
     /// Per-env summaries of the episodes that just ended (reused).
     scratch: Vec<Option<EpisodeSummary>>,
+    /// Per-step infos, `num_envs x STEP_INFO_FIELDS` row-major (reused).
+    step_info: Vec<f64>,
 }
 
 impl SpeedBumpsBackend {
@@ -177,6 +181,25 @@ impl SpeedBumpsBackend {
         }
         infos
     }
+
+    /// Every step's raw state ([`STEP_INFO_FIELDS`]) as float64 `[num_envs]` arrays with
+    /// all-true masks (since protocol 1.3), the in-process envs' per-step infos: for an env
+    /// whose episode just ended, its final state.
+    fn insert_step_infos(&mut self, infos: &mut Infos) {
+        let n = self.env.num_envs();
+        let w = STEP_INFO_FIELDS.len();
+        self.step_info.resize(n * w, 0.0);
+        if self.env.step_infos(&mut self.step_info).is_err() {
+            return; // The buffer is sized just above, so this cannot happen.
+        }
+        let shape = vec![n as u64];
+        let mask = vec![true; n];
+        for (j, key) in STEP_INFO_FIELDS.iter().enumerate() {
+            let column: Vec<f64> = (0..n).map(|i| self.step_info[i * w + j]).collect();
+            infos.insert((*key).to_owned(), NdArray::from_f64(shape.clone(), &column));
+            infos.insert(format!("_{key}"), NdArray::from_bool(shape.clone(), &mask));
+        }
+    }
 }
 
 impl EnvBackend for SpeedBumpsBackend {
@@ -248,7 +271,9 @@ impl EnvBackend for SpeedBumpsBackend {
                 None
             });
         }
-        Ok(self.episode_infos())
+        let mut infos = self.episode_infos();
+        self.insert_step_infos(&mut infos);
+        Ok(infos)
     }
 
     fn reset_ended(&mut self, obs_out: &mut [f32]) -> Result<Infos, BackendError> {

@@ -62,7 +62,7 @@ __all__ = [
     "encode_message",
 ]
 
-PROTOCOL_VERSION = (1, 2)
+PROTOCOL_VERSION = (1, 3)
 TOKEN_ENV_VAR = "RIDEGYM_TOKEN"
 
 _DTYPES: dict[str, np.dtype[Any]] = {

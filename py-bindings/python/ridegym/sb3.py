@@ -221,9 +221,10 @@ class VecEnv(_SB3VecEnv):
         dones = terminated | truncated
         self._returns += rewards
         self._lengths += 1
-        if not dones.any():
-            return obs, rewards, dones, [{} for _ in range(self.num_envs)]
+        # Every step carries the per-step infos (protocol 1.3), as in process.
         infos = _remote_episode_infos(self.num_envs, vinfos)
+        if not dones.any():
+            return obs, rewards, dones, infos
         now = time.time()
         for i in np.flatnonzero(dones):
             info = infos[i]

@@ -28,8 +28,9 @@ use strict::StrictMap;
 /// Protocol version spoken by this server: `[major, minor]`. A peer with another major
 /// version is refused (except in `ping`); minor versions only add optional fields, error
 /// codes and request kinds (unknown fields are ignored). 1.1 added `reset_ended`; 1.2 the
-/// hello `token`, the `unauthorized` error and `set_settings`.
-pub const PROTOCOL_VERSION: [u16; 2] = [1, 2];
+/// hello `token`, the `unauthorized` error and `set_settings`; 1.3 the per-step infos of
+/// `step` replies.
+pub const PROTOCOL_VERSION: [u16; 2] = [1, 3];
 
 /// Nesting limit of decoded msgpack values (settings maps are shallow; this bounds stack use).
 const MAX_DEPTH: usize = 64;

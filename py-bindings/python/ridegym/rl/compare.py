@@ -226,9 +226,9 @@ def compare(
             )
             timing["oracle_s"] = time.time() - t
         elif cache.exists():
-            # Any cached solution for these episodes' settings and targets, whatever its budget.
             # Every cached solution for these episodes (same settings), whatever its target
-            # and budget: the largest budget per target.
+            # and budget: per target the best feasible one (each is a real profile, so the
+            # lowest mean peak is the tightest bound found).
             from .._settings import resolve
 
             stored = [
@@ -242,7 +242,7 @@ def compare(
                 for tgt in sorted({round(o.target_time, 6) for o in mine}):
                     cands = [o for o in mine if round(o.target_time, 6) == tgt]
                     oracle_rows.append(
-                        max(cands, key=lambda r: (r.feasible, r.evaluations, -r.mean_peak))
+                        max(cands, key=lambda r: (r.feasible, -r.mean_peak, r.evaluations))
                     )
 
     # Widen each constant-speed curve to cover every method's traverse time.
