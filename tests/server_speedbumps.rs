@@ -369,6 +369,11 @@ async fn speed_bumps_infos_are_zero_where_the_mask_is_false() {
             if name.starts_with('_') {
                 continue;
             }
+            // The per-step infos (protocol 1.3) are set for every env: all-true masks.
+            let env_mask = s.infos[&format!("_{name}")].to_bool().expect("mask");
+            if env_mask[1] {
+                continue;
+            }
             let row = array.data.len() / 2;
             assert!(
                 array.data[row..].iter().all(|b| *b == 0),
