@@ -4,24 +4,15 @@
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use ridegym_control::policy::{
-    ConstantSpeed, LqrSettings, LqrSpeed, PidSettings, PidSpeed, Policy, PolicyError,
-};
+use ridegym_control::batch::PolicySpec;
+use ridegym_control::policy::{Policy, PolicyError};
 use ridegym_core::CoreError;
 use ridegym_core::env::{EpisodeSettings, OBS_DIM};
 
 use crate::CoreErrorWrapper;
 
 fn policy_err(e: PolicyError) -> PyErr {
-    match e {
-        PolicyError::Core(c) => CoreErrorWrapper(c).into(),
-        other => CoreErrorWrapper(CoreError::invalid(
-            "policy",
-            other.to_string(),
-            "see message",
-        ))
-        .into(),
-    }
+    crate::batch::policy_error(&e, "")
 }
 
 fn json_err(what: &str, e: serde_json::Error) -> PyErr {
@@ -43,29 +34,10 @@ pub struct BaselinePolicy {
 
 impl BaselinePolicy {
     fn make(&self) -> Result<Box<dyn Policy>, PyErr> {
-        let cfg = if self.config_json.trim().is_empty() {
-            "null"
-        } else {
-            &self.config_json
-        };
-        Ok(match self.kind.as_str() {
-            "constant" => Box::new(ConstantSpeed),
-            "pid" => {
-                let s: Option<PidSettings> =
-                    serde_json::from_str(cfg).map_err(|e| json_err("PID settings", e))?;
-                Box::new(PidSpeed::new(s.unwrap_or_default()).map_err(policy_err)?)
-            }
-            "lqr" => {
-                let s: Option<LqrSettings> =
-                    serde_json::from_str(cfg).map_err(|e| json_err("LQR settings", e))?;
-                Box::new(LqrSpeed::new(s.unwrap_or_default()).map_err(policy_err)?)
-            }
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "unknown policy kind `{other}` (allowed: constant, pid, lqr)"
-                )));
-            }
-        })
+        // The one dispatch from a name to a policy (also `ridegym simulate`'s).
+        PolicySpec::parse(&self.kind, Some(&self.config_json))
+            .and_then(|spec| spec.build())
+            .map_err(policy_err)
     }
 
     fn settings_of(&self, i: usize) -> EpisodeSettings {

@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 mod baselines;
+mod batch;
 
 use std::time::Instant;
 
@@ -85,23 +86,27 @@ fn make_exceptions(m: &Bound<'_, PyModule>) -> PyResult<()> {
 
 impl From<CoreErrorWrapper> for PyErr {
     fn from(e: CoreErrorWrapper) -> PyErr {
-        let message = e.0.to_string();
-        // The one mapping: core error kind -> exception class.
-        let cell = match e.0.kind() {
-            ErrorKind::InvalidSetting => &INVALID_SETTING_ERROR,
-            ErrorKind::InvalidAction => &INVALID_ACTION_ERROR,
-            ErrorKind::Usage => &RIDEGYM_ERROR,
-            ErrorKind::Simulation => &SIMULATION_ERROR,
-        };
-        Python::attach(|py| match cell.get(py) {
-            Some(t) => PyErr::from_type(t.bind(py).clone(), message),
-            // Only before module init, which cannot raise these.
-            None => PyValueError::new_err(message),
-        })
+        typed_error(e.0.kind(), e.0.to_string())
     }
 }
 
-type CoreResult<T> = Result<T, CoreErrorWrapper>;
+/// The exception of class `kind` with `message`.
+pub(crate) fn typed_error(kind: ErrorKind, message: String) -> PyErr {
+    // The one mapping: core error kind -> exception class.
+    let cell = match kind {
+        ErrorKind::InvalidSetting => &INVALID_SETTING_ERROR,
+        ErrorKind::InvalidAction => &INVALID_ACTION_ERROR,
+        ErrorKind::Usage => &RIDEGYM_ERROR,
+        ErrorKind::Simulation => &SIMULATION_ERROR,
+    };
+    Python::attach(|py| match cell.get(py) {
+        Some(t) => PyErr::from_type(t.bind(py).clone(), message),
+        // Only before module init, which cannot raise these.
+        None => PyValueError::new_err(message),
+    })
+}
+
+pub(crate) type CoreResult<T> = Result<T, CoreErrorWrapper>;
 
 fn parse_error(what: &str, e: serde_json::Error) -> CoreErrorWrapper {
     CoreErrorWrapper(CoreError::Parse {
@@ -123,7 +128,7 @@ fn json_map(json: &str, what: &str) -> CoreResult<serde_json::Map<String, serde_
 }
 
 /// Settings from a JSON object (fields not given take their defaults).
-fn settings_from_json(json: &str) -> CoreResult<EpisodeSettings> {
+pub(crate) fn settings_from_json(json: &str) -> CoreResult<EpisodeSettings> {
     Ok(EpisodeSettings::from_map(&json_map(json, "settings")?)?)
 }
 
@@ -577,6 +582,7 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEnv>()?;
     m.add_class::<PyVecEnv>()?;
     baselines::register(m)?;
+    batch::register(m)?;
     m.add_function(wrap_pyfunction!(default_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(observation_bounds_of, m)?)?;

@@ -1,11 +1,14 @@
-//! `ridegym simulate`: one run at constant drive torque (the paper's method A) and its metrics.
+//! `ridegym simulate`: one episode under a built-in policy (default: constant drive torque,
+//! the paper's method A) and its metrics, through `ridegym_control::batch::simulate_observed`,
+//! the function the Python `ridegym.simulate` calls.
 
 use std::io::Write;
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_core::sim::{Outputs, RunSummary, SimSettings, Simulation};
-use ridegym_core::vehicle::VehicleConfig;
+use ridegym_control::batch::{EpisodeResult, POLICY_NAMES, PolicySpec, simulate_observed};
+use ridegym_core::env::EpisodeSettings;
+use ridegym_core::sim::Outputs;
 
 /// Flags of `ridegym simulate`.
 #[derive(Args)]
@@ -25,9 +28,17 @@ pub struct SimulateArgs {
     /// Vehicle: a TOML vehicle file, or a built-in name (paper, paper-realistic-tyre).
     #[arg(long, default_value = "paper")]
     vehicle: String,
-    /// Road: a TOML road file (default: the paper's five 60 mm x 400 mm bumps, 10 m apart).
-    #[arg(long)]
-    road: Option<PathBuf>,
+    /// The driver: constant, pid, lqr, or one of the paper's methods A-D (driver and
+    /// suspension; then --kf, --cf, --cr are refused).
+    #[arg(long, default_value = "constant")]
+    policy: String,
+    /// Any episode setting as KEY=VALUE, the value in JSON (`--set n_bumps=3 --set
+    /// bump_height_range_m=[0.04,0.08]`); the keys of `gym.make`'s settings.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// The env's seed (draws the randomised settings).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     /// Integration step (RK4), ms.
     #[arg(long, default_value_t = 1.0)]
     step_ms: f64,
@@ -40,6 +51,36 @@ pub struct SimulateArgs {
     /// Print the summary as JSON instead of text.
     #[arg(long)]
     json: bool,
+}
+
+impl SimulateArgs {
+    /// The episode settings these flags describe (refusals name the flag or the key).
+    fn settings(&self) -> Result<EpisodeSettings, String> {
+        let mut map = serde_json::Map::new();
+        let mut put = |key: &str, v: serde_json::Value| map.insert(key.to_string(), v);
+        put("initial_speed_kmh", self.speed_kmh.into());
+        put("physics_step_s", (self.step_ms * 1e-3).into());
+        put("time_limit_s", self.time_limit_s.into());
+        for (key, v) in [("k_f", self.kf), ("c_f", self.cf), ("c_r", self.cr)] {
+            if let Some(v) = v {
+                put(key, v.into());
+            }
+        }
+        if self.vehicle != "paper" {
+            let cfg = super::load_vehicle(&self.vehicle).map_err(|e| format!("--vehicle: {e}"))?;
+            put("vehicle_toml", cfg.to_toml_string().into());
+        }
+        for kv in &self.set {
+            let (key, value) = kv
+                .split_once('=')
+                .ok_or_else(|| format!("--set {kv}: expected KEY=VALUE"))?;
+            // A bare word that is not JSON (`reward_measure=rms`) is taken as a string.
+            let value = serde_json::from_str(value)
+                .unwrap_or_else(|_| serde_json::Value::String(value.to_string()));
+            put(key.trim(), value);
+        }
+        EpisodeSettings::from_map(&map).map_err(|e| e.to_string())
+    }
 }
 
 fn write_trace(path: &PathBuf, trace: &[Outputs]) -> Result<(), String> {
@@ -66,82 +107,79 @@ fn write_trace(path: &PathBuf, trace: &[Outputs]) -> Result<(), String> {
     w.flush().map_err(io)
 }
 
-fn print_summary(s: &RunSummary, cfg: &VehicleConfig, speed_kmh: f64) {
+fn print_summary(r: &EpisodeResult, settings: &EpisodeSettings, vehicle: &str) {
     println!(
-        "ridegym simulate: vehicle '{}', {:.1} km/h, constant drive torque (method A)",
-        cfg.name, speed_kmh
+        "ridegym simulate: vehicle '{vehicle}', {:.1} km/h, policy {}, seed {}",
+        r.initial_speed_kmh, r.policy, r.seed
     );
+    let suspension = |v: Option<f64>| v.map_or("the vehicle's".to_string(), |x| x.to_string());
     println!(
-        "  k_f = {} N m/rad, c_f = {} N s/m, c_r = {} N s/m, tyre {} kN/m",
-        cfg.front.torsion_bar_stiffness_n_m_per_rad,
-        cfg.front.damper_n_s_per_m,
-        cfg.rear.damper_n_s_per_m,
-        cfg.tyre.radial_stiffness_n_per_m / 1e3
+        "  k_f = {} N m/rad, c_f = {} N s/m, c_r = {} N s/m",
+        suspension(settings.k_f),
+        suspension(settings.c_f),
+        suspension(settings.c_r)
     );
     println!("  bump   accel peak (m/s^2)   displacement peak (m)");
-    for (i, (a, d)) in s.accel_peaks.iter().zip(&s.displacement_peaks).enumerate() {
+    for (i, (a, d)) in r
+        .bump_accel_peaks_m_per_s2
+        .iter()
+        .zip(&r.bump_displacement_peaks_m)
+        .enumerate()
+    {
         println!("  {:>4}   {:>18.3}   {:>21.4}", i + 1, a, d);
     }
     println!(
         "  mean   {:>18.3}   {:>21.4}",
-        s.mean_accel_peak, s.mean_displacement_peak
+        r.mean_bump_accel_peak_m_per_s2, r.mean_bump_displacement_peak_m
     );
+    let traverse = r
+        .traverse_time_s
+        .map_or("not reached".to_string(), |t| format!("{t:.3} s"));
     println!(
-        "  traverse time {:.3} s, final speed {:.2} km/h, completed: {}",
-        s.traverse_time_s,
-        s.final_speed_m_per_s * 3.6,
-        s.completed
+        "  traverse time {traverse}, final speed {:.2} km/h, completed: {}",
+        r.final_speed_m_per_s * 3.6,
+        r.completed
     );
     println!(
         "  ISO 2631-1 (CG):   a_w = {:.3} m/s^2, VDV = {:.3} m/s^1.75, crest factor = {:.2}",
-        s.comfort.weighted_rms, s.comfort.vdv, s.comfort.crest_factor
+        r.weighted_rms_m_per_s2, r.vdv_m_per_s1_75, r.crest_factor
     );
     println!(
         "  ISO 2631-1 (seat): a_w = {:.3} m/s^2, VDV = {:.3} m/s^1.75, crest factor = {:.2}",
-        s.seat_comfort.weighted_rms, s.seat_comfort.vdv, s.seat_comfort.crest_factor
+        r.seat_weighted_rms_m_per_s2, r.seat_vdv_m_per_s1_75, r.seat_crest_factor
     );
     println!(
         "  max constraint residual {:.1e}, min tyre load {:.0} N",
-        s.max_constraint_residual, s.min_tyre_load_n
+        r.max_constraint_residual, r.min_tyre_load_n
     );
+    if let Some(e) = &r.error {
+        println!("  simulation error: {e}");
+    }
 }
 
 /// Runs `ridegym simulate`.
 pub fn run(a: &SimulateArgs) -> Result<(), String> {
-    let mut cfg = super::load_vehicle(&a.vehicle)?;
-    for (path, v, flag) in [
-        ("front.torsion_bar_stiffness_n_m_per_rad", a.kf, "--kf"),
-        ("front.damper_n_s_per_m", a.cf, "--cf"),
-        ("rear.damper_n_s_per_m", a.cr, "--cr"),
-    ] {
-        if let Some(v) = v {
-            cfg.set(path, v).map_err(|e| format!("{flag}: {e}"))?;
+    let settings = a.settings()?;
+    let policy = PolicySpec::parse(&a.policy, None)
+        .map_err(|e| format!("--policy: {e} (allowed: {POLICY_NAMES})"))?;
+    let mut trace = Vec::new();
+    let keep = a.out.is_some();
+    let result = simulate_observed(&settings, &policy, a.seed, &mut |o: &Outputs| {
+        if keep {
+            trace.push(*o);
         }
-    }
-    let road = super::load_road(&a.road)?;
-    let settings = SimSettings {
-        physics_step_s: a.step_ms * 1e-3,
-        initial_speed_m_per_s: a.speed_kmh / 3.6,
-        ..SimSettings::default()
-    };
-    if !(a.speed_kmh.is_finite() && (0.0..=144.0).contains(&a.speed_kmh)) {
-        return Err(format!("--speed-kmh: {} (allowed: 0 to 144)", a.speed_kmh));
-    }
-    let mut sim = Simulation::new(&cfg, &road, &settings).map_err(|e| e.to_string())?;
-    let trace_every = if a.out.is_some() { 1 } else { 0 };
-    let result = sim
-        .run(|_| 0.0, 0.1, a.time_limit_s, trace_every)
-        .map_err(|e| e.to_string())?;
+    })
+    .map_err(|e| e.to_string())?;
     if let Some(p) = &a.out {
-        write_trace(p, &result.trace)?;
+        write_trace(p, &trace)?;
     }
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&result.summary).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?
         );
     } else {
-        print_summary(&result.summary, &cfg, a.speed_kmh);
+        print_summary(&result, &settings, &a.vehicle);
     }
     Ok(())
 }

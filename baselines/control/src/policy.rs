@@ -25,6 +25,7 @@ use ridegym_core::CoreError;
 use ridegym_core::env::{
     Env, EpisodeSettings, EpisodeSummary, OBS_DIM, OBSERVATION_FIELDS, VecEnv,
 };
+use ridegym_core::sim::Outputs;
 use ridegym_core::vehicle::VehicleConfig;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -384,8 +385,9 @@ pub fn identify_speed_plant(settings: &EpisodeSettings) -> Result<SpeedPlant, Po
     })
 }
 
-/// Settings of the PID speed policy.
+/// Settings of the PID speed policy (fields left out of a JSON object take their defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct PidSettings {
     /// Reference speed profile.
     pub profile: SpeedProfile,
@@ -511,8 +513,9 @@ impl Policy for PidSpeed {
     }
 }
 
-/// Settings of the LQR speed policy.
+/// Settings of the LQR speed policy (fields left out of a JSON object take their defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default)]
 pub struct LqrSettings {
     /// Reference speed profile (the operating speed of the linearisation).
     pub profile: SpeedProfile,
@@ -640,14 +643,10 @@ impl Policy for LqrSpeed {
     }
 }
 
-/// A policy by name: `constant`, `pid` or `lqr`, with default settings.
+/// A policy by name (`constant`, `pid`, `lqr`, or a method letter's driver), with default
+/// settings: [`crate::batch::PolicySpec::parse`], the one dispatch.
 pub fn policy_by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
-    match name {
-        "constant" => Ok(Box::new(ConstantSpeed)),
-        "pid" => Ok(Box::new(PidSpeed::new(PidSettings::default())?)),
-        "lqr" => Ok(Box::new(LqrSpeed::new(LqrSettings::default())?)),
-        other => Err(invalid("policy", other, "constant, pid, lqr")),
-    }
+    crate::batch::PolicySpec::parse(name, None)?.build()
 }
 
 /// Resets `env` (its own settings, no new seed), runs one episode with `policy` to its end and
@@ -685,23 +684,45 @@ pub struct TraceRow {
 }
 
 /// Runs one episode of `settings` (env seeded with `seed`) with `policy` and records every
-/// physics step. The physics is the one of [`run_episode`]: the env runs with the control
-/// period set to the physics step and the policy is asked every `control_period_s /
-/// physics_step_s` steps (its action held in between), so the simulation sees the same command
-/// sequence; the policy is reset with the original settings, and sees the observation of every
-/// control instant. (The summary's reward fields differ, the peaks and times do not.)
+/// physics step (see [`run_episode_observed`]).
 pub fn run_episode_traced(
     settings: &EpisodeSettings,
     seed: u64,
     policy: &mut dyn Policy,
 ) -> Result<(EpisodeSummary, Vec<TraceRow>), PolicyError> {
+    let mut rows = Vec::new();
+    let summary = run_episode_observed(settings, seed, policy, &mut |o: &Outputs| {
+        rows.push(TraceRow {
+            time_s: o.time,
+            front_axle_x_m: o.front_axle_x,
+            speed_m_per_s: o.speed,
+            cg_accel_z_m_per_s2: o.cg_accel_z,
+            cg_disp_z_m: o.cg_disp_z,
+            a_cmd_m_per_s2: o.a_cmd,
+        });
+    })?;
+    Ok((summary, rows))
+}
+
+/// Runs one episode of `settings` (env seeded with `seed`) with `policy`, handing the outputs
+/// of every physics step to `observe`. The physics is the one of [`run_episode`]: the env runs
+/// with the control period set to the physics step and the policy is asked every
+/// `control_period_s / physics_step_s` steps (its action held in between), so the simulation
+/// sees the same command sequence; the policy is reset with the original settings, and sees
+/// the observation of every control instant. (The summary's reward fields differ, the peaks
+/// and times do not.)
+pub fn run_episode_observed(
+    settings: &EpisodeSettings,
+    seed: u64,
+    policy: &mut dyn Policy,
+    observe: &mut dyn FnMut(&Outputs),
+) -> Result<EpisodeSummary, PolicyError> {
     settings.validate()?;
     let mut fine = settings.clone();
     fine.control_period_s = settings.physics_step_s;
     let hold = settings.physics_steps_per_control();
     let mut env = Env::new(fine, seed)?;
     policy.reset(settings)?;
-    let mut rows = Vec::new();
     let budget = settings.max_control_steps() + 1;
     let mut action = 0.0;
     let mut obs = v0_obs(env.observation())?;
@@ -719,21 +740,9 @@ pub fn run_episode_traced(
         }
         let r = env.step(action)?;
         obs = v0_obs(env.observation())?;
-        let o = env.simulation().outputs();
-        rows.push(TraceRow {
-            time_s: o.time,
-            front_axle_x_m: o.front_axle_x,
-            speed_m_per_s: o.speed,
-            cg_accel_z_m_per_s2: o.cg_accel_z,
-            cg_disp_z_m: o.cg_disp_z,
-            a_cmd_m_per_s2: o.a_cmd,
-        });
+        observe(env.simulation().outputs());
         if r.terminated || r.truncated {
-            let summary = env
-                .summary()
-                .cloned()
-                .ok_or(PolicyError::NotEnded(budget))?;
-            return Ok((summary, rows));
+            return env.summary().cloned().ok_or(PolicyError::NotEnded(budget));
         }
     }
     Err(PolicyError::NotEnded(budget))

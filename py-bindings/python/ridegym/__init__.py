@@ -4,7 +4,9 @@ engine.
 `import ridegym` registers ``ridegym/SpeedBumps-v1`` (the default) and
 ``ridegym/SpeedBumps-v0``: ``gymnasium.make`` gives a :class:`SpeedBumpsEnv`,
 ``gymnasium.make_vec`` the Rust-vectorised :class:`SpeedBumpsVectorEnv`; :mod:`ridegym.sb3`
-has a stable-baselines3 ``VecEnv`` (v1 by default).
+has a stable-baselines3 ``VecEnv`` (v1 by default). :func:`simulate` and
+:func:`simulate_batch` run whole episodes under a built-in policy (:mod:`ridegym.batch`);
+:mod:`ridegym.ray` runs such batches on a Ray cluster (the ``ray`` extra).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from ._ridegym import (
     __version__,
 )
 from ._settings import default_settings
+from .batch import BatchResult, EpisodeSummary, simulate, simulate_batch
 from .envs import (
     OBS_DIM,
     OBS_DIM_V1,
@@ -57,6 +60,8 @@ __all__ = [
     "OBS_DIM",
     "OBS_DIM_V1",
     "STEP_INFO_FIELDS",
+    "BatchResult",
+    "EpisodeSummary",
     "InvalidActionError",
     "InvalidSettingError",
     "RideGymError",
@@ -65,4 +70,6 @@ __all__ = [
     "SpeedBumpsVectorEnv",
     "__version__",
     "default_settings",
+    "simulate",
+    "simulate_batch",
 ]

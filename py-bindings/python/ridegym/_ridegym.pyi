@@ -15,6 +15,7 @@ __all__ = [
     "OBSERVATION_FIELDS_V1",
     "OBS_DIM",
     "OBS_DIM_V1",
+    "SCALAR_FIELDS",
     "STEP_INFO_FIELDS",
     "BaselinePolicy",
     "Env",
@@ -30,6 +31,8 @@ __all__ = [
     "observation_fields_of",
     "resolve_settings_json",
     "setting_refusal_message",
+    "simulate_batch_arrays",
+    "simulate_json",
 ]
 
 __version__: str
@@ -38,6 +41,7 @@ OBSERVATION_FIELDS: list[str]
 OBS_DIM_V1: int
 OBSERVATION_FIELDS_V1: list[str]
 STEP_INFO_FIELDS: list[str]
+SCALAR_FIELDS: list[str]
 
 class RideGymError(Exception): ...
 class InvalidSettingError(RideGymError, ValueError): ...
@@ -120,3 +124,19 @@ class BaselinePolicy:
         obs: npt.NDArray[np.float32],
         episode_start: npt.NDArray[np.bool_] | None = None,
     ) -> npt.NDArray[np.float32]: ...
+
+def simulate_json(
+    settings_json: str, policy: str, seed: int, policy_config_json: str | None = None
+) -> str:
+    """One episode under a built-in policy; its summary as JSON (``ridegym simulate --json``)."""
+
+def simulate_batch_arrays(
+    settings_json: list[str],
+    policies: list[str],
+    seeds: list[int],
+    threads: int,
+    policy_config_json: str | None = None,
+) -> dict[str, object]:
+    """A batch on a local pool of ``threads`` threads: a dict of arrays (``scalars``,
+    ``bump_accel_peaks_m_per_s2``, ``bump_displacement_peaks_m``, ``n_bumps``, ``seed``,
+    ``completed``) and lists ``policy`` and ``errors`` (see ``ridegym.batch.BatchResult``)."""
