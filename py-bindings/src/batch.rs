@@ -106,6 +106,19 @@ fn batch_items(
     Ok(items)
 }
 
+/// Checks a batch (as `simulate_batch_arrays` would, item `i`'s refusal naming `settings[i]`)
+/// without running it: what `ridegym.ray.sweep` does before any task is sent.
+#[pyfunction]
+#[pyo3(signature = (settings_json, policies, seeds, policy_config_json=None))]
+fn check_batch_json(
+    settings_json: Vec<String>,
+    policies: Vec<String>,
+    seeds: Vec<u64>,
+    policy_config_json: Option<&str>,
+) -> PyResult<()> {
+    batch_items(&settings_json, &policies, &seeds, policy_config_json).map(|_| ())
+}
+
 /// Runs a batch (see `batch_items`) on a local pool of `threads` threads (0: one per core)
 /// with the GIL released, and returns a dict of arrays, one row per item: `scalars` (float64,
 /// N x len(SCALAR_FIELDS)), `bump_accel_peaks_m_per_s2` and `bump_displacement_peaks_m`
@@ -224,6 +237,7 @@ fn write_row(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_json, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_batch_arrays, m)?)?;
+    m.add_function(wrap_pyfunction!(check_batch_json, m)?)?;
     m.add("SCALAR_FIELDS", SCALAR_FIELDS.to_vec())?;
     Ok(())
 }

@@ -26,6 +26,7 @@ __all__ = [
     "VecEnv",
     "__version__",
     "bench_rust_loop",
+    "check_batch_json",
     "default_settings_json",
     "observation_bounds_of",
     "observation_fields_of",
@@ -140,3 +141,11 @@ def simulate_batch_arrays(
     """A batch on a local pool of ``threads`` threads: a dict of arrays (``scalars``,
     ``bump_accel_peaks_m_per_s2``, ``bump_displacement_peaks_m``, ``n_bumps``, ``seed``,
     ``completed``) and lists ``policy`` and ``errors`` (see ``ridegym.batch.BatchResult``)."""
+
+def check_batch_json(
+    settings_json: list[str],
+    policies: list[str],
+    seeds: list[int],
+    policy_config_json: str | None = None,
+) -> None:
+    """Checks a batch as ``simulate_batch_arrays`` would, without running it."""

@@ -70,7 +70,8 @@ class EpisodeSummary(TypedDict):
     """The simulation's error if the episode ended on one."""
 
 
-def _policy_config(config: Mapping[str, Any] | None) -> str | None:
+def policy_config_json(config: Mapping[str, Any] | None) -> str | None:
+    """The PID's or LQR's settings as JSON (None: defaults)."""
     return None if config is None else json.dumps(dict(config), allow_nan=False)
 
 
@@ -85,9 +86,8 @@ def simulate(
     driven by ``policy``, the env seeded with ``seed``. ``policy_config``: the PID's or LQR's
     settings (``ridegym.baselines``' fields). Bad settings raise ``InvalidSettingError``."""
     s = check_seed(seed)
-    text = _ridegym.simulate_json(
-        to_json(dict(settings or {})), policy, 0 if s is None else s, _policy_config(policy_config)
-    )
+    config = policy_config_json(policy_config)
+    text = _ridegym.simulate_json(to_json(dict(settings or {})), policy, s or 0, config)
     summary: EpisodeSummary = json.loads(text)
     return summary
 
@@ -156,7 +156,7 @@ class BatchResult:
     def concatenate(parts: Sequence[BatchResult]) -> BatchResult:
         """The batches in order as one (peak arrays widened with NaN to the widest)."""
         if not parts:
-            return BatchResult._from_arrays(_ridegym.simulate_batch_arrays([], ["constant"], [], 1))
+            return BatchResult.from_arrays(_ridegym.simulate_batch_arrays([], ["constant"], [], 1))
         width = max(p.bump_accel_peaks_m_per_s2.shape[1] for p in parts)
 
         def widen(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -179,7 +179,8 @@ class BatchResult:
         )
 
     @staticmethod
-    def _from_arrays(d: dict[str, Any]) -> BatchResult:
+    def from_arrays(d: Mapping[str, Any]) -> BatchResult:
+        """From the native batch's dict of arrays (``_ridegym.simulate_batch_arrays``)."""
         return BatchResult(
             scalars=d["scalars"],
             bump_accel_peaks_m_per_s2=d["bump_accel_peaks_m_per_s2"],
@@ -239,6 +240,6 @@ def simulate_batch(
     jsons = settings_json_list(settings_list)
     seeds = batch_seeds(len(jsons), seed)
     d = _ridegym.simulate_batch_arrays(
-        jsons, policies, seeds, int(threads), _policy_config(policy_config)
+        jsons, policies, seeds, int(threads), policy_config_json(policy_config)
     )
-    return BatchResult._from_arrays(d)
+    return BatchResult.from_arrays(d)

@@ -1,0 +1,199 @@
+"""Sweeps of :func:`ridegym.simulate_batch` on a Ray cluster (the ``ray`` extra).
+
+:func:`sweep` cuts the items into chunks, runs each chunk as a Ray task (which calls
+:func:`ridegym.simulate_batch` on its node) and returns one :class:`ridegym.BatchResult` in
+input order, equal bit for bit to the local ``simulate_batch`` of the same items: each item
+carries its own seed (``seed + k`` for item ``k`` of the whole sweep, as locally), and an
+episode does not depend on the thread count or on which node runs it.
+
+- Every item is checked before any task is sent: a bad one raises
+  :class:`ridegym.InvalidSettingError` naming ``settings[k]``, its key and value.
+- A task whose node or worker dies is retried (``max_retries``) on the nodes left; results are
+  keyed by their chunk's first index, so a retried chunk is neither lost nor counted twice.
+  Failures inside the simulation are in their item's slot (``BatchResult.errors``); a chunk
+  that still fails after its retries puts a :class:`ridegym.RideGymError` in each of its slots
+  and the rest of the sweep is kept.
+- ``address=None`` uses the running Ray (``ray.init`` already called) or starts a local one;
+  an address that does not answer raises :class:`ridegym.RideGymError` within
+  ``connect_timeout_s``, instead of waiting on Ray's own retries.
+
+Every node needs ridegym installed in the Python that runs its Ray workers.
+"""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import ray
+
+from . import _ridegym
+from .batch import BatchResult, batch_seeds, policy_config_json, settings_json_list
+
+__all__ = ["ChunkDone", "sweep"]
+
+
+@dataclass(frozen=True)
+class ChunkDone:
+    """One chunk's arrival, handed to ``sweep``'s ``on_chunk``."""
+
+    start: int
+    """Index of its first item."""
+    count: int
+    """Its number of items."""
+    node_id: str
+    """The Ray node that ran it (hex), or "" for a chunk that failed."""
+    done: int
+    """Items done so far, this chunk included."""
+    total: int
+
+
+def _run_chunk(
+    settings_json: list[str],
+    policies: list[str],
+    seeds: list[int],
+    threads: int,
+    config_json: str | None,
+) -> tuple[BatchResult, str]:
+    """The task: one chunk through the native batch behind ``simulate_batch`` (its JSON as
+    checked by the driver), and the node it ran on."""
+    arrays = _ridegym.simulate_batch_arrays(settings_json, policies, seeds, threads, config_json)
+    return BatchResult.from_arrays(arrays), ray.get_runtime_context().get_node_id()
+
+
+def _failed_chunk(start: int, seeds: list[int], policies: list[str], why: str) -> BatchResult:
+    """A chunk's slots when its task failed after its retries: NaN rows and the error."""
+    n = len(seeds)
+    return BatchResult(
+        scalars=np.full((n, len(_ridegym.SCALAR_FIELDS)), np.nan),
+        bump_accel_peaks_m_per_s2=np.full((n, 0), np.nan),
+        bump_displacement_peaks_m=np.full((n, 0), np.nan),
+        n_bumps=np.zeros(n, dtype=np.int64),
+        seed=np.array(seeds, dtype=np.uint64),
+        completed=np.zeros(n, dtype=bool),
+        policy=policies if len(policies) == n else policies * n,
+        errors=[
+            _ridegym.RideGymError(f"item {start + i}: its Ray task failed: {why}") for i in range(n)
+        ],
+    )
+
+
+def _check_reachable(address: str, timeout_s: float) -> None:
+    """Refuses, within ``timeout_s``, an address nothing listens on (``host:port``, or
+    ``ray://host:port``; ``auto`` and ``local`` are left to Ray)."""
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise _ridegym.RideGymError(
+            f"invalid value for `address`: {address!r} (allowed: host:port, ray://host:port,"
+            " auto, or None)"
+        )
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as e:
+        raise _ridegym.RideGymError(
+            f"cannot reach a Ray cluster at {address!r} within {timeout_s} s: {e}"
+        ) from None
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    """A tqdm bar if tqdm is installed and ``enabled``, else None."""
+    if not enabled:
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit="episode", desc="ridegym sweep")
+
+
+def sweep(
+    settings_list: Sequence[Mapping[str, Any]],
+    policy: str | Sequence[str] = "constant",
+    *,
+    address: str | None = None,
+    chunk: int = 16,
+    seed: int | Sequence[int] = 0,
+    threads_per_task: int = 1,
+    max_retries: int = 3,
+    policy_config: Mapping[str, Any] | None = None,
+    progress: bool = True,
+    on_chunk: Callable[[ChunkDone], None] | None = None,
+    connect_timeout_s: float = 5.0,
+) -> BatchResult:
+    """Runs one episode per settings dict as Ray tasks of ``chunk`` items each (each task
+    asks for ``threads_per_task`` CPUs and runs its chunk on that many threads) and returns
+    the results in input order; ``policy``, ``seed`` and ``policy_config`` as in
+    :func:`ridegym.simulate_batch`. ``progress`` shows a tqdm bar (if tqdm is installed);
+    ``on_chunk`` is called as each chunk arrives. See the module docs for errors and retries.
+    """
+    for name, value, low in (("chunk", chunk, 1), ("threads_per_task", threads_per_task, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise _ridegym.InvalidSettingError(
+                f"invalid value for `{name}`: {value!r} (allowed: an int >= {low})"
+            )
+    if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
+        raise _ridegym.InvalidSettingError(
+            f"invalid value for `max_retries`: {max_retries!r} (allowed: an int >= 0)"
+        )
+    policies = [policy] if isinstance(policy, str) else list(policy)
+    jsons = settings_json_list(settings_list)
+    n = len(jsons)
+    seeds = batch_seeds(n, seed)
+    config_json = policy_config_json(policy_config)
+    # Every item is checked here, before a task is sent.
+    _ridegym.check_batch_json(jsons, policies, seeds, config_json)
+    if not ray.is_initialized():
+        if address is not None:
+            _check_reachable(address, connect_timeout_s)
+        ray.init(address=address, log_to_driver=False)
+    task = ray.remote(_run_chunk).options(
+        num_cpus=threads_per_task,
+        max_retries=max_retries,
+        # Only a dead worker or node is retried: the task itself does not raise (its
+        # simulation failures are results).
+        retry_exceptions=False,
+        scheduling_strategy="SPREAD",
+    )
+    pending: dict[Any, tuple[int, int]] = {}
+    for start in range(0, n, chunk):
+        end = min(start + chunk, n)
+        item_policies = policies if len(policies) == 1 else policies[start:end]
+        ref = task.remote(
+            jsons[start:end], item_policies, seeds[start:end], threads_per_task, config_json
+        )
+        pending[ref] = (start, end)
+    results: dict[int, BatchResult] = {}
+    bar = _progress(n, progress)
+    done = 0
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                start, end = pending.pop(ref)
+                try:
+                    part, node = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    item_policies = policies if len(policies) == 1 else policies[start:end]
+                    part, node = _failed_chunk(start, seeds[start:end], item_policies, str(e)), ""
+                if start in results:
+                    raise _ridegym.RideGymError(f"chunk at item {start} arrived twice")
+                results[start] = part
+                done += end - start
+                if bar is not None:
+                    bar.update(end - start)
+                if on_chunk is not None:
+                    on_chunk(ChunkDone(start, end - start, node, done, n))
+    finally:
+        if bar is not None:
+            bar.close()
+    starts = sorted(results)
+    if starts != list(range(0, n, chunk)):
+        raise _ridegym.RideGymError(f"sweep lost chunks: got {starts}")
+    return BatchResult.concatenate([results[s] for s in starts])

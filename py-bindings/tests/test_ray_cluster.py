@@ -1,0 +1,249 @@
+"""ridegym.ray.sweep on a real two-node Ray cluster: a head (``ray start --head``) and a
+second node (``ray start --address=...`` with its own resource) as separate processes on
+this machine, each with its own temp dir and fixed ports. The sweep equals the local
+``simulate_batch`` bit for bit and uses both nodes; then the second node's raylet is killed
+during a sweep (as soon as the first chunk arrives, no sleeps) and the sweep still returns
+every result exactly once, equal to the local run.
+
+Teardown kills the processes these tests started, by their ids (the ``ray start --block``
+processes and their descendants), not with ``ray stop --force``: that kills every Ray
+process on the machine, also those of other users of it.
+"""
+
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'ridegym[ray]')")
+
+import ridegym  # noqa: E402
+from ridegym import ray as ridegym_ray  # noqa: E402
+
+# Fixed ports, in a block that Ray's defaults (6379, 8265, 10001, 52365, 10002-19999 for
+# workers) and the other test modules do not use.
+HEAD_PORT = 46380
+HEAD_PORTS = dict(
+    node_manager=46381,
+    object_manager=46382,
+    dashboard_agent_listen=46383,
+    dashboard_agent_grpc=46384,
+    metrics_export=46385,
+    runtime_env_agent=46386,
+    min_worker=46400,
+    max_worker=46449,
+)
+WORKER_PORTS = dict(
+    node_manager=46391,
+    object_manager=46392,
+    dashboard_agent_listen=46393,
+    dashboard_agent_grpc=46394,
+    metrics_export=46395,
+    runtime_env_agent=46396,
+    min_worker=46450,
+    max_worker=46499,
+)
+RAY = str(Path(sys.executable).parent / "ray")
+# Episodes of ~0.1 s each on one core: chunks of 2 keep each task long enough that the
+# second node is running one when it is killed, and the whole module short.
+ITEMS = [
+    dict(n_bumps=3, first_bump_x_m=3.0, run_out_m=1.0, initial_speed_kmh=15.0 + k)
+    for k in range(24)
+]
+CHUNK = 2
+
+
+def _children() -> dict[int, list[tuple[int, str]]]:
+    """Every process's children (pid, name), from /proc."""
+    out: dict[int, list[tuple[int, str]]] = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1 : stat.rindex(")")]
+        ppid = int(stat[stat.rindex(")") + 2 :].split()[1])
+        out.setdefault(ppid, []).append((int(d), name))
+    return out
+
+
+def descendants(pid: int) -> list[tuple[int, str]]:
+    children = _children()
+    found, frontier = [], [pid]
+    while frontier:
+        for c in children.get(frontier.pop(), []):
+            found.append(c)
+            frontier.append(c[0])
+    return found
+
+
+def _ports(p: dict[str, int]) -> list[str]:
+    return [
+        f"--node-manager-port={p['node_manager']}",
+        f"--object-manager-port={p['object_manager']}",
+        f"--dashboard-agent-listen-port={p['dashboard_agent_listen']}",
+        f"--dashboard-agent-grpc-port={p['dashboard_agent_grpc']}",
+        f"--metrics-export-port={p['metrics_export']}",
+        f"--runtime-env-agent-port={p['runtime_env_agent']}",
+        f"--min-worker-port={p['min_worker']}",
+        f"--max-worker-port={p['max_worker']}",
+    ]
+
+
+def _kill_tree(proc: subprocess.Popen) -> None:
+    for pid, _ in descendants(proc.pid):
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    proc.kill()
+    proc.wait()
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """(head Popen, worker Popen, head node id, worker node id), ray.init'ed to the head."""
+    if not Path("/proc").is_dir() or not Path(RAY).exists():
+        pytest.skip("needs Linux /proc and the ray command beside this Python")
+    env = dict(
+        os.environ,
+        RAY_USAGE_STATS_ENABLED="0",
+        # A dead node is declared within ~1.5 s instead of Ray's default ~30 s.
+        RAY_health_check_initial_delay_ms="0",
+        RAY_health_check_period_ms="500",
+        RAY_health_check_timeout_ms="1000",
+        RAY_health_check_failure_threshold="3",
+    )
+    dirs = [tempfile.mkdtemp(prefix="rg-ray-", dir="/tmp") for _ in range(2)]
+    common = ["--num-cpus=1", "--disable-usage-stats", "--block"]
+    procs: list[subprocess.Popen] = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [
+                    RAY,
+                    "start",
+                    "--head",
+                    f"--port={HEAD_PORT}",
+                    f"--temp-dir={dirs[0]}",
+                    "--include-dashboard=false",
+                    "--ray-client-server-port=46387",
+                    *_ports(HEAD_PORTS),
+                    *common,
+                ],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", HEAD_PORT), timeout=1).close()
+                break
+            except OSError:
+                assert procs[0].poll() is None, "ray start --head exited"
+                assert time.monotonic() < deadline, "head did not come up in 120 s"
+                time.sleep(0.1)
+        procs.append(
+            subprocess.Popen(
+                [
+                    RAY,
+                    "start",
+                    f"--address=127.0.0.1:{HEAD_PORT}",
+                    f"--temp-dir={dirs[1]}",
+                    '--resources={"second_node": 1}',
+                    *_ports(WORKER_PORTS),
+                    *common,
+                ],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        ray.init(address=f"127.0.0.1:{HEAD_PORT}", log_to_driver=False)
+        while True:
+            alive = [n for n in ray.nodes() if n["Alive"]]
+            if len(alive) == 2:
+                break
+            assert procs[1].poll() is None, "ray start (second node) exited"
+            assert time.monotonic() < deadline, "second node did not join in 120 s"
+            time.sleep(0.1)
+        head = next(n["NodeID"] for n in alive if "node:__internal_head__" in n["Resources"])
+        worker = next(n["NodeID"] for n in alive if "second_node" in n["Resources"])
+        yield procs[0], procs[1], head, worker
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        for p in reversed(procs):
+            _kill_tree(p)
+        for d in dirs:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def local():
+    return ridegym.simulate_batch(ITEMS, "lqr", threads=1, seed=3)
+
+
+def _bits(b):
+    arrays = (b.scalars, b.bump_accel_peaks_m_per_s2, b.bump_displacement_peaks_m, b.seed)
+    return [a.tobytes() for a in arrays] + [b.policy, [e is None for e in b.errors]]
+
+
+def test_bad_item_is_refused_before_ray_starts():
+    assert not ray.is_initialized()
+    items = [*ITEMS[:2], dict(ITEMS[2], bump_width_m=99.0)]
+    with pytest.raises(ridegym.InvalidSettingError, match=r"settings\[2\].*bump_width_m.*99"):
+        ridegym_ray.sweep(items)
+    assert not ray.is_initialized()
+
+
+def test_address_nothing_listens_on_fails_within_seconds():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    # The port was free and nothing listens on it now.
+    t0 = time.monotonic()
+    with pytest.raises(ridegym.RideGymError, match="cannot reach a Ray cluster"):
+        ridegym_ray.sweep(ITEMS[:1], address=f"127.0.0.1:{port}", connect_timeout_s=2.0)
+    assert time.monotonic() - t0 < 10.0
+    assert not ray.is_initialized()
+
+
+def test_sweep_on_two_nodes_equals_local_batch(cluster, local):
+    _, _, head, worker = cluster
+    nodes = []
+    out = ridegym_ray.sweep(
+        ITEMS, "lqr", chunk=CHUNK, seed=3, progress=False, on_chunk=lambda c: nodes.append(c)
+    )
+    assert _bits(out) == _bits(local)
+    assert sorted(c.start for c in nodes) == list(range(0, len(ITEMS), CHUNK))
+    assert {c.node_id for c in nodes} == {head, worker}
+
+
+def test_killed_node_mid_sweep_every_result_exactly_once(cluster, local):
+    _, worker_proc, head, worker = cluster
+    assert ray.get_runtime_context().get_node_id() == head, "the driver must not be on the victim"
+    raylets = [pid for pid, name in descendants(worker_proc.pid) if name == "raylet"]
+    assert len(raylets) == 1
+    seen = []
+
+    def on_chunk(c):
+        seen.append(c)
+        if len(seen) == 1:
+            os.kill(raylets[0], signal.SIGKILL)
+
+    out = ridegym_ray.sweep(ITEMS, "lqr", chunk=CHUNK, seed=3, progress=False, on_chunk=on_chunk)
+    assert _bits(out) == _bits(local)
+    assert sorted(c.start for c in seen) == list(range(0, len(ITEMS), CHUNK))
+    assert all(c.node_id for c in seen), "no chunk failed for good"
+    assert not next(n for n in ray.nodes() if n["NodeID"] == worker)["Alive"]
