@@ -6,6 +6,7 @@ item; failures while running stay in their slot)."""
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -161,3 +162,12 @@ def test_columns_follow_scalar_fields():
     assert b.bump_accel_peaks_m_per_s2.shape == (1, 2)
     with pytest.raises(KeyError):
         b.column("nope")
+
+
+def test_default_import_path_never_imports_ray():
+    # The ray extra is optional: `import ridegym` and a local batch must work without it.
+    code = (
+        "import sys, ridegym; ridegym.simulate_batch([dict(n_bumps=1)], threads=1);"
+        " assert not any(m == 'ray' or m.startswith('ray.') for m in sys.modules), 'ray imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
