@@ -66,9 +66,17 @@ def test_simulate_equals_cli_simulate_json_bit_for_bit():
         "n_bumps=2",
         "--set",
         "bump_height_m=0.05",
+        "--integrator",
+        "heun",
     )
     got = ridegym.simulate(
-        {"initial_speed_kmh": 45.0, "c_r": 5800.0, "n_bumps": 2, "bump_height_m": 0.05},
+        {
+            "initial_speed_kmh": 45.0,
+            "c_r": 5800.0,
+            "n_bumps": 2,
+            "bump_height_m": 0.05,
+            "integrator": "heun",
+        },
         policy="lqr",
     )
     assert got == want
@@ -76,9 +84,15 @@ def test_simulate_equals_cli_simulate_json_bit_for_bit():
 
 
 def test_methods_equal_cli_evaluate_json_bit_for_bit():
-    table = run_cli("evaluate", "--json", "--speeds-kmh", "25")["tables"][0]["runs"]
+    # RK4 here (the CLI's default is Heun; the simulate test above uses Heun): both integrators
+    # go through the same runner.
+    args = ("evaluate", "--json", "--speeds-kmh", "25", "--integrator", "rk4")
+    table = run_cli(*args)["tables"][0]["runs"]
     batch = ridegym.simulate_batch(
-        [{"initial_speed_kmh": 25.0}] * 4, policy=["A", "B", "C", "D"], seed=[0] * 4, threads=2
+        [{"initial_speed_kmh": 25.0, "integrator": "rk4"}] * 4,
+        policy=["A", "B", "C", "D"],
+        seed=[0] * 4,
+        threads=2,
     )
     batch.raise_errors()
     for k, run in enumerate(table):

@@ -100,12 +100,24 @@ def _ports(p: dict[str, int]) -> list[str]:
     ]
 
 
-def _kill_tree(proc: subprocess.Popen) -> None:
-    for pid, _ in descendants(proc.pid):
+# Every process the cluster's `ray start` processes have started, as last seen: a killed
+# raylet's children are re-parented, so they are no longer found under their node.
+SEEN: set[int] = set()
+
+
+def _note(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        SEEN.update(pid for pid, _ in descendants(p.pid))
+
+
+def _kill_all(procs: list[subprocess.Popen]) -> None:
+    _note(procs)
+    for pid in SEEN:
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGKILL)
-    proc.kill()
-    proc.wait()
+    for p in procs:
+        p.kill()
+        p.wait()
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +125,10 @@ def cluster():
     """(head Popen, worker Popen, head node id, worker node id), ray.init'ed to the head."""
     if not Path("/proc").is_dir() or not Path(RAY).exists():
         pytest.skip("needs Linux /proc and the ray command beside this Python")
+    # A loopback cluster of this test alone: no token authentication, so that neither a token
+    # file in ~/.ray (which a local ray.init writes) nor its absence changes what happens.
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_MODE",)}
+    os.environ["RAY_AUTH_MODE"] = "disabled"
     env = dict(
         os.environ,
         RAY_USAGE_STATS_ENABLED="0",
@@ -124,7 +140,18 @@ def cluster():
     )
     dirs = [tempfile.mkdtemp(prefix="rg-ray-", dir="/tmp") for _ in range(2)]
     common = ["--num-cpus=1", "--disable-usage-stats", "--block"]
+    for port in (HEAD_PORT, HEAD_PORTS["node_manager"], WORKER_PORTS["node_manager"]):
+        with socket.socket() as s, contextlib.suppress(OSError):
+            s.settimeout(1)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                pytest.fail(f"port {port} is in use: another Ray on this machine? (see HEAD_PORTS)")
     procs: list[subprocess.Popen] = []
+    logs = [open(Path(d) / "ray-start.log", "w") for d in dirs]  # noqa: SIM115
+
+    def log_tail(i: int) -> str:
+        logs[i].flush()
+        return (Path(dirs[i]) / "ray-start.log").read_text()[-3000:]
+
     try:
         procs.append(
             subprocess.Popen(
@@ -150,7 +177,7 @@ def cluster():
                 socket.create_connection(("127.0.0.1", HEAD_PORT), timeout=1).close()
                 break
             except OSError:
-                assert procs[0].poll() is None, "ray start --head exited"
+                assert procs[0].poll() is None, f"ray start --head exited:\n{log_tail(0)}"
                 assert time.monotonic() < deadline, "head did not come up in 120 s"
                 time.sleep(0.1)
         procs.append(
@@ -174,19 +201,26 @@ def cluster():
             alive = [n for n in ray.nodes() if n["Alive"]]
             if len(alive) == 2:
                 break
-            assert procs[1].poll() is None, "ray start (second node) exited"
+            assert procs[1].poll() is None, f"second node exited:\n{log_tail(1)}"
             assert time.monotonic() < deadline, "second node did not join in 120 s"
             time.sleep(0.1)
+        _note(procs)
         head = next(n["NodeID"] for n in alive if "node:__internal_head__" in n["Resources"])
         worker = next(n["NodeID"] for n in alive if "second_node" in n["Resources"])
         yield procs[0], procs[1], head, worker
     finally:
         if ray.is_initialized():
             ray.shutdown()
-        for p in reversed(procs):
-            _kill_tree(p)
+        _kill_all(procs)
+        for f in logs:
+            f.close()
         for d in dirs:
             shutil.rmtree(d, ignore_errors=True)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 @pytest.fixture(scope="module")
@@ -240,6 +274,7 @@ def test_killed_node_mid_sweep_every_result_exactly_once(cluster, local):
     def on_chunk(c):
         seen.append(c)
         if len(seen) == 1:
+            SEEN.update(pid for pid, _ in descendants(worker_proc.pid))
             os.kill(raylets[0], signal.SIGKILL)
 
     out = ridegym_ray.sweep(ITEMS, "lqr", chunk=CHUNK, seed=3, progress=False, on_chunk=on_chunk)

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use clap::Args;
 use ridegym_control::batch::{EpisodeResult, POLICY_NAMES, PolicySpec, simulate_observed};
 use ridegym_core::env::EpisodeSettings;
-use ridegym_core::sim::Outputs;
+use ridegym_core::sim::{Integrator, Outputs};
 
 /// Flags of `ridegym simulate`.
 #[derive(Args)]
@@ -39,9 +39,12 @@ pub struct SimulateArgs {
     /// The env's seed (draws the randomised settings).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Integration step (RK4), ms.
+    /// Integration step, ms.
     #[arg(long, default_value_t = 1.0)]
     step_ms: f64,
+    /// Integrator: rk4 or heun (the episode setting `integrator`).
+    #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
+    integrator: Integrator,
     /// Simulated-time limit, s.
     #[arg(long, default_value_t = 60.0)]
     time_limit_s: f64,
@@ -61,6 +64,10 @@ impl SimulateArgs {
         put("initial_speed_kmh", self.speed_kmh.into());
         put("physics_step_s", (self.step_ms * 1e-3).into());
         put("time_limit_s", self.time_limit_s.into());
+        put(
+            "integrator",
+            serde_json::to_value(self.integrator).map_err(|e| e.to_string())?,
+        );
         for (key, v) in [("k_f", self.kf), ("c_f", self.cf), ("c_r", self.cr)] {
             if let Some(v) = v {
                 put(key, v.into());
@@ -109,8 +116,12 @@ fn write_trace(path: &PathBuf, trace: &[Outputs]) -> Result<(), String> {
 
 fn print_summary(r: &EpisodeResult, settings: &EpisodeSettings, vehicle: &str) {
     println!(
-        "ridegym simulate: vehicle '{vehicle}', {:.1} km/h, policy {}, seed {}",
-        r.initial_speed_kmh, r.policy, r.seed
+        "ridegym simulate: vehicle '{vehicle}', {:.1} km/h, policy {}, seed {}, integrator {}, step {} ms",
+        r.initial_speed_kmh,
+        r.policy,
+        r.seed,
+        settings.integrator.name(),
+        settings.physics_step_s * 1e3
     );
     let suspension = |v: Option<f64>| v.map_or("the vehicle's".to_string(), |x| x.to_string());
     println!(
