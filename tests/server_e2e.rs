@@ -234,7 +234,10 @@ async fn version_mismatch_is_refused_naming_both_versions() {
     assert_eq!(rid, 3);
     let msg = expect_error(reply, ErrorCode::VersionMismatch);
     let ours = format!("1.{minor}");
-    assert!(msg.contains(&format!("2.{minor}")) && msg.contains(&ours), "{msg}");
+    assert!(
+        msg.contains(&format!("2.{minor}")) && msg.contains(&ours),
+        "{msg}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

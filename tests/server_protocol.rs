@@ -195,7 +195,11 @@ fn golden_request_fixtures_decode_and_reencode_byte_identically() {
             protocol::decode_request(&golden, 16 << 20).unwrap_or_else(|e| panic!("{name}: {e:?}"));
         assert_eq!(decoded.request, request, "{name}");
         assert_eq!(decoded.request_id, id, "{name}");
-        assert_eq!(decoded.protocol_version, protocol::PROTOCOL_VERSION, "{name}");
+        assert_eq!(
+            decoded.protocol_version,
+            protocol::PROTOCOL_VERSION,
+            "{name}"
+        );
         assert_eq!(
             protocol::encode_request(id, &decoded.request),
             golden,
