@@ -14,6 +14,7 @@ pub mod comfort;
 pub mod driveline;
 pub mod env;
 pub mod error;
+pub mod iso8608;
 pub mod multibody;
 pub mod road;
 pub mod sim;
