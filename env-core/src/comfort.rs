@@ -603,6 +603,7 @@ mod tests {
             series: None,
             bumps: vec![],
             end_x_m: Some(10.0),
+            ..RoadConfig::flat()
         })
         .unwrap();
         let mut tr = BumpPeakTracker::new(&flat);

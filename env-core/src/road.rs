@@ -1,6 +1,12 @@
-//! The road: a longitudinal profile z(x) of flat segments and circular-arc speed bumps.
+//! The road: two wheel tracks (left, y >= 0, and right), each a longitudinal profile z(x):
+//! the paper's circular-arc speed bumps on flat ground, trapezoidal speed humps, speed
+//! cushions and potholes ([`ObstacleSpec`]) on one track or both, and an ISO 8608 random
+//! profile ([`crate::iso8608`]) under them.
 //!
-//! x is forward and z up (m); the profile is uniform across y. A bump of height h and base
+//! x is forward and z up (m). A wheel rolls on the track of its side ([`Side::of_y`]). A track
+//! with arcs only is handled exactly, as below; a track with a random profile or another
+//! obstacle is a polyline on which the obstacles are superposed (added) on the random
+//! profile. A bump of height h and base
 //! width w (the chord at the base) is an arc of a circle of radius
 //! R_b = (h^2 + w^2/4) / (2 h) (60 mm x 400 mm gives 0.3633 m), centred at
 //! (x_mid, -(R_b - h)), so it meets the flat ground at x_mid -/+ w/2.
@@ -13,6 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, check_range};
+use crate::iso8608::{self, Iso8608Spec};
 
 /// Run-out after the last bump's end when `end_x_m` is not given (m).
 ///
@@ -64,8 +71,9 @@ pub struct BumpSpec {
 
 /// The road settings (a road file in TOML, or part of the episode settings).
 ///
-/// Give either a regular `[series]` or an explicit `[[bump]]` list (not both); with neither the
-/// road is flat and `end_x_m` is required. Example:
+/// Give either a regular `[series]` or an explicit `[[bump]]` list (not both), and any
+/// `[[obstacle]]` tables and an `[iso8608]` random profile; with none of them the road is flat
+/// and `end_x_m` is required. Example:
 ///
 /// ```toml
 /// end_x_m = 80.0        # optional; top-level keys come before the tables
@@ -75,6 +83,29 @@ pub struct BumpSpec {
 /// width_m = 0.400
 /// spacing_m = 10.0
 /// first_bump_x_m = 15.0
+/// ```
+///
+/// A random class C road with a one-sided hump and a pothole:
+///
+/// ```toml
+/// track_width_m = 1.70   # wheel paths at y = +/-0.85 m
+/// [iso8608]
+/// class = "C"
+/// seed = 7
+/// length_m = 200.0
+/// [[obstacle]]
+/// type = "hump"          # or "arc", "cushion", "pothole"
+/// centre_x_m = 40.0
+/// height_m = 0.075
+/// ramp_length_m = 0.9
+/// top_length_m = 2.5
+/// tracks = "left"        # "both" (default), "left", "right"
+/// [[obstacle]]
+/// type = "pothole"
+/// centre_x_m = 80.0
+/// depth_m = 0.05
+/// length_m = 0.4
+/// tracks = "right"
 /// ```
 ///
 /// The default ([`RoadConfig::paper_default`]) is the paper's study: five bumps of
@@ -96,9 +127,21 @@ pub struct RoadConfig {
     /// An explicit list of bumps, in increasing x (`[[bump]]` tables).
     #[serde(default, rename = "bump", skip_serializing_if = "Vec::is_empty")]
     pub bumps: Vec<BumpSpec>,
-    /// End of the road section (m); default: the last bump's end + [`DEFAULT_RUN_OUT_M`].
+    /// End of the road section (m); default: the last obstacle's end + [`DEFAULT_RUN_OUT_M`],
+    /// or the random profile's `length_m` if that is further.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub end_x_m: Option<f64>,
+    /// Lateral distance between the two wheel paths (m), in [0.5, 4]; default
+    /// [`DEFAULT_TRACK_WIDTH_M`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_width_m: Option<f64>,
+    /// An ISO 8608 random profile under both tracks (`[iso8608]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iso8608: Option<Iso8608Spec>,
+    /// Discrete obstacles (`[[obstacle]]` tables), in any order; on one track they may touch,
+    /// not overlap.
+    #[serde(default, rename = "obstacle", skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<ObstacleSpec>,
 }
 
 impl RoadConfig {
@@ -113,8 +156,19 @@ impl RoadConfig {
                 spacing_m: 10.0,
                 first_bump_x_m: 15.0,
             }),
+            ..Self::flat()
+        }
+    }
+
+    /// Nothing: no bumps, obstacles or random profile, no end (a flat road needs `end_x_m`).
+    pub fn flat() -> Self {
+        RoadConfig {
+            series: None,
             bumps: Vec::new(),
             end_x_m: None,
+            track_width_m: None,
+            iso8608: None,
+            obstacles: Vec::new(),
         }
     }
 }
@@ -226,17 +280,622 @@ pub struct DiscContact {
     pub penetration: f64,
 }
 
-/// A validated road profile: sorted, non-overlapping arc bumps on flat ground (z = 0).
+/// One of the two wheel tracks (wheel paths) of a road. ISO 8855: y points left.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The left track, y >= 0.
+    Left,
+    /// The right track, y < 0.
+    Right,
+}
+
+impl Side {
+    /// The track a wheel centred at lateral position `y` (m) rolls on: left for y >= 0.
+    pub fn of_y(y: f64) -> Side {
+        if y >= 0.0 { Side::Left } else { Side::Right }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// Which tracks an obstacle lies on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Tracks {
+    /// Both tracks: the obstacle spans the road.
+    #[default]
+    Both,
+    /// The left track only (y >= 0).
+    Left,
+    /// The right track only (y < 0).
+    Right,
+}
+
+impl Tracks {
+    /// Whether the obstacle lies on `side`.
+    pub fn has(self, side: Side) -> bool {
+        matches!(
+            (self, side),
+            (Tracks::Both, _) | (Tracks::Left, Side::Left) | (Tracks::Right, Side::Right)
+        )
+    }
+}
+
+/// One discrete obstacle of a road file (`[[obstacle]]`, with a `type` key) or of the
+/// `obstacles` setting. x is the centre along the road (m); the front axle starts at x = 0 in
+/// an episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ObstacleSpec {
+    /// The paper's circular-arc bump (see [`ArcBump`]).
+    Arc {
+        /// x of the centre (m).
+        centre_x_m: f64,
+        /// Height (m), in (0, 0.3] and below `width_m / 2`.
+        height_m: f64,
+        /// Base chord along x (m), in (0, 5].
+        width_m: f64,
+        /// Tracks it lies on (default both).
+        #[serde(default)]
+        tracks: Tracks,
+    },
+    /// A trapezoidal (flat-topped) speed hump: linear ramps up and down, a flat top.
+    Hump {
+        /// x of the centre (m).
+        centre_x_m: f64,
+        /// Height (m), in (0, 0.3].
+        height_m: f64,
+        /// Length of each ramp along x (m), in (0, 10] (UK flat-top humps: ramps of 1:10 to
+        /// 1:15 on 75 mm, so 0.75-1.1 m).
+        ramp_length_m: f64,
+        /// Length of the flat top along x (m), in [0, 20] (0: a triangular hump).
+        top_length_m: f64,
+        /// Tracks it lies on (default both).
+        #[serde(default)]
+        tracks: Tracks,
+    },
+    /// A speed cushion: a trapezoidal hump of limited width across the road. It touches each
+    /// track whose wheel path (y = +/- track_width_m / 2) lies within its width (the tyre's own
+    /// width and the cushion's side ramps are neglected); one that touches neither is refused.
+    Cushion {
+        /// x of the centre (m).
+        centre_x_m: f64,
+        /// Height (m), in (0, 0.3].
+        height_m: f64,
+        /// Length of each ramp along x (m), in (0, 10].
+        ramp_length_m: f64,
+        /// Length of the flat top along x (m), in [0, 20].
+        top_length_m: f64,
+        /// Lateral position of its centre line (m, y left), in [-5, 5].
+        centre_y_m: f64,
+        /// Its width across the road (m), in (0, 5] (UK cushions: 1.5-1.9 m).
+        width_y_m: f64,
+    },
+    /// A pothole: a rectangular depression with vertical walls (sharp edges).
+    Pothole {
+        /// x of the centre (m).
+        centre_x_m: f64,
+        /// Depth (m), in (0, 0.3].
+        depth_m: f64,
+        /// Length along x (m), in (0, 5].
+        length_m: f64,
+        /// Tracks it lies on (default both).
+        #[serde(default)]
+        tracks: Tracks,
+    },
+}
+
+/// The shape of an [`Obstacle`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ObstacleShape {
+    /// A circular arc.
+    Arc(ArcBump),
+    /// A trapezoid (a hump or a cushion): ramp and top lengths along x (m).
+    Trapezoid {
+        /// Length of each ramp (m).
+        ramp_length: f64,
+        /// Length of the flat top (m).
+        top_length: f64,
+    },
+    /// A rectangular pothole of depth -height.
+    Pothole,
+}
+
+/// One validated obstacle: its extent along x and its height.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// x of the centre (m).
+    pub centre_x: f64,
+    /// Height of its top (m); negative for a pothole (minus its depth).
+    pub height: f64,
+    /// Length along x from its start to its end (m); for an arc its base chord.
+    pub width: f64,
+    /// The tracks it lies on.
+    pub tracks: Tracks,
+    /// Its shape.
+    pub shape: ObstacleShape,
+}
+
+impl Obstacle {
+    fn arc(b: ArcBump, tracks: Tracks) -> Obstacle {
+        Obstacle {
+            centre_x: b.centre_x,
+            height: b.height,
+            width: b.width,
+            tracks,
+            shape: ObstacleShape::Arc(b),
+        }
+    }
+
+    /// x where it starts (m).
+    pub fn start_x(&self) -> f64 {
+        self.centre_x - 0.5 * self.width
+    }
+
+    /// x where it ends (m).
+    pub fn end_x(&self) -> f64 {
+        self.centre_x + 0.5 * self.width
+    }
+
+    /// Its profile height at `x` from the left and from the right (m): equal except at a
+    /// pothole's walls, where the profile steps.
+    fn height_limits(&self, x: f64) -> (f64, f64) {
+        let (s, e) = (self.start_x(), self.end_x());
+        match self.shape {
+            ObstacleShape::Arc(b) => {
+                let h = b.height_at(x);
+                (h, h)
+            }
+            ObstacleShape::Trapezoid {
+                ramp_length,
+                top_length,
+            } => {
+                let h = if x <= s || x >= e {
+                    0.0
+                } else if x < s + ramp_length {
+                    self.height * (x - s) / ramp_length
+                } else if x <= s + ramp_length + top_length {
+                    self.height
+                } else {
+                    self.height * (e - x) / ramp_length
+                };
+                (h, h)
+            }
+            ObstacleShape::Pothole => (
+                if x > s && x <= e { self.height } else { 0.0 },
+                if x >= s && x < e { self.height } else { 0.0 },
+            ),
+        }
+    }
+
+    /// The x of its profile's breakpoints (m): arcs are sampled every [`ARC_SAMPLE_M`].
+    fn breakpoints(&self, out: &mut Vec<f64>) {
+        let (s, e) = (self.start_x(), self.end_x());
+        match self.shape {
+            ObstacleShape::Arc(_) => {
+                let n = (self.width / ARC_SAMPLE_M).ceil().max(1.0) as usize;
+                out.extend((0..=n).map(|i| s + self.width * i as f64 / n as f64));
+            }
+            ObstacleShape::Trapezoid {
+                ramp_length,
+                top_length,
+            } => out.extend([s, s + ramp_length, s + ramp_length + top_length, e]),
+            ObstacleShape::Pothole => out.extend([s, e]),
+        }
+    }
+}
+
+/// Step of the samples of an arc bump laid into a polyline track (m): the chord's sag
+/// step^2 / (8 R_b) is 0.03 mm on the paper's bump (R_b = 0.363 m).
+pub const ARC_SAMPLE_M: f64 = 0.01;
+
+/// Default lateral distance between the two wheel paths (m): the paper vehicle's front
+/// track (1.70 m; its rear track is 1.65 m).
+pub const DEFAULT_TRACK_WIDTH_M: f64 = 1.70;
+
+/// A track profile as a polyline: vertices (x_i, z_i) with x non-decreasing (two vertices at
+/// one x make a vertical wall), flat beyond its ends.
+#[derive(Debug, Clone, PartialEq)]
+struct Polyline {
+    x: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl Polyline {
+    fn height(&self, x: f64) -> f64 {
+        let k = self.x.partition_point(|&xi| xi <= x);
+        if k == 0 {
+            return self.z[0];
+        }
+        if k == self.x.len() {
+            return self.z[k - 1];
+        }
+        let (x0, x1) = (self.x[k - 1], self.x[k]);
+        let (z0, z1) = (self.z[k - 1], self.z[k]);
+        z0 + (z1 - z0) * (x - x0) / (x1 - x0)
+    }
+
+    /// Closest profile point to (cx, cz): segments within `radius` of cx, and the flat
+    /// extensions beyond the ends. O(log n + segments within the disc), no allocation.
+    fn disc_contact(&self, cx: f64, cz: f64, radius: f64) -> Option<DiscContact> {
+        let n = self.x.len();
+        // best = (distance, point x, point z)
+        let mut best = (f64::INFINITY, 0.0, 0.0);
+        let mut consider = |px: f64, pz: f64| {
+            let d = (cx - px).hypot(cz - pz);
+            if d < best.0 {
+                best = (d, px, pz);
+            }
+        };
+        if cx - radius < self.x[0] {
+            consider(cx.min(self.x[0]), self.z[0]);
+        }
+        if cx + radius > self.x[n - 1] {
+            consider(cx.max(self.x[n - 1]), self.z[n - 1]);
+        }
+        let first = self
+            .x
+            .partition_point(|&xi| xi < cx - radius)
+            .saturating_sub(1);
+        for i in first..n.saturating_sub(1) {
+            let (x0, z0, x1, z1) = (self.x[i], self.z[i], self.x[i + 1], self.z[i + 1]);
+            if x0 > cx + radius {
+                break;
+            }
+            let (dx, dz) = (x1 - x0, z1 - z0);
+            let len2 = dx * dx + dz * dz;
+            let t = if len2 > 0.0 {
+                (((cx - x0) * dx + (cz - z0) * dz) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            consider(x0 + t * dx, z0 + t * dz);
+        }
+        let (dist, px, pz) = best;
+        // Signed: negative when the centre is below the profile (a deep penetration).
+        let below = cz < self.height(cx);
+        let signed = if below { -dist } else { dist };
+        let penetration = radius - signed;
+        if !(penetration > 0.0) {
+            return None;
+        }
+        let (nx, nz) = if dist > 1e-12 {
+            let s = if below { -1.0 } else { 1.0 };
+            (s * (cx - px) / dist, s * (cz - pz) / dist)
+        } else {
+            (0.0, 1.0)
+        };
+        Some(DiscContact {
+            point_x: px,
+            point_z: pz,
+            normal_x: nx,
+            normal_z: nz,
+            penetration,
+        })
+    }
+}
+
+/// One wheel track: exact arcs on flat ground, or a polyline (a random profile with its
+/// obstacles superposed, arcs sampled).
+#[derive(Debug, Clone, PartialEq)]
+struct Track {
+    arcs: Vec<ArcBump>,
+    polyline: Option<Polyline>,
+}
+
+/// A validated road: two wheel tracks, each either arc bumps on flat ground (z = 0), handled
+/// exactly, or a polyline (a random ISO 8608 profile and/or trapezoidal humps, cushions and
+/// potholes, superposed; arcs on such a track are sampled every [`ARC_SAMPLE_M`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Road {
-    bumps: Vec<ArcBump>,
+    obstacles: Vec<Obstacle>,
+    arcs: Vec<ArcBump>,
+    tracks: [Track; 2],
+    track_width: f64,
+    iso8608: Option<Iso8608Spec>,
     end_x: f64,
+}
+
+/// Largest number of `[[obstacle]]` entries, in addition to the bumps.
+pub const MAX_OBSTACLES: usize = 100;
+
+/// Largest obstacle height or pothole depth (m).
+pub const MAX_OBSTACLE_HEIGHT_M: f64 = 0.3;
+
+/// Allowed ramp length of a hump or a cushion (m).
+pub const RAMP_LENGTH_RANGE_M: [f64; 2] = [0.0, 10.0];
+
+/// Allowed flat-top length of a hump or a cushion (m).
+pub const TOP_LENGTH_RANGE_M: [f64; 2] = [0.0, 20.0];
+
+/// Allowed lateral position of a cushion's centre line (m).
+pub const CUSHION_Y_RANGE_M: [f64; 2] = [-5.0, 5.0];
+
+/// Validates one obstacle spec; errors name `{field}.{key}`.
+fn obstacle_of(field: &str, spec: &ObstacleSpec, track_width: f64) -> Result<Obstacle, CoreError> {
+    let f = |k: &str| format!("{field}.{k}");
+    let positive = |key: &str, v: f64, hi: f64| -> Result<f64, CoreError> {
+        if v.is_finite() && v > 0.0 && v <= hi {
+            Ok(v)
+        } else {
+            Err(CoreError::invalid(
+                f(key),
+                v,
+                format!("finite, in (0, {hi}]"),
+            ))
+        }
+    };
+    let x = |v: f64| check_range(&f("centre_x_m"), v, -MAX_ABS_X_M, MAX_ABS_X_M);
+    let trapezoid = |c: f64, h: f64, ramp: f64, top: f64, tracks: Tracks| {
+        let centre_x = x(c)?;
+        let height = positive("height_m", h, MAX_OBSTACLE_HEIGHT_M)?;
+        let ramp_length = positive("ramp_length_m", ramp, RAMP_LENGTH_RANGE_M[1])?;
+        let top_length = check_range(
+            &f("top_length_m"),
+            top,
+            TOP_LENGTH_RANGE_M[0],
+            TOP_LENGTH_RANGE_M[1],
+        )?;
+        Ok(Obstacle {
+            centre_x,
+            height,
+            width: 2.0 * ramp_length + top_length,
+            tracks,
+            shape: ObstacleShape::Trapezoid {
+                ramp_length,
+                top_length,
+            },
+        })
+    };
+    match *spec {
+        ObstacleSpec::Arc {
+            centre_x_m,
+            height_m,
+            width_m,
+            tracks,
+        } => Ok(Obstacle::arc(
+            ArcBump::new(field, centre_x_m, height_m, width_m)?,
+            tracks,
+        )),
+        ObstacleSpec::Hump {
+            centre_x_m,
+            height_m,
+            ramp_length_m,
+            top_length_m,
+            tracks,
+        } => trapezoid(centre_x_m, height_m, ramp_length_m, top_length_m, tracks),
+        ObstacleSpec::Cushion {
+            centre_x_m,
+            height_m,
+            ramp_length_m,
+            top_length_m,
+            centre_y_m,
+            width_y_m,
+        } => {
+            let cy = check_range(
+                &f("centre_y_m"),
+                centre_y_m,
+                CUSHION_Y_RANGE_M[0],
+                CUSHION_Y_RANGE_M[1],
+            )?;
+            let wy = positive("width_y_m", width_y_m, 5.0)?;
+            let on = |y: f64| (y - cy).abs() <= 0.5 * wy;
+            let tracks = match (on(0.5 * track_width), on(-0.5 * track_width)) {
+                (true, true) => Tracks::Both,
+                (true, false) => Tracks::Left,
+                (false, true) => Tracks::Right,
+                (false, false) => {
+                    return Err(CoreError::invalid(
+                        f("centre_y_m"),
+                        cy,
+                        format!(
+                            "a cushion reaching a wheel path, y = +/-{} (track_width_m / 2), \
+                             within width_y_m / 2 = {} of its centre line",
+                            0.5 * track_width,
+                            0.5 * wy
+                        ),
+                    ));
+                }
+            };
+            trapezoid(centre_x_m, height_m, ramp_length_m, top_length_m, tracks)
+        }
+        ObstacleSpec::Pothole {
+            centre_x_m,
+            depth_m,
+            length_m,
+            tracks,
+        } => Ok(Obstacle {
+            centre_x: x(centre_x_m)?,
+            height: -positive("depth_m", depth_m, MAX_OBSTACLE_HEIGHT_M)?,
+            width: positive("length_m", length_m, MAX_BUMP_WIDTH_M)?,
+            tracks,
+            shape: ObstacleShape::Pothole,
+        }),
+    }
+}
+
+/// The polyline of a track: `random` samples on the ISO grid (if any) plus `obstacles`,
+/// superposed, with a vertex at every breakpoint of either.
+fn polyline(random: Option<&[f64]>, obstacles: &[Obstacle]) -> Polyline {
+    let mut xs = Vec::new();
+    if let Some(r) = random {
+        xs.extend((0..r.len()).map(|j| j as f64 * iso8608::GRID_STEP_M));
+    }
+    for o in obstacles {
+        o.breakpoints(&mut xs);
+    }
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    let base = |x: f64| match random {
+        Some(r) if x > 0.0 => {
+            let u = x / iso8608::GRID_STEP_M;
+            let j = (u.floor() as usize).min(r.len() - 1);
+            if j + 1 >= r.len() {
+                r[r.len() - 1]
+            } else {
+                r[j] + (r[j + 1] - r[j]) * (u - j as f64)
+            }
+        }
+        Some(r) => r[0],
+        None => 0.0,
+    };
+    let (mut px, mut pz) = (Vec::with_capacity(xs.len()), Vec::with_capacity(xs.len()));
+    for x in xs {
+        let (mut from_left, mut from_right) = (base(x), base(x));
+        for o in obstacles {
+            if x >= o.start_x() && x <= o.end_x() {
+                let (l, r) = o.height_limits(x);
+                from_left += l;
+                from_right += r;
+            }
+        }
+        px.push(x);
+        pz.push(from_left);
+        if from_right != from_left {
+            px.push(x);
+            pz.push(from_right);
+        }
+    }
+    Polyline { x: px, z: pz }
 }
 
 impl Road {
     /// Builds and validates a road from its settings. Errors name the field and its allowed
-    /// range, e.g. `bump[2].height_m`, `series.spacing_m`, `bump[3]` (overlap).
+    /// range, e.g. `bump[2].height_m`, `series.spacing_m`, `bump[3]` (overlap),
+    /// `obstacle[1].depth_m`, `iso8608.length_m`.
     pub fn from_config(config: &RoadConfig) -> Result<Road, CoreError> {
+        let bumps = Self::legacy_bumps(config)?;
+        let track_width = match config.track_width_m {
+            Some(b) => check_range(
+                "track_width_m",
+                b,
+                iso8608::TRACK_WIDTH_RANGE_M[0],
+                iso8608::TRACK_WIDTH_RANGE_M[1],
+            )?,
+            None => DEFAULT_TRACK_WIDTH_M,
+        };
+        if config.obstacles.len() > MAX_OBSTACLES {
+            return Err(CoreError::invalid(
+                "obstacle",
+                format!("{} entries", config.obstacles.len()),
+                format!("at most {MAX_OBSTACLES} entries"),
+            ));
+        }
+        let mut named: Vec<(String, Obstacle)> = bumps
+            .iter()
+            .enumerate()
+            .map(|(k, b)| {
+                let name = if config.series.is_some() {
+                    format!("series bump {k}")
+                } else {
+                    format!("bump[{k}]")
+                };
+                (name, Obstacle::arc(*b, Tracks::Both))
+            })
+            .collect();
+        for (k, spec) in config.obstacles.iter().enumerate() {
+            let name = format!("obstacle[{k}]");
+            let o = obstacle_of(&name, spec, track_width)?;
+            named.push((name, o));
+        }
+        // Stable: the bumps (already in order) keep theirs.
+        named.sort_by(|a, b| a.1.start_x().total_cmp(&b.1.start_x()));
+        for side in [Side::Left, Side::Right] {
+            let mut prev: Option<&(String, Obstacle)> = None;
+            for item in named.iter().filter(|(_, o)| o.tracks.has(side)) {
+                if let Some((pname, p)) = prev
+                    && item.1.start_x() < p.end_x()
+                {
+                    return Err(CoreError::invalid(
+                        item.0.clone(),
+                        format!(
+                            "start x = {} overlaps {pname} (ends at x = {}) on the {side:?} \
+                             track",
+                            item.1.start_x(),
+                            p.end_x()
+                        )
+                        .to_lowercase(),
+                        "obstacles on one track do not overlap (they may touch)",
+                    ));
+                }
+                prev = Some(item);
+            }
+        }
+        let obstacles: Vec<Obstacle> = named.into_iter().map(|(_, o)| o).collect();
+        let random = match &config.iso8608 {
+            Some(spec) => Some(iso8608::generate(spec, track_width)?),
+            None => None,
+        };
+
+        let last_end = obstacles.iter().map(Obstacle::end_x).reduce(f64::max);
+        let end_x = match (config.end_x_m, last_end, &config.iso8608) {
+            (Some(e), Some(last), _) => {
+                check_range("end_x_m", e, last, MAX_ABS_X_M + MAX_BUMP_WIDTH_M)?
+            }
+            (Some(e), None, _) => check_range("end_x_m", e, 0.0, MAX_ABS_X_M)?,
+            (None, Some(last), None) => last + DEFAULT_RUN_OUT_M,
+            (None, last, Some(spec)) => {
+                last.map_or(spec.length_m, |l| spec.length_m.max(l + DEFAULT_RUN_OUT_M))
+            }
+            (None, None, None) => {
+                return Err(CoreError::invalid(
+                    "end_x_m",
+                    "missing",
+                    "required for a flat road (no [series], [[bump]], [[obstacle]] or [iso8608])",
+                ));
+            }
+        };
+
+        let tracks = [Side::Left, Side::Right].map(|side| {
+            let on: Vec<Obstacle> = obstacles
+                .iter()
+                .filter(|o| o.tracks.has(side))
+                .copied()
+                .collect();
+            let all_arcs = on.iter().all(|o| matches!(o.shape, ObstacleShape::Arc(_)));
+            let samples = random.as_ref().map(|p| match side {
+                Side::Left => p.left.as_slice(),
+                Side::Right => p.right.as_slice(),
+            });
+            if samples.is_none() && all_arcs {
+                Track {
+                    arcs: on
+                        .iter()
+                        .filter_map(|o| match o.shape {
+                            ObstacleShape::Arc(b) => Some(b),
+                            _ => None,
+                        })
+                        .collect(),
+                    polyline: None,
+                }
+            } else {
+                Track {
+                    arcs: Vec::new(),
+                    polyline: Some(polyline(samples, &on)),
+                }
+            }
+        });
+        let arcs = obstacles
+            .iter()
+            .filter_map(|o| match o.shape {
+                ObstacleShape::Arc(b) => Some(b),
+                _ => None,
+            })
+            .collect();
+        Ok(Road {
+            obstacles,
+            arcs,
+            tracks,
+            track_width,
+            iso8608: config.iso8608.clone(),
+            end_x,
+        })
+    }
+
+    /// The arc bumps of `[series]` or `[[bump]]` (the original road file), validated.
+    fn legacy_bumps(config: &RoadConfig) -> Result<Vec<ArcBump>, CoreError> {
         let mut bumps = Vec::new();
         match (&config.series, config.bumps.is_empty()) {
             (Some(_), false) => {
@@ -325,21 +984,7 @@ impl Road {
             (None, true) => {}
         }
 
-        let end_x = match (config.end_x_m, bumps.last()) {
-            (Some(e), Some(last)) => {
-                check_range("end_x_m", e, last.end_x(), MAX_ABS_X_M + MAX_BUMP_WIDTH_M)?
-            }
-            (Some(e), None) => check_range("end_x_m", e, 0.0, MAX_ABS_X_M)?,
-            (None, Some(last)) => last.end_x() + DEFAULT_RUN_OUT_M,
-            (None, None) => {
-                return Err(CoreError::invalid(
-                    "end_x_m",
-                    "missing",
-                    "required for a flat road (no [series] and no [[bump]])",
-                ));
-            }
-        };
-        Ok(Road { bumps, end_x })
+        Ok(bumps)
     }
 
     /// Parses a road file (TOML, see [`RoadConfig`]) and validates it. Unknown fields, wrong
@@ -360,53 +1005,101 @@ impl Road {
     /// A flat road (no bumps) ending at `end_x` (m), for static and cruise checks.
     pub fn flat(end_x: f64) -> Result<Road, CoreError> {
         Road::from_config(&RoadConfig {
-            series: None,
-            bumps: Vec::new(),
             end_x_m: Some(end_x),
+            ..RoadConfig::flat()
         })
     }
 
-    /// The bumps, sorted by x and non-overlapping.
-    pub fn bumps(&self) -> &[ArcBump] {
-        &self.bumps
+    /// Every obstacle (arcs, humps, cushions, potholes, on either track), sorted by start x.
+    /// Each is a window of the per-bump metrics and an entry of the road preview.
+    pub fn bumps(&self) -> &[Obstacle] {
+        &self.obstacles
     }
 
-    /// The bumps not yet fully passed at `x`: those whose end is beyond `x` (road preview).
-    /// O(log n).
-    pub fn bumps_ahead(&self, x: f64) -> &[ArcBump] {
-        let first = self.bumps.partition_point(|b| b.end_x() <= x);
-        &self.bumps[first..]
+    /// The arc bumps among [`Self::bumps`], in the same order.
+    pub fn arcs(&self) -> &[ArcBump] {
+        &self.arcs
     }
 
-    /// End of the road section (m). The profile stays flat beyond it.
+    /// The obstacles not yet fully passed at `x`: those whose end is beyond `x` (road
+    /// preview). O(log n) for obstacles in sequence.
+    pub fn bumps_ahead(&self, x: f64) -> &[Obstacle] {
+        let first = self.obstacles.partition_point(|b| b.end_x() <= x);
+        &self.obstacles[first..]
+    }
+
+    /// End of the road section (m). The profile stays flat beyond it (a random profile holds
+    /// its last height past the generated length).
     pub fn end_x(&self) -> f64 {
         self.end_x
     }
 
-    /// Profile height z(x) (m): 0 on flat ground (also before the first bump and past
-    /// `end_x`), the arc on a bump. O(log n).
+    /// Lateral distance between the two wheel paths (m), which sets the random tracks'
+    /// coherence and which tracks a cushion touches.
+    pub fn track_width(&self) -> f64 {
+        self.track_width
+    }
+
+    /// The random profile's settings, if the road has one.
+    pub fn iso8608(&self) -> Option<&Iso8608Spec> {
+        self.iso8608.as_ref()
+    }
+
+    /// Profile height z(x) of the left track (m); see [`Self::height_on`].
     pub fn height(&self, x: f64) -> f64 {
-        let k = self.bumps.partition_point(|b| b.end_x() < x);
-        match self.bumps.get(k) {
+        self.height_on(Side::Left, x)
+    }
+
+    /// Profile height z(x) of the track on `side` (m): 0 on flat ground (also before the first
+    /// bump and past `end_x`), the arc on a bump, the polyline of a random or obstacle track.
+    /// O(log n).
+    pub fn height_on(&self, side: Side, x: f64) -> f64 {
+        let track = &self.tracks[side.index()];
+        if let Some(p) = &track.polyline {
+            return p.height(x);
+        }
+        let k = track.arcs.partition_point(|b| b.end_x() < x);
+        match track.arcs.get(k) {
             Some(b) if b.start_x() <= x => b.height_at(x),
             _ => 0.0,
         }
     }
 
-    /// Contact of a rigid disc of `radius` (m) centred at (`centre_x`, `centre_z`) (m) with the
-    /// profile: the profile point closest to the centre, or `None` when the disc does not
-    /// penetrate (distance >= radius), and for non-finite input or a non-positive radius.
-    ///
-    /// Candidates: the flat ground below the centre (when the centre is not over a bump), the
-    /// projection onto each arc's circle (when it falls inside the arc's angular span), and the
-    /// two base edges of each bump. Only bumps within `radius` of `centre_x` can be touched, found
-    /// by binary search in the sorted list: O(log n + bumps within the disc), no allocation.
-    /// Flat and arc distances are signed (negative if the centre is inside the road), so a
-    /// deep penetration still gives radius - distance.
+    /// Contact of a rigid disc with the left track; see [`Self::disc_contact_on`].
     pub fn disc_contact(&self, centre_x: f64, centre_z: f64, radius: f64) -> Option<DiscContact> {
+        self.disc_contact_on(Side::Left, centre_x, centre_z, radius)
+    }
+
+    /// Contact of a rigid disc of `radius` (m) centred at (`centre_x`, `centre_z`) (m) with the
+    /// profile of the track on `side`: the profile point closest to the centre, or `None` when
+    /// the disc does not penetrate (distance >= radius), and for non-finite input or a
+    /// non-positive radius.
+    ///
+    /// Arc track: candidates are the flat ground below the centre (when the centre is not over
+    /// a bump), the projection onto each arc's circle (when it falls inside the arc's angular
+    /// span), and the two base edges of each bump. Only bumps within `radius` of `centre_x`
+    /// can be touched, found by binary search in the sorted list: O(log n + bumps within the
+    /// disc), no allocation. Flat and arc distances are signed (negative if the centre is
+    /// inside the road), so a deep penetration still gives radius - distance.
+    ///
+    /// Polyline track: the closest point over the segments within `radius` of `centre_x` (a
+    /// vertex of a sharp edge is a candidate like any point), signed the same way: the rigid
+    /// disc's geometric envelope of the profile (it bridges a pothole shorter than its chord).
+    pub fn disc_contact_on(
+        &self,
+        side: Side,
+        centre_x: f64,
+        centre_z: f64,
+        radius: f64,
+    ) -> Option<DiscContact> {
         if !(centre_x.is_finite() && centre_z.is_finite() && radius.is_finite() && radius > 0.0) {
             return None;
         }
+        let track = &self.tracks[side.index()];
+        if let Some(p) = &track.polyline {
+            return p.disc_contact(centre_x, centre_z, radius);
+        }
+        let arcs = &track.arcs;
         // best = (signed distance, point x, point z, normal x, normal z)
         let mut best = (f64::INFINITY, 0.0, 0.0, 0.0, 1.0);
         let mut consider = |d: f64, px: f64, pz: f64, nx: f64, nz: f64| {
@@ -414,11 +1107,9 @@ impl Road {
                 best = (d, px, pz, nx, nz);
             }
         };
-        let first = self
-            .bumps
-            .partition_point(|b| b.end_x() < centre_x - radius);
+        let first = arcs.partition_point(|b| b.end_x() < centre_x - radius);
         let mut over_bump = false;
-        for b in &self.bumps[first..] {
+        for b in &arcs[first..] {
             if b.start_x() > centre_x + radius {
                 break;
             }
@@ -472,7 +1163,7 @@ mod tests {
         let road =
             Road::from_toml_str("[[bump]]\ncentre_x_m = 10.0\nheight_m = 0.06\nwidth_m = 0.4\n")
                 .unwrap();
-        let b = road.bumps()[0];
+        let b = road.arcs()[0];
         (road, b)
     }
 
@@ -641,6 +1332,7 @@ mod tests {
             }),
             bumps: vec![],
             end_x_m: None,
+            ..RoadConfig::flat()
         };
         let f = |c: RoadConfig| field_of(Road::from_config(&c).unwrap_err());
         assert_eq!(f(series(0, 0.06, 0.4, 10.0)), "series.count");
@@ -664,6 +1356,7 @@ mod tests {
                 })
                 .collect(),
             end_x_m: None,
+            ..RoadConfig::flat()
         };
         let ok = (10.0, 0.06, 0.4);
         assert_eq!(

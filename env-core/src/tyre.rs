@@ -1,8 +1,9 @@
 //! The tyre: a rigid disc with a radial spring-damper at the closest profile point, lift-off,
 //! and slip-based longitudinal and lateral forces.
 //!
-//! Normal force: the disc (radius r, in the x-z plane) meets the exact road profile at the
-//! point closest to the wheel centre ([`Road::disc_contact`]); with penetration d and its rate
+//! Normal force: the disc (radius r, in the x-z plane) meets the exact road profile of its
+//! track (the left one for a wheel centre at y >= 0) at the point closest to the wheel centre
+//! ([`Road::disc_contact_on`]); with penetration d and its rate
 //! d' = -v_centre . n, the normal force is F_n = max(0, k d + c d') along the surface normal n,
 //! so on a bump face it pushes the wheel backwards as well as up (the longitudinal-vertical
 //! coupling of the paper's Figure 2), and it is zero once the tyre leaves the ground.
@@ -22,7 +23,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, check_range};
-use crate::road::Road;
+use crate::road::{Road, Side};
 
 /// Shape factor C of the Magic-Formula-shaped slip curves (a typical longitudinal value).
 pub const SHAPE_FACTOR: f64 = 1.65;
@@ -228,7 +229,8 @@ pub fn tyre_force(p: &TyreParams, road: &Road, input: &TyreInput) -> TyreForce {
             in_contact: false,
         };
     }
-    let Some(c) = road.disc_contact(input.centre.x, input.centre.z, p.radius_m) else {
+    let side = Side::of_y(input.centre.y);
+    let Some(c) = road.disc_contact_on(side, input.centre.x, input.centre.z, p.radius_m) else {
         return TyreForce::free(input.centre);
     };
     let n = Vector3::new(c.normal_x, 0.0, c.normal_z);
@@ -405,7 +407,7 @@ mod tests {
     fn bump_face_normal_force_points_backwards_up() {
         let p = TyreParams::paper_default();
         let road = Road::paper_default();
-        let b = road.bumps()[0];
+        let b = road.arcs()[0];
         let x = b.centre_x - 0.15;
         // Centre 2 mm closer to the arc centre than the touching distance R_b + r.
         let dx = x - b.centre_x;

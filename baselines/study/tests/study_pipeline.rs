@@ -21,6 +21,7 @@ fn short_road() -> Road {
         }),
         bumps: Vec::new(),
         end_x_m: Some(31.0),
+        ..RoadConfig::flat()
     })
     .expect("valid road")
 }

@@ -564,6 +564,7 @@ impl EpisodeSettings {
             }),
             bumps: Vec::new(),
             end_x_m: None,
+            ..RoadConfig::flat()
         }
     }
 
