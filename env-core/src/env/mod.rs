@@ -42,8 +42,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::CoreError;
 use crate::comfort::{BumpPeakTracker, ComfortAccumulator, WkFilter};
-use crate::road::Road;
-use crate::sim::{Outputs, Simulation};
+use crate::sim::{Outputs, SimSettings, Simulation};
 use settings::BuildKey;
 
 /// What an action may be (the text of [`CoreError::InvalidAction`]).
@@ -220,8 +219,12 @@ impl Env {
 
     fn build(settings: &EpisodeSettings, draw: &EpisodeDraw) -> Result<Simulation, CoreError> {
         let vehicle = settings.vehicle_config()?;
-        let road = Road::from_config(&settings.road_config(draw))?;
-        let sim = Simulation::new(&vehicle, &road, &settings.sim_settings(draw))?;
+        let road = settings.road(draw)?;
+        let sim_settings = SimSettings {
+            run_in_m: settings.run_in_for(&road),
+            ..settings.sim_settings(draw)
+        };
+        let sim = Simulation::new(&vehicle, &road, &sim_settings)?;
         // Once per build (resets with the same build key reuse the simulation): refuse a
         // physics step at which RK4 would blow up for this vehicle.
         crate::stability::check_physics_step(&sim)?;
@@ -296,7 +299,13 @@ impl Env {
             self.bump_height.push(b.height);
         }
         self.last_bump_end = road.bumps().last().map_or(road.end_x(), |b| b.end_x());
-        self.road_end = self.last_bump_end + self.episode.run_out_m;
+        self.road_end = match road.iso8608() {
+            // A random road runs to its length, or past its last obstacle if further.
+            Some(spec) => road.bumps().last().map_or(spec.length_m, |b| {
+                spec.length_m.max(b.end_x() + self.episode.run_out_m)
+            }),
+            None => self.last_bump_end + self.episode.run_out_m,
+        };
         self.next_bump = 0;
         self.next_bump_rear = 0;
         self.last_action = 0.0;

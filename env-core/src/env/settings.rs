@@ -9,7 +9,8 @@ use serde_json::{Map, Value};
 
 use crate::CoreError;
 use crate::error::check_range;
-use crate::road::{BumpSeries, RoadConfig};
+use crate::iso8608::{self, Iso8608Spec, RoadClass};
+use crate::road::{BumpSeries, ObstacleSpec, Road, RoadConfig};
 use crate::sim::SimSettings;
 use crate::vehicle::VehicleConfig;
 
@@ -187,6 +188,26 @@ pub struct EpisodeSettings {
     /// v1: the time weight w_time (per s), in [0, 100]: the reward per step is
     /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.2.
     pub time_weight_per_s: f64,
+
+    // ---- Roads (issue 11): `road`, `road_seed`, `road_length_m`, `obstacles`, `road_toml`.
+    /// The road: `"bumps"` (default: the arc series of `n_bumps`, `bump_*`, `first_bump_x_m`),
+    /// `"flat"`, or `"iso8608:A"` .. `"iso8608:H"` (an ISO 8608 random road of that class on
+    /// two correlated tracks, fading in from x = 0 over 10 m; the front axle starts
+    /// `first_bump_x_m` before x = 0 when there are no obstacles). `obstacles` are added to it.
+    pub road: String,
+    /// Seed of a random road; `None`: a new road each episode, its seed drawn from the env's
+    /// RNG (after the other draws).
+    pub road_seed: Option<u64>,
+    /// Length of a random or flat road from x = 0 (m), in [10, 20000]; the episode terminates
+    /// when the rear axle passes it (or the last obstacle's end + `run_out_m`, if further).
+    pub road_length_m: f64,
+    /// Discrete obstacles (arcs, humps, cushions, potholes: `crate::road::ObstacleSpec`, with
+    /// their x measured from the front axle's start at x = 0, each starting at x >= 3 m), on
+    /// one track or both, added to the road.
+    pub obstacles: Vec<ObstacleSpec>,
+    /// A whole road file (TOML text, see `RoadConfig`) instead of `road` and `obstacles`; the
+    /// front axle starts at x = 0 (its obstacles start at x >= 3 m).
+    pub road_toml: Option<String>,
 }
 
 impl Default for EpisodeSettings {
@@ -219,6 +240,11 @@ impl Default for EpisodeSettings {
             min_speed_kmh: 0.0,
             comfort_scale_m_per_s2: 10.0,
             time_weight_per_s: 0.2,
+            road: ROAD_BUMPS.into(),
+            road_seed: None,
+            road_length_m: DEFAULT_ROAD_LENGTH_M,
+            obstacles: Vec::new(),
+            road_toml: None,
         }
     }
 }
@@ -406,6 +432,7 @@ impl EpisodeSettings {
                 reward_measures_allowed(),
             ));
         }
+        self.validate_road()?;
         self.vehicle_config()?;
         Ok(())
     }
@@ -525,10 +552,18 @@ impl EpisodeSettings {
         let bump_height_m = pick(self.bump_height_m, self.bump_height_range_m);
         let bump_spacing_m = pick(self.bump_spacing_m, self.bump_spacing_range_m);
         let initial_speed_kmh = pick(self.initial_speed_kmh, self.initial_speed_range_kmh);
+        // Roads: drawn last, and only for a random road without a seed, so the draws of the
+        // other settings are those of the versions before roads existed.
+        let road_seed = match (self.road_kind(), self.road_seed) {
+            (_, Some(seed)) => seed,
+            (Some(RoadKind::Iso(_)), None) => rng.random::<u64>(),
+            _ => 0,
+        };
         EpisodeDraw {
             bump_height_m,
             bump_spacing_m,
             initial_speed_kmh,
+            road_seed,
         }
     }
 
@@ -548,6 +583,13 @@ impl EpisodeSettings {
             ],
             physics_step_s: self.physics_step_s,
             initial_speed_kmh: draw.initial_speed_kmh,
+            roads: (
+                self.road.clone(),
+                draw.road_seed,
+                self.road_length_m,
+                self.obstacles.clone(),
+                self.road_toml.clone(),
+            ),
         }
     }
 
@@ -574,6 +616,7 @@ impl EpisodeSettings {
             physics_step_s: self.physics_step_s,
             initial_speed_m_per_s: draw.initial_speed_kmh / 3.6,
             run_in_m: self.first_bump_x_m,
+            // (`run_in_for` corrects it for the roads of the `road` settings.)
         }
     }
 }
@@ -629,6 +672,11 @@ pub fn setting_allowed(key: &str) -> Option<String> {
         "comfort_scale_m_per_s2" => num(COMFORT_SCALE_RANGE_M_PER_S2),
         "time_weight_per_s" => num(TIME_WEIGHT_RANGE),
         "time_weight" => num(TIME_WEIGHT_RANGE),
+        "road" => ROAD_ALLOWED.into(),
+        "road_seed" => "null (a new road each episode) or an integer in [0, 2^64)".into(),
+        "road_length_m" => num(iso8608::LENGTH_RANGE_M),
+        "obstacles" => OBSTACLES_ALLOWED.into(),
+        "road_toml" => "null or a string holding a whole road file (TOML)".into(),
         "a_brake_max_m_per_s2" | "a_drive_max_m_per_s2" => num(ACCEL_LIMIT_RANGE),
         "preview_horizon_m" => num(PREVIEW_HORIZON_RANGE_M),
         _ => return None,
@@ -756,6 +804,8 @@ pub struct EpisodeDraw {
     pub bump_spacing_m: f64,
     /// Initial speed of the episode (km/h).
     pub initial_speed_kmh: f64,
+    /// Seed of the episode's random road (0 when the road is not random).
+    pub road_seed: u64,
 }
 
 /// Everything `Simulation::new` depends on, compared to decide whether to rebuild.
@@ -767,4 +817,182 @@ pub(crate) struct BuildKey {
     road: [f64; 5],
     physics_step_s: f64,
     initial_speed_kmh: f64,
+    /// `road`, the drawn road seed, `road_length_m`, `obstacles`, `road_toml`.
+    roads: (String, u64, f64, Vec<ObstacleSpec>, Option<String>),
+}
+
+// ---- Roads (issue 11): the `road`, `road_seed`, `road_length_m`, `obstacles` and `road_toml`
+// settings, kept in one block.
+
+/// `road` value of the arc-bump series of the bump settings (the default).
+pub const ROAD_BUMPS: &str = "bumps";
+
+/// Default `road_length_m` (m): 200 m is 29 s at 25 km/h, 16 s at 45 km/h.
+pub const DEFAULT_ROAD_LENGTH_M: f64 = 200.0;
+
+/// What `road` accepts, in words.
+const ROAD_ALLOWED: &str = "one of \"bumps\" (the bump settings), \"flat\", \"iso8608:A\", \
+                            \"iso8608:B\", ..., \"iso8608:H\" (ISO 8608 classes A-H)";
+
+/// What `obstacles` accepts, in words.
+const OBSTACLES_ALLOWED: &str = "a list of obstacles, each a map with \"type\" one of \"arc\" \
+    (centre_x_m, height_m, width_m, tracks), \"hump\" (centre_x_m, height_m, ramp_length_m, \
+    top_length_m, tracks), \"cushion\" (centre_x_m, height_m, ramp_length_m, top_length_m, \
+    centre_y_m, width_y_m) or \"pothole\" (centre_x_m, depth_m, length_m, tracks); tracks one \
+    of \"both\" (default), \"left\", \"right\"";
+
+/// The kind of road of the `road` setting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum RoadKind {
+    /// The arc series of the bump settings.
+    Bumps,
+    /// Flat.
+    Flat,
+    /// ISO 8608 random, of a class.
+    Iso(RoadClass),
+}
+
+/// Smallest start x of an obstacle of the `obstacles` or `road_toml` settings (m): the front
+/// axle starts at x = 0, and the simulation needs a run-in of at least 1 m.
+const MIN_OBSTACLE_START_M: f64 = FIRST_BUMP_X_RANGE_M[0];
+
+impl EpisodeSettings {
+    /// The `road` setting parsed; `None` if it is not an allowed value.
+    pub(crate) fn road_kind(&self) -> Option<RoadKind> {
+        match self.road.as_str() {
+            ROAD_BUMPS => Some(RoadKind::Bumps),
+            "flat" => Some(RoadKind::Flat),
+            other => other
+                .strip_prefix("iso8608:")
+                .and_then(RoadClass::from_letter)
+                .map(RoadKind::Iso),
+        }
+    }
+
+    /// Whether the road is the bump settings' series alone (the versions before roads).
+    fn is_bump_series(&self) -> bool {
+        self.road == ROAD_BUMPS && self.obstacles.is_empty() && self.road_toml.is_none()
+    }
+
+    /// Checks the road settings and builds the road once (errors name the user's keys:
+    /// `road`, `road_length_m`, `obstacles[2].depth_m`, `road_toml.iso8608.class`, ...).
+    fn validate_road(&self) -> Result<(), CoreError> {
+        if self.road_kind().is_none() {
+            return Err(CoreError::invalid(
+                "road",
+                format!("{:?}", self.road),
+                ROAD_ALLOWED,
+            ));
+        }
+        let [llo, lhi] = iso8608::LENGTH_RANGE_M;
+        check_range("road_length_m", self.road_length_m, llo, lhi)?;
+        if self.road_toml.is_some() && !(self.road == ROAD_BUMPS && self.obstacles.is_empty()) {
+            return Err(CoreError::invalid(
+                "road_toml",
+                "given together with road or obstacles",
+                "either road_toml, or road and obstacles",
+            ));
+        }
+        if self.is_bump_series() {
+            // Checked by the bump settings' own rules above.
+            return Ok(());
+        }
+        let draw = EpisodeDraw {
+            bump_height_m: self.bump_height_m,
+            bump_spacing_m: self.bump_spacing_m,
+            initial_speed_kmh: self.initial_speed_kmh,
+            road_seed: self.road_seed.unwrap_or(0),
+        };
+        let road = self.road(&draw)?;
+        if let Some(first) = road.bumps().first()
+            && first.start_x() < MIN_OBSTACLE_START_M
+        {
+            let key = if self.road_toml.is_some() {
+                "road_toml"
+            } else {
+                "obstacles"
+            };
+            return Err(CoreError::invalid(
+                key,
+                format!("an obstacle starting at x = {}", first.start_x()),
+                format!(
+                    "obstacles starting at x >= {MIN_OBSTACLE_START_M} m (the front axle \
+                     starts at x = 0)"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The road of these settings and draw. Errors of a road file are named
+    /// `road_toml.<field>`, those of an obstacle `obstacles[k].<field>`.
+    pub(crate) fn road(&self, draw: &EpisodeDraw) -> Result<Road, CoreError> {
+        if let Some(text) = &self.road_toml {
+            return Road::from_toml_str(text).map_err(|e| match e {
+                CoreError::InvalidValue {
+                    field,
+                    value,
+                    allowed,
+                } => CoreError::InvalidValue {
+                    field: format!("road_toml.{field}"),
+                    value,
+                    allowed,
+                },
+                CoreError::Parse { message, .. } => CoreError::Parse {
+                    what: "road_toml (a road file)".into(),
+                    message,
+                },
+                other => other,
+            });
+        }
+        let flat = RoadConfig::flat();
+        let mut config = match self.road_kind() {
+            Some(RoadKind::Bumps) | None => self.road_config(draw),
+            Some(RoadKind::Flat) => RoadConfig {
+                end_x_m: self.obstacles.is_empty().then_some(self.road_length_m),
+                ..flat
+            },
+            Some(RoadKind::Iso(class)) => RoadConfig {
+                iso8608: Some(Iso8608Spec {
+                    class,
+                    seed: draw.road_seed,
+                    length_m: self.road_length_m,
+                }),
+                ..flat
+            },
+        };
+        config.obstacles = self.obstacles.clone();
+        Road::from_config(&config).map_err(|e| match e {
+            CoreError::InvalidValue {
+                field,
+                value,
+                allowed,
+            } => CoreError::InvalidValue {
+                field: match field.strip_prefix("obstacle[") {
+                    Some(rest) => format!("obstacles[{rest}"),
+                    None if field == "iso8608.length_m" => "road_length_m".into(),
+                    None => field,
+                },
+                value: match value.strip_prefix("start x") {
+                    Some(rest) => format!("start x{}", rest.replace("obstacle[", "obstacles[")),
+                    None => value,
+                },
+                allowed,
+            },
+            other => other,
+        })
+    }
+
+    /// The run-in of the simulation on `road`: the bump series keeps `first_bump_x_m`, bit
+    /// for bit; on other roads the front axle starts at x = 0 (the first obstacle's start),
+    /// or `first_bump_x_m` before x = 0 on a road without obstacles.
+    pub(crate) fn run_in_for(&self, road: &Road) -> f64 {
+        if self.is_bump_series() {
+            self.first_bump_x_m
+        } else {
+            road.bumps()
+                .first()
+                .map_or(self.first_bump_x_m, |o| o.start_x())
+        }
+    }
 }
