@@ -265,11 +265,27 @@ fn roll(sim: &Simulation) -> (f64, f64) {
 
 /// Largest |roll| and |roll rate| while driving over `road` at 25 km/h with the cruise torque.
 fn max_roll(road: &Road) -> (f64, f64) {
+    let (angle, rate, _) = drive(&VehicleConfig::paper_default(), road);
+    (angle, rate)
+}
+
+/// Largest |roll| (rad) and |roll rate| (rad/s) of `vehicle` driven over `road` at 25 km/h
+/// with the cruise torque, and its CG vertical acceleration trace (m/s^2).
+fn drive(vehicle: &VehicleConfig, road: &Road) -> (f64, f64, Vec<f64>) {
+    let (angle, rate, accel, _) = drive_travel(vehicle, road);
+    (angle, rate, accel)
+}
+
+/// As [`drive`], with the largest |left - right| suspension travel at the front and the rear
+/// axle (m).
+fn drive_travel(vehicle: &VehicleConfig, road: &Road) -> (f64, f64, Vec<f64>, [f64; 2]) {
     let settings = SimSettings {
         run_in_m: 5.0,
         ..SimSettings::default()
     };
-    let mut sim = Simulation::new(&VehicleConfig::paper_default(), road, &settings).unwrap();
+    let mut sim = Simulation::new(vehicle, road, &settings).unwrap();
+    let mut accel = Vec::new();
+    let mut differential = [0.0f64; 2];
     let (mut angle, mut rate): (f64, f64) = (0.0, 0.0);
     // 12 m past the start at 6.9 m/s: both axles over the obstacle, and a roll period after.
     for _ in 0..2500 {
@@ -277,8 +293,13 @@ fn max_roll(road: &Road) -> (f64, f64) {
         let (a, r) = roll(&sim);
         angle = angle.max(a.abs());
         rate = rate.max(r.abs());
+        let o = sim.outputs();
+        accel.push(o.cg_accel_z);
+        let t = o.suspension_travel;
+        differential[0] = differential[0].max((t[0] - t[1]).abs());
+        differential[1] = differential[1].max((t[2] - t[3]).abs());
     }
-    (angle, rate)
+    (angle, rate, accel, differential)
 }
 
 #[test]
@@ -312,5 +333,68 @@ fn one_sided_obstacle_excites_roll_symmetric_does_not() {
             angle > 1e-3 && rate > 1e-2,
             "{name}: {angle} rad, {rate} rad/s"
         );
+    }
+}
+
+#[test]
+fn anti_roll_bars_resist_one_sided_travel_and_leave_heave_alone() {
+    let bars = |front: f64, rear: f64| {
+        let mut v = VehicleConfig::paper_default();
+        v.front.anti_roll_bar_n_m_per_rad = front;
+        v.rear.anti_roll_bar_n_m_per_rad = rear;
+        v.validate().unwrap();
+        v
+    };
+    let plain = VehicleConfig::paper_default();
+    // About the leaf springs' own roll stiffness (21 kN m/rad), and 4 times the torsion bars'.
+    let (front_bar, rear_bar) = (bars(20_000.0, 0.0), bars(0.0, 20_000.0));
+    // Symmetric hump: the bars' twist stays zero, so the response is the plain vehicle's
+    // (to rounding: the twist is theta_l + theta_r of mirrored arms).
+    let sym = road(HUMP);
+    let (_, _, a_plain) = drive(&plain, &sym);
+    for v in [&front_bar, &rear_bar] {
+        let (_, _, a_bars) = drive(v, &sym);
+        let diff = a_plain
+            .iter()
+            .zip(&a_bars)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let peak = a_plain.iter().map(|a| a.abs()).fold(0.0, f64::max);
+        assert!(
+            peak > 1.0 && diff < 1e-9 * peak,
+            "peak {peak}, difference {diff}"
+        );
+    }
+    // One-sided hump: a bar resists the left-right travel difference at its axle. (It also
+    // makes the body follow the road's roll more closely: roll stiffness is no comfort aid
+    // on one-sided inputs.) Quasi-statically, with one axle's wheels on a one-sided step
+    // theta, that axle's roll deflection is theta K_other / (K_own + K_other). With roll
+    // stiffnesses K_f ~ 58 kN m/rad (wheel rate k_f / 0.35^2 over a 1.7 m track) and K_r =
+    // 21 kN m/rad (leaves), the rear bar (+20 kN m/rad) should cut the rear deflection to
+    // about 0.8 of the plain one, the front bar (about 4x the torsion bars) the front one to
+    // well under 0.5; measured (dynamic) 0.87 and 0.33. The checks ask for the direction with
+    // a margin far above rounding: at least 5%.
+    let one_sided = road(&HUMP.replace(
+        "top_length_m = 2.5\n",
+        "top_length_m = 2.5\ntracks = \"left\"\n",
+    ));
+    let (roll_plain, _, _, d_plain) = drive_travel(&plain, &one_sided);
+    let (roll_front, _, _, d_front) = drive_travel(&front_bar, &one_sided);
+    let (roll_rear, _, _, d_rear) = drive_travel(&rear_bar, &one_sided);
+    eprintln!(
+        "one-sided hump: roll {roll_plain:.4} / {roll_front:.4} / {roll_rear:.4} rad, \
+         front travel difference {:.4} / {:.4} m, rear {:.4} / {:.4} m (plain / front bar / \
+         rear bar)",
+        d_plain[0], d_front[0], d_plain[1], d_rear[1]
+    );
+    assert!(d_front[0] < 0.95 * d_plain[0], "{d_front:?} vs {d_plain:?}");
+    assert!(d_rear[1] < 0.95 * d_plain[1], "{d_rear:?} vs {d_plain:?}");
+    let mut bad = VehicleConfig::paper_default();
+    bad.front.anti_roll_bar_n_m_per_rad = -1.0;
+    match bad.validate() {
+        Err(CoreError::InvalidValue { field, .. }) => {
+            assert_eq!(field, "front.anti_roll_bar_n_m_per_rad")
+        }
+        other => panic!("{other:?}"),
     }
 }

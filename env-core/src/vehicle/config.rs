@@ -101,6 +101,13 @@ pub struct FrontConfig {
     pub damper_lower_m: Point,
     /// Steering rack mass, kg.
     pub steering_rack_mass_kg: f64,
+    /// Front anti-roll bar: torsional stiffness of the bar between the two lower arms, N m per
+    /// rad of twist, the twist being the difference of the two arms' wheel-up rotations (the
+    /// bar's levers on the lower arms, so it acts with the arms' own motion ratio, like the
+    /// torsion bars). 0 (the default): no bar. It adds nothing in heave and pitch, and
+    /// 2 x this to the front roll stiffness at the arm pivots.
+    #[serde(default)]
+    pub anti_roll_bar_n_m_per_rad: f64,
     /// Stiffness holding the steering rack straight (steering wheel held), N/m.
     pub steering_rack_stiffness_n_per_m: f64,
     /// Damping of the steering rack, N s/m.
@@ -131,6 +138,12 @@ pub struct RearConfig {
     pub axle_mass_kg: f64,
     /// Axle principal inertia about its CG, kg m^2.
     pub axle_inertia_kg_m2: [f64; 3],
+    /// Rear anti-roll bar: roll stiffness it adds between the axle and the chassis, N m per
+    /// rad of axle roll relative to the chassis (the leaf springs give
+    /// leaf_spring_rate x leaf_spring_track^2 / 2, 21 kN m/rad for the paper's vehicle).
+    /// 0 (the default): no bar.
+    #[serde(default)]
+    pub anti_roll_bar_n_m_per_rad: f64,
 }
 
 /// A wheel (rim and tyre) body.
@@ -331,6 +344,18 @@ impl VehicleConfig {
             1.0e7,
         )?;
         r("rear.leaf_spring_track_m", rr.leaf_spring_track_m, 0.1, 4.0)?;
+        r(
+            "front.anti_roll_bar_n_m_per_rad",
+            f.anti_roll_bar_n_m_per_rad,
+            0.0,
+            1.0e6,
+        )?;
+        r(
+            "rear.anti_roll_bar_n_m_per_rad",
+            rr.anti_roll_bar_n_m_per_rad,
+            0.0,
+            1.0e6,
+        )?;
         r(
             "rear.wind_up_stiffness_n_m_per_rad",
             rr.wind_up_stiffness_n_m_per_rad,

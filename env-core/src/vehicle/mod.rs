@@ -298,6 +298,10 @@ impl VehicleModel {
         let s = rr.leaf_spring_track_m;
         b.add_joint_spring_damper(heave, 0, 2.0 * k_leaf, 0.0, 0.0, 0.0)?;
         b.add_joint_spring_damper(roll, 0, 0.5 * k_leaf * s * s, 0.0, 0.0, 0.0)?;
+        if rr.anti_roll_bar_n_m_per_rad > 0.0 {
+            // Without a bar no element at all: the vehicles before bars stay bit for bit.
+            b.add_joint_spring_damper(roll, 0, rr.anti_roll_bar_n_m_per_rad, 0.0, 0.0, 0.0)?;
+        }
         b.add_joint_spring_damper(
             axle,
             0,
@@ -496,6 +500,16 @@ impl VehicleModel {
             .apply_joint_force(self.arm_coord[1], self.preload[1]);
         self.model
             .apply_joint_force(self.heave_coord, self.preload[2]);
+        let k_arb = self.cfg.front.anti_roll_bar_n_m_per_rad;
+        if k_arb > 0.0 {
+            // Both arm pivots turn about +x: wheel up is +theta on the left, -theta on the
+            // right, so the bar's twist is theta_l + theta_r (0 in heave, the design position
+            // being symmetric) and its energy k twist^2 / 2.
+            let z = self.model.coordinates();
+            let torque = -k_arb * (z[self.arm_coord[0]] + z[self.arm_coord[1]]);
+            self.model.apply_joint_force(self.arm_coord[0], torque);
+            self.model.apply_joint_force(self.arm_coord[1], torque);
+        }
         if let Some(d) = &self.driveline {
             let z_dot = self.model.velocities();
             let spins = self.spin_coord.map(|k| z_dot[k]);
