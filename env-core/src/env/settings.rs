@@ -11,7 +11,7 @@ use crate::CoreError;
 use crate::error::check_range;
 use crate::iso8608::{self, Iso8608Spec, RoadClass};
 use crate::road::{BumpSeries, ObstacleSpec, Road, RoadConfig};
-use crate::sim::SimSettings;
+use crate::sim::{Integrator, SimSettings};
 use crate::vehicle::VehicleConfig;
 
 /// Dotted vehicle path of the front torsion-bar stiffness, the paper's k_f (N m/rad).
@@ -186,7 +186,10 @@ pub struct EpisodeSettings {
     /// measure of the reward. Default 10.
     pub comfort_scale_m_per_s2: f64,
     /// v1: the time weight w_time (per s), in [0, 100]: the reward per step is
-    /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.2.
+    /// `-(increment of measure / a_ref + w_time * dt)`. Default 0.14: the slope of the
+    /// constant-speed curve (mean peak / a_ref against episode time) at the paper's 25 km/h, so
+    /// that 25 km/h is the best cruise on the paper's road (0.2, the first value, made it
+    /// 30-40 km/h, where speed planning has the least room).
     pub time_weight_per_s: f64,
 
     // ---- Roads (issue 11): `road`, `road_seed`, `road_length_m`, `obstacles`, `road_toml`.
@@ -208,6 +211,10 @@ pub struct EpisodeSettings {
     /// A whole road file (TOML text, see `RoadConfig`) instead of `road` and `obstacles`; the
     /// front axle starts at x = 0 (its obstacles start at x >= 3 m).
     pub road_toml: Option<String>,
+    /// The fixed-step integrator of the physics: `rk4` (v0's default, kept bit for bit) or
+    /// `heun` (v1's default: the accuracy contract at half the evaluations). `physics_step_s`
+    /// is checked against this method's stability region at reset.
+    pub integrator: Integrator,
 }
 
 impl Default for EpisodeSettings {
@@ -239,7 +246,8 @@ impl Default for EpisodeSettings {
             env_version: EnvVersion::V0,
             min_speed_kmh: 0.0,
             comfort_scale_m_per_s2: 10.0,
-            time_weight_per_s: 0.2,
+            time_weight_per_s: 0.14,
+            integrator: Integrator::Rk4,
             road: ROAD_BUMPS.into(),
             road_seed: None,
             road_length_m: DEFAULT_ROAD_LENGTH_M,
@@ -251,8 +259,8 @@ impl Default for EpisodeSettings {
 
 impl EpisodeSettings {
     /// The defaults of `version`: v0's are [`EpisodeSettings::default`]; v1 changes the action
-    /// limits to a symmetric 2 m/s^2, the speed floor to 5 km/h and the reward measure to
-    /// `peak`.
+    /// limits to a symmetric 2 m/s^2, the speed floor to 5 km/h, the reward measure to `peak`
+    /// and the integrator to Heun.
     pub fn defaults_for(version: EnvVersion) -> Self {
         match version {
             EnvVersion::V0 => Self::default(),
@@ -262,6 +270,7 @@ impl EpisodeSettings {
                 a_drive_max_m_per_s2: 2.0,
                 min_speed_kmh: 5.0,
                 reward_measure: RewardMeasure::Peak,
+                integrator: Integrator::Heun2,
                 ..Self::default()
             },
         }
@@ -433,6 +442,12 @@ impl EpisodeSettings {
             ));
         }
         self.validate_road()?;
+        if self.integrator.setting_name().is_none() {
+            return Err(setting_refusal(
+                "integrator",
+                format!("{:?}", self.integrator),
+            ));
+        }
         self.vehicle_config()?;
         Ok(())
     }
@@ -590,6 +605,7 @@ impl EpisodeSettings {
                 self.obstacles.clone(),
                 self.road_toml.clone(),
             ),
+            integrator: self.integrator,
         }
     }
 
@@ -617,6 +633,7 @@ impl EpisodeSettings {
             initial_speed_m_per_s: draw.initial_speed_kmh / 3.6,
             run_in_m: self.first_bump_x_m,
             // (`run_in_for` corrects it for the roads of the `road` settings.)
+            integrator: self.integrator,
         }
     }
 }
@@ -679,6 +696,12 @@ pub fn setting_allowed(key: &str) -> Option<String> {
         "road_toml" => "null or a string holding a whole road file (TOML)".into(),
         "a_brake_max_m_per_s2" | "a_drive_max_m_per_s2" => num(ACCEL_LIMIT_RANGE),
         "preview_horizon_m" => num(PREVIEW_HORIZON_RANGE_M),
+        "integrator" => format!(
+            "one of {}",
+            Integrator::SETTING_VALUES
+                .map(|v| format!("\"{v}\""))
+                .join(", ")
+        ),
         _ => return None,
     })
 }
@@ -819,6 +842,7 @@ pub(crate) struct BuildKey {
     initial_speed_kmh: f64,
     /// `road`, the drawn road seed, `road_length_m`, `obstacles`, `road_toml`.
     roads: (String, u64, f64, Vec<ObstacleSpec>, Option<String>),
+    integrator: Integrator,
 }
 
 // ---- Roads (issue 11): the `road`, `road_seed`, `road_length_m`, `obstacles` and `road_toml`
