@@ -1,7 +1,8 @@
 //! # ridegym-core
 //!
 //! The physics of ridegym: a general semi-recursive multibody engine ([`multibody`]), the
-//! paper's 16-DOF vehicle built on it ([`vehicle`]), the speed-bump road ([`road`]), the
+//! paper's 16-DOF vehicle built on it ([`vehicle`]), the two-track road of bumps, obstacles and
+//! ISO 8608 random profiles ([`road`], [`iso8608`]), the
 //! rigid-disc radial tyre ([`tyre`]), the driveline ([`driveline`]), fixed-step integration and
 //! measured outputs ([`sim`]), the step-size stability check ([`stability`]) and ride-comfort metrics ([`comfort`]).
 //!

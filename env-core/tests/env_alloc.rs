@@ -33,6 +33,44 @@ static GLOBAL: Counting = Counting;
 fn main() {
     env_and_serial_vec_env_steps_do_not_allocate();
     println!("env_and_serial_vec_env_steps_do_not_allocate ... ok");
+    random_road_with_obstacles_steps_do_not_allocate();
+    println!("random_road_with_obstacles_steps_do_not_allocate ... ok");
+}
+
+/// The random profile and the obstacles are laid into the tracks' polylines at reset; the
+/// contact search in the step only reads them.
+fn random_road_with_obstacles_steps_do_not_allocate() {
+    let settings = EpisodeSettings {
+        road: "iso8608:C".into(),
+        road_seed: Some(1),
+        road_length_m: 60.0,
+        first_bump_x_m: 3.0,
+        initial_speed_kmh: 40.0,
+        obstacles: serde_json::from_str(
+            r#"[{"type": "pothole", "centre_x_m": 4.0, "depth_m": 0.05, "length_m": 0.4,
+                 "tracks": "left"},
+                {"type": "arc", "centre_x_m": 6.0, "height_m": 0.06, "width_m": 0.4}]"#,
+        )
+        .expect("obstacles"),
+        ..EpisodeSettings::default()
+    };
+    let mut env = Env::new(settings, 0).expect("valid");
+    // Three warm-up steps: the second step of the first such env in the process allocates
+    // once (measured; with other envs run first it does not, so it is a one-time lazy
+    // initialisation, not the step's).
+    for _ in 0..3 {
+        env.step(0.0).expect("warm-up");
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    // 1 s at 40 km/h from x = 3.3 m: over the pothole, the sampled arc and the random road.
+    for _ in 0..10 {
+        env.step(0.0).expect("step");
+    }
+    assert_eq!(
+        ALLOCS.load(Ordering::Relaxed) - before,
+        0,
+        "Env::step on a random road allocated"
+    );
 }
 
 fn env_and_serial_vec_env_steps_do_not_allocate() {

@@ -50,7 +50,10 @@ fn v1_defaults_are_the_specs() {
     assert_eq!((s.a_brake_max_m_per_s2, s.a_drive_max_m_per_s2), (2.0, 2.0));
     assert_eq!(s.min_speed_kmh, 5.0);
     assert_eq!(s.reward_measure, RewardMeasure::Peak);
-    assert_eq!((s.comfort_scale_m_per_s2, s.time_weight_per_s), (10.0, 0.14));
+    assert_eq!(
+        (s.comfort_scale_m_per_s2, s.time_weight_per_s),
+        (10.0, 0.14)
+    );
     // Symmetric: zero-mean exploration does not brake on average.
     assert_eq!(s.accel_of_action(-0.5), -s.accel_of_action(0.5));
     // v0 keeps its own.
