@@ -190,7 +190,7 @@ pub fn generate_periodic(
     let phasor = |phi: f64| Complex::from_polar(1.0, phi);
     for k in 1..n.div_ceil(2) {
         let nk = k as f64 * dn;
-        if nk < GENERATED_BAND[0] || nk > GENERATED_BAND[1] {
+        if !(GENERATED_BAND[0]..=GENERATED_BAND[1]).contains(&nk) {
             continue;
         }
         let amp = (2.0 * class.gd(nk) * dn).sqrt();

@@ -558,7 +558,7 @@ impl Polyline {
         let below = cz < self.height(cx);
         let signed = if below { -dist } else { dist };
         let penetration = radius - signed;
-        if !(penetration > 0.0) {
+        if penetration <= 0.0 {
             return None;
         }
         let (nx, nz) = if dist > 1e-12 {
