@@ -209,26 +209,9 @@ def test_resume_after_interruption_continues_from_the_checkpoint(tmp_path: Path,
     state = json.loads((run / "checkpoints" / state_dir / "state.json").read_text())
     at = state["env_steps"]
     assert at >= 128 and at % 64 == 0  # PPO resumes at a rollout boundary
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "ridegym.rl",
-            "train",
-            "--algo",
-            "ppo",
-            "--seed",
-            "4",
-            "--out",
-            str(tmp_path),
-            "--resume",
-            "--no-progress",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr
+    resumed = _cli(tmp_path, "--resume")
+    _, resumed_err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, resumed_err
     meta = json.loads((run / "meta.json").read_text())
     assert meta["env_steps"] == 640 and meta["status"] == "done"
     steps = [int(r["env_steps"]) for r in _index(run)]
