@@ -284,10 +284,13 @@ def test_shipped_hyperparameter_files_are_valid_for_every_algorithm() -> None:
     from ridegym.rl import ENV_VERSION_SETTINGS
     from ridegym.rl import hyperparams_schema as hps
 
+    assert DEFAULT_ENV_ID in ENV_VERSION_SETTINGS
     for algo in hps.ALGOS:
-        hp = hps.validate(algo, hps.load(algo, DEFAULT_ENV_ID))
-        assert hp["n_envs"] >= 1
-        assert DEFAULT_ENV_ID in ENV_VERSION_SETTINGS
+        for env_id in ENV_VERSION_SETTINGS:
+            hp = hps.validate(algo, hps.load(algo, env_id))
+            assert hp["n_timesteps"] >= 1
+            # SB3's vectorised envs, or the evolution strategy's population.
+            assert hp.get("n_envs", hp.get("popsize", 0)) >= 1
 
 
 def test_policy_refuses_another_env_version(tmp_path: Path) -> None:

@@ -43,17 +43,23 @@ __all__ = ["add_arguments", "compare", "find_runs", "run"]
 
 
 def find_runs(paths: Sequence[str | Path]) -> dict[str, list[Path]]:
-    """Run directories (with ``model.zip``) under ``paths`` grouped by algorithm (``meta.json``'s
-    "algo", else the name before ``-seed``), each group sorted."""
+    """Run directories (with ``model.zip``, or ``model.json`` for CMA-ES) under ``paths``,
+    grouped by algorithm (``meta.json``'s "algo", else the name before ``-seed``), each group
+    sorted."""
+
+    def is_run(d: Path) -> bool:
+        return (d / "model.zip").exists() or (d / "model.json").exists()
+
     found: list[Path] = []
     for p in map(Path, paths):
-        if (p / "model.zip").exists():
+        if is_run(p):
             found.append(p)
         elif p.is_dir():
-            found += sorted(d for d in p.iterdir() if (d / "model.zip").exists())
+            found += sorted(d for d in p.iterdir() if is_run(d))
         else:
             raise SystemExit(
-                f"--runs: {p} is neither a run directory (with model.zip) nor a folder of them"
+                f"--runs: {p} is neither a run directory (with model.zip or model.json) "
+                "nor a folder of them"
             )
     groups: dict[str, list[Path]] = {}
     for d in found:

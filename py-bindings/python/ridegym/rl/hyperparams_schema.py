@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "cmaes")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu")
 
 
@@ -197,6 +197,26 @@ SCHEMAS: dict[str, dict[str, Check]] = {
         "noise_type": _choice("normal", "none"),
         "noise_std": _float(0.0),
     },
+}
+
+
+def _layer_widths(v: Any) -> str | None:
+    ok = isinstance(v, list) and all(
+        isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 256 for n in v
+    )
+    return None if ok else "a list of hidden layer widths in [1, 256] (may be empty: linear)"
+
+
+#: The evolution strategy's keys (ridegym.rl.es), not SB3 arguments.
+SCHEMAS["cmaes"] = {
+    "n_timesteps": _int(1),
+    "env_kwargs": _mapping,
+    "net_arch": _layer_widths,
+    "popsize": _int(2, 1024),
+    "sigma0": _float(0.0, 10.0, lo_open=True),
+    "episodes_per_generation": _int(1, 256),
+    "train_episodes": _choice("env", "random"),
+    "diagonal": _bool,
 }
 
 

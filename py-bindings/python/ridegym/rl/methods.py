@@ -15,7 +15,6 @@ preview controller plans with v1's [-2, +2] (see :mod:`ridegym.rl.preview`).
 from __future__ import annotations
 
 import importlib
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -28,6 +27,7 @@ import numpy as np
 from .._settings import resolve
 from ..envs import OBSERVATION_FIELDS, SpeedBumpsVectorEnv
 from .episodes import Episode
+from .policy import EnvVersionMismatch
 
 __all__ = [
     "PLANNING_ACCEL_LIMITS",
@@ -442,112 +442,20 @@ def rollout(
 # --- learned policies -----------------------------------------------------------------------
 
 
-def _rltrain_policy() -> Any:
-    """rltrain's ``ridegym.rl.policy`` module, or None before its branch is merged (imported
-    by name so that type checking does not depend on it)."""
-    try:
-        return importlib.import_module("ridegym.rl.policy")
-    except ImportError:
-        return None
-
-
-class _LocalEnvVersionMismatch(ValueError):
-    """A learned model was trained for another env id than the one it is asked to act on."""
-
-
-# rltrain's exception when it exists, so that one type is raised whoever loads the model.
-EnvVersionMismatch: type[ValueError] = getattr(
-    _rltrain_policy(), "EnvVersionMismatch", _LocalEnvVersionMismatch
-)
-
-
-class _Sb3Policy:
-    """Local shim until ``ridegym.rl.policy.load`` exists: an SB3 zip (+ its
-    ``vecnormalize.pkl``) acting on raw observations."""
-
-    def __init__(
-        self,
-        model: Any,
-        obs_rms: Any,
-        clip_obs: float,
-        epsilon: float,
-        env_id: str,
-        meta: dict[str, Any],
-    ) -> None:
-        self.model, self.obs_rms, self.clip_obs, self.epsilon = model, obs_rms, clip_obs, epsilon
-        self.env_id, self.meta = env_id, meta
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation, dtype=np.float32)
-        if self.obs_rms is not None:
-            obs = np.clip(
-                (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
-                -self.clip_obs,
-                self.clip_obs,
-            ).astype(np.float32)
-        return self.model.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
-        )
-
-
 def load_learned(path: str | Path, *, expected_env_id: str | None = None) -> Any:
-    """A learned policy from a run directory or an SB3 zip: ``ridegym.rl.policy.load`` when it
-    exists (rltrain's), else a local shim. Refuses (``EnvVersionMismatch``) a model trained for
-    another env id than ``expected_env_id``."""
-    path = Path(path)
-    _policy = _rltrain_policy()
-    if _policy is not None and hasattr(_policy, "load"):
-        pol = _policy.load(path, env_id=None)
-    else:
-        zip_path = path / "model.zip" if path.is_dir() else path
-        # A run's meta.json is next to model.zip, or one up from checkpoints/step_N.zip.
-        metas = [d / "meta.json" for d in (zip_path.parent, zip_path.parent.parent)]
-        meta_path = next((m for m in metas if m.exists()), None)
-        meta = json.loads(meta_path.read_text()) if meta_path is not None else {}
-        env_id = meta.get("env_id", default_env_id())
-        from stable_baselines3.common.base_class import BaseAlgorithm
-        from stable_baselines3.common.save_util import load_from_zip_file
+    """A learned policy from a run directory, an SB3 zip or an MLP document
+    (:func:`ridegym.rl.policy.load`). Refuses (``EnvVersionMismatch``) a model trained for
+    another env id than ``expected_env_id``, naming the way out."""
+    from .policy import load
 
-        data, _, _ = load_from_zip_file(zip_path, device="cpu")
-        algo_name = (meta.get("algo") or _algo_of(data or {})).upper()
-        import stable_baselines3 as sb3
-
-        algo: type[BaseAlgorithm] = getattr(sb3, algo_name)
-        model = algo.load(zip_path, device="cpu")
-        vn = (
-            zip_path.with_name(zip_path.stem.replace("model", "vecnormalize") + ".pkl")
-            if zip_path.stem == "model"
-            else zip_path.with_name(zip_path.stem + "_vecnormalize.pkl")
-        )
-        obs_rms, clip_obs, eps = None, 10.0, 1e-8
-        if vn.exists():
-            import pickle
-
-            with open(vn, "rb") as f:
-                norm = pickle.load(f)
-            if getattr(norm, "norm_obs", False):
-                obs_rms, clip_obs, eps = norm.obs_rms, float(norm.clip_obs), float(norm.epsilon)
-        pol = _Sb3Policy(model, obs_rms, clip_obs, eps, env_id, meta)
-    if expected_env_id is not None and getattr(pol, "env_id", expected_env_id) != expected_env_id:
+    pol = load(path, env_id=None)
+    if expected_env_id is not None and pol.env_id != expected_env_id:
         raise EnvVersionMismatch(
             f"{path}: this model was trained for {pol.env_id!r}, but the comparison runs "
             f"learned policies on {expected_env_id!r}; "
             f"retrain it on {expected_env_id!r} (ridegym-rl train) or pass --env-id {pol.env_id}"
         )
     return pol
-
-
-def _algo_of(data: dict[str, Any]) -> str:
-    for name in ("PPO", "SAC", "TD3", "A2C", "DDPG", "DQN"):
-        if name.lower() in json.dumps(str(data.get("policy_class", ""))).lower():
-            return name
-    return "PPO"
 
 
 # --- the constant-speed curve ----------------------------------------------------------------

@@ -106,6 +106,8 @@ def load(path: str | Path, env_id: str | None = None) -> LearnedPolicy:
     """The policy of a run directory, model zip or exported MLP JSON. ``env_id``: raise
     :class:`EnvVersionMismatch` unless the policy was trained for it."""
     p = Path(path)
+    if p.is_dir() and (p / "model.json").is_file() and not (p / "model.zip").exists():
+        p = p / "model.json"  # a CMA-ES run (ridegym.rl.es) saves its policy as an MLP document
     if p.suffix == ".json":
         pol = load_mlp(p)
     else:

@@ -1,4 +1,5 @@
-"""``ridegym-rl train``: stable-baselines3 PPO, SAC or TD3 on the native ``ridegym.sb3.VecEnv``.
+"""``ridegym-rl train``: stable-baselines3 PPO, SAC or TD3 on the native ``ridegym.sb3.VecEnv``,
+or CMA-ES over an MLP policy (``--algo cmaes``, :mod:`ridegym.rl.es`).
 
 Everything the run needs is checked before training starts (algorithm, hyperparameter file,
 env settings: :func:`prepare`); bad input raises :class:`UsageError` (exit code 2).
@@ -70,7 +71,7 @@ class RunConfig:
 
 
 def add_arguments(p: Any) -> None:
-    p.add_argument("--algo", required=True, help="ppo, sac or td3")
+    p.add_argument("--algo", required=True, help="ppo, sac, td3, or cmaes (an evolution strategy)")
     p.add_argument(
         "--seed", type=int, default=0, help=f"training seed, in [0, {TRAINING_SEED_LIMIT})"
     )
@@ -807,7 +808,12 @@ def run(args: Any, argv: list[str] | None = None) -> int:
         print(f"ridegym-rl train: error: {e}", file=sys.stderr)
         return 2
     try:
-        out = Trainer(cfg).run()
+        if cfg.algo == "cmaes":
+            from .es import EsTrainer
+
+            out = EsTrainer(cfg).run()
+        else:
+            out = Trainer(cfg).run()
     except UsageError as e:
         print(f"ridegym-rl train: error: {e}", file=sys.stderr)
         return 2

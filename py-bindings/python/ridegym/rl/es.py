@@ -1,0 +1,355 @@
+"""``ridegym-rl train --algo cmaes``: an evolution strategy, CMA-ES (Hansen's, the ``cma``
+package) over the weights of a small MLP acting on the env's raw observations.
+
+Why a second learner family beside SB3's PPO, SAC and TD3: the episode return of SpeedBumps-v1
+is a telescoped sum (README: the mean bump peak over a_ref plus w_time times the traverse
+time) of about 100 control steps, most of whose rewards are zero until a peak grows. Policy
+gradients must assign that credit through a discounted value function, and on v1 PPO drifts
+(the comparison report: -2.3 % against the constant-speed curve). An evolution strategy
+optimises the undiscounted return of whole deterministic episodes directly, with no value
+function, which is what this env asks for. It is a standard RL baseline (Salimans et al.
+2017, "Evolution Strategies as a Scalable Alternative to Reinforcement Learning"; Mania et al.
+2018, random search for linear policies).
+
+- **Fitness** of a candidate: its mean undiscounted return over the generation's training
+  episodes, the same episodes for every candidate (common random numbers, so the ranking
+  compares policies, not roads). ``train_episodes: env`` uses the env's own settings (the
+  default SpeedBumps-v1 episode is deterministic: the paper's road at 25 km/h);
+  ``train_episodes: random`` draws ``episodes_per_generation`` episodes a generation from the
+  held-out random set's ranges (:data:`ridegym.rl.episodes.RANDOM_RANGES`) with training
+  seeds, the distribution the preview controller is tuned on.
+- **Policy**: deterministic, ``tanh`` hidden layers and a ``tanh`` output in [-1, 1]. The saved
+  model is the search distribution's mean (less noisy than the best sample), written as
+  ``ridegym-mlp-1`` JSON (``model.json``), the shipped pretrained policy's format, so
+  ``compare``, ``evaluate``, :func:`ridegym.rl.pretrained` and the Rust ``MlpPolicy`` read it.
+- **Budget**: env steps (every control step of every candidate counts, as for SB3) or wall
+  seconds, checked after each generation; a generation is never half-counted.
+- **Checkpoints and resume**: every checkpoint writes ``checkpoints/step_<N>.json`` (listed in
+  ``index.csv``) and the resume state (the pickled CMA-ES, the episode RNG, the counters);
+  Ctrl-C or SIGTERM stops after the current generation's evaluation is discarded, so resume
+  continues from the last complete generation with nothing counted twice.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import pickle
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import TRAINING_SEED_LIMIT
+from .episodes import COMPARISON_PHYSICS, RANDOM_RANGES
+from .policy import MLP_FORMAT, _f32
+from .train import (
+    _STOP_SIGNALS,
+    Trainer,
+    _raise_interrupt,
+    _signals_deferred,
+    _write_json,
+)
+
+__all__ = ["EsTrainer", "MlpShape"]
+
+
+class MlpShape:
+    """The layer sizes of a flat weight vector: ``obs_dim -> net_arch... -> 1``."""
+
+    def __init__(self, obs_dim: int, net_arch: list[int]) -> None:
+        self.sizes = [obs_dim, *net_arch, 1]
+        self.n_params = sum((a + 1) * b for a, b in zip(self.sizes, self.sizes[1:], strict=False))
+
+    def layers(self, theta: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(weight (..., out, in), bias (..., out)) per layer of one vector or a batch."""
+        theta = np.asarray(theta, dtype=np.float64)
+        lead = theta.shape[:-1]
+        out, i = [], 0
+        for a, b in zip(self.sizes, self.sizes[1:], strict=False):
+            w = theta[..., i : i + a * b].reshape(*lead, b, a)
+            i += a * b
+            out.append((w, theta[..., i : i + b]))
+            i += b
+        return out
+
+    def act(self, thetas: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Actions (n,) of n sub-envs, sub-env i acting with ``thetas[i]`` on ``obs[i]``."""
+        h = np.asarray(obs, dtype=np.float64)
+        for w, b in self.layers(thetas):
+            h = np.tanh(np.einsum("noi,ni->no", w, h) + b)
+        return h[:, 0]
+
+    def document(self, theta: np.ndarray, env_id: str, obs_fields: list[str]) -> dict[str, Any]:
+        """The ``ridegym-mlp-1`` document of one weight vector (float32 weights: the export
+        format's precision; the forward pass is float64 either way)."""
+        return {
+            "format": MLP_FORMAT,
+            "env_id": env_id,
+            "algo": "cmaes",
+            "obs_fields": obs_fields,
+            "obs_norm": None,
+            "layers": [
+                {"weight": _f32(w), "bias": _f32(b), "activation": "tanh"}
+                for w, b in self.layers(theta)
+            ],
+            "output": "identity",  # the last layer's tanh already bounds it to [-1, 1]
+            "action_low": [-1.0],
+            "action_high": [1.0],
+        }
+
+
+def _obs_fields(env_id: str) -> list[str]:
+    import ridegym
+
+    return list(
+        ridegym.OBSERVATION_FIELDS_V1 if env_id.endswith("-v1") else ridegym.OBSERVATION_FIELDS
+    )
+
+
+def _idle_settings() -> dict[str, Any]:
+    from .methods import _IDLE_SETTINGS
+
+    return dict(_IDLE_SETTINGS)
+
+
+class EsTrainer(Trainer):
+    """One CMA-ES run in the layout of :class:`ridegym.rl.train.Trainer`'s runs."""
+
+    def __init__(self, cfg: Any) -> None:
+        super().__init__(cfg)
+        hp = cfg.hyperparams
+        self.shape = MlpShape(len(_obs_fields(cfg.env_id)), list(hp.get("net_arch", [16])))
+        self.popsize = int(hp.get("popsize", 16))
+        self.k = int(hp.get("episodes_per_generation", 1))
+        self.mode = str(hp.get("train_episodes", "env"))
+        self.physics_s = 0.0
+
+    # --- episodes
+    def _episodes(self, rng: np.random.Generator) -> tuple[list[dict[str, Any]], int]:
+        """The generation's training episodes (settings per episode) and its reset seed."""
+        seed = int(rng.integers(TRAINING_SEED_LIMIT))
+        base = {**COMPARISON_PHYSICS, **self.cfg.settings}
+        if self.mode == "random":
+            return [
+                {**base, **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in RANDOM_RANGES.items()}}
+                for _ in range(self.k)
+            ], seed
+        return [dict(base) for _ in range(self.k)], seed
+
+    def evaluate(
+        self, thetas: np.ndarray, episodes: list[dict[str, Any]], seed: int
+    ) -> tuple[np.ndarray, int]:
+        """Mean return of each candidate over ``episodes`` and the env steps it took: one
+        native vector env, candidate c on episode k in sub-env c * K + k, each sub-env's
+        first episode only (the autoreset after it runs a one-bump idle episode)."""
+        import gymnasium as gym
+
+        c, k = len(thetas), len(episodes)
+        n = c * k
+        venv = gym.make_vec(
+            self.cfg.env_id,
+            num_envs=n,
+            vectorization_mode="vector_entry_point",
+            per_env_settings=[episodes[j % k] for j in range(n)],
+            num_threads=self.cfg.physics_threads,
+        )
+        try:
+            native: Any = venv.unwrapped
+            # The same reset seed for every sub-env is not available (sub-env i gets seed + i);
+            # the episodes are fixed values, so the seed only sets the env RNG (unused by them).
+            obs, _ = venv.reset(seed=seed)
+            for i in range(n):
+                native.update_env_settings(i, **_idle_settings())
+            th = np.repeat(np.asarray(thetas, dtype=np.float64), k, axis=0)
+            ret = np.zeros(n)
+            done = np.zeros(n, dtype=bool)
+            steps = 0
+            while not done.all():
+                a = self.shape.act(th, obs).astype(np.float32).reshape(n, 1)
+                t = time.perf_counter()
+                obs, r, term, trunc, _ = venv.step(a)
+                self.physics_s += time.perf_counter() - t
+                ret += np.where(done, 0.0, r)
+                steps += int((~done).sum())
+                done |= term | trunc
+        finally:
+            venv.close()
+        return ret.reshape(c, k).mean(axis=1), steps
+
+    # --- saving
+    def save_mlp(self, theta: np.ndarray, path: Path, env_steps: int, wall_s: float) -> None:
+        doc = self.shape.document(theta, self.cfg.env_id, _obs_fields(self.cfg.env_id))
+        doc["provenance"] = {
+            **{k: v for k, v in self.meta(env_steps, wall_s, "running").items() if k != "status"},
+            "model": path.name,
+        }
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(doc, separators=(",", ":")) + "\n")
+        tmp.replace(path)
+
+    def save_es_state(self, state: dict[str, Any], env_steps: int, wall_s: float) -> None:
+        d = self.resume_dir
+        d.mkdir(parents=True, exist_ok=True)
+        tmp = d / "es.pkl.tmp"
+        with tmp.open("wb") as f:
+            pickle.dump(state, f)
+        tmp.replace(d / "es.pkl")
+        _write_json(d / "state.json", {"env_steps": env_steps, "wall_s": wall_s})
+        _write_json(self.cfg.run_dir / "meta.json", self.meta(env_steps, wall_s, "running"))
+
+    def es_checkpoint(self, state: dict[str, Any], env_steps: int, wall_s: float) -> None:
+        """A learning-curve checkpoint and the resume state, written whole (see
+        :meth:`Trainer.checkpoint`: the state before the index row)."""
+        with _signals_deferred():
+            path = self.ckpt_dir / f"step_{env_steps}.json"
+            self.save_mlp(state["es"].mean, path, env_steps, wall_s)
+            self.save_es_state(state, env_steps, wall_s)
+            index = self.ckpt_dir / "index.csv"
+            new = not index.exists()
+            with index.open("a", newline="") as f:
+                w = csv.writer(f)
+                if new:
+                    w.writerow(["env_steps", "wall_s", "path"])
+                w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{path.name}"])
+            self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
+
+    def _progress_rows(self, keep_until: int) -> list[dict[str, Any]]:
+        path = self.cfg.run_dir / "progress.csv"
+        if not path.exists() or keep_until <= 0:
+            return []
+        with path.open(newline="") as f:
+            return [r for r in csv.DictReader(f) if int(r["env_steps"]) <= keep_until]
+
+    # --- run
+    def run(self) -> dict[str, Any]:
+        import cma  # type: ignore[import-untyped]
+
+        c = self.cfg
+        c.run_dir.mkdir(parents=True, exist_ok=True)
+        self._lock_file = self._lock()
+        state: dict[str, Any]
+        if c.resume and (self.resume_dir / "es.pkl").exists():
+            with (self.resume_dir / "es.pkl").open("rb") as f:
+                state = pickle.load(f)
+            s = json.loads((self.resume_dir / "state.json").read_text())
+            self.env_steps0, self.wall_s0 = int(s["env_steps"]), float(s["wall_s"])
+            self._trim_index(self.env_steps0)
+        else:
+            if c.resume:
+                import shutil
+
+                shutil.rmtree(self.ckpt_dir, ignore_errors=True)
+            es = cma.CMAEvolutionStrategy(
+                np.zeros(self.shape.n_params),
+                float(c.hyperparams.get("sigma0", 0.5)),
+                {
+                    "popsize": self.popsize,
+                    "seed": c.seed + 1,
+                    "verbose": -9,
+                    "CMA_diagonal": bool(c.hyperparams.get("diagonal", False)),
+                },
+            )
+            state = {"es": es, "rng": np.random.default_rng(c.seed), "generation": 0}
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        self.last_ckpt_steps, self.last_ckpt_wall = self.env_steps0, self.wall_s0
+        if not c.resume or not (c.run_dir / "meta.json").exists():
+            _write_json(
+                c.run_dir / "meta.json", self.meta(self.env_steps0, self.wall_s0, "running")
+            )
+        rows = self._progress_rows(self.env_steps0)
+        max_steps = int(c.budget.get("steps", 10**15))
+        max_wall = float(c.budget.get("wall_s", math.inf))
+        steps = self.env_steps0
+        status = "done"
+        bar = None
+        if c.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=max_steps if "steps" in c.budget else None, initial=steps, unit="step")
+        self.started = time.perf_counter()
+        previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
+        for s in previous:
+            signal.signal(s, _raise_interrupt)
+        try:
+            while steps < max_steps and self.wall_s() < max_wall:
+                es = state["es"]
+                # The candidates and episodes are drawn on copies, so an interrupted
+                # generation leaves the saved state as it was.
+                rng = pickle.loads(pickle.dumps(state["rng"]))
+                episodes, seed = self._episodes(rng)
+                xs = es.ask()
+                fit, n = self.evaluate(np.asarray(xs), episodes, seed)
+                with _signals_deferred():
+                    es.tell(xs, list(-fit))
+                    state["rng"] = rng
+                    state["generation"] += 1
+                    steps += n
+                    rows.append(
+                        {
+                            "generation": state["generation"],
+                            "env_steps": steps,
+                            "wall_s": round(self.wall_s(), 3),
+                            "return_mean": float(fit.mean()),
+                            "return_best": float(fit.max()),
+                            "sigma": float(es.sigma),
+                        }
+                    )
+                    self._write_progress(rows)
+                if bar is not None:
+                    bar.update(n)
+                    bar.set_postfix(ret=f"{fit.max():.3f}", gen=state["generation"])
+                due_steps = c.checkpoint_every_steps is not None and (
+                    steps - self.last_ckpt_steps >= c.checkpoint_every_steps
+                )
+                due_wall = c.checkpoint_every_s is not None and (
+                    self.wall_s() - self.last_ckpt_wall >= c.checkpoint_every_s
+                )
+                if due_steps or due_wall:
+                    self.es_checkpoint(state, steps, self.wall_s())
+        except KeyboardInterrupt:
+            status = "interrupted"
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
+            if bar is not None:
+                bar.close()
+        wall = self.wall_s()
+        if status == "interrupted":
+            # The last complete generation is in `state`; an interrupted one was discarded.
+            self.save_es_state(state, steps, wall)
+            print(
+                f"\nridegym-rl: interrupted; resume from env step {steps}: "
+                f"{c.command}{'' if '--resume' in c.command else ' --resume'}",
+                file=__import__("sys").stderr,
+            )
+            return {"status": status}
+        if steps > self.last_ckpt_steps:
+            self.es_checkpoint(state, steps, wall)
+        self.save_mlp(state["es"].mean, c.run_dir / "model.json", steps, wall)
+        learn_wall = time.perf_counter() - self.started
+        c.extra["throughput"] = {
+            "env_steps_this_process": steps - self.env_steps0,
+            "wall_s_this_process": round(learn_wall, 3),
+            "env_steps_per_s": round((steps - self.env_steps0) / max(learn_wall, 1e-9), 2),
+            "physics_s": round(self.physics_s, 3),
+            "learner_share": round(1.0 - self.physics_s / max(learn_wall, 1e-9), 4),
+            "physics_threads": c.physics_threads,
+            "torch_threads": 0,
+        }
+        c.extra["generations"] = state["generation"]
+        meta = self.meta(steps, wall, "done")
+        _write_json(c.run_dir / "meta.json", meta)
+        return meta
+
+    def _write_progress(self, rows: list[dict[str, Any]]) -> None:
+        path = self.cfg.run_dir / "progress.csv"
+        tmp = path.with_name(path.name + ".tmp")
+        with tmp.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        tmp.replace(path)

@@ -1,0 +1,156 @@
+"""ridegym-rl train --algo cmaes (ridegym.rl.es, issue 9): the evolution strategy's run layout,
+its saved policy, resume and bad input. CI-sized: a few generations of 4 candidates on one
+episode (seconds). How well it learns is a benchmark (README, Training), not a test.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cma")
+pytest.importorskip("yaml")
+
+from ridegym.rl import DEFAULT_ENV_ID
+from ridegym.rl.__main__ import main
+from ridegym.rl.compare import find_runs
+from ridegym.rl.es import MlpShape
+from ridegym.rl.policy import load
+
+TINY = ["--hp", "popsize=4", "--hp", "net_arch=[4]"]
+
+
+def _args(tmp_path: Path, seed: int, *extra: str, tiny: bool = True) -> list[str]:
+    return [
+        "train",
+        "--algo",
+        "cmaes",
+        "--seed",
+        str(seed),
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        *(TINY if tiny else []),
+        *extra,
+    ]
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_cmaes_run_saves_an_mlp_policy_that_compare_and_evaluate_read(tmp_path: Path) -> None:
+    assert main(_args(tmp_path, 0, "--steps", "1500", "--checkpoint-every", "500")) == 0
+    run = tmp_path / "cmaes-seed0"
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["algo"] == "cmaes" and meta["env_id"] == DEFAULT_ENV_ID
+    assert meta["status"] == "done" and meta["env_steps"] >= 1500
+    progress = _rows(run / "progress.csv")
+    # Generations are whole: the budget is checked after each, and each row's counter is the
+    # sum of its generation's steps.
+    assert [int(r["generation"]) for r in progress] == list(range(1, len(progress) + 1))
+    assert int(progress[-1]["env_steps"]) == meta["env_steps"]
+    assert len(progress) >= 2 and int(progress[-2]["env_steps"]) < 1500
+    index = _rows(run / "checkpoints" / "index.csv")
+    assert [int(r["env_steps"]) for r in index][-1] == meta["env_steps"]
+    assert all((run / r["path"]).is_file() for r in index)
+
+    # The saved policy is the search mean through a tanh MLP: the loaded policy's action
+    # equals MlpShape's forward pass of the document's (float32) weights.
+    doc = json.loads((run / "model.json").read_text())
+    theta = np.concatenate(
+        [
+            np.concatenate([np.ravel(layer["weight"]), np.ravel(layer["bias"])])
+            for layer in doc["layers"]
+        ]
+    )
+    shape = MlpShape(len(doc["obs_fields"]), [4])
+    assert theta.size == shape.n_params
+    policy = load(run)
+    import gymnasium as gym
+
+    env = gym.make(DEFAULT_ENV_ID)
+    obs, _ = env.reset(seed=3)
+    for _ in range(10):
+        a, _ = policy.predict(obs)
+        want = shape.act(theta[None, :], obs[None, :].astype(np.float64))
+        np.testing.assert_allclose(a, want.astype(np.float32), rtol=1e-6, atol=1e-7)
+        obs, *_ = env.step(a)
+    assert find_runs([tmp_path]) == {"cmaes": [run]}
+    assert main(["evaluate", str(run), "--episodes", "1"]) == 0
+
+
+def test_cmaes_resume_after_sigint_continues_from_the_last_complete_generation(
+    tmp_path: Path,
+) -> None:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "ridegym.rl", *_args(tmp_path, 3, tiny=False)]
+    proc = subprocess.Popen(
+        [*cmd, *TINY, "--steps", "2000", "--checkpoint-every", "1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    run = tmp_path / "cmaes-seed3"
+    t0 = time.monotonic()
+    while not (
+        (run / "checkpoints" / "index.csv").exists()
+        and len(_rows(run / "checkpoints" / "index.csv")) >= 2
+    ):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < 120, "no checkpoint in time"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "resume" in err
+    state = json.loads((run / "checkpoints" / "resume" / "state.json").read_text())
+    generations_then = len(_rows(run / "progress.csv"))
+    assert state["env_steps"] == int(_rows(run / "progress.csv")[-1]["env_steps"])
+    resumed = subprocess.run(
+        [*cmd, "--resume"], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["status"] == "done" and meta["env_steps"] >= 2000
+    progress = _rows(run / "progress.csv")
+    # Nothing lost or counted twice: the generations run on from the saved state, and the
+    # step counter of each row is the previous one's plus a positive generation.
+    assert len(progress) > generations_then
+    assert [int(r["generation"]) for r in progress] == list(range(1, len(progress) + 1))
+    steps = [int(r["env_steps"]) for r in progress]
+    assert all(b > a for a, b in itertools.pairwise(steps))
+    index = [int(r["env_steps"]) for r in _rows(run / "checkpoints" / "index.csv")]
+    assert index == sorted(set(index)) and index[-1] == meta["env_steps"]
+
+
+@pytest.mark.parametrize(
+    ("hp", "names"),
+    [
+        ("popsize=1", ["popsize", "1"]),
+        ("net_arch=[0]", ["net_arch"]),
+        ("train_episodes=all", ["train_episodes", "env, random"]),
+        ("learning_rate=0.1", ["learning_rate"]),
+    ],
+)
+def test_bad_cmaes_hyperparameter_names_the_key_and_trains_nothing(
+    tmp_path: Path, capsys, hp: str, names: list[str]
+) -> None:
+    code = main(_args(tmp_path, 0, "--hp", hp))
+    err = capsys.readouterr().err
+    assert code == 2
+    for n in names:
+        assert n in err, err
+    assert not any(tmp_path.iterdir())
