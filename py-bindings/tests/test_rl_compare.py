@@ -240,3 +240,40 @@ def test_compare_refuses_a_model_trained_for_another_env_version(tmp_path, tiny_
             log=None,
         )
     assert not (tmp_path / "out" / "comparison.json").exists()
+
+
+def test_oracle_targets_include_each_methods_own_time_on_the_paper_episodes() -> None:
+    from ridegym.rl.compare import ORACLE_TARGET_SPACING_S, _merge_targets, _method_times
+    from ridegym.rl.episodes import paper_episodes
+    from ridegym.rl.methods import EpisodeResult
+
+    eps = paper_episodes()[:1]
+    name = eps[0].name
+
+    def res(method: str, t: float) -> EpisodeResult:
+        return EpisodeResult(
+            episode=name,
+            method=method,
+            finished=True,
+            mean_peak=10.0,
+            traverse_time=t,
+            peaks=[],
+            mean_displacement_peak=0.0,
+            wk_rms=0.0,
+            vdv=0.0,
+            episode_time=t,
+            final_speed=5.0,
+            env_id="x",
+            settings={},
+        )
+
+    results = {"constant": [res("constant", 6.5)], "preview": [res("preview", 10.3)]}
+    learned = {"cmaes": [[res("cmaes", 7.0)], [res("cmaes", 7.75)], [res("cmaes", 7.2)]]}
+    times = _method_times(eps, results, learned)
+    # The preview's own time, and the learned method's fastest and slowest seed; not the
+    # constant-speed point (method A, the curve itself).
+    assert sorted(times[name]) == [7.0, 7.75, 10.3]
+    merged = _merge_targets([6.5, 7.8, 9.1], times[name])
+    # 7.75 lies within the spacing of 7.8 (already solved); the others are new.
+    assert ORACLE_TARGET_SPACING_S < 0.2
+    assert merged == [6.5, 7.8, 9.1, 7.0, 10.3]

@@ -156,6 +156,7 @@ def compare(
     max_checkpoints: int = 8,
     baselines: Sequence[str] = ("pid", "lqr", "preview"),
     curve_ratios: Sequence[float] | None = None,
+    oracle_at_methods: bool = True,
     plots: bool = True,
     num_threads: int = 0,
     log: Any = print,
@@ -218,6 +219,9 @@ def compare(
             c.episode: [c.times[k] * f for f in ORACLE_TIME_FACTORS]
             for c, k in zip(curves_list, own, strict=True)
         }
+        if oracle_at_methods:
+            for name, ts in _method_times(episodes, results, learned_results).items():
+                targets[name] = _merge_targets(targets[name], ts)
         problems = [(e, t) for e in episodes for t in targets[e.name]]
         if oracle == "compute":
             t = time.time()
@@ -416,6 +420,48 @@ def compare(
     return doc
 
 
+#: Oracle targets closer than this (s) to one already asked for are not solved again: twice
+#: the oracle's traverse-time tolerance, about 0.2 m/s^2 on the constant-speed curve.
+ORACLE_TARGET_SPACING_S = 0.1
+
+
+def _method_times(
+    episodes: Sequence[Episode],
+    results: dict[str, list[EpisodeResult]],
+    learned_results: dict[str, list[list[EpisodeResult]]],
+) -> dict[str, list[float]]:
+    """The traverse times at which the methods' own points on the paper's episodes need the
+    oracle, so that "above oracle" is measured at the same traverse time (not extrapolated):
+    each baseline's own time, and the fastest and slowest seed of each learned method (the
+    oracle's curve is interpolated between solved times)."""
+    paper = {e.name for e in episodes if e.tags.get("set") == "paper"}
+    out: dict[str, list[float]] = {n: [] for n in paper}
+    for name, rs in results.items():
+        if name == "constant":
+            continue
+        for r in rs:
+            if r.episode in paper and r.finished:
+                out[r.episode].append(r.traverse_time)
+    for per_seed in learned_results.values():
+        for name in paper:
+            ts = [
+                r.traverse_time for rs in per_seed for r in rs if r.episode == name and r.finished
+            ]
+            if ts:
+                out[name] += [min(ts), max(ts)]
+    return out
+
+
+def _merge_targets(base: Sequence[float], extra: Sequence[float]) -> list[float]:
+    """``base`` plus each of ``extra`` farther than ``ORACLE_TARGET_SPACING_S`` from every
+    target kept so far."""
+    kept = list(base)
+    for t in sorted(extra):
+        if all(abs(t - k) > ORACLE_TARGET_SPACING_S for k in kept):
+            kept.append(t)
+    return kept
+
+
 def _oracle_gap(row: dict[str, Any], oracle_rows: Sequence[Any]) -> float:
     """How far ``row``'s mean peak lies above the oracle's curve of its episode, interpolated
     at its traverse time (fraction); NaN outside the oracle's solved range."""
@@ -595,6 +641,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="cache",
         help="use cached oracle solutions, solve missing ones, or none",
     )
+    p.add_argument(
+        "--no-oracle-at-methods",
+        action="store_true",
+        help="solve the oracle only at multiples of method A's time, not also at each "
+        "method's own traverse time on the paper's episodes",
+    )
     p.add_argument("--oracle-generations", type=int, default=20)
     p.add_argument("--oracle-popsize", type=int, default=10)
     p.add_argument(
@@ -624,6 +676,7 @@ def run(args: argparse.Namespace) -> int:
             oracle=args.oracle,
             oracle_generations=args.oracle_generations,
             oracle_popsize=args.oracle_popsize,
+            oracle_at_methods=not args.no_oracle_at_methods,
             max_checkpoints=args.max_checkpoints,
             plots=not args.no_plots,
             num_threads=args.threads,
