@@ -154,3 +154,36 @@ def test_bad_cmaes_hyperparameter_names_the_key_and_trains_nothing(
     for n in names:
         assert n in err, err
     assert not any(tmp_path.iterdir())
+
+
+def test_residual_policy_with_zero_weights_is_the_preview_controller(tmp_path: Path) -> None:
+    """The residual learner starts at its base: with a zero MLP its saved policy drives the
+    held-out paper episode exactly as the preview controller does (on v0, whose action map
+    gives the same commands within [-2, +2] m/s^2)."""
+    from ridegym.rl.episodes import paper_episodes
+    from ridegym.rl.es import RESIDUAL_FORMAT, ResidualPolicy, _base_document
+    from ridegym.rl.methods import V0_ENV_ID, rollout
+    from ridegym.rl.preview import PreviewController
+
+    shape = MlpShape(12, [4])
+    doc = {
+        "format": RESIDUAL_FORMAT,
+        "env_id": DEFAULT_ENV_ID,
+        "algo": "cmaes",
+        "base": _base_document("preview"),
+        "residual": shape.document(np.zeros(shape.n_params), DEFAULT_ENV_ID, []),
+    }
+    path = tmp_path / "model.json"
+    path.write_text(json.dumps(doc))
+    pol = load(path)
+    assert isinstance(pol, ResidualPolicy)
+    eps = paper_episodes()[:1]
+    (got,) = rollout(pol, eps, method="residual", env_id=DEFAULT_ENV_ID)
+    (want,) = rollout(PreviewController(), eps, method="preview", env_id=V0_ENV_ID)
+    assert got.finished and want.finished
+    assert got.traverse_time == want.traverse_time
+    # Not bit for bit: v1 observes speed / 20 m/s in float32, v0 speed itself, so the decoded
+    # speeds differ by float32 rounding (~6e-8 relative), which moves the estimated position
+    # and the dead-beat command by as little; a real difference of policy would show in
+    # the first digits.
+    np.testing.assert_allclose(got.peaks, want.peaks, rtol=1e-6)

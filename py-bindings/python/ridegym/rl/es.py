@@ -22,6 +22,15 @@ function, which is what this env asks for. It is a standard RL baseline (Saliman
   model is the search distribution's mean (less noisy than the best sample), written as
   ``ridegym-mlp-1`` JSON (``model.json``), the shipped pretrained policy's format, so
   ``compare``, ``evaluate``, :func:`ridegym.rl.pretrained` and the Rust ``MlpPolicy`` read it.
+- **Residual learning** (``base: preview``): the action is the preview controller's
+  (:class:`ridegym.rl.preview.PreviewControllerV1`, the tuned shipped parameters) plus the
+  MLP's output, clipped to [-1, 1] (Silver et al. 2018, "Residual Policy Learning";
+  Johannink et al. 2019). The search starts at zero weights, i.e. at the preview controller
+  itself, so the learner refines a strong planner instead of rediscovering it. The policy
+  then needs the episode's road (``set_settings``, as the planners do); it is saved as a
+  ``ridegym-residual-1`` document (base parameters + the MLP), which ``compare`` and
+  ``evaluate`` read, but not the Rust ``MlpPolicy`` or :func:`ridegym.rl.pretrained` (whose
+  contract is raw observations only).
 - **Budget**: env steps (every control step of every candidate counts, as for SB3) or wall
   seconds, checked after each generation; a generation is never half-counted.
 - **Checkpoints and resume**: every checkpoint writes ``checkpoints/step_<N>.json`` (listed in
@@ -54,7 +63,10 @@ from .train import (
     _write_json,
 )
 
-__all__ = ["EsTrainer", "MlpShape"]
+__all__ = ["RESIDUAL_FORMAT", "EsTrainer", "MlpShape", "ResidualPolicy", "load_residual"]
+
+#: Format tag of a residual policy document (a base controller plus a ``ridegym-mlp-1`` MLP).
+RESIDUAL_FORMAT = "ridegym-residual-1"
 
 
 class MlpShape:
@@ -126,6 +138,7 @@ class EsTrainer(Trainer):
         self.popsize = int(hp.get("popsize", 16))
         self.k = int(hp.get("episodes_per_generation", 1))
         self.mode = str(hp.get("train_episodes", "env"))
+        self.base = str(hp.get("base", "none"))
         self.physics_s = 0.0
 
     # --- episodes
@@ -162,6 +175,12 @@ class EsTrainer(Trainer):
             # The same reset seed for every sub-env is not available (sub-env i gets seed + i);
             # the episodes are fixed values, so the seed only sets the env RNG (unused by them).
             obs, _ = venv.reset(seed=seed)
+            base = _base_controller(self.base)
+            if base is not None:
+                # The running episodes' settings (any range already drawn), before the idle
+                # settings are queued for the autoreset.
+                base.set_settings([native.env_episode_settings(i) for i in range(n)])
+                base.reset()
             for i in range(n):
                 native.update_env_settings(i, **_idle_settings())
             th = np.repeat(np.asarray(thetas, dtype=np.float64), k, axis=0)
@@ -169,7 +188,10 @@ class EsTrainer(Trainer):
             done = np.zeros(n, dtype=bool)
             steps = 0
             while not done.all():
-                a = self.shape.act(th, obs).astype(np.float32).reshape(n, 1)
+                a = self.shape.act(th, obs)
+                if base is not None:
+                    a = np.clip(base.actions(obs) + a, -1.0, 1.0)
+                a = a.astype(np.float32).reshape(n, 1)
                 t = time.perf_counter()
                 obs, r, term, trunc, _ = venv.step(a)
                 self.physics_s += time.perf_counter() - t
@@ -183,6 +205,14 @@ class EsTrainer(Trainer):
     # --- saving
     def save_mlp(self, theta: np.ndarray, path: Path, env_steps: int, wall_s: float) -> None:
         doc = self.shape.document(theta, self.cfg.env_id, _obs_fields(self.cfg.env_id))
+        if self.base != "none":
+            doc = {
+                "format": RESIDUAL_FORMAT,
+                "env_id": self.cfg.env_id,
+                "algo": "cmaes",
+                "base": _base_document(self.base),
+                "residual": doc,
+            }
         doc["provenance"] = {
             **{k: v for k, v in self.meta(env_steps, wall_s, "running").items() if k != "status"},
             "model": path.name,
@@ -353,3 +383,73 @@ class EsTrainer(Trainer):
             w.writeheader()
             w.writerows(rows)
         tmp.replace(path)
+
+
+def _base_controller(kind: str) -> Any:
+    """The base controller of a residual learner (None: no base)."""
+    if kind == "none":
+        return None
+    from .preview import PreviewControllerV1
+
+    return PreviewControllerV1()
+
+
+def _base_document(kind: str) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    from .preview import load_params
+
+    return {"kind": kind, "params": asdict(load_params())}
+
+
+class ResidualPolicy:
+    """A saved residual policy: the base controller's action plus the MLP's, clipped to
+    [-1, 1]; ``set_settings`` (one settings dict per sub-env) before the first step, as the
+    planners of :mod:`ridegym.rl.methods`."""
+
+    def __init__(self, doc: dict[str, Any], path: str) -> None:
+        from .policy import MlpForward
+        from .preview import PreviewControllerV1, PreviewParams
+
+        if doc.get("format") != RESIDUAL_FORMAT or doc["base"]["kind"] != "preview":
+            raise ValueError(f"{path}: not a {RESIDUAL_FORMAT} document with a preview base")
+        self.base = PreviewControllerV1(PreviewParams(**doc["base"]["params"]))
+        self.mlp = MlpForward(doc["residual"])
+        self.env_id = str(doc["env_id"])
+        self.meta = {**doc.get("provenance", {}), "weights": path}
+        self.obs_dim = self.mlp.obs_dim
+
+    def check_env_id(self, env_id: str) -> None:
+        from .policy import EnvVersionMismatch
+
+        if env_id != self.env_id:
+            raise EnvVersionMismatch(
+                f"this policy was trained on {self.env_id!r}; it cannot act for {env_id!r}"
+            )
+
+    def set_settings(self, settings: Any) -> None:
+        self.base.set_settings(settings)
+
+    def reset(self, index: int | None = None) -> None:
+        self.base.reset(index)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = obs.reshape(1, -1) if single else obs
+        if episode_start is not None:
+            for i in np.nonzero(np.asarray(episode_start).reshape(-1))[0]:
+                self.base.reset(int(i))
+        a = np.clip(self.base.actions(batch) + self.mlp(batch)[:, 0], -1.0, 1.0)
+        a = a.astype(np.float32)
+        return (a.reshape(1) if single else a.reshape(-1, 1)), None
+
+
+def load_residual(path: str | Path) -> ResidualPolicy:
+    return ResidualPolicy(json.loads(Path(path).read_text()), str(path))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -37,6 +37,11 @@ def run_episode(
     env = gym.make(env_id, **(settings or {}))
     try:
         obs, _ = env.reset(seed=seed)
+        if hasattr(policy, "set_settings"):
+            # A policy that plans on the road (the residual learner over the preview
+            # controller) gets the episode's settings, drawn ranges included.
+            policy.set_settings([cast(Any, env.unwrapped).episode_settings])
+            policy.reset()
         actions: list[float] = []
         while True:
             a, _ = policy.predict(obs, deterministic=True)

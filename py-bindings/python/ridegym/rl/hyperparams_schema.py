@@ -217,6 +217,7 @@ SCHEMAS["cmaes"] = {
     "episodes_per_generation": _int(1, 256),
     "train_episodes": _choice("env", "random"),
     "diagonal": _bool,
+    "base": _choice("none", "preview"),
 }
 
 

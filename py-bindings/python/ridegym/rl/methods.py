@@ -181,8 +181,14 @@ class PositionEstimator:
             self.v_prev[i] = np.nan
 
     def update(self, obs: np.ndarray) -> np.ndarray:
-        v = obs[:, _V0["speed_m_per_s"]].astype(float)
-        d = obs[:, _V0["next_bump_distance_m"]].astype(float)
+        return self.update_from(
+            obs[:, _V0["speed_m_per_s"]].astype(float),
+            obs[:, _V0["next_bump_distance_m"]].astype(float),
+        )
+
+    def update_from(self, v: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """One control step: speeds ``v`` (m/s) and distances ``d`` (m) from the front axle
+        to the next bump's start (the horizon when none is in view), one per sub-env."""
         for i, road in enumerate(self.roads):
             if np.isfinite(self.v_prev[i]):
                 self.x[i] += 0.5 * (self.v_prev[i] + v[i]) * self.dt[i]
@@ -249,10 +255,21 @@ class _V0Planner:
         if episode_start is not None:
             for i in np.nonzero(np.asarray(episode_start).reshape(-1))[0]:
                 self.reset(int(i))
-        x = self.pos.update(batch)
-        a = self.accel(x, batch[:, _V0["speed_m_per_s"]].astype(float))
-        act = self._action_of_accel(a)
+        act = self.actions(batch)
         return (act.reshape(1) if single else act.reshape(-1, 1)), None
+
+    def speed_and_distance(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Speed (m/s) and front-axle distance to the next bump (m) from a v0 batch."""
+        return (
+            obs[:, _V0["speed_m_per_s"]].astype(float),
+            obs[:, _V0["next_bump_distance_m"]].astype(float),
+        )
+
+    def actions(self, obs: np.ndarray) -> np.ndarray:
+        """The actions (n,) of a batch of observations: one control step of every sub-env."""
+        v, d = self.speed_and_distance(obs)
+        x = self.pos.update_from(v, d)  # type: ignore[union-attr]
+        return self._action_of_accel(self.accel(x, v))
 
     def accel(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         raise NotImplementedError

@@ -109,6 +109,13 @@ def load(path: str | Path, env_id: str | None = None) -> LearnedPolicy:
     if p.is_dir() and (p / "model.json").is_file() and not (p / "model.zip").exists():
         p = p / "model.json"  # a CMA-ES run (ridegym.rl.es) saves its policy as an MLP document
     if p.suffix == ".json":
+        if json.loads(p.read_text()).get("format") == "ridegym-residual-1":
+            from .es import load_residual
+
+            res = load_residual(p)
+            if env_id is not None:
+                res.check_env_id(env_id)
+            return res  # type: ignore[return-value]
         pol = load_mlp(p)
     else:
         zip_path = p / "model.zip" if p.is_dir() else p

@@ -39,6 +39,7 @@ from .methods import Road, SpeedPlanPolicy, constant_speed_curves, rollout
 
 __all__ = [
     "PreviewController",
+    "PreviewControllerV1",
     "PreviewParams",
     "envelope",
     "load_params",
@@ -115,6 +116,33 @@ class PreviewController(SpeedPlanPolicy):
 
     def _plan(self, i: int, x: float) -> float:
         return envelope(self.roads[i], self._v_initial[i], self.params, x)
+
+
+class PreviewControllerV1(PreviewController):
+    """The same controller acting on SpeedBumps-v1 observations (speed / 20 m/s, distances as
+    fractions of the preview horizon) with v1's action map (a_cmd = 2 m/s^2 x action): the
+    base of the residual learner (:mod:`ridegym.rl.es`, ``base: preview``). Its commands are
+    the v0 controller's, since both clip to [-2, +2] m/s^2."""
+
+    def speed_and_distance(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from ..envs import OBSERVATION_FIELDS_V1
+
+        f = {n: i for i, n in enumerate(OBSERVATION_FIELDS_V1)}
+        horizon = np.array([r.horizon for r in self.roads])
+        return (
+            obs[:, f["speed"]].astype(float) * V1_SPEED_SCALE_M_PER_S,
+            obs[:, f["front_next_bump_distance"]].astype(float) * horizon,
+        )
+
+    def _action_of_accel(self, a: np.ndarray) -> np.ndarray:
+        lo, hi = self.accel_limits
+        return (np.clip(a, lo, hi) / V1_ACCEL_SCALE_M_PER_S2).astype(np.float32)
+
+
+#: v1's speed observation scale (m/s) and action scale (m/s^2 per unit action): env-core's
+#: observation.rs and env-v1.md.
+V1_SPEED_SCALE_M_PER_S = 20.0
+V1_ACCEL_SCALE_M_PER_S2 = 2.0
 
 
 def load_params(path: Path = PARAMS_FILE) -> PreviewParams:
