@@ -44,8 +44,8 @@ __all__ = ["add_arguments", "compare", "find_runs", "run"]
 
 def find_runs(paths: Sequence[str | Path]) -> dict[str, list[Path]]:
     """Run directories (with ``model.zip``, or ``model.json`` for CMA-ES) under ``paths``,
-    grouped by algorithm (``meta.json``'s "algo", else the name before ``-seed``), each group
-    sorted."""
+    grouped by method (``meta.json``'s "method", else its "algo", else the name before
+    ``-seed``), each group sorted."""
 
     def is_run(d: Path) -> bool:
         return (d / "model.zip").exists() or (d / "model.json").exists()
@@ -64,7 +64,7 @@ def find_runs(paths: Sequence[str | Path]) -> dict[str, list[Path]]:
     groups: dict[str, list[Path]] = {}
     for d in found:
         meta = json.loads((d / "meta.json").read_text()) if (d / "meta.json").exists() else {}
-        algo = str(meta.get("algo") or d.name.split("-seed")[0]).lower()
+        algo = str(meta.get("method") or meta.get("algo") or d.name.split("-seed")[0]).lower()
         groups.setdefault(algo, []).append(d)
     return {k: sorted(v) for k, v in sorted(groups.items())}
 

@@ -22,6 +22,12 @@ function, which is what this env asks for. It is a standard RL baseline (Saliman
   model is the search distribution's mean (less noisy than the best sample), written as
   ``ridegym-mlp-1`` JSON (``model.json``), the shipped pretrained policy's format, so
   ``compare``, ``evaluate``, :func:`ridegym.rl.pretrained` and the Rust ``MlpPolicy`` read it.
+- **Fitness**: ``fitness: return`` (default) is the undiscounted env return above;
+  ``fitness: matched_time`` is the comparison's headline metric itself, the mean over the
+  episodes of the mean peak's reduction against each episode's constant-speed curve at the
+  candidate's own traverse time (an unfinished episode scores -1), i.e. the objective the
+  preview controller's parameters are tuned on (:func:`ridegym.rl.preview.tune`). The
+  curves are simulated once per training episode.
 - **Residual learning** (``base: preview``): the action is the preview controller's
   (:class:`ridegym.rl.preview.PreviewControllerV1`, the tuned shipped parameters) plus the
   MLP's output, clipped to [-1, 1] (Silver et al. 2018, "Residual Policy Learning";
@@ -139,7 +145,11 @@ class EsTrainer(Trainer):
         self.k = int(hp.get("episodes_per_generation", 1))
         self.mode = str(hp.get("train_episodes", "env"))
         self.base = str(hp.get("base", "none"))
+        self.fitness = str(hp.get("fitness", "return"))
+        self._curves: dict[str, Any] = {}
         self.physics_s = 0.0
+        # The comparison's group name: a residual learner is not the from-scratch one.
+        cfg.extra["method"] = "cmaes" if self.base == "none" else f"cmaes-residual-{self.base}"
 
     # --- episodes
     def _episodes(self, rng: np.random.Generator) -> tuple[list[dict[str, Any]], int]:
@@ -186,6 +196,8 @@ class EsTrainer(Trainer):
             th = np.repeat(np.asarray(thetas, dtype=np.float64), k, axis=0)
             ret = np.zeros(n)
             done = np.zeros(n, dtype=bool)
+            peak = np.full(n, np.nan)
+            traverse = np.full(n, np.nan)
             steps = 0
             while not done.all():
                 a = self.shape.act(th, obs)
@@ -193,14 +205,65 @@ class EsTrainer(Trainer):
                     a = np.clip(base.actions(obs) + a, -1.0, 1.0)
                 a = a.astype(np.float32).reshape(n, 1)
                 t = time.perf_counter()
-                obs, r, term, trunc, _ = venv.step(a)
+                obs, r, term, trunc, info = venv.step(a)
                 self.physics_s += time.perf_counter() - t
                 ret += np.where(done, 0.0, r)
                 steps += int((~done).sum())
+                for i in map(int, np.nonzero((term | trunc) & ~done)[0]):
+                    if term[i] and _info(info, "traverse_time_s", i) is not None:
+                        traverse[i] = float(_info(info, "traverse_time_s", i))
+                        peak[i] = float(_info(info, "mean_bump_accel_peak_m_per_s2", i))
                 done |= term | trunc
         finally:
             venv.close()
+        if self.fitness == "matched_time":
+            score = self._matched(episodes, peak.reshape(c, k), traverse.reshape(c, k))
+            return score.mean(axis=1), steps
         return ret.reshape(c, k).mean(axis=1), steps
+
+    def _matched(
+        self, episodes: list[dict[str, Any]], peak: np.ndarray, traverse: np.ndarray
+    ) -> np.ndarray:
+        """Matched-time reduction of each (candidate, episode); -1 where unfinished."""
+        from . import metrics
+        from .episodes import Episode
+        from .methods import constant_speed_curves, extend_curves
+
+        eps = [Episode(f"train-{j}", e, j, {"set": "training"}) for j, e in enumerate(episodes)]
+        keys = [json.dumps(e, sort_keys=True) for e in episodes]
+        missing = [j for j, key in enumerate(keys) if key not in self._curves]
+        if missing:
+            for j, curve in zip(
+                missing,
+                constant_speed_curves(
+                    [eps[j] for j in missing], num_threads=self.cfg.physics_threads
+                ),
+                strict=True,
+            ):
+                self._curves[keys[j]] = curve
+        out = np.full(peak.shape, -1.0)
+        for j, key in enumerate(keys):
+            curve = self._curves[key]
+            curve.episode = eps[j].name
+            ok = np.isfinite(traverse[:, j])
+            try:
+                curve = extend_curves(
+                    [curve],
+                    [eps[j]],
+                    {eps[j].name: list(traverse[ok, j])},
+                    num_threads=self.cfg.physics_threads,
+                )[0]
+                self._curves[key] = curve
+            except ValueError:
+                pass
+            for ci in np.nonzero(ok)[0]:
+                try:
+                    out[ci, j] = metrics.matched_time_reduction(
+                        peak[ci, j], traverse[ci, j], curve.times, curve.peaks
+                    )
+                except (metrics.CurveRangeError, ValueError):
+                    out[ci, j] = -1.0
+        return out
 
     # --- saving
     def save_mlp(self, theta: np.ndarray, path: Path, env_steps: int, wall_s: float) -> None:
@@ -323,8 +386,8 @@ class EsTrainer(Trainer):
                             "generation": state["generation"],
                             "env_steps": steps,
                             "wall_s": round(self.wall_s(), 3),
-                            "return_mean": float(fit.mean()),
-                            "return_best": float(fit.max()),
+                            "fitness_mean": float(fit.mean()),
+                            "fitness_best": float(fit.max()),
                             "sigma": float(es.sigma),
                         }
                     )
@@ -453,3 +516,9 @@ class ResidualPolicy:
 
 def load_residual(path: str | Path) -> ResidualPolicy:
     return ResidualPolicy(json.loads(Path(path).read_text()), str(path))
+
+
+def _info(info: dict[str, Any], key: str, i: int) -> Any:
+    from .methods import _info_value
+
+    return _info_value(info, key, i)

@@ -218,6 +218,7 @@ SCHEMAS["cmaes"] = {
     "train_episodes": _choice("env", "random"),
     "diagonal": _bool,
     "base": _choice("none", "preview"),
+    "fitness": _choice("return", "matched_time"),
 }
 
 
