@@ -157,6 +157,7 @@ def compare(
     baselines: Sequence[str] = ("pid", "lqr", "preview"),
     curve_ratios: Sequence[float] | None = None,
     oracle_at_methods: bool = True,
+    oracle_sets: Sequence[str] = ("paper",),
     plots: bool = True,
     num_threads: int = 0,
     log: Any = print,
@@ -222,7 +223,12 @@ def compare(
         if oracle_at_methods:
             for name, ts in _method_times(episodes, results, learned_results).items():
                 targets[name] = _merge_targets(targets[name], ts)
-        problems = [(e, t) for e in episodes for t in targets[e.name]]
+        problems = [
+            (e, t)
+            for e in episodes
+            if str(e.tags.get("set", "custom")) in oracle_sets
+            for t in targets[e.name]
+        ]
         if oracle == "compute":
             t = time.time()
             oracle_rows = oracle_mod.solve(
@@ -647,6 +653,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="solve the oracle only at multiples of method A's time, not also at each "
         "method's own traverse time on the paper's episodes",
     )
+    p.add_argument(
+        "--oracle-sets",
+        default="paper",
+        help="held-out sets whose episodes get oracle solutions, comma-separated (default "
+        "paper: a solve costs minutes per episode and target)",
+    )
     p.add_argument("--oracle-generations", type=int, default=20)
     p.add_argument("--oracle-popsize", type=int, default=10)
     p.add_argument(
@@ -677,6 +689,7 @@ def run(args: argparse.Namespace) -> int:
             oracle_generations=args.oracle_generations,
             oracle_popsize=args.oracle_popsize,
             oracle_at_methods=not args.no_oracle_at_methods,
+            oracle_sets=tuple(x.strip() for x in args.oracle_sets.split(",") if x.strip()),
             max_checkpoints=args.max_checkpoints,
             plots=not args.no_plots,
             num_threads=args.threads,
