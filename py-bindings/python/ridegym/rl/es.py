@@ -15,9 +15,10 @@ function, which is what this env asks for. It is a standard RL baseline (Saliman
   episodes, the same episodes for every candidate (common random numbers, so the ranking
   compares policies, not roads). ``train_episodes: env`` uses the env's own settings (the
   default SpeedBumps-v1 episode is deterministic: the paper's road at 25 km/h);
-  ``train_episodes: random`` draws ``episodes_per_generation`` episodes a generation from the
-  held-out random set's ranges (:data:`ridegym.rl.episodes.RANDOM_RANGES`) with training
-  seeds, the distribution the preview controller is tuned on.
+  ``train_episodes: random`` takes ``episodes_per_generation`` episodes a generation from a
+  pool of ``episode_pool`` draws from the held-out random set's ranges
+  (:data:`ridegym.rl.episodes.RANDOM_RANGES`), fixed by the training seed: the distribution
+  the preview controller is tuned on, never a held-out episode.
 - **Policy**: deterministic, ``tanh`` hidden layers and a ``tanh`` output in [-1, 1]. The saved
   model is the search distribution's mean (less noisy than the best sample), written as
   ``ridegym-mlp-1`` JSON (``model.json``), the shipped pretrained policy's format, so
@@ -157,11 +158,24 @@ class EsTrainer(Trainer):
         seed = int(rng.integers(TRAINING_SEED_LIMIT))
         base = {**COMPARISON_PHYSICS, **self.cfg.settings}
         if self.mode == "random":
-            return [
-                {**base, **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in RANDOM_RANGES.items()}}
-                for _ in range(self.k)
-            ], seed
+            pool = self._pool()
+            pick = rng.choice(len(pool), size=min(self.k, len(pool)), replace=False)
+            return [{**base, **pool[int(j)]} for j in pick], seed
         return [dict(base) for _ in range(self.k)], seed
+
+    def _pool(self) -> list[dict[str, Any]]:
+        """The run's training episodes (``train_episodes: random``): ``episode_pool`` draws
+        from the random set's ranges, fixed by the run's seed (so a resumed run has the same),
+        of which each generation takes ``episodes_per_generation``. A fixed pool lets the
+        constant-speed curves of ``fitness: matched_time`` be simulated once per episode."""
+        if not hasattr(self, "_pool_cache"):
+            rng = np.random.default_rng([self.cfg.seed, 8608])
+            n = int(self.cfg.hyperparams.get("episode_pool", 16))
+            self._pool_cache = [
+                {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in RANDOM_RANGES.items()}
+                for _ in range(n)
+            ]
+        return self._pool_cache
 
     def evaluate(
         self, thetas: np.ndarray, episodes: list[dict[str, Any]], seed: int

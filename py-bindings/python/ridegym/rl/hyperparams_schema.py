@@ -219,6 +219,7 @@ SCHEMAS["cmaes"] = {
     "diagonal": _bool,
     "base": _choice("none", "preview"),
     "fitness": _choice("return", "matched_time"),
+    "episode_pool": _int(1, 4096),
 }
 
 
