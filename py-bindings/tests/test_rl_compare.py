@@ -127,6 +127,56 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
     assert again == res
 
 
+def test_oracle_refine_bounds_a_better_method_profile_at_its_own_time(tmp_path):
+    """refine() takes a method's realised profile as a candidate start: when that profile is
+    better than the plan solution at the same traverse time, the refined oracle is at least as
+    good as it (the oracle bounds every compared method at its own time by construction)."""
+    from ridegym.rl import methods, oracle
+    from ridegym.rl.preview import PreviewController
+
+    episode = eps.Episode(
+        "short", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE
+    )
+    (pv,) = methods.rollout(PreviewController(), [episode], method="preview", trace=True)
+    assert pv.finished
+    cache = tmp_path / "oracle.json"
+    (plan,) = oracle.solve(
+        [(episode, pv.traverse_time)],
+        generations=1,
+        popsize=2,
+        seed=0,
+        cache=cache,
+        log=lambda *_: None,
+    )
+    assert plan.feasible
+    (ref,) = oracle.refine(
+        [plan],
+        [episode],
+        [[("preview", pv.trace["a"])]],
+        generations=2,
+        popsize=4,
+        cache=cache,
+        log=lambda *_: None,
+    )
+    assert ref.feasible and abs(ref.traverse_time - pv.traverse_time) <= ref.tolerance
+    assert ref.mean_peak <= min(plan.mean_peak, pv.mean_peak) + 1e-9
+    assert ref.refined_from in ("oracle", "preview")
+    # Its profile replays to its own result (open loop).
+    (replay,) = methods.rollout(methods.OpenLoopPolicy([ref.accels]), [episode], method="r")
+    assert replay.mean_peak == pytest.approx(ref.mean_peak, abs=1e-9)
+    # Stored beside the plan solution: a second call reads it back.
+    (again,) = oracle.refine(
+        [plan],
+        [episode],
+        [[("preview", pv.trace["a"])]],
+        generations=2,
+        popsize=4,
+        cache=cache,
+        log=None,
+    )
+    assert again == ref
+
+
 # --- compare -------------------------------------------------------------------------------
 
 

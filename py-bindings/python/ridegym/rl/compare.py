@@ -158,6 +158,7 @@ def compare(
     curve_ratios: Sequence[float] | None = None,
     oracle_at_methods: bool = True,
     oracle_sets: Sequence[str] = ("paper",),
+    oracle_refine: int = 0,
     plots: bool = True,
     num_threads: int = 0,
     log: Any = print,
@@ -260,6 +261,22 @@ def compare(
                     oracle_rows.append(
                         max(cands, key=lambda r: (r.feasible, -r.mean_peak, r.evaluations))
                     )
+
+    if oracle_refine > 0 and oracle_rows:
+        t = time.time()
+        oracle_rows = _refine_oracle(
+            oracle_rows,
+            episodes,
+            results,
+            learned_results,
+            oracle_refine,
+            oracle_popsize,
+            seed,
+            out / "oracle.json",
+            num_threads,
+            log,
+        )
+        timing["oracle_refine_s"] = time.time() - t
 
     # Widen each constant-speed curve to cover every method's traverse time.
     needed: dict[str, list[float]] = {e.name: [] for e in episodes}
@@ -468,6 +485,63 @@ def _merge_targets(base: Sequence[float], extra: Sequence[float]) -> list[float]
     return kept
 
 
+def _refine_oracle(
+    rows: list[Any],
+    episodes: Sequence[Episode],
+    results: dict[str, list[EpisodeResult]],
+    learned_results: dict[str, list[list[EpisodeResult]]],
+    generations: int,
+    popsize: int,
+    seed: int,
+    cache: Path,
+    num_threads: int,
+    log: Any,
+) -> list[Any]:
+    """Refines (:func:`ridegym.rl.oracle.refine`) every feasible oracle solution at whose
+    traverse time some compared method drove, with those methods' realised profiles as
+    candidate starts: the oracle then bounds each of them at its own time by construction."""
+    from . import oracle as oracle_mod
+
+    by_name = {e.name: e for e in episodes}
+    named: list[tuple[str, EpisodeResult]] = [
+        (name, r) for name, rs in results.items() if name != "constant" for r in rs
+    ] + [
+        (f"{algo}[{i}]", r)
+        for algo, per_seed in learned_results.items()
+        for i, rs in enumerate(per_seed)
+        for r in rs
+    ]
+    picked, cands = [], []
+    for o in rows:
+        c = [
+            (name, list(r.trace["a"]))
+            for name, r in named
+            if r.episode == o.episode
+            and r.finished
+            and r.trace
+            and abs(r.traverse_time - o.target_time) <= o.tolerance
+        ]
+        if o.feasible and c:
+            picked.append(o)
+            cands.append(c)
+    if not picked:
+        return rows
+    log(f"compare: refining {len(picked)} oracle solutions from the methods' own profiles")
+    refined = oracle_mod.refine(
+        picked,
+        [by_name[o.episode] for o in picked],
+        cands,
+        generations=generations,
+        popsize=popsize,
+        seed=seed,
+        cache=cache,
+        num_threads=num_threads,
+        log=log,
+    )
+    swap = {id(o): r for o, r in zip(picked, refined, strict=True)}
+    return [swap.get(id(o), o) for o in rows]
+
+
 def _oracle_gap(row: dict[str, Any], oracle_rows: Sequence[Any]) -> float:
     """How far ``row``'s mean peak lies above the oracle's curve of its episode, interpolated
     at its traverse time (fraction); NaN outside the oracle's solved range."""
@@ -659,6 +733,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="held-out sets whose episodes get oracle solutions, comma-separated (default "
         "paper: a solve costs minutes per episode and target)",
     )
+    p.add_argument(
+        "--oracle-refine",
+        type=int,
+        default=0,
+        metavar="GENERATIONS",
+        help="refine the oracle at the methods' own traverse times over open-loop "
+        "profiles, starting from the methods' realised ones (0: off)",
+    )
     p.add_argument("--oracle-generations", type=int, default=20)
     p.add_argument("--oracle-popsize", type=int, default=10)
     p.add_argument(
@@ -689,6 +771,7 @@ def run(args: argparse.Namespace) -> int:
             oracle_generations=args.oracle_generations,
             oracle_popsize=args.oracle_popsize,
             oracle_at_methods=not args.no_oracle_at_methods,
+            oracle_refine=args.oracle_refine,
             oracle_sets=tuple(x.strip() for x in args.oracle_sets.split(",") if x.strip()),
             max_checkpoints=args.max_checkpoints,
             plots=not args.no_plots,

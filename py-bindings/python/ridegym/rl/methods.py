@@ -294,7 +294,7 @@ class OpenLoopPolicy:
     """Replays fixed per-control-step commanded accelerations (m/s^2), one sequence per
     sub-env, ignoring observations: the oracle's profile as an open-loop policy on v0."""
 
-    def __init__(self, accels: Sequence[Sequence[float]]) -> None:
+    def __init__(self, accels: Sequence[Sequence[float] | np.ndarray]) -> None:
         self.accels = [np.asarray(a, dtype=float) for a in accels]
         self.k = np.zeros(len(self.accels), dtype=int)
         self.settings: list[dict[str, Any]] = []

@@ -50,7 +50,7 @@ from .episodes import Episode
 from .methods import PLANNING_ACCEL_LIMITS, Road, SpeedPlanPolicy, constant_speed_curves, rollout
 from .preview import PreviewParams, load_params
 
-__all__ = ["OracleResult", "add_arguments", "run", "solve"]
+__all__ = ["OracleResult", "add_arguments", "refine", "run", "solve"]
 
 #: Penalty slope on a missed traverse time (m/s^2 per s).
 TIME_PENALTY = 50.0
@@ -84,6 +84,8 @@ class OracleResult:
     history: list[float] = field(default_factory=list)
     start_mean_peak: float = math.nan
     start_traverse_time: float = math.nan
+    #: What :func:`refine` started from ("" for a plan solution of :func:`solve`).
+    refined_from: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -417,6 +419,161 @@ def solve(
             tmp.write_text(json.dumps(cached, indent=1) + "\n")
             tmp.replace(cache)
     return [OracleResult(**cached[key]) for key in keys]
+
+
+#: Knot spacing (s) of :func:`refine`'s acceleration perturbation, and its initial step
+#: (m/s^2): the bumps' impacts are ~0.6 s apart at 25 km/h, so 0.25 s knots can move each
+#: impact's braking and release separately.
+REFINE_KNOT_S = 0.25
+REFINE_SIGMA0 = 0.3
+
+
+def refine(
+    rows: Sequence[OracleResult],
+    episodes: Sequence[Episode],
+    candidates: Sequence[Sequence[tuple[str, Sequence[float]]]],
+    *,
+    generations: int = 20,
+    popsize: int = 10,
+    seed: int = 0,
+    time_penalty: float = TIME_PENALTY,
+    cache: Path | None = None,
+    num_threads: int = 0,
+    log: Any = print,
+) -> list[OracleResult]:
+    """Second stage of the oracle, over open-loop acceleration profiles themselves: for each
+    solved problem ``rows[k]`` (on ``episodes[k]``), start from the best feasible of its own
+    profile and ``candidates[k]`` (named per-control-step accelerations, m/s^2: e.g. the
+    compared methods' realised profiles at that traverse time), then CMA-ES over a
+    piecewise-linear perturbation with knots every ``REFINE_KNOT_S``, within v0's
+    [-4, +2] m/s^2. Every compared method's own profile is thus a candidate of the oracle at its
+    traverse time, so the oracle bounds it there by construction; the search then improves
+    on the best. Refined results are stored in ``cache`` beside the plan solutions (keyed by
+    the problem, the budget and the candidates)."""
+    import cma
+
+    from .methods import OpenLoopPolicy
+
+    lo_a, hi_a = PLANNING_ACCEL_LIMITS
+    cached: dict[str, Any] = (
+        json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
+    )
+    t0 = time.time()
+    # Stage 0: the starts.
+    jobs = [
+        (k, name, np.asarray(prof, dtype=float))
+        for k, row in enumerate(rows)
+        for name, prof in [("oracle", row.accels), *candidates[k]]
+        if len(prof) > 0
+    ]
+    res0 = rollout(
+        OpenLoopPolicy([j[2] for j in jobs]),
+        [episodes[j[0]] for j in jobs],
+        method="oracle",
+        num_threads=num_threads,
+    )
+    keys, base, base_name, best = [], {}, {}, {}
+    for k, row in enumerate(rows):
+        names = ",".join(sorted(n for n, _ in candidates[k]))
+        blob = json.dumps(
+            {"of": row.key, "g": generations, "p": popsize, "seed": seed, "from": names},
+            sort_keys=True,
+        )
+        keys.append(hashlib.sha256(blob.encode()).hexdigest()[:16])
+        feas = [
+            (r.mean_peak, name, prof, r)
+            for (kk, name, prof), r in zip(jobs, res0, strict=True)
+            if kk == k and r.finished and abs(r.traverse_time - row.target_time) <= row.tolerance
+        ]
+        if feas:
+            mp, name, prof, r = min(feas, key=lambda f: f[0])
+            base[k], base_name[k], best[k] = prof, name, (mp, prof, r)
+    todo = [k for k in base if keys[k] not in cached]
+    dt = {k: float(resolve(dict(episodes[k].settings))["control_period_s"]) for k in todo}
+    knots = {k: np.arange(0.0, base[k].size * dt[k] + REFINE_KNOT_S, REFINE_KNOT_S) for k in todo}
+    steps_t = {k: np.arange(base[k].size) * dt[k] for k in todo}
+    ess = {
+        k: cma.CMAEvolutionStrategy(
+            np.zeros(knots[k].size),
+            REFINE_SIGMA0,
+            {"popsize": popsize, "seed": seed + 101 + k, "verbose": -9},
+        )
+        for k in todo
+    }
+    history: dict[int, list[float]] = {k: [] for k in todo}
+
+    def profile(k: int, z: np.ndarray) -> np.ndarray:
+        return np.clip(base[k] + np.interp(steps_t[k], knots[k], z), lo_a, hi_a)
+
+    for g in range(generations if todo else 0):
+        asks = {k: ess[k].ask() for k in todo}
+        flat = [(k, i) for k in todo for i in range(popsize)]
+        res = rollout(
+            OpenLoopPolicy([profile(k, np.asarray(asks[k][i])) for k, i in flat]),
+            [episodes[k] for k, _ in flat],
+            method="oracle",
+            num_threads=num_threads,
+        )
+        fvals: dict[int, list[float]] = {k: [0.0] * popsize for k in todo}
+        for (k, i), r in zip(flat, res, strict=True):
+            row = rows[k]
+            fvals[k][i] = _objective(r, row.target_time, row.tolerance, time_penalty)
+            if (
+                r.finished
+                and abs(r.traverse_time - row.target_time) <= row.tolerance
+                and r.mean_peak < best[k][0]
+            ):
+                best[k] = (r.mean_peak, profile(k, np.asarray(asks[k][i])), r)
+        for k in todo:
+            ess[k].tell(asks[k], fvals[k])
+            history[k].append(best[k][0])
+        log(
+            f"oracle refine: generation {g + 1}/{generations} ({time.time() - t0:.0f} s): "
+            + ", ".join(
+                f"{rows[k].episode}@{rows[k].target_time:.2f}s {best[k][0]:.3f}" for k in todo
+            )
+        )
+    out = []
+    for k, row in enumerate(rows):
+        if keys[k] in cached:
+            out.append(OracleResult(**cached[keys[k]]))
+            continue
+        if k not in best:
+            out.append(row)
+            continue
+        mp, prof, r = best[k]
+        refined = OracleResult(
+            **{
+                **row.as_dict(),
+                "mean_peak": r.mean_peak,
+                "traverse_time": r.traverse_time,
+                "peaks": r.peaks,
+                "accels": [float(a) for a in prof],
+                "evaluations": row.evaluations + len(candidates[k]) + 1 + generations * popsize,
+                "wall_s": row.wall_s + time.time() - t0,
+                "key": keys[k],
+                "history": history.get(k, []),
+                "start_mean_peak": float(best_start(res0, jobs, k, base_name[k])),
+                "refined_from": base_name[k],
+            }
+        )
+        cached[keys[k]] = refined.as_dict()
+        out.append(refined)
+    if cache is not None and todo:
+        tmp = cache.with_suffix(".tmp")
+        tmp.write_text(json.dumps(cached, indent=1) + "\n")
+        tmp.replace(cache)
+    return out
+
+
+def best_start(
+    res0: Sequence[Any], jobs: Sequence[tuple[int, str, Any]], k: int, name: str
+) -> float:
+    """Mean peak of problem ``k``'s start ``name`` in stage 0 of :func:`refine`."""
+    for (kk, n, _), r in zip(jobs, res0, strict=True):
+        if kk == k and n == name:
+            return float(r.mean_peak)
+    return math.nan
 
 
 def default_targets(
