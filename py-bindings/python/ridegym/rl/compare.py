@@ -231,8 +231,10 @@ def compare(
             for t in targets[e.name]
         ]
         if oracle == "compute":
+            # Solves the missing problems into the cache, which is then read as in "cache"
+            # mode (so solutions at other targets, and refined ones, are used too).
             t = time.time()
-            oracle_rows = oracle_mod.solve(
+            oracle_mod.solve(
                 problems,
                 generations=oracle_generations,
                 popsize=oracle_popsize,
@@ -242,7 +244,7 @@ def compare(
                 log=log,
             )
             timing["oracle_s"] = time.time() - t
-        elif cache.exists():
+        if cache.exists():
             # Every cached solution for these episodes (same settings), whatever its target
             # and budget: per target the best feasible one (each is a real profile, so the
             # lowest mean peak is the tightest bound found).
@@ -521,7 +523,8 @@ def _refine_oracle(
             and r.trace
             and abs(r.traverse_time - o.target_time) <= o.tolerance
         ]
-        if o.feasible and c:
+        # A refined row (read back from the cache) is already the refined bound there.
+        if o.feasible and c and not o.refined_from:
             picked.append(o)
             cands.append(c)
     if not picked:
