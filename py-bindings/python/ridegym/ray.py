@@ -17,6 +17,11 @@ episode does not depend on the thread count or on which node runs it.
   an address that does not answer raises :class:`ridegym.RideGymError` within
   ``connect_timeout_s``, instead of waiting on Ray's own retries.
 
+:func:`register` registers the ridegym env ids with Ray Tune's env registry (``ray.tune.
+register_env``), for RLlib and Tune: the settings go through ``env_config``, are checked when
+registered (and by :func:`check_env_config` before an algorithm is built), and an env runner
+gets the Rust vector env itself under ``gym_env_vectorize_mode=VECTOR_ENTRY_POINT``.
+
 Every node needs ridegym installed in the Python that runs its Ray workers.
 """
 
@@ -31,9 +36,19 @@ import numpy as np
 import ray
 
 from . import _ridegym
+from ._settings import check_seed, resolve
 from .batch import BatchResult, batch_seeds, policy_config_json, settings_json_list
+from .envs import ENV_VERSIONS, SpeedBumpsVectorEnv, make_env
 
-__all__ = ["ChunkDone", "sweep"]
+__all__ = [
+    "ENV_CONFIG_KEYS",
+    "ChunkDone",
+    "EnvCreator",
+    "EnvRunnerVectorEnv",
+    "check_env_config",
+    "register",
+    "sweep",
+]
 
 
 @dataclass(frozen=True)
@@ -197,3 +212,100 @@ def sweep(
     if starts != list(range(0, n, chunk)):
         raise _ridegym.RideGymError(f"sweep lost chunks: got {starts}")
     return BatchResult.concatenate([results[s] for s in starts])
+
+
+# ----------------------------------------------------------------------------- Tune / RLlib
+
+ENV_CONFIG_KEYS = ("num_envs", "num_threads")
+"""The keys of an ``env_config`` that are not env settings: ``num_envs`` (put there by RLlib's
+vector entry point: the sub-envs of one env runner) and ``num_threads`` (the threads stepping
+them, default 1: an env runner is given one CPU)."""
+
+
+class EnvRunnerVectorEnv(SpeedBumpsVectorEnv):
+    """The Rust vector env of one RLlib env runner.
+
+    RLlib resets runner ``w`` with seed ``s + w`` (``s`` the algorithm's seed), and a ridegym
+    vector env seeded ``r`` seeds its sub-env ``i`` with ``r + i``: runner 2's sub-env 0 would
+    then repeat runner 1's sub-env 1, road for road. Here a reset seeded ``r`` seeds sub-env
+    ``i`` with ``r * num_envs + i``, so the runners of one algorithm draw disjoint blocks."""
+
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: Mapping[str, Any] | list[Mapping[str, Any] | None] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None and not isinstance(seed, (list, tuple)):
+            checked = check_seed(seed)
+            assert checked is not None
+            seed = checked * self.num_envs
+        return super().reset(seed=seed, options=options)
+
+
+def _int_key(env_config: Mapping[str, Any], key: str, default: int, low: int) -> int:
+    value = env_config.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise _ridegym.InvalidSettingError(
+            f"invalid value for `{key}`: {value!r} (allowed: an int >= {low})"
+        )
+    return int(value)
+
+
+def check_env_config(env_id: str, env_config: Mapping[str, Any]) -> dict[str, Any]:
+    """The complete settings of ``env_id``'s envs made from ``env_config`` (its
+    :data:`ENV_CONFIG_KEYS` taken out); raises :class:`ridegym.InvalidSettingError` naming the
+    key, its value and the allowed range, or for an unknown env id."""
+    if env_id not in ENV_VERSIONS:
+        raise _ridegym.InvalidSettingError(
+            f"unknown env id {env_id!r} (allowed: {', '.join(ENV_VERSIONS)})"
+        )
+    _int_key(env_config, "num_envs", 1, 1)
+    _int_key(env_config, "num_threads", 1, 0)
+    settings = {k: v for k, v in env_config.items() if k not in ENV_CONFIG_KEYS}
+    return resolve({**settings, "env_version": ENV_VERSIONS[env_id]})
+
+
+class EnvCreator:
+    """``ray.tune.register_env``'s creator of one env id: ``env_config`` (the registered
+    settings, then ``env_config``'s own) to a :class:`SpeedBumpsEnv` under ridegym's checker,
+    or, with ``num_envs`` in it (RLlib's vector entry point), an :class:`EnvRunnerVectorEnv`.
+    Picklable, so that Ray ships it to every node."""
+
+    def __init__(self, env_id: str, settings: Mapping[str, Any] | None = None) -> None:
+        self.env_id = env_id
+        self.settings = dict(settings or {})
+        check_env_config(env_id, self.settings)
+
+    def __call__(self, env_config: Mapping[str, Any]) -> Any:
+        config = {**self.settings, **dict(env_config)}
+        check_env_config(self.env_id, config)
+        num_envs = config.pop("num_envs", None)
+        num_threads = config.pop("num_threads", 1)
+        config["env_version"] = ENV_VERSIONS[self.env_id]
+        if num_envs is None:
+            return make_env(**config)
+        return EnvRunnerVectorEnv(int(num_envs), num_threads=int(num_threads), **config)
+
+
+def register(
+    env_ids: str | Sequence[str] = tuple(ENV_VERSIONS),
+    settings: Mapping[str, Any] | None = None,
+    *,
+    prefix: str = "",
+) -> list[str]:
+    """Registers each env id with ``ray.tune.register_env`` as ``prefix + env_id`` and returns
+    the names. ``settings`` apply to every env made under those names (an algorithm's
+    ``env_config`` overrides them key by key); they are checked here, and a bad one raises
+    :class:`ridegym.InvalidSettingError` naming the key before anything is registered. Use
+    the name as ``AlgorithmConfig.environment(env=...)``, with
+    ``env_runners(gym_env_vectorize_mode="vector_entry_point")`` for the Rust vector env."""
+    from ray.tune.registry import register_env
+
+    ids = [env_ids] if isinstance(env_ids, str) else list(env_ids)
+    creators = [EnvCreator(env_id, settings) for env_id in ids]
+    names = []
+    for creator in creators:
+        register_env(prefix + creator.env_id, creator)
+        names.append(prefix + creator.env_id)
+    return names

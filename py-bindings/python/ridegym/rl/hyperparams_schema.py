@@ -16,6 +16,8 @@ from typing import Any
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 ALGOS = ("ppo", "sac", "td3", "cmaes")
+#: The algorithms of ``--backend rllib``, each with its schema and file ``rllib_<algo>``.
+RLLIB_ALGOS = ("ppo",)
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu")
 
 
@@ -223,15 +225,72 @@ SCHEMAS["cmaes"] = {
 }
 
 
-def check_algo(algo: str) -> str:
-    if algo not in ALGOS:
-        raise HyperparamError(f"unknown algorithm {algo!r} (allowed: {', '.join(ALGOS)})")
+def _layers(v: Any) -> str | None:
+    ok = (
+        isinstance(v, list)
+        and len(v) >= 1
+        and all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096 for n in v)
+    )
+    return None if ok else "a list of layer widths in [1, 4096]"
+
+
+#: RLlib's DefaultModelConfig keys that the exported policy (ridegym-mlp-1) can carry.
+RLLIB_MODEL: dict[str, Check] = {
+    "fcnet_hiddens": _layers,
+    "fcnet_activation": _choice("tanh", "relu"),
+    "vf_share_layers": _bool,
+}
+
+# RLlib's PPOConfig.training() keys (its names), and ridegym's own (see rllib_ppo.yml).
+SCHEMAS["rllib_ppo"] = {
+    "n_timesteps": _int(1),
+    "num_envs_per_env_runner": _int(1, 1024),
+    "normalize_obs": _bool,
+    "log_std_init": _float(-10.0, 5.0),
+    "env_kwargs": _mapping,
+    "model": _mapping,  # keys checked against RLLIB_MODEL
+    "train_batch_size_per_learner": _int(2),
+    "minibatch_size": _int(1),
+    "num_epochs": _int(1),
+    "gamma": _float(0.0, 1.0),
+    "lambda_": _float(0.0, 1.0),
+    "lr": _float(0.0, lo_open=True),
+    "clip_param": _float(0.0, lo_open=True),
+    "vf_clip_param": _float(0.0, lo_open=True),
+    "entropy_coeff": _float(0.0),
+    "vf_loss_coeff": _float(0.0),
+    "use_kl_loss": _bool,
+    "kl_coeff": _float(0.0),
+    "kl_target": _float(0.0, lo_open=True),
+    "grad_clip": _float(0.0, lo_open=True),
+}
+
+
+def check_algo(algo: str, backend: str = "sb3") -> str:
+    """``algo`` if ``backend`` has it; its schema (and file) name is :func:`schema_name`."""
+    allowed = RLLIB_ALGOS if backend == "rllib" else ALGOS
+    if algo not in allowed:
+        raise HyperparamError(
+            f"unknown algorithm {algo!r} for the {backend} backend (allowed: {', '.join(allowed)})"
+        )
     return algo
 
 
+def schema_name(algo: str, backend: str = "sb3") -> str:
+    """The name of ``algo``'s schema and shipped file on ``backend``: ``ppo``, ``rllib_ppo``."""
+    check_algo(algo, backend)
+    return f"rllib_{algo}" if backend == "rllib" else algo
+
+
+def _check_schema(name: str) -> str:
+    if name not in SCHEMAS:
+        raise HyperparamError(f"unknown algorithm {name!r} (allowed: {', '.join(ALGOS)})")
+    return name
+
+
 def default_file(algo: str) -> Path:
-    """The shipped hyperparameter file of ``algo``."""
-    return HYPERPARAMS_DIR / f"{check_algo(algo)}.yml"
+    """The shipped hyperparameter file of ``algo`` (a schema name: ``ppo``, ``rllib_ppo``)."""
+    return HYPERPARAMS_DIR / f"{_check_schema(algo)}.yml"
 
 
 def _read_yaml(path: Path) -> Any:
@@ -316,8 +375,9 @@ def apply_overrides(hp: dict[str, Any], overrides: list[tuple[str, Any]]) -> dic
 
 
 def validate(algo: str, hp: Mapping[str, Any], source: str = "hyperparameters") -> dict[str, Any]:
-    """Checks every key and value; returns a normalised copy (integers as int)."""
-    schema = SCHEMAS[check_algo(algo)]
+    """Checks every key and value of ``algo``'s schema (``ppo``, ``rllib_ppo``...); returns a
+    normalised copy (integers as int)."""
+    schema = SCHEMAS[_check_schema(algo)]
     out: dict[str, Any] = {}
     for key, value in hp.items():
         if key not in schema:
@@ -340,6 +400,21 @@ def validate(algo: str, hp: Mapping[str, Any], source: str = "hyperparameters") 
         allowed = POLICY_KWARGS[key](value)
         if allowed is not None:
             raise HyperparamError(f"{source}: policy_kwargs.{key} = {value!r} (allowed: {allowed})")
+    for key, value in dict(out.get("model") or {}).items() if algo == "rllib_ppo" else []:
+        if key not in RLLIB_MODEL:
+            raise HyperparamError(
+                f"{source}: unknown model key {key!r} (allowed: {', '.join(sorted(RLLIB_MODEL))})"
+            )
+        allowed = RLLIB_MODEL[key](value)
+        if allowed is not None:
+            raise HyperparamError(f"{source}: model.{key} = {value!r} (allowed: {allowed})")
+    if algo == "rllib_ppo":
+        batch, minibatch = out.get("train_batch_size_per_learner", 4000), out.get("minibatch_size")
+        if minibatch is not None and minibatch > batch:
+            raise HyperparamError(
+                f"{source}: minibatch_size = {minibatch} "
+                f"(allowed: at most train_batch_size_per_learner = {batch})"
+            )
     if algo == "ppo":
         n_steps, n_envs = out.get("n_steps", 2048), out.get("n_envs", 1)
         batch = out.get("batch_size", 64)

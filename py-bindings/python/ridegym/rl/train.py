@@ -1,5 +1,6 @@
 """``ridegym-rl train``: stable-baselines3 PPO, SAC or TD3 on the native ``ridegym.sb3.VecEnv``,
-or CMA-ES over an MLP policy (``--algo cmaes``, :mod:`ridegym.rl.es`).
+or CMA-ES over an MLP policy (``--algo cmaes``, :mod:`ridegym.rl.es`), or (``--backend rllib``)
+RLlib's PPO over Ray env runners (:mod:`ridegym.rl.rllib_train`).
 
 Everything the run needs is checked before training starts (algorithm, hyperparameter file,
 env settings: :func:`prepare`); bad input raises :class:`UsageError` (exit code 2).
@@ -68,10 +69,46 @@ class RunConfig:
     progress: bool
     command: str
     extra: dict[str, Any] = field(default_factory=dict)
+    backend: str = "sb3"
+    env_runners: int = 0  # rllib: remote env runners
+    envs_per_runner: int = 0  # rllib: sub-envs of each (the Rust vector env)
+    address: str | None = None  # rllib: the Ray cluster (None: RAY_ADDRESS or a local Ray)
+
+
+BACKENDS = ("sb3", "rllib")
+DEFAULT_ENV_RUNNERS = 2
+
+
+def run_dir_name(algo: str, seed: int, backend: str) -> str:
+    """``<algo>-seed<k>`` (SB3) or ``<algo>-rllib-seed<k>`` (RLlib)."""
+    return f"{algo}-seed{seed}" if backend == "sb3" else f"{algo}-{backend}-seed{seed}"
 
 
 def add_arguments(p: Any) -> None:
-    p.add_argument("--algo", required=True, help="ppo, sac, td3, or cmaes (an evolution strategy)")
+    p.add_argument(
+        "--algo", required=True, help="ppo, sac, td3, or cmaes (an evolution strategy); rllib: ppo"
+    )
+    p.add_argument(
+        "--backend",
+        default="sb3",
+        choices=BACKENDS,
+        help="sb3 (stable-baselines3, one process) or rllib (RLlib PPO over Ray env runners)",
+    )
+    p.add_argument(
+        "--env-runners",
+        type=int,
+        help=f"rllib: number of Ray env runners (default {DEFAULT_ENV_RUNNERS})",
+    )
+    p.add_argument(
+        "--envs-per-runner",
+        type=int,
+        metavar="K",
+        help="rllib: sub-envs of each env runner (default: num_envs_per_env_runner of the file)",
+    )
+    p.add_argument(
+        "--address",
+        help="rllib: the Ray cluster, host:port (default: RAY_ADDRESS, else a local Ray)",
+    )
     p.add_argument(
         "--seed", type=int, default=0, help=f"training seed, in [0, {TRAINING_SEED_LIMIT})"
     )
@@ -107,7 +144,10 @@ def add_arguments(p: Any) -> None:
     )
     p.add_argument("--env-id", default=DEFAULT_ENV_ID, help=f"env id (default {DEFAULT_ENV_ID})")
     p.add_argument(
-        "--physics-threads", type=int, default=1, help="threads stepping the envs (0: all cores)"
+        "--physics-threads",
+        type=int,
+        default=1,
+        help="threads stepping the envs (rllib: of each env runner; 0: all cores)",
     )
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument(
@@ -127,10 +167,16 @@ def add_arguments(p: Any) -> None:
 
 def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
     """Checks everything about the run; raises UsageError before anything is trained."""
+    backend = getattr(args, "backend", "sb3")
     try:
-        algo = hps.check_algo(args.algo)
+        algo = hps.check_algo(args.algo, backend)
+        schema = hps.schema_name(algo, backend)
     except HyperparamError as e:
         raise UsageError(str(e)) from None
+    if backend == "sb3":
+        for flag in ("env_runners", "envs_per_runner", "address"):
+            if getattr(args, flag, None) is not None:
+                raise UsageError(f"--{flag.replace('_', '-')} is an option of --backend rllib")
     if args.env_id not in ENV_VERSION_SETTINGS:
         raise UsageError(
             f"unknown env id {args.env_id!r} (allowed: {', '.join(ENV_VERSION_SETTINGS)})"
@@ -139,7 +185,7 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
         raise UsageError(
             f"--seed = {args.seed} (allowed: [0, {TRAINING_SEED_LIMIT}); larger seeds are held out)"
         )
-    run_dir = Path(args.out) / f"{algo}-seed{args.seed}"
+    run_dir = Path(args.out) / run_dir_name(algo, args.seed, backend)
     meta_path = run_dir / "meta.json"
     if args.resume:
         if not meta_path.is_file():
@@ -152,8 +198,13 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
             )
         if meta["env_id"] != args.env_id and args.env_id != DEFAULT_ENV_ID:
             raise UsageError(f"--resume: the run is for {meta['env_id']!r}, not {args.env_id!r}")
+        if backend == "rllib":
+            # The run's own runner layout (its seeds depend on it), unless given again.
+            for flag in ("env_runners", "envs_per_runner"):
+                if getattr(args, flag) is None:
+                    setattr(args, flag, meta.get(flag))
         try:
-            hp = hps.validate(algo, meta["hyperparams"], source=str(meta_path))
+            hp = hps.validate(schema, meta["hyperparams"], source=str(meta_path))
         except HyperparamError as e:
             raise UsageError(str(e)) from None
         budget = _budget(args, hp) if (args.steps or args.wall_s) else meta["budget"]
@@ -175,17 +226,19 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
         )
     env_id = args.env_id
     try:
-        raw = hps.load(algo, env_id, args.hparams)
+        raw = hps.load(schema, env_id, args.hparams)
         raw = hps.apply_overrides(raw, [hps.parse_assignment(a, "--hp") for a in args.hp])
-        source = args.hparams or f"hyperparams/{algo}.yml"
-        hp = hps.validate(algo, raw, source=source)
+        source = args.hparams or f"hyperparams/{schema}.yml"
+        hp = hps.validate(schema, raw, source=source)
         sets = dict(hps.parse_assignment(a, "--set") for a in args.set)
     except HyperparamError as e:
         raise UsageError(str(e)) from None
     settings = {**dict(hp.get("env_kwargs") or {}), **sets}
     check_settings(env_id, settings)
     hp_file = (
-        str(Path(args.hparams).resolve()) if args.hparams else f"ridegym/rl/hyperparams/{algo}.yml"
+        str(Path(args.hparams).resolve())
+        if args.hparams
+        else f"ridegym/rl/hyperparams/{schema}.yml"
     )
     return _config(
         args, algo, env_id, hp, hp_file, settings, _budget(args, hp), run_dir, False, argv
@@ -233,7 +286,20 @@ def _config(
     command = "ridegym-rl train " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[2:])
     )
-    return RunConfig(
+    backend = getattr(args, "backend", "sb3")
+    runners, per_runner = 0, 0
+    if backend == "rllib":
+        runners = DEFAULT_ENV_RUNNERS if args.env_runners is None else args.env_runners
+        per_runner = (
+            int(hp.get("num_envs_per_env_runner", 1))
+            if args.envs_per_runner is None
+            else args.envs_per_runner
+        )
+        if runners < 1:
+            raise UsageError(f"--env-runners = {runners} (allowed: >= 1)")
+        if not 1 <= per_runner <= 1024:
+            raise UsageError(f"--envs-per-runner = {per_runner} (allowed: [1, 1024])")
+    cfg = RunConfig(
         algo,
         args.seed,
         env_id,
@@ -249,7 +315,12 @@ def _config(
         every_s,
         not args.no_progress,
         command,
+        backend=backend,
+        env_runners=runners,
+        envs_per_runner=per_runner,
+        address=getattr(args, "address", None),
     )
+    return cfg
 
 
 def check_settings(env_id: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -812,6 +883,10 @@ def run(args: Any, argv: list[str] | None = None) -> int:
             from .es import EsTrainer
 
             out = EsTrainer(cfg).run()
+        elif cfg.backend == "rllib":
+            from .rllib_train import RLlibTrainer
+
+            out = RLlibTrainer(cfg).run()
         else:
             out = Trainer(cfg).run()
     except UsageError as e:
@@ -820,9 +895,11 @@ def run(args: Any, argv: list[str] | None = None) -> int:
     if out["status"] == "interrupted":
         return 130
     tp = out.get("throughput", {})
+    share = f", learner share {100 * tp['learner_share']:.0f}%" if "learner_share" in tp else ""
+    on = f" ({cfg.env_runners} env runners x {cfg.envs_per_runner} envs)" if cfg.env_runners else ""
     print(
-        f"trained {cfg.algo} seed {cfg.seed} on {cfg.env_id}: {out['env_steps']} env steps in "
-        f"{out['wall_s']:.1f} s ({tp.get('env_steps_per_s', 0):.0f} steps/s, learner share "
-        f"{100 * tp.get('learner_share', 0):.0f}%) -> {cfg.run_dir}"
+        f"trained {cfg.algo} seed {cfg.seed} on {cfg.env_id}{on}: {out['env_steps']} env steps "
+        f"in {out['wall_s']:.1f} s ({tp.get('env_steps_per_s', 0):.0f} steps/s{share}) -> "
+        f"{cfg.run_dir}"
     )
     return 0
