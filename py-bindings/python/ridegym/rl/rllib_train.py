@@ -100,11 +100,19 @@ def check_runner_seeds(env_runners: int, envs_per_runner: int) -> None:
         )
 
 
-def _callbacks_class() -> Any:
-    """The RLlib callback that logs the episode-end metrics of ridegym's info."""
+def callbacks_class() -> Any:
+    """The RLlib callbacks of a ridegym run: one torch thread in each env runner (it is given
+    one CPU, and torch's default of a thread per core made its 8-row inference slower than
+    the physics: measured 110 against 243 env steps/s of one runner of 8 envs), and the
+    episode-end metrics of ridegym's info."""
     from ray.rllib.callbacks.callbacks import RLlibCallback
 
     class EpisodeMetrics(RLlibCallback):  # type: ignore[misc]
+        def on_environment_created(self, *, env_runner: Any = None, **kw: Any) -> None:
+            import torch
+
+            torch.set_num_threads(1)
+
         def on_episode_end(self, *, episode: Any, metrics_logger: Any = None, **kw: Any) -> None:
             info = episode.get_infos(-1)
             for key in EPISODE_FIELDS:
@@ -267,7 +275,7 @@ class RLlibTrainer(Trainer):
             )
             .rl_module(model_config=DefaultModelConfig(**dict(hp.get("model") or {})))
             .learners(num_learners=0)
-            .callbacks(_callbacks_class())
+            .callbacks(callbacks_class())
             .debugging(seed=seed, log_level="ERROR")
         )
 
