@@ -8,7 +8,8 @@ one run, at the same core count (issue 10's RLlib goal: RLlib >= 80 % of the raw
 - ``rllib``: RLlib's PPO (new API stack) with 2 env runners of ``K`` sub-envs each (one CPU
   each, one physics thread each, the Rust vector env through ``VECTOR_ENTRY_POINT``), timed
   around ``EnvRunner.sample`` on both runners at once (policy inference, connectors and
-  episode bookkeeping in each runner; no update).
+  episode bookkeeping in each runner; no update). ``in-runner`` sums the runners' own rates
+  (time inside ``sample``), which leaves out Ray's remote-call overhead.
 
 Each is timed over ``--steps`` env steps per repeat, median of ``--repeats``, after a warm-up
 repeat. Usage: ``python benchmarks/python/bench_rllib.py [--envs-per-runner 64 16]
@@ -83,12 +84,16 @@ def sb3_rate(n: int, steps: int, settings: dict[str, Any], repeats: int) -> floa
     return rate
 
 
-def _sample(runner: Any, num_timesteps: int) -> int:
+def _sample(runner: Any, num_timesteps: int) -> tuple[int, float]:
+    """Env steps sampled and the seconds the runner spent in ``sample``."""
+    t0 = time.perf_counter()
     episodes = runner.sample(num_timesteps=num_timesteps, explore=True)
-    return sum(len(e) for e in episodes)
+    return sum(len(e) for e in episodes), time.perf_counter() - t0
 
 
-def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> float:
+def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> tuple[float, float]:
+    """The wall-clock rate of both runners sampling at once, and the sum of the runners' own
+    rates (time inside ``EnvRunner.sample``: the difference is Ray's call overhead)."""
     import gymnasium as gym
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -118,15 +123,21 @@ def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> fl
     )
     assert threads == [1] * RUNNERS, f"torch threads of the env runners: {threads}"
 
+    inside: list[float] = []
+
     def once() -> float:
         t0 = time.perf_counter()
         done = algo.env_runner_group.foreach_env_runner(
             lambda r: _sample(r, per_runner), local_env_runner=False
         )
-        return sum(done) / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        # What the runners sampled per second of their own sample() calls, summed over both.
+        inside.append(sum(n / s for n, s in done))
+        return sum(n for n, _ in done) / wall
 
     try:
-        return median_rate(once, repeats)
+        rate = median_rate(once, repeats)
+        return rate, statistics.median(inside[1:])
     finally:
         algo.stop()
 
@@ -147,16 +158,19 @@ def main() -> None:
         f"== {label}, SpeedBumps-v1: env steps per second, median of {args.repeats} "
         f"({args.steps} steps each), 2 cores"
     )
-    print(f"{'K':>4} {'N':>4} {'raw':>9} {'sb3':>9} {'rllib':>9} {'rllib/raw':>9} {'rllib/sb3':>9}")
+    print(
+        f"{'K':>4} {'N':>4} {'raw':>9} {'sb3':>9} {'rllib':>9} {'in-runner':>9} "
+        f"{'rllib/raw':>9} {'rllib/sb3':>9}"
+    )
     try:
         for k in args.envs_per_runner:
             n = RUNNERS * k
             raw = raw_rate(n, args.steps, settings, args.repeats)
             sb3 = sb3_rate(n, args.steps, settings, args.repeats)
-            rl = rllib_rate(k, args.steps, settings, args.repeats)
+            rl, inside = rllib_rate(k, args.steps, settings, args.repeats)
             print(
-                f"{k:>4} {n:>4} {raw:>9.0f} {sb3:>9.0f} {rl:>9.0f} {rl / raw:>9.3f} "
-                f"{rl / sb3:>9.3f}",
+                f"{k:>4} {n:>4} {raw:>9.0f} {sb3:>9.0f} {rl:>9.0f} {inside:>9.0f} "
+                f"{rl / raw:>9.3f} {rl / sb3:>9.3f}",
                 flush=True,
             )
     finally:
