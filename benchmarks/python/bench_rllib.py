@@ -10,6 +10,8 @@ one run, at the same core count (issue 10's RLlib goal: RLlib >= 80 % of the raw
   around ``EnvRunner.sample`` on both runners at once (policy inference, connectors and
   episode bookkeeping in each runner; no update). ``in-runner`` sums the runners' own rates
   (time inside ``sample``), which leaves out Ray's remote-call overhead.
+- ``local``: one env runner of ``K`` sub-envs in this process (no Ray actor), against ``raw
+  1T K`` (the raw env of ``K`` sub-envs on one thread): RLlib's own per-step cost.
 
 Each is timed over ``--steps`` env steps per repeat, median of ``--repeats``, after a warm-up
 repeat. Usage: ``python benchmarks/python/bench_rllib.py [--envs-per-runner 64 16]
@@ -37,8 +39,10 @@ def median_rate(once: Any, repeats: int) -> float:
     return statistics.median(once() for _ in range(repeats))
 
 
-def raw_rate(n: int, steps: int, settings: dict[str, Any], repeats: int) -> float:
-    venv = gym.make_vec(ridegym.ENV_ID_V1, num_envs=n, num_threads=RUNNERS, **settings)
+def raw_rate(
+    n: int, steps: int, settings: dict[str, Any], repeats: int, threads: int = RUNNERS
+) -> float:
+    venv = gym.make_vec(ridegym.ENV_ID_V1, num_envs=n, num_threads=threads, **settings)
     actions = np.full((n, 1), 0.3, np.float32)
     venv.reset(seed=0)
 
@@ -91,10 +95,9 @@ def _sample(runner: Any, num_timesteps: int) -> tuple[int, float]:
     return sum(len(e) for e in episodes), time.perf_counter() - t0
 
 
-def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> tuple[float, float]:
-    """The wall-clock rate of both runners sampling at once, and the sum of the runners' own
-    rates (time inside ``EnvRunner.sample``: the difference is Ray's call overhead)."""
-    import gymnasium as gym
+def _config(k: int, settings: dict[str, Any], num_env_runners: int) -> Any:
+    """RLlib's PPOConfig of the benchmark: ``num_env_runners`` runners of ``k`` Rust sub-envs
+    (0: the local runner has the env), one CPU and one physics thread each."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
@@ -102,11 +105,11 @@ def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> tu
     from ridegym.rl.rllib_train import callbacks_class
 
     (name,) = rg_ray.register(ridegym.ENV_ID_V1)
-    algo = (
+    return (
         PPOConfig()
         .environment(env=name, env_config={**settings, "num_threads": 1}, clip_actions=True)
         .env_runners(
-            num_env_runners=RUNNERS,
+            num_env_runners=num_env_runners,
             num_envs_per_env_runner=k,
             gym_env_vectorize_mode=gym.VectorizeMode.VECTOR_ENTRY_POINT,
             num_cpus_per_env_runner=1,
@@ -115,8 +118,13 @@ def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> tu
         .learners(num_learners=0)
         .callbacks(callbacks_class())
         .debugging(seed=0, log_level="ERROR")
-        .build_algo()
     )
+
+
+def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> tuple[float, float]:
+    """The wall-clock rate of both runners sampling at once, and the sum of the runners' own
+    rates (time inside ``EnvRunner.sample``: the difference is Ray's call overhead)."""
+    algo = _config(k, settings, num_env_runners=RUNNERS).build_algo()
     per_runner = steps // RUNNERS
     threads = algo.env_runner_group.foreach_env_runner(
         lambda r: __import__("torch").get_num_threads(), local_env_runner=False
@@ -142,6 +150,25 @@ def rllib_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> tu
         algo.stop()
 
 
+def rllib_local_rate(k: int, steps: int, settings: dict[str, Any], repeats: int) -> float:
+    """One SingleAgentEnvRunner of ``k`` sub-envs in this process (no Ray actor): RLlib's own
+    per-step cost (inference, connectors, episodes) without Ray's scheduling."""
+    import torch
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+
+    torch.set_num_threads(1)
+    runner = SingleAgentEnvRunner(config=_config(k, settings, num_env_runners=0))
+
+    def once() -> float:
+        n, s = _sample(runner, steps // RUNNERS)
+        return n / s
+
+    try:
+        return median_rate(once, repeats)
+    finally:
+        runner.stop()
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--envs-per-runner", type=int, nargs="+", default=[64, 16], metavar="K")
@@ -160,7 +187,7 @@ def main() -> None:
     )
     print(
         f"{'K':>4} {'N':>4} {'raw':>9} {'sb3':>9} {'rllib':>9} {'in-runner':>9} "
-        f"{'rllib/raw':>9} {'rllib/sb3':>9}"
+        f"{'rllib/raw':>9} {'rllib/sb3':>9} | {'raw 1T K':>9} {'local':>9} {'local/raw':>9}"
     )
     try:
         for k in args.envs_per_runner:
@@ -168,9 +195,12 @@ def main() -> None:
             raw = raw_rate(n, args.steps, settings, args.repeats)
             sb3 = sb3_rate(n, args.steps, settings, args.repeats)
             rl, inside = rllib_rate(k, args.steps, settings, args.repeats)
+            raw1 = raw_rate(k, args.steps // RUNNERS, settings, args.repeats, threads=1)
+            local = rllib_local_rate(k, args.steps, settings, args.repeats)
             print(
                 f"{k:>4} {n:>4} {raw:>9.0f} {sb3:>9.0f} {rl:>9.0f} {inside:>9.0f} "
-                f"{rl / raw:>9.3f} {rl / sb3:>9.3f}",
+                f"{rl / raw:>9.3f} {rl / sb3:>9.3f} | {raw1:>9.0f} {local:>9.0f} "
+                f"{local / raw1:>9.3f}",
                 flush=True,
             )
     finally:

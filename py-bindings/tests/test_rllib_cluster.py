@@ -151,6 +151,20 @@ def test_rllib_ppo_trains_with_two_env_runners_on_two_nodes(cluster, tmp_path: P
     # And that policy drives ridegym-rl evaluate's episode to its end.
     episode = run_episode(load(run), ridegym.ENV_ID_V1, SHORT, seed=10**9)
     assert np.isfinite(episode["mean_bump_accel_peak_m_per_s2"])
+    # --resume restores the last checkpoint and counts on from its env steps.
+    resumed = [
+        *("train", "--backend", "rllib", "--algo", "ppo", "--resume", "--steps", "384"),
+        *("--out", str(tmp_path), "--no-progress"),
+    ]
+    assert main(resumed) == 0
+    meta2 = json.loads((run / "meta.json").read_text())
+    assert meta2["status"] == "done" and meta2["env_steps"] >= 384
+    assert meta2["envs_per_runner"] == 4 and meta2["hyperparams"] == meta["hyperparams"]
+    with (run / "progress.csv").open() as f:
+        rows2 = list(csv.DictReader(f))
+    steps2 = [int(r["time/total_timesteps"]) for r in rows2]
+    assert steps2[: len(steps)] == steps and len(steps2) > len(steps)
+    assert steps2 == sorted(steps2) and steps2[-1] == meta2["env_steps"]
 
 
 def _rllib_actions(checkpoint: Path, observations: np.ndarray) -> np.ndarray:
