@@ -109,9 +109,24 @@ impl Model {
         let bk = &self.topo.bodies[i];
         let a = &self.state.rot[i];
         let g = self.state.pos[i] + a * bk.com;
-        let jg = a * bk.inertia * a.transpose();
         let m = bk.mass;
-        let jo = jg + (Mat3::identity() * g.norm_squared() - g * g.transpose()) * m;
+        // J_G = A J A^T and J_O = J_G + m (|g|^2 I - g g^T), both symmetric: the 6 entries of
+        // the upper triangle, each in the operation order of the dense products.
+        let aj = a * bk.inertia;
+        let g2 = g.norm_squared();
+        let mut jg = Mat3::zeros();
+        let mut jo = Mat3::zeros();
+        for r in 0..3 {
+            for c in r..3 {
+                let v = aj[(r, 0)] * a[(c, 0)] + aj[(r, 1)] * a[(c, 1)] + aj[(r, 2)] * a[(c, 2)];
+                let d = if r == c { g2 } else { 0.0 };
+                let o = v + (d - g[r] * g[c]) * m;
+                jg[(r, c)] = v;
+                jg[(c, r)] = v;
+                jo[(r, c)] = o;
+                jo[(c, r)] = o;
+            }
+        }
         (Inertia6 { m, h: g * m, j: jo }, g, jg)
     }
 
@@ -296,8 +311,8 @@ impl Model {
             }
         }
         for k in 0..n {
-            self.ws.rhs[k] =
-                self.state.bcol[k].dot(&self.ws.qs[self.topo.coord_body[k]]) + self.state.qext[k];
+            self.ws.rhs[k] = dot6(&self.state.bcol[k], &self.ws.qs[self.topo.coord_body[k]])
+                + self.state.qext[k];
         }
         for ei in 0..self.topo.elements.len() {
             if let ForceElement::Joint {
@@ -354,7 +369,7 @@ impl Model {
         }
         // Z'_i = P_i + sum over the path of b z''.
         for i in 0..self.topo.bodies.len() {
-            let bk = self.topo.bodies[i];
+            let bk = &self.topo.bodies[i];
             let mut a = match bk.parent {
                 Some(p) => self.state.acc[p] - self.state.pacc[p],
                 None => Vec6::zeros(),

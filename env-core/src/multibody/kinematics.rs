@@ -10,7 +10,7 @@ impl Model {
     /// Positions, orientations and joint columns b of body i from its parent's.
     #[inline]
     pub(super) fn fk_body(&mut self, i: usize) {
-        let bk = self.topo.bodies[i];
+        let bk = &self.topo.bodies[i];
         let (rp, ap) = match bk.parent {
             Some(p) => (self.state.pos[p], self.state.rot[p]),
             None => (Vec3::zeros(), Mat3::identity()),
@@ -99,7 +99,7 @@ impl Model {
     /// Z_i and P_i (accumulated d_i = b'_i z'_i) of every body, from z' and the b columns.
     pub(super) fn velocity_pass(&mut self) {
         for i in 0..self.topo.bodies.len() {
-            let bk = self.topo.bodies[i];
+            let bk = &self.topo.bodies[i];
             let (zp, pp) = match bk.parent {
                 Some(p) => (self.state.vel[p], self.state.pacc[p]),
                 None => (Vec6::zeros(), Vec6::zeros()),
