@@ -311,8 +311,8 @@ impl Model {
             }
         }
         for k in 0..n {
-            self.ws.rhs[k] = dot6(&self.state.bcol[k], &self.ws.qs[self.topo.coord_body[k]])
-                + self.state.qext[k];
+            self.ws.rhs[k] =
+                self.state.bcol[k].dot(&self.ws.qs[self.topo.coord_body[k]]) + self.state.qext[k];
         }
         for ei in 0..self.topo.elements.len() {
             if let ForceElement::Joint {

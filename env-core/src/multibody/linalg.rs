@@ -116,9 +116,16 @@ pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize) -> bool {
         let ci = &mut rest[..i + 1];
         for j in 0..i {
             let cj = &done[j * ld..j * ld + j + 1];
-            ci[j] = (ci[j] - dot(&ci[..j], &cj[..j])) / cj[j];
+            let mut acc = ci[j];
+            for (x, y) in ci[..j].iter().zip(&cj[..j]) {
+                acc -= x * y;
+            }
+            ci[j] = acc / cj[j];
         }
-        let d = ci[i] - dot(&ci[..i], &ci[..i]);
+        let mut d = ci[i];
+        for x in &ci[..i] {
+            d -= x * x;
+        }
         if d <= 0.0 || !d.is_finite() {
             return false;
         }
@@ -134,36 +141,22 @@ fn cholesky_fixed<const N: usize>(s: &mut [f64]) -> bool {
         let ci = &mut rest[0];
         for j in 0..i {
             let cj = &done[j];
-            ci[j] = (ci[j] - dot(&ci[..j], &cj[..j])) / cj[j];
+            let mut acc = ci[j];
+            for k in 0..j {
+                acc -= ci[k] * cj[k];
+            }
+            ci[j] = acc / cj[j];
         }
-        let d = ci[i] - dot(&ci[..i], &ci[..i]);
+        let mut d = ci[i];
+        for k in 0..i {
+            d -= ci[k] * ci[k];
+        }
         if d <= 0.0 || !d.is_finite() {
             return false;
         }
         ci[i] = d.sqrt();
     }
     true
-}
-
-/// Inner product in four interleaved partial sums: the compiler keeps them in two SIMD
-/// registers (SSE2, so on every x86-64), a quarter of the instructions of a sequential sum on
-/// the short columns of the reduced mass matrix. The order of the additions is fixed, so the
-/// result does not depend on the machine.
-#[inline(always)]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let (a4, a_rest) = a.as_chunks::<4>();
-    let (b4, b_rest) = b.as_chunks::<4>();
-    let mut s = [0.0; 4];
-    for (x, y) in a4.iter().zip(b4) {
-        for l in 0..4 {
-            s[l] += x[l] * y[l];
-        }
-    }
-    let mut t = (s[0] + s[2]) + (s[1] + s[3]);
-    for (x, y) in a_rest.iter().zip(b_rest) {
-        t += x * y;
-    }
-    t
 }
 
 /// Solves `U^T U x = b` in place with the factor of [`cholesky_factor`].
@@ -174,7 +167,11 @@ pub(crate) fn cholesky_solve(a: &DMatrix<f64>, n: usize, b: &mut [f64]) {
     // U^T y = b: row j of U^T is column j of U
     for j in 0..n {
         let col = &s[j * ld..j * ld + j + 1];
-        b[j] = (b[j] - dot(&b[..j], &col[..j])) / col[j];
+        let mut acc = b[j];
+        for (x, u) in b[..j].iter().zip(col) {
+            acc -= x * u;
+        }
+        b[j] = acc / col[j];
     }
     // U x = y
     for j in (0..n).rev() {
