@@ -14,7 +14,7 @@ fn main() -> Result<(), ridegym_core::CoreError> {
     let mut sim = paper_run_simulation(integrator)?;
     let mean_peak = run_paper_road(&mut sim)?;
     println!(
-        "{}: mean acceleration peak {mean_peak:.6} m/s^2 over {:.2} s",
+        "{}: mean acceleration peak {mean_peak:?} m/s^2 over {:.2} s",
         integrator.name(),
         sim.outputs().time
     );
