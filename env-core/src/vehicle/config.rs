@@ -259,6 +259,25 @@ impl VehicleConfig {
             - self.front.steering_rack_mass_kg
     }
 
+    /// Centre of gravity of the chassis (sprung body) in the chassis frame at the design
+    /// position, m: the total-mass CG (Table 1) less the unsprung parts, which sit at their axles
+    /// at wheel-centre height (the front corners at the frame origin, so they drop out of the
+    /// moments; the rack at its inner tie-rod point). Its y is 0 (the vehicle is symmetric).
+    pub fn chassis_cg_m(&self) -> Point {
+        let m_ch = self.chassis_mass_kg();
+        let m_ra = self.rear_axle_with_wheels_kg();
+        let m_rack = self.front.steering_rack_mass_kg;
+        let rack = self.front.tie_rod_inner_m;
+        let x_cg_total = -self.mass.cg_to_front_axle_m;
+        let z_cg_total = self.mass.cg_height_m - self.tyre.radius_m;
+        [
+            (self.mass.total_kg * x_cg_total - m_ra * (-self.wheelbase_m()) - m_rack * rack[0])
+                / m_ch,
+            0.0,
+            (self.mass.total_kg * z_cg_total - m_rack * rack[2]) / m_ch,
+        ]
+    }
+
     /// Unsprung mass of one front corner (lower arm, knuckle, wheel), kg (Table 1: 38.78).
     pub fn front_corner_unsprung_kg(&self) -> f64 {
         self.front.lower_arm_mass_kg + self.front.knuckle_mass_kg + self.wheel.front_mass_kg

@@ -116,21 +116,11 @@ impl VehicleModel {
         let rr = &cfg.rear;
         let mut b = ModelBuilder::new(Vec3::new(0.0, 0.0, -g));
 
-        // Chassis CG from the total-mass CG (Table 1) less the unsprung parts, which sit at their
-        // axles at wheel-centre height (the rack at its own point); the front corners sit at the
-        // chassis-frame origin, so they drop out of the moments.
-        let m_total = cfg.mass.total_kg;
+        // Chassis CG from the total-mass CG (Table 1) less the unsprung parts.
         let m_ch = cfg.chassis_mass_kg();
-        let m_ra = cfg.rear_axle_with_wheels_kg();
+        let cg_local = Vec3::from(cfg.chassis_cg_m());
         let m_rack = f.steering_rack_mass_kg;
         let rack_pos = Vec3::new(f.tie_rod_inner_m[0], 0.0, f.tie_rod_inner_m[2]);
-        let x_cg_total = -cfg.mass.cg_to_front_axle_m;
-        let z_cg_total = cfg.mass.cg_height_m - r;
-        let cg_local = Vec3::new(
-            (m_total * x_cg_total - m_ra * (-wb) - m_rack * rack_pos.x) / m_ch,
-            0.0,
-            (m_total * z_cg_total - m_rack * rack_pos.z) / m_ch,
-        );
         let inertia = |d: &[f64; 3]| Mat3::from_diagonal(&Vec3::new(d[0], d[1], d[2]));
         let body =
             |name: &str, parent, joint, placement: Vec3, mass: f64, com: Vec3, inertia: Mat3| {
