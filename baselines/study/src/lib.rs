@@ -39,10 +39,15 @@
 #![warn(missing_docs)]
 
 mod output;
+pub mod pareto;
 pub mod report;
+pub mod robust;
+mod robust_output;
+pub mod scenarios;
 mod surrogate;
 
 pub use output::write_study_report;
+pub use robust_output::write_robust_report;
 pub use surrogate::{
     PredictedPoint, StartRun, SurrogateOptimum, grid_search_surrogate, optimize_surrogate,
 };
