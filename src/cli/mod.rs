@@ -4,6 +4,7 @@ pub mod bench;
 pub mod evaluate;
 pub mod optimize;
 pub mod reproduce;
+pub mod robust;
 pub mod serve;
 pub mod simulate;
 

@@ -67,6 +67,11 @@ pub struct OptimizeArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Run the robust study described by this TOML file instead (scenario distributions,
+    /// sample counts, statistic, seeds; see docs/robust-optimisation.md). Only --threads,
+    /// --out, --json and --quiet apply to it.
+    #[arg(long, value_name = "FILE.toml")]
+    pub robust: Option<PathBuf>,
 }
 
 /// The optimum as `--save` writes it and `ridegym evaluate --suspension-file` reads it.
@@ -138,6 +143,15 @@ pub fn run_with_progress(study: &SuspensionStudy, quiet: bool) -> Result<StudyRe
 
 /// Runs `ridegym optimize`.
 pub fn run(args: &OptimizeArgs) -> Result<(), String> {
+    if let Some(file) = &args.robust {
+        return super::robust::run(
+            file,
+            args.threads,
+            args.out.as_deref(),
+            args.json,
+            args.quiet,
+        );
+    }
     let study = study_of(args)?;
     let result = run_with_progress(&study, args.quiet)?;
 
