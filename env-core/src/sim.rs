@@ -270,6 +270,27 @@ impl Simulation {
         self.k0_cmd = f64::NAN;
     }
 
+    /// Makes the dampers continuously variable (see [`crate::vehicle::damper`]), settled at the
+    /// normalised commands `u` (FL, FR, RL, RR) at time 0; [`Simulation::reset`] returns to that
+    /// state. An error (the vehicle file has no `semi_active_damper` tables) changes nothing.
+    pub fn enable_semi_active_dampers(&mut self, u: [f64; 4]) -> Result<(), CoreError> {
+        self.initial_vehicle.enable_semi_active_dampers(u, 0.0)?;
+        self.vehicle.clone_from(&self.initial_vehicle);
+        self.reset();
+        self.refresh(0.0)?;
+        self.initial_outputs = self.outputs;
+        Ok(())
+    }
+
+    /// Commands the normalised damping per corner (FL, FR, RL, RR; clamped to [0, 1]) from now
+    /// on. Passive dampers: nothing.
+    pub fn command_dampers(&mut self, u: [f64; 4]) {
+        if self.vehicle.command_dampers(u, self.time) {
+            // A zero-lag coefficient jumped: the reused evaluation is stale.
+            self.k0_cmd = f64::NAN;
+        }
+    }
+
     /// Chooses the integration method for the following steps (default: the settings', RK4
     /// unless they say otherwise). The stability check (`crate::stability`) reads it.
     pub fn set_integrator(&mut self, integrator: Integrator) {
@@ -316,6 +337,7 @@ impl Simulation {
     fn refresh(&mut self, a_cmd: f64) -> Result<(), CoreError> {
         let n = self.n;
         self.vehicle.set_command(a_cmd);
+        self.vehicle.set_time(self.time);
         let (vel, acc) = self.k[0].split_at_mut(n);
         vel.copy_from_slice(&self.y[n..]);
         self.vehicle.evaluate(&self.y[..n], &self.y[n..], acc)?;
@@ -384,6 +406,9 @@ impl Simulation {
             }
             let (vel, acc) = self.k[s + 1].split_at_mut(n);
             vel.copy_from_slice(&self.y_stage[n..]);
+            // The stage's time, for the damper lags (crate::vehicle::damper).
+            self.vehicle
+                .set_time(self.time + h * row.iter().sum::<f64>());
             self.vehicle
                 .evaluate(&self.y_stage[..n], &self.y_stage[n..], acc)
                 .map_err(|e| self.non_finite_or(e))?;

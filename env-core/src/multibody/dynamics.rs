@@ -102,6 +102,26 @@ impl Model {
         self.state.accelerations_valid = false;
     }
 
+    /// Sets the damping coefficient `c` (N s/m) of point spring-damper `element` (the index
+    /// [`super::ModelBuilder::add_point_spring_damper`] returned), from the next accelerations
+    /// on: a continuously variable damper. Not a point element, or a negative or non-finite
+    /// `c`: an error, and nothing changes.
+    pub fn set_point_damping(&mut self, element: usize, c: f64) -> Result<(), CoreError> {
+        crate::error::check_range("damping", c, 0.0, f64::MAX)?;
+        match self.topo.elements.get_mut(element) {
+            Some(ForceElement::Point { c: ce, .. }) => {
+                *ce = c;
+                self.state.accelerations_valid = false;
+                Ok(())
+            }
+            _ => Err(CoreError::invalid(
+                "element",
+                element,
+                "the index of a point spring-damper",
+            )),
+        }
+    }
+
     // ------------------------------------------------------------------ dynamics
 
     /// Per-body spatial inertia about the origin and its accumulation (M^S) into `ms`.

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::driveline::DrivelineParams;
 use crate::error::{CoreError, check_range};
 use crate::tyre::TyreParams;
+use crate::vehicle::damper::SemiActiveDamperConfig;
 
 /// A point or vector in the chassis frame, m.
 pub type Point = [f64; 3];
@@ -112,6 +113,11 @@ pub struct FrontConfig {
     pub steering_rack_stiffness_n_per_m: f64,
     /// Damping of the steering rack, N s/m.
     pub steering_rack_damping_n_s_per_m: f64,
+    /// Continuously variable dampers of this axle (`[front.semi_active_damper]`): the range and
+    /// lag a damping command acts within (see `crate::vehicle::damper`). Absent: the dampers
+    /// cannot be commanded. Passive runs always use `damper_n_s_per_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub semi_active_damper: Option<SemiActiveDamperConfig>,
 }
 
 /// Rear rigid axle on leaf springs: vertical, roll and wind-up freedoms relative to the chassis.
@@ -144,6 +150,11 @@ pub struct RearConfig {
     /// 0 (the default): no bar.
     #[serde(default)]
     pub anti_roll_bar_n_m_per_rad: f64,
+    /// Continuously variable dampers of this axle (`[rear.semi_active_damper]`): the range and
+    /// lag a damping command acts within (see `crate::vehicle::damper`). Absent: the dampers
+    /// cannot be commanded. Passive runs always use `damper_n_s_per_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub semi_active_damper: Option<SemiActiveDamperConfig>,
 }
 
 /// A wheel (rim and tyre) body.
@@ -416,6 +427,12 @@ impl VehicleConfig {
             0.0,
             5.0,
         )?;
+        if let Some(d) = &f.semi_active_damper {
+            d.validate("front.semi_active_damper")?;
+        }
+        if let Some(d) = &rr.semi_active_damper {
+            d.validate("rear.semi_active_damper")?;
+        }
         self.tyre.validate("tyre")?;
         self.driveline.validate("driveline")?;
         if self.chassis_mass_kg() < 0.2 * self.mass.total_kg {

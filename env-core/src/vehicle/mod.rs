@@ -20,10 +20,12 @@
 //! the static part of the equations of motion.
 
 pub mod config;
+pub mod damper;
 
 use nalgebra::{DMatrix, DVector};
 
 pub use config::{BUILTIN_VEHICLES, VehicleConfig};
+pub use damper::{DamperLag, SemiActiveDamperConfig};
 
 use crate::driveline::Driveline;
 use crate::error::CoreError;
@@ -68,6 +70,19 @@ pub struct VehicleBodies {
 struct DamperMount {
     top: (BodyId, Vec3),
     bottom: (BodyId, Vec3),
+    /// The damper's point spring-damper element in the model.
+    element: usize,
+}
+
+/// The commanded state of the four continuously variable dampers (see [`damper`]).
+#[derive(Debug, Clone, Copy)]
+struct SemiActiveState {
+    /// Range and lag per corner ([`WHEEL_NAMES`] order).
+    config: [SemiActiveDamperConfig; 4],
+    /// The lag of each corner's normalised command.
+    lag: [DamperLag; 4],
+    /// Time of the evaluation being made, s (the Runge-Kutta stage's).
+    time: f64,
 }
 
 /// The vehicle's multibody model with its force laws, ready to evaluate the equations of
@@ -96,6 +111,8 @@ pub struct VehicleModel {
     /// Drive/brake torque command, m/s^2 (held during an evaluation).
     a_cmd: f64,
     tyre_forces: [TyreForce; 4],
+    /// The commanded dampers; `None` (the default): passive, `damper_n_s_per_m`.
+    semi_active: Option<SemiActiveState>,
 }
 
 impl VehicleModel {
@@ -236,7 +253,7 @@ impl VehicleModel {
             )?;
             let top = m(&f.damper_upper_m);
             let bottom = m(&f.damper_lower_m) - pivot;
-            b.add_point_spring_damper(
+            let element = b.add_point_spring_damper(
                 Some(chassis),
                 top,
                 Some(arm),
@@ -249,6 +266,7 @@ impl VehicleModel {
             dampers.push(DamperMount {
                 top: (chassis, top),
                 bottom: (arm, bottom),
+                element,
             });
             lower_arm[side] = arm;
             knuckle[side] = kn;
@@ -314,7 +332,7 @@ impl VehicleModel {
             let mm = |p: &[f64; 3]| if side == 0 { v3(p) } else { mirror(v3(p)) };
             let top = axle_centre + mm(&rr.damper_upper_m);
             let bottom = mm(&rr.damper_lower_m);
-            b.add_point_spring_damper(
+            let element = b.add_point_spring_damper(
                 Some(chassis),
                 top,
                 Some(axle),
@@ -327,6 +345,7 @@ impl VehicleModel {
             dampers.push(DamperMount {
                 top: (chassis, top),
                 bottom: (axle, bottom),
+                element,
             });
         }
 
@@ -370,6 +389,7 @@ impl VehicleModel {
             driveline: None,
             a_cmd: 0.0,
             tyre_forces: [empty; 4],
+            semi_active: None,
         };
         vm.solve_static_equilibrium()?;
         Ok(vm)
@@ -462,7 +482,132 @@ impl VehicleModel {
     ) -> Result<(), CoreError> {
         self.model.update(zi, zi_dot)?;
         self.apply_forces();
+        self.set_damper_coefficients()?;
         self.model.accelerations(zi_ddot)
+    }
+
+    /// Makes the four dampers continuously variable, each settled at the normalised command
+    /// `u[i]` (clamped to [0, 1]) at time `time_s`, with the range and lag of the vehicle file's
+    /// `semi_active_damper` tables. Without those tables: an error naming the missing one.
+    pub fn enable_semi_active_dampers(
+        &mut self,
+        u: [f64; 4],
+        time_s: f64,
+    ) -> Result<(), CoreError> {
+        let table = |c: &Option<SemiActiveDamperConfig>, axle: &str| {
+            c.ok_or_else(|| {
+                CoreError::invalid(
+                    format!("{axle}.semi_active_damper"),
+                    "absent",
+                    "a table of the vehicle file (c_min_n_s_per_m, c_max_n_s_per_m, \
+                     rebound_to_compression, lag_time_constant_s)",
+                )
+            })
+        };
+        let f = table(&self.cfg.front.semi_active_damper, "front")?;
+        let r = table(&self.cfg.rear.semi_active_damper, "rear")?;
+        let config = [f, f, r, r];
+        let lag = [0, 1, 2, 3].map(|i| {
+            DamperLag::settled(config[i].lag_time_constant_s, u[i].clamp(0.0, 1.0), time_s)
+        });
+        self.semi_active = Some(SemiActiveState {
+            config,
+            lag,
+            time: time_s,
+        });
+        Ok(())
+    }
+
+    /// Whether the dampers are commanded (see [`Self::enable_semi_active_dampers`]).
+    pub fn is_semi_active(&self) -> bool {
+        self.semi_active.is_some()
+    }
+
+    /// The semi-active range and lag per corner, if the dampers are commanded.
+    pub fn semi_active_config(&self) -> Option<[SemiActiveDamperConfig; 4]> {
+        self.semi_active.map(|s| s.config)
+    }
+
+    /// Commands the normalised damping `u` per corner ([`WHEEL_NAMES`] order, clamped to
+    /// [0, 1]) from time `time_s` on. Returns whether a coefficient jumps at `time_s` (a zero
+    /// lag), so that an evaluation made before is stale. Passive dampers: nothing, false.
+    pub fn command_dampers(&mut self, u: [f64; 4], time_s: f64) -> bool {
+        let Some(sa) = &mut self.semi_active else {
+            return false;
+        };
+        let mut jumped = false;
+        for ((lag, cfg), ui) in sa.lag.iter_mut().zip(&sa.config).zip(u) {
+            let before = cfg.coefficient(lag.effective(time_s), 0.0);
+            lag.command(ui.clamp(0.0, 1.0), time_s);
+            jumped |= cfg.coefficient(lag.effective(time_s), 0.0).to_bits() != before.to_bits();
+        }
+        jumped
+    }
+
+    /// Sets the time (s) of the following evaluations, at which the damper lags are evaluated
+    /// (a Runge-Kutta stage's time). Passive dampers: nothing.
+    pub fn set_time(&mut self, time_s: f64) {
+        if let Some(sa) = &mut self.semi_active {
+            sa.time = time_s;
+        }
+    }
+
+    /// The effective normalised damping command per corner at the last set time (the lag's
+    /// output), if the dampers are commanded.
+    pub fn damper_effective_commands(&self) -> Option<[f64; 4]> {
+        self.semi_active
+            .map(|sa| sa.lag.map(|l| l.effective(sa.time)))
+    }
+
+    /// Vertical velocity (m/s) and kinematic vertical acceleration (gravity removed, m/s^2) of
+    /// the chassis at each damper's top mount ([`WHEEL_NAMES`] order), at the last evaluation:
+    /// what a body accelerometer above each corner gives.
+    pub fn corner_body_vertical(&self) -> ([f64; 4], [f64; 4]) {
+        let m = &self.model;
+        (
+            self.dampers.map(|d| m.point_velocity(d.top.0, d.top.1).z),
+            self.dampers
+                .map(|d| m.point_acceleration(d.top.0, d.top.1).z),
+        )
+    }
+
+    /// Damper length rates (extension positive) in [`WHEEL_NAMES`] order, at the last update,
+    /// m/s.
+    pub fn damper_rates(&self) -> [f64; 4] {
+        self.dampers.map(|d| self.damper_rate(&d))
+    }
+
+    fn damper_rate(&self, d: &DamperMount) -> f64 {
+        let m = &self.model;
+        let pa = m.point_position(d.top.0, d.top.1);
+        let pb = m.point_position(d.bottom.0, d.bottom.1);
+        let dv = m.point_velocity(d.bottom.0, d.bottom.1) - m.point_velocity(d.top.0, d.top.1);
+        let l = (pb - pa).norm();
+        // The element's own guard: no direction, no rate.
+        if l > 1e-12 {
+            (pb - pa).dot(&dv) / l
+        } else {
+            0.0
+        }
+    }
+
+    /// The commanded dampers' coefficients at the evaluation's time and each damper's
+    /// compression or rebound, written into their model elements.
+    fn set_damper_coefficients(&mut self) -> Result<(), CoreError> {
+        let Some(sa) = self.semi_active else {
+            return Ok(());
+        };
+        for i in 0..4 {
+            let cfg = &sa.config[i];
+            let rate = if cfg.rebound_to_compression != 1.0 {
+                self.damper_rate(&self.dampers[i])
+            } else {
+                0.0
+            };
+            let c = cfg.coefficient(sa.lag[i].effective(sa.time), rate);
+            self.model.set_point_damping(self.dampers[i].element, c)?;
+        }
+        Ok(())
     }
 
     fn apply_forces(&mut self) {
