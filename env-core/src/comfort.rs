@@ -286,6 +286,12 @@ impl ComfortAccumulator {
         }
     }
 
+    /// The integral of the squared Wk-weighted signal so far, sum a_w^2 dt ((m/s^2)^2 s): the
+    /// weighted RMS squared times the duration, without the square root's rounding.
+    pub fn weighted_square_integral(&self) -> f64 {
+        self.weighted.sum_sq * self.dt
+    }
+
     /// Clears the filter and the sums.
     pub fn reset(&mut self) {
         self.filter.reset();

@@ -9,7 +9,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use ridegym_core::env::{Env, EpisodeSettings, OBS_DIM, VecEnv};
+use ridegym_core::env::{Env, EpisodeSettings, OBS_DIM, SemiActiveEnv, SemiActiveSettings, VecEnv};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -35,6 +35,31 @@ fn main() {
     println!("env_and_serial_vec_env_steps_do_not_allocate ... ok");
     random_road_with_obstacles_steps_do_not_allocate();
     println!("random_road_with_obstacles_steps_do_not_allocate ... ok");
+    semi_active_steps_do_not_allocate();
+    println!("semi_active_steps_do_not_allocate ... ok");
+}
+
+/// SemiActive-v0 with a road preview: the damper lags, the corner measurements and the preview
+/// write into buffers sized at construction.
+fn semi_active_steps_do_not_allocate() {
+    let mut m = serde_json::Map::new();
+    m.insert("preview_points".into(), 4.into());
+    m.insert("road_seed".into(), 2.into());
+    let mut env =
+        SemiActiveEnv::new(SemiActiveSettings::from_map(&m).expect("valid"), 0).expect("valid");
+    for k in 0..3 {
+        env.step(&[0.2 * k as f32; 4]).expect("warm-up");
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for k in 0..50 {
+        env.step(&[(k % 3) as f32 - 1.0, 0.5, -0.5, 1.0])
+            .expect("step");
+    }
+    assert_eq!(
+        ALLOCS.load(Ordering::Relaxed) - before,
+        0,
+        "SemiActiveEnv::step allocated"
+    );
 }
 
 /// The random profile and the obstacles are laid into the tracks' polylines at reset; the

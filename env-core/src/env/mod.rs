@@ -19,6 +19,8 @@
 
 mod info;
 mod observation;
+pub mod semi_active;
+mod semi_active_vec;
 mod settings;
 mod vec_env;
 
@@ -27,6 +29,8 @@ pub use observation::{
     MAX_OBS_DIM, OBS_DIM, OBS_DIM_V1, OBSERVATION_FIELDS, OBSERVATION_FIELDS_V1,
     SPEED_BOUND_M_PER_S, observation_bounds, observation_fields,
 };
+pub use semi_active::{SemiActiveEnv, SemiActiveSettings};
+pub use semi_active_vec::SemiActiveVecEnv;
 pub use settings::{
     ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, BUMP_SPACING_RANGE_M, BUMP_WIDTH_RANGE_M, C_F_PATH,
     C_R_PATH, CONTROL_PERIOD_RANGE_S, DAMPER_RANGE, EpisodeDraw, EpisodeSettings,
@@ -151,6 +155,8 @@ pub struct Env {
     measure_prev: f64,
     ended: bool,
     summary: Option<EpisodeSummary>,
+    /// Commanded (semi-active) dampers: the simulation is built with them (SemiActive-v0).
+    semi_active: bool,
 }
 
 fn outputs_finite(o: &Outputs) -> bool {
@@ -175,11 +181,21 @@ impl Env {
     /// A new env with `settings` as the settings of every episode without reset options, its
     /// RNG seeded with `seed`, reset to the start of its first episode.
     pub fn new(settings: EpisodeSettings, seed: u64) -> Result<Self, CoreError> {
+        Self::with_dampers(settings, seed, false)
+    }
+
+    /// As [`Env::new`]; with `semi_active`, the vehicle's dampers are continuously variable
+    /// ([`Simulation::enable_semi_active_dampers`]), commanded through [`Env::simulation_mut`].
+    pub(crate) fn with_dampers(
+        settings: EpisodeSettings,
+        seed: u64,
+        semi_active: bool,
+    ) -> Result<Self, CoreError> {
         settings.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let draw = settings.draw(&mut rng);
         let key = settings.build_key(&draw);
-        let sim = Self::build(&settings, &draw)?;
+        let sim = Self::build(&settings, &draw, semi_active)?;
         let fs = 1.0 / settings.physics_step_s;
         let settings_version = settings.env_version;
         let mut env = Env {
@@ -212,22 +228,37 @@ impl Env {
             measure_prev: 0.0,
             ended: false,
             summary: None,
+            semi_active,
         };
         env.start_episode()?;
         Ok(env)
     }
 
-    fn build(settings: &EpisodeSettings, draw: &EpisodeDraw) -> Result<Simulation, CoreError> {
+    fn build(
+        settings: &EpisodeSettings,
+        draw: &EpisodeDraw,
+        semi_active: bool,
+    ) -> Result<Simulation, CoreError> {
         let vehicle = settings.vehicle_config()?;
         let road = settings.road(draw)?;
         let sim_settings = SimSettings {
             run_in_m: settings.run_in_for(&road),
             ..settings.sim_settings(draw)
         };
-        let sim = Simulation::new(&vehicle, &road, &sim_settings)?;
-        // Once per build (resets with the same build key reuse the simulation): refuse a
-        // physics step at which the chosen integrator would blow up for this vehicle.
-        crate::stability::check_physics_step(&sim)?;
+        let mut sim = Simulation::new(&vehicle, &road, &sim_settings)?;
+        if semi_active {
+            // Every coefficient in the range must be stable: check both ends, then start the
+            // episode settled at the vehicle's passive coefficients (clamped into the range).
+            for u in [1.0, 0.0] {
+                sim.enable_semi_active_dampers([u; 4])?;
+                crate::stability::check_physics_step(&sim)?;
+            }
+            sim.enable_semi_active_dampers(semi_active::passive_commands(&vehicle)?)?;
+        } else {
+            // Once per build (resets with the same build key reuse the simulation): refuse a
+            // physics step at which the chosen integrator would blow up for this vehicle.
+            crate::stability::check_physics_step(&sim)?;
+        }
         Ok(sim)
     }
 
@@ -255,7 +286,7 @@ impl Env {
         let wk = WkFilter::new(fs)?;
         let comfort = ComfortAccumulator::new(fs)?;
         if key != self.key {
-            self.sim = Self::build(settings, &draw)?;
+            self.sim = Self::build(settings, &draw, self.semi_active)?;
             self.key = key;
         } else {
             self.sim.reset();
@@ -608,5 +639,16 @@ impl Env {
     /// The simulation (read-only), e.g. for its full outputs.
     pub fn simulation(&self) -> &Simulation {
         &self.sim
+    }
+
+    /// The simulation, to command its semi-active dampers between control steps.
+    pub(crate) fn simulation_mut(&mut self) -> &mut Simulation {
+        &mut self.sim
+    }
+
+    /// The integral of the squared Wk-weighted CG vertical acceleration over the running
+    /// episode so far, (m/s^2)^2 s.
+    pub(crate) fn weighted_square_integral(&self) -> f64 {
+        self.comfort.weighted_square_integral()
     }
 }
