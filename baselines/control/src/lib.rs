@@ -14,3 +14,4 @@ pub mod pid;
 pub mod policy;
 pub mod protocol;
 pub mod riccati;
+pub mod semi_active;
