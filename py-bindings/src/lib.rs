@@ -10,6 +10,7 @@
 
 mod baselines;
 mod batch;
+mod semi_active;
 
 use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
 use pyo3::exceptions::{PyException, PyValueError};
@@ -114,7 +115,10 @@ fn parse_error(what: &str, e: serde_json::Error) -> CoreErrorWrapper {
 }
 
 /// The JSON object `json` (settings keys to values), refused naming `what` if it is not one.
-fn json_map(json: &str, what: &str) -> CoreResult<serde_json::Map<String, serde_json::Value>> {
+pub(crate) fn json_map(
+    json: &str,
+    what: &str,
+) -> CoreResult<serde_json::Map<String, serde_json::Value>> {
     match serde_json::from_str(json).map_err(|e| parse_error(what, e))? {
         serde_json::Value::Object(m) => Ok(m),
         other => Err(CoreErrorWrapper(CoreError::invalid(
@@ -163,13 +167,16 @@ fn road_dict<'py>(py: Python<'py>, env: &Env) -> PyResult<Bound<'py, PyDict>> {
     Ok(d)
 }
 
-fn slice_err(name: &str) -> PyErr {
+pub(crate) fn slice_err(name: &str) -> PyErr {
     PyValueError::new_err(format!(
         "`{name}` must be a C-contiguous, writeable numpy array"
     ))
 }
 
-fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn summary_dict<'py>(
+    py: Python<'py>,
+    s: &EpisodeSummary,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (key, value) in s.info_entries() {
         match value {
@@ -567,6 +574,7 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVecEnv>()?;
     baselines::register(m)?;
     batch::register(m)?;
+    semi_active::register(m)?;
     m.add_function(wrap_pyfunction!(default_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(observation_bounds_of, m)?)?;

@@ -38,3 +38,12 @@ def test_spaces_and_fields():
     assert env.action_space.dtype == np.float32 and env.action_space.shape == (1,)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
+
+
+def test_semi_active_check_env_with_warnings_as_errors_is_clean():
+    import warnings
+
+    env = gym.make(ridegym.SEMI_ACTIVE_ENV_ID, road_length_m=30.0).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env, skip_render_check=True)

@@ -18,10 +18,13 @@ __all__ = [
     "SCALAR_FIELDS",
     "STEP_INFO_FIELDS",
     "BaselinePolicy",
+    "DampingBaseline",
     "Env",
     "InvalidActionError",
     "InvalidSettingError",
     "RideGymError",
+    "SemiActiveEnv",
+    "SemiActiveVecEnv",
     "SimulationError",
     "VecEnv",
     "__version__",
@@ -31,6 +34,8 @@ __all__ = [
     "observation_bounds_of",
     "observation_fields_of",
     "resolve_settings_json",
+    "semi_active_default_settings_json",
+    "semi_active_resolve",
     "setting_refusal_message",
     "simulate_batch_arrays",
     "simulate_json",
@@ -149,3 +154,68 @@ def check_batch_json(
     policy_config_json: str | None = None,
 ) -> None:
     """Checks a batch as ``simulate_batch_arrays`` would, without running it."""
+
+@final
+class SemiActiveEnv:
+    """One SemiActive-v0 env (``ridegym.SemiActiveEnv`` wraps it)."""
+
+    def __new__(cls, settings_json: str, seed: int) -> Self: ...
+    def reset(
+        self,
+        obs_out: npt.NDArray[np.float32],
+        seed: int | None = None,
+        options_json: str | None = None,
+    ) -> None: ...
+    def step(
+        self, action: npt.NDArray[np.float32], obs_out: npt.NDArray[np.float32]
+    ) -> tuple[float, bool, bool]: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    def episode_info(self) -> dict[str, object] | None: ...
+    def step_info(self) -> list[float]: ...
+    def settings_json(self) -> str: ...
+    def episode_settings_json(self) -> str: ...
+    def update_settings_json(self, overrides_json: str) -> None: ...
+
+@final
+class SemiActiveVecEnv:
+    """N SemiActive-v0 envs stepped in Rust (``ridegym.SemiActiveVectorEnv`` wraps it)."""
+
+    def __new__(cls, settings_json: list[str], seed: int, num_threads: int = 0) -> Self: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    def reset(
+        self,
+        obs_out: npt.NDArray[np.float32],
+        seed: int | None = None,
+        options_json: str | None = None,
+    ) -> None: ...
+    def step(
+        self,
+        actions: npt.NDArray[np.float32],
+        obs_out: npt.NDArray[np.float32],
+        reward_out: npt.NDArray[np.float32],
+        terminated_out: npt.NDArray[np.bool_],
+        truncated_out: npt.NDArray[np.bool_],
+    ) -> None: ...
+    def reset_ended(self, obs_out: npt.NDArray[np.float32]) -> int: ...
+    def episode_infos(self) -> list[tuple[int, dict[str, object]]]: ...
+    def env_settings_json(self, index: int) -> str: ...
+
+@final
+class DampingBaseline:
+    """A classical damping policy for SemiActive-v0 (``ridegym.DampingBaseline`` wraps it)."""
+
+    def __new__(cls, kind: str, params: list[float], settings_json: str = "{}") -> Self: ...
+    @property
+    def name(self) -> str: ...
+    def act(self, obs: npt.NDArray[np.float32], out: npt.NDArray[np.float32]) -> None: ...
+
+def semi_active_default_settings_json() -> str: ...
+def semi_active_resolve(settings_json: str) -> tuple[str, list[str], int]: ...

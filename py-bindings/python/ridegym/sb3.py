@@ -297,3 +297,88 @@ class VecEnv(_SB3VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
+
+
+class SemiActiveVecEnv(_SB3VecEnv):
+    """``num_envs`` SemiActive-v0 envs as one stable-baselines3 VecEnv, over
+    :class:`ridegym.SemiActiveVectorEnv` (in process). SB3's conventions as :class:`VecEnv`:
+    a finished sub-env is reset in the same ``step_wait``, with ``terminal_observation``,
+    ``TimeLimit.truncated`` and ``episode`` in its infos."""
+
+    def __init__(
+        self, num_envs: int = 1, *, num_threads: int = 0, seed: int | None = None, **settings: Any
+    ) -> None:
+        from .semi_active import SemiActiveVectorEnv
+
+        self.venv = SemiActiveVectorEnv(
+            num_envs, num_threads=num_threads, seed=seed, copy=False, **settings
+        )
+        self._actions = np.zeros(self.venv._actions.shape, dtype=np.float32)
+        self._episode_start = time.time()
+        super().__init__(
+            num_envs, self.venv.single_observation_space, self.venv.single_action_space
+        )
+
+    def reset(self) -> np.ndarray:
+        seeds = self._seeds
+        obs, _ = self.venv.reset(seed=seeds if seeds[0] is not None else None)
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, dtype=np.float32)
+        if a.size != self._actions.size:
+            raise _ridegym.InvalidActionError(
+                f"actions must have shape {self._actions.shape}, got {a.shape}"
+            )
+        np.copyto(self._actions, a.reshape(self._actions.shape))
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        v = self.venv
+        native: Any = v._native  # its summaries' values are typed object
+        native.step(self._actions, v._obs, v._rewards, v._terminated, v._truncated)
+        dones = v._terminated | v._truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if dones.any():
+            now = time.time()
+            for i, summary in native.episode_infos():
+                info = infos[i]
+                info.update(summary)
+                info["terminal_observation"] = v._obs[i].copy()
+                info["TimeLimit.truncated"] = bool(v._truncated[i] and not v._terminated[i])
+                info["episode"] = {
+                    "r": float(summary["episode_return"]),
+                    "l": int(summary["episode_length"]),
+                    "t": round(now - self._episode_start, 6),
+                }
+            native.reset_ended(v._obs)
+        return v._obs.copy(), v._rewards.copy(), dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        spaces = {
+            "observation_space": self.venv.single_observation_space,
+            "action_space": self.venv.single_action_space,
+            "render_mode": None,
+        }
+        if attr_name not in spaces:
+            raise AttributeError(f"SemiActiveVecEnv sub-envs have no attribute {attr_name!r}")
+        return [spaces[attr_name] for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        raise AttributeError("SemiActiveVecEnv: give settings at construction")
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
+    ) -> list[Any]:
+        raise AttributeError(f"SemiActiveVecEnv sub-envs have no method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
