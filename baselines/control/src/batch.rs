@@ -5,20 +5,21 @@
 //! - [`PolicySpec`]: the one dispatch from a policy's name (and optional JSON configuration)
 //!   to a [`Policy`]: `constant`, `pid`, `lqr`, and the paper's methods `A`-`D` (a driver with
 //!   its suspension, as in [`crate::protocol`]).
-//! - [`simulate`]: one episode with [`run_episode_observed`], the protocol's runner, so a
+//! - [`simulate`]: one episode with
+//!   [`run_episode_observed`](crate::policy::run_episode_observed), the protocol's runner, so a
 //!   method's result equals `ridegym evaluate`'s row bit for bit.
 //! - [`simulate_batch`]: independent episodes on a local pool of `threads` threads; each item
 //!   owns its env, policy and seed, so the results do not depend on the thread count.
 
 use rayon::prelude::*;
 use ridegym_core::comfort::ComfortAccumulator;
-use ridegym_core::env::{EnvVersion, EpisodeSettings};
+use ridegym_core::env::{Env, EnvVersion, EpisodeSettings};
 use ridegym_core::sim::Outputs;
 use serde::{Deserialize, Serialize};
 
 use crate::policy::{
     ConstantSpeed, LqrSettings, LqrSpeed, PidSettings, PidSpeed, Policy, PolicyError,
-    run_episode_observed,
+    run_episode_watched,
 };
 use crate::protocol::{Method, Suspension};
 
@@ -273,18 +274,32 @@ pub fn simulate_observed(
     seed: u64,
     observe: &mut dyn FnMut(&Outputs),
 ) -> Result<EpisodeResult, PolicyError> {
+    simulate_watched(settings, policy, seed, &mut |env: &Env| {
+        observe(env.simulation().outputs())
+    })
+}
+
+/// [`simulate_observed`], handing `watch` the env itself after every physics step (what
+/// `ridegym simulate --video` draws its frames from).
+pub fn simulate_watched(
+    settings: &EpisodeSettings,
+    policy: &PolicySpec,
+    seed: u64,
+    watch: &mut dyn FnMut(&Env),
+) -> Result<EpisodeResult, PolicyError> {
     let settings = policy.episode_settings(settings)?;
     let mut driver = policy.build()?;
     let mut seat = ComfortAccumulator::new(1.0 / settings.physics_step_s)?;
     let mut min_speed = f64::INFINITY;
     let mut max_residual: f64 = 0.0;
     let mut min_load = f64::INFINITY;
-    let summary = run_episode_observed(&settings, seed, driver.as_mut(), &mut |o: &Outputs| {
+    let summary = run_episode_watched(&settings, seed, driver.as_mut(), &mut |env: &Env| {
+        let o = env.simulation().outputs();
         seat.push(o.seat_accel_z);
         min_speed = min_speed.min(o.speed);
         max_residual = max_residual.max(o.constraint_residual);
         min_load = o.tyre_load.iter().fold(min_load, |m, &l| m.min(l));
-        observe(o);
+        watch(env);
     })?;
     let seat = seat.metrics();
     Ok(EpisodeResult {

@@ -717,6 +717,19 @@ pub fn run_episode_observed(
     policy: &mut dyn Policy,
     observe: &mut dyn FnMut(&Outputs),
 ) -> Result<EpisodeSummary, PolicyError> {
+    run_episode_watched(settings, seed, policy, &mut |env: &Env| {
+        observe(env.simulation().outputs())
+    })
+}
+
+/// [`run_episode_observed`], handing `watch` the env itself after every physics step (for
+/// what the outputs do not carry, e.g. a rendered frame's wheel positions).
+pub fn run_episode_watched(
+    settings: &EpisodeSettings,
+    seed: u64,
+    policy: &mut dyn Policy,
+    observe: &mut dyn FnMut(&Env),
+) -> Result<EpisodeSummary, PolicyError> {
     settings.validate()?;
     let mut fine = settings.clone();
     fine.control_period_s = settings.physics_step_s;
@@ -740,7 +753,7 @@ pub fn run_episode_observed(
         }
         let r = env.step(action)?;
         obs = v0_obs(env.observation())?;
-        observe(env.simulation().outputs());
+        observe(&env);
         if r.terminated || r.truncated {
             return env.summary().cloned().ok_or(PolicyError::NotEnded(budget));
         }

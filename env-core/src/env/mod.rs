@@ -19,6 +19,7 @@
 
 mod info;
 mod observation;
+mod scene;
 mod settings;
 mod vec_env;
 
@@ -26,6 +27,10 @@ pub use info::InfoValue;
 pub use observation::{
     MAX_OBS_DIM, OBS_DIM, OBS_DIM_V1, OBSERVATION_FIELDS, OBSERVATION_FIELDS_V1,
     SPEED_BOUND_M_PER_S, observation_bounds, observation_fields,
+};
+pub use scene::{
+    HISTORY_WINDOW_RANGE_S, HISTORY_WINDOW_S, ROAD_SAMPLE_M, SceneHistory, VIEW_AHEAD_M,
+    VIEW_BEHIND_M, fill_scene,
 };
 pub use settings::{
     ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, BUMP_SPACING_RANGE_M, BUMP_WIDTH_RANGE_M, C_F_PATH,
@@ -151,6 +156,8 @@ pub struct Env {
     measure_prev: f64,
     ended: bool,
     summary: Option<EpisodeSummary>,
+    /// The speed and a_z history a rendered frame shows; `None` (the default) records nothing.
+    scene_history: Option<SceneHistory>,
 }
 
 fn outputs_finite(o: &Outputs) -> bool {
@@ -212,6 +219,7 @@ impl Env {
             measure_prev: 0.0,
             ended: false,
             summary: None,
+            scene_history: None,
         };
         env.start_episode()?;
         Ok(env)
@@ -321,6 +329,10 @@ impl Env {
         self.episode_return = 0.0;
         self.ended = false;
         self.summary = None;
+        if let Some(h) = &mut self.scene_history {
+            h.restart(self.episode.physics_step_s);
+            h.push(self.sim.outputs());
+        }
         if !outputs_finite(self.sim.outputs()) {
             return Err(CoreError::NonFinite {
                 time: 0.0,
@@ -422,6 +434,9 @@ impl Env {
                     .to_string(),
                 );
                 break;
+            }
+            if let Some(h) = &mut self.scene_history {
+                h.push(o);
             }
             let az = o.cg_accel_z;
             samples += 1;
@@ -603,6 +618,32 @@ impl Env {
     /// The values drawn for the running episode.
     pub fn draw(&self) -> &EpisodeDraw {
         &self.draw
+    }
+
+    /// Starts recording the last `window_s` seconds of speed and CG vertical acceleration for
+    /// [`Self::scene`] (from now on; `None` stops). Recording only reads the outputs, so the
+    /// trajectory is the same with it or without.
+    /// A window outside [`HISTORY_WINDOW_RANGE_S`] is refused, naming `render_history_s`.
+    pub fn record_scene_history(&mut self, window_s: Option<f64>) -> Result<(), CoreError> {
+        if let Some(w) = window_s {
+            let (lo, hi) = (
+                *HISTORY_WINDOW_RANGE_S.start(),
+                *HISTORY_WINDOW_RANGE_S.end(),
+            );
+            crate::error::check_range("render_history_s", w, lo, hi)?;
+        }
+        self.scene_history = window_s.map(|w| {
+            let mut h = SceneHistory::new(w, self.episode.physics_step_s);
+            h.push(self.sim.outputs());
+            h
+        });
+        Ok(())
+    }
+
+    /// Fills `scene` with what a rendered frame of the current state shows (see
+    /// [`fill_scene`]); its history is empty unless [`Self::record_scene_history`] is on.
+    pub fn scene(&self, scene: &mut ridegym_render::Scene) {
+        fill_scene(&self.sim, self.scene_history.as_ref(), scene);
     }
 
     /// The simulation (read-only), e.g. for its full outputs.
