@@ -6,6 +6,7 @@ pub mod optimize;
 pub mod reproduce;
 pub mod serve;
 pub mod simulate;
+pub mod video;
 
 use std::path::PathBuf;
 

@@ -1,13 +1,14 @@
 //! `ridegym simulate`: one episode under a built-in policy (default: constant drive torque,
-//! the paper's method A) and its metrics, through `ridegym_control::batch::simulate_observed`,
-//! the function the Python `ridegym.simulate` calls.
+//! the paper's method A) and its metrics, through `ridegym_control::batch::simulate_watched`,
+//! the runner of the Python `ridegym.simulate`; optionally its time series (`--out`) and a
+//! rendered video (`--video`, see [`super::video`]).
 
 use std::io::Write;
 use std::path::PathBuf;
 
 use clap::Args;
-use ridegym_control::batch::{EpisodeResult, POLICY_NAMES, PolicySpec, simulate_observed};
-use ridegym_core::env::EpisodeSettings;
+use ridegym_control::batch::{EpisodeResult, POLICY_NAMES, PolicySpec, simulate_watched};
+use ridegym_core::env::{Env, EpisodeSettings};
 use ridegym_core::sim::{Integrator, Outputs};
 
 /// Flags of `ridegym simulate`.
@@ -51,6 +52,13 @@ pub struct SimulateArgs {
     /// Write the time series (every step) to this CSV file; columns carry their units.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write a rendered video of the episode: an animated GIF, or an MP4 if the path ends in
+    /// .mp4 and ffmpeg is on PATH (else a GIF beside it, with a message).
+    #[arg(long, value_name = "PATH")]
+    video: Option<PathBuf>,
+    /// Frames per second of simulated time in the video (GIF: 1 to 100).
+    #[arg(long, default_value_t = 20.0)]
+    video_fps: f64,
     /// Print the summary as JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -175,14 +183,33 @@ pub fn run(a: &SimulateArgs) -> Result<(), String> {
         .map_err(|e| format!("--policy: {e} (allowed: {POLICY_NAMES})"))?;
     let mut trace = Vec::new();
     let keep = a.out.is_some();
-    let result = simulate_observed(&settings, &policy, a.seed, &mut |o: &Outputs| {
+    let mut video = match &a.video {
+        Some(p) => {
+            let (v, note) =
+                super::video::VideoRecorder::create(p, a.video_fps, settings.physics_step_s)?;
+            if let Some(n) = note {
+                eprintln!("{n}");
+            }
+            Some(v)
+        }
+        None => None,
+    };
+    let result = simulate_watched(&settings, &policy, a.seed, &mut |env: &Env| {
         if keep {
-            trace.push(*o);
+            trace.push(*env.simulation().outputs());
+        }
+        if let Some(v) = &mut video {
+            v.observe(env);
         }
     })
     .map_err(|e| e.to_string())?;
     if let Some(p) = &a.out {
         write_trace(p, &trace)?;
+    }
+    if let Some(v) = video {
+        let (path, frames) = v.finish()?;
+        // On stderr, so that --json output stays one JSON document.
+        eprintln!("video: {} frames to {}", frames, path.display());
     }
     if a.json {
         println!(
