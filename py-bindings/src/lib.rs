@@ -10,8 +10,9 @@
 
 mod baselines;
 mod batch;
+mod render;
 
-use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
+use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3};
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -187,6 +188,8 @@ fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py,
 #[pyclass(module = "ridegym._ridegym", name = "Env")]
 pub struct PyEnv {
     inner: Env,
+    /// The scene of the last `render` (its buffers are reused).
+    scene: ridegym_render::Scene,
 }
 
 #[pymethods]
@@ -197,6 +200,7 @@ impl PyEnv {
         let settings = settings_from_json(settings_json)?;
         Ok(PyEnv {
             inner: Env::new(settings, seed).map_err(CoreErrorWrapper)?,
+            scene: ridegym_render::Scene::default(),
         })
     }
 
@@ -255,6 +259,22 @@ impl PyEnv {
         road_dict(py, &self.inner)
     }
 
+    /// Records the last `window_s` seconds of speed and CG vertical acceleration for
+    /// `render`'s strip chart (None stops); the trajectory is unchanged.
+    #[pyo3(signature = (window_s=None))]
+    fn record_scene_history(&mut self, window_s: Option<f64>) -> PyResult<()> {
+        self.inner
+            .record_scene_history(window_s)
+            .map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+
+    /// Draws the current state into `out` (uint8, C-contiguous, shape (H, W, 3)), the GIL
+    /// released.
+    fn render(&mut self, py: Python<'_>, mut out: PyReadwriteArray3<'_, u8>) -> PyResult<()> {
+        render::render_into(py, &self.inner, &mut self.scene, &mut out)
+    }
+
     /// Number of observation fields.
     #[getter]
     fn obs_dim(&self) -> usize {
@@ -291,6 +311,8 @@ impl PyEnv {
 #[pyclass(module = "ridegym._ridegym", name = "VecEnv")]
 pub struct PyVecEnv {
     inner: VecEnv,
+    /// The scene of the last `render` (its buffers are reused).
+    scene: ridegym_render::Scene,
 }
 
 #[pymethods]
@@ -308,7 +330,10 @@ impl PyVecEnv {
         inner
             .set_num_threads(num_threads)
             .map_err(CoreErrorWrapper)?;
-        Ok(PyVecEnv { inner })
+        Ok(PyVecEnv {
+            inner,
+            scene: ridegym_render::Scene::default(),
+        })
     }
 
     /// Number of sub-envs.
@@ -329,6 +354,31 @@ impl PyVecEnv {
         let out = out.as_slice_mut().map_err(|_| slice_err("out"))?;
         self.inner.step_infos(out).map_err(CoreErrorWrapper)?;
         Ok(())
+    }
+
+    /// Records every sub-env's last `window_s` seconds of speed and CG vertical acceleration
+    /// for `render` (None stops); the trajectories are unchanged.
+    #[pyo3(signature = (window_s=None))]
+    fn record_scene_history(&mut self, window_s: Option<f64>) -> PyResult<()> {
+        for i in 0..self.inner.num_envs() {
+            if let Some(e) = self.inner.env_mut(i) {
+                e.record_scene_history(window_s).map_err(CoreErrorWrapper)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Draws sub-env `index`'s current state into `out` (uint8, C-contiguous, shape
+    /// (H, W, 3)), the GIL released.
+    fn render(
+        &mut self,
+        py: Python<'_>,
+        index: usize,
+        mut out: PyReadwriteArray3<'_, u8>,
+    ) -> PyResult<()> {
+        let n = self.inner.num_envs();
+        let e = self.inner.env(index).ok_or_else(|| index_err(index, n))?;
+        render::render_into(py, e, &mut self.scene, &mut out)
     }
 
     /// Sub-env `index`'s running road (as `Env.road`).
@@ -578,6 +628,28 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench_rust_loop, m)?)?;
     m.add("OBSERVATION_FIELDS", OBSERVATION_FIELDS.to_vec())?;
     m.add("OBS_DIM", OBS_DIM)?;
+    m.add(
+        "RENDER_WIDTH_RANGE",
+        (
+            *ridegym_render::FRAME_WIDTH_RANGE.start(),
+            *ridegym_render::FRAME_WIDTH_RANGE.end(),
+        ),
+    )?;
+    m.add(
+        "RENDER_HEIGHT_RANGE",
+        (
+            *ridegym_render::FRAME_HEIGHT_RANGE.start(),
+            *ridegym_render::FRAME_HEIGHT_RANGE.end(),
+        ),
+    )?;
+    m.add(
+        "RENDER_SIZE",
+        (
+            ridegym_render::DEFAULT_HEIGHT,
+            ridegym_render::DEFAULT_WIDTH,
+        ),
+    )?;
+    m.add("RENDER_HISTORY_S", ridegym_core::env::HISTORY_WINDOW_S)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,7 +1,10 @@
 """gymnasium's and stable-baselines3's own env checkers accept the envs."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from gymnasium.vector import AutoresetMode
 
@@ -11,6 +14,17 @@ import ridegym
 def test_gymnasium_check_env_passes():
     env = gym.make(ridegym.ENV_ID)
     gym_check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", [ridegym.ENV_ID, ridegym.ENV_ID_V1])
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_gymnasium_check_env_with_render_is_clean_with_warnings_as_errors(env_id, render_mode):
+    # With render_mode None the checker also makes the env of each declared render mode
+    # through its spec and checks that one's render.
+    env = gym.make(env_id, render_mode=render_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped)
 
 
 def test_sb3_check_env_passes():

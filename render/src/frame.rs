@@ -305,7 +305,7 @@ fn side_view(
         .map_err(draw_err)?;
         if big {
             root.draw(&Text::new(
-                format!("{m:.0} m"),
+                format!("{} m", m as i64),
                 (x + 2, y + view.len(0.1)),
                 label_font.clone(),
             ))

@@ -24,6 +24,48 @@ STEP_INFO_FIELDS: tuple[str, ...] = tuple(_ridegym.STEP_INFO_FIELDS)
 ENV_VERSIONS = {"ridegym/SpeedBumps-v0": "v0", "ridegym/SpeedBumps-v1": "v1"}
 """The env version (settings key `env_version`) of each registered env id."""
 
+RENDER_MODES: list[str] = ["rgb_array"]
+"""The render modes: ``rgb_array``, a ``(render_height, render_width, 3)`` uint8 frame."""
+RENDER_SIZE: tuple[int, int] = _ridegym.RENDER_SIZE
+"""Default frame size, (height, width) px."""
+RENDER_HISTORY_S: float = _ridegym.RENDER_HISTORY_S
+"""Length of the frame's strip chart of speed and vertical acceleration (s)."""
+
+
+def _render_setup(
+    render_mode: str | None, render_width: int | None, render_height: int | None
+) -> tuple[int, int]:
+    """The frame shape (height, width) for the constructor's render arguments, refused naming
+    the argument, its value and what it accepts."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise _ridegym.InvalidSettingError(
+            f"render_mode = {render_mode!r}: must be one of {RENDER_MODES} or None"
+        )
+    shape = list(RENDER_SIZE)
+    for k, (key, value, (lo, hi)) in enumerate(
+        [
+            ("render_height", render_height, _ridegym.RENDER_HEIGHT_RANGE),
+            ("render_width", render_width, _ridegym.RENDER_WIDTH_RANGE),
+        ]
+    ):
+        if value is None:
+            continue
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, np.integer))
+            or not lo <= value <= hi
+        ):
+            raise _ridegym.InvalidSettingError(
+                f"{key} = {value!r}: must be an int in [{lo}, {hi}] (pixels)"
+            )
+        shape[k] = int(value)
+    return shape[0], shape[1]
+
+
+def _render_fps(settings: Mapping[str, Any]) -> float:
+    """Frames per second of simulated time when rendering once per step: 1 / control period."""
+    return 1.0 / float(settings["control_period_s"])
+
 
 def _spaces(settings_json: str) -> tuple[spaces.Box, spaces.Box]:
     low, high = _ridegym.observation_bounds_of(settings_json)
@@ -51,18 +93,32 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
     `OBSERVATION_FIELDS_V1` (order one); action x 2 m/s^2, symmetric; a 5 km/h speed floor;
     reward -(increment of mean bump peak / a_ref + w_time * dt). Every step's info carries the
     raw state `STEP_INFO_FIELDS`; `road()` gives the episode's bumps.
+
+    ``render_mode="rgb_array"``: `render()` returns a ``(render_height, render_width, 3)``
+    uint8 frame (default 384 x 640): a side view of the road, its bumps, the chassis and
+    wheels, and a strip chart of the last `RENDER_HISTORY_S` seconds of speed and CG vertical
+    acceleration. ``metadata["render_fps"]`` is 1 / control_period_s (one frame per step).
+    Rendering never changes the trajectory.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 10.0}
 
-    def __init__(self, render_mode: str | None = None, **settings: Any) -> None:
-        if render_mode is not None:
-            raise _ridegym.InvalidSettingError(f"render_mode {render_mode!r}: no render modes")
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        render_width: int | None = None,
+        render_height: int | None = None,
+        **settings: Any,
+    ) -> None:
+        self._frame_shape = _render_setup(render_mode, render_width, render_height)
         self.render_mode = render_mode
         self._settings = resolve(settings)
         settings_json = to_json(self._settings)
         self.observation_space, self.action_space = _spaces(settings_json)
         self._native = _ridegym.Env(settings_json, random_seed())
+        if render_mode is not None:
+            self._native.record_scene_history(RENDER_HISTORY_S)
+        self.metadata = {**type(self).metadata, "render_fps": _render_fps(self._settings)}
         self._obs = np.zeros(self._native.obs_dim, dtype=np.float32)
         self.observation_fields: tuple[str, ...] = tuple(
             _ridegym.observation_fields_of(settings_json)
@@ -102,6 +158,15 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         x = 0), ``bump_height_m`` and ``bump_width_m`` (m)."""
         return self._native.road()
 
+    def render(self) -> np.ndarray | None:
+        """The current state as a new ``(H, W, 3)`` uint8 frame (``rgb_array``), or None
+        without a render mode."""
+        if self.render_mode is None:
+            return None
+        frame = np.empty((*self._frame_shape, 3), dtype=np.uint8)
+        self._native.render(frame)
+        return frame
+
 
 class EnvChecker(gym.wrappers.PassiveEnvChecker):
     """gymnasium's passive env checker, which also survives a refused first reset.
@@ -130,9 +195,18 @@ class EnvChecker(gym.wrappers.PassiveEnvChecker):
             raise
 
 
-def make_env(**kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
-    """``gymnasium.make``'s entry point: a :class:`SpeedBumpsEnv` under :class:`EnvChecker`."""
-    return EnvChecker(SpeedBumpsEnv(**kwargs))
+class _EnvMaker:
+    """``gymnasium.make``'s entry point: a :class:`SpeedBumpsEnv` under :class:`EnvChecker`.
+    Its `metadata` (the env's) lets ``gym.make`` apply its render wrappers, e.g. for
+    ``render_mode="rgb_array_list"``."""
+
+    metadata: dict[str, Any] = SpeedBumpsEnv.metadata
+
+    def __call__(self, **kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
+        return EnvChecker(SpeedBumpsEnv(**kwargs))
+
+
+make_env = _EnvMaker()
 
 
 def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[str, Any]:
@@ -158,9 +232,17 @@ class SpeedBumpsVectorEnv(VectorEnv):
     None) overrides them for sub-env i. `num_threads`: 0 uses rayon's global pool
     (RAYON_NUM_THREADS), else a local pool of that many threads. `copy=False` returns the
     internal buffers (overwritten by the next step) instead of copies.
+
+    ``render_mode="rgb_array"``: `render()` returns a tuple of one frame per sub-env, as
+    gymnasium's vector API (and its vector ``RecordVideo``) expects; `render_env(i)` draws
+    sub-env i alone.
     """
 
-    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata: dict[str, Any] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": RENDER_MODES,
+        "render_fps": 10.0,
+    }
 
     def __init__(
         self,
@@ -171,10 +253,11 @@ class SpeedBumpsVectorEnv(VectorEnv):
         seed: int | None = None,
         copy: bool = True,
         render_mode: str | None = None,
+        render_width: int | None = None,
+        render_height: int | None = None,
         **settings: Any,
     ) -> None:
-        if render_mode is not None:
-            raise _ridegym.InvalidSettingError(f"render_mode {render_mode!r}: no render modes")
+        self._frame_shape = _render_setup(render_mode, render_width, render_height)
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise _ridegym.InvalidSettingError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if per_env_settings is not None and len(per_env_settings) != num_envs:
@@ -183,13 +266,16 @@ class SpeedBumpsVectorEnv(VectorEnv):
                 f"got {len(per_env_settings)}"
             )
         self.num_envs = int(num_envs)
-        self.render_mode = None
+        self.render_mode = render_mode
         self.copy = copy
         per_env = per_env_settings or [None] * self.num_envs
         jsons = [to_json({**settings, **(p or {})}) for p in per_env]
         seed = check_seed(seed)
         self._native = _ridegym.VecEnv(jsons, random_seed() if seed is None else seed, num_threads)
         settings0 = self._native.env_settings_json(0)
+        if render_mode is not None:
+            self._native.record_scene_history(RENDER_HISTORY_S)
+        self.metadata = {**type(self).metadata, "render_fps": _render_fps(json.loads(settings0))}
         self.single_observation_space, self.single_action_space = _spaces(settings0)
         self.observation_fields: tuple[str, ...] = tuple(_ridegym.observation_fields_of(settings0))
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -282,6 +368,19 @@ class SpeedBumpsVectorEnv(VectorEnv):
                 info,
             )
         return self._obs, self._rewards, self._terminated, self._truncated, info
+
+    def render_env(self, index: int) -> np.ndarray:
+        """Sub-env `index`'s current state as a new ``(H, W, 3)`` uint8 frame (also without a
+        render mode: then the strip chart is empty)."""
+        frame = np.empty((*self._frame_shape, 3), dtype=np.uint8)
+        self._native.render(index, frame)
+        return frame
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One frame per sub-env (``rgb_array``), or None without a render mode."""
+        if self.render_mode is None:
+            return None
+        return tuple(self.render_env(i) for i in range(self.num_envs))
 
     def set_num_threads(self, num_threads: int) -> None:
         """Steps on a local pool of `num_threads` threads (0: rayon's global pool)."""
