@@ -128,7 +128,7 @@ impl VideoRecorder {
         });
         history.push(o);
         self.step += 1;
-        if self.step % self.stride != 0 {
+        if !self.step.is_multiple_of(self.stride) {
             return;
         }
         if let Err(e) = self.frame(env) {
