@@ -7,6 +7,7 @@ pub mod reproduce;
 pub mod robust;
 pub mod serve;
 pub mod simulate;
+pub mod video;
 
 use std::path::PathBuf;
 
