@@ -387,9 +387,12 @@ def compare(
             )
 
     doc["oracle_summary"] = {}
+    # The summary's row is the oracle at method A's own time (the constant-speed run at the
+    # episode's initial speed): per episode, the solution whose target is nearest to it.
+    a_time = {r.episode: r.traverse_time for r in results["constant"]}
     for sname, members in sets.items():
         first = {}
-        for o in sorted(oracle_rows, key=lambda o: o.target_time):
+        for o in sorted(oracle_rows, key=lambda o: abs(o.target_time - a_time[o.episode])):
             if o.episode in members and o.episode not in first:
                 first[o.episode] = o
         if first:
@@ -422,9 +425,9 @@ def compare(
         from . import plots as plots_mod
 
         traces = {name: rs for name, rs in results.items() if name != "constant"}
-        # The oracle's profiles at the first target time, replayed open-loop for their traces.
+        # The oracle's profiles at method A's time, replayed open-loop for their traces.
         first = {}
-        for o in sorted(oracle_rows, key=lambda o: o.target_time):
+        for o in sorted(oracle_rows, key=lambda o: abs(o.target_time - a_time[o.episode])):
             if o.feasible and o.episode not in first:
                 first[o.episode] = o
         if first:

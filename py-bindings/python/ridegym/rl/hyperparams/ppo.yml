@@ -24,8 +24,8 @@ ridegym/SpeedBumps-v1:
   n_steps: 256
   batch_size: 256
   n_epochs: 10
-  gamma: 0.999
-  gae_lambda: 0.98
+  gamma: 1.0
+  gae_lambda: 1.0
   learning_rate: !!float 3e-4
   clip_range: 0.2
   ent_coef: 0.0
@@ -35,6 +35,12 @@ ridegym/SpeedBumps-v1:
     net_arch: [64, 64]
     activation_fn: tanh
     log_std_init: -1.0
+# Measured since (5 seeds x 100k env steps each, both settings): with gamma 0.999 /
+# gae_lambda 0.98 every seed drifted to 15.6-20.7 s on the paper's road at 25 km/h (constant
+# speed: 6.55 s), 25-47 % worse than the constant-speed curve at that time (session of
+# 2026-12-18); with gamma 1 / gae_lambda 1, the undiscounted return the env's reward
+# telescopes into, the five seeds stayed at 7-10 s and -2.3 % [-3.1, -1.4] (2026-12-15, the
+# shipped pretrained policy is seed 0 of that run). So the undiscounted values are the default.
 
 # v0 has an asymmetric action map (-1 = -4, +1 = +2 m/s^2) and an absorbing standstill (issue
 # 9): with the defaults PPO drifts into braking and waits out the clock (measured: finished
