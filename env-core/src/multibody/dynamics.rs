@@ -129,24 +129,12 @@ impl Model {
         let bk = &self.topo.bodies[i];
         let a = &self.state.rot[i];
         let g = self.state.pos[i] + a * bk.com;
+        // The dense products, kept as they are: a symmetric-triangle form of them saves ~0.3k
+        // instructions per evaluation but changes round-off, which SpeedBumps-v0's bit-exact
+        // fixture (test_determinism.py) refuses.
+        let jg = a * bk.inertia * a.transpose();
         let m = bk.mass;
-        // J_G = A J A^T and J_O = J_G + m (|g|^2 I - g g^T), both symmetric: the 6 entries of
-        // the upper triangle, each in the operation order of the dense products.
-        let aj = a * bk.inertia;
-        let g2 = g.norm_squared();
-        let mut jg = Mat3::zeros();
-        let mut jo = Mat3::zeros();
-        for r in 0..3 {
-            for c in r..3 {
-                let v = aj[(r, 0)] * a[(c, 0)] + aj[(r, 1)] * a[(c, 1)] + aj[(r, 2)] * a[(c, 2)];
-                let d = if r == c { g2 } else { 0.0 };
-                let o = v + (d - g[r] * g[c]) * m;
-                jg[(r, c)] = v;
-                jg[(c, r)] = v;
-                jo[(r, c)] = o;
-                jo[(c, r)] = o;
-            }
-        }
+        let jo = jg + (Mat3::identity() * g.norm_squared() - g * g.transpose()) * m;
         (Inertia6 { m, h: g * m, j: jo }, g, jg)
     }
 
