@@ -21,6 +21,7 @@ repeat. Usage: ``python benchmarks/python/bench_rllib.py [--envs-per-runner 64 1
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from typing import Any
@@ -178,6 +179,11 @@ def main() -> None:
     args = p.parse_args()
     import ray
 
+    # Ray starts its workers at niceness 15 (its `worker_niceness`); on a shared machine the env
+    # runners then get a fraction of the CPU the raw env in this process gets (measured
+    # 2026-12-19: 8 % CPU inside `sample` at load 5), and the ratio measures the scheduler,
+    # not RLlib. Same priority for both sides, unless the caller set it.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     ray.init(num_cpus=RUNNERS, log_to_driver=False, include_dashboard=False)
     settings = dict(CHEAP) if args.cheap else {}
     label = "cheap (dt 5 ms, control 20 ms)" if args.cheap else "default (dt 1 ms, control 100 ms)"

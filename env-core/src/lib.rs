@@ -15,6 +15,7 @@ pub mod bench;
 pub mod comfort;
 pub mod driveline;
 pub mod env;
+pub mod enveloping;
 pub mod error;
 pub mod iso8608;
 pub mod multibody;

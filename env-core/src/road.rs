@@ -18,6 +18,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::enveloping::{EffectiveTrack, TandemCam};
 use crate::error::{CoreError, check_range};
 use crate::iso8608::{self, Iso8608Spec};
 
@@ -596,6 +597,9 @@ pub struct Road {
     track_width: f64,
     iso8608: Option<Iso8608Spec>,
     end_x: f64,
+    /// The tandem-cam effective tracks (left, right), when a tyre asked for them
+    /// ([`Road::with_enveloping`]); shared by the clones of a model.
+    enveloped: Option<std::sync::Arc<[EffectiveTrack; 2]>>,
 }
 
 /// Largest number of `[[obstacle]]` entries, in addition to the bumps.
@@ -885,6 +889,7 @@ impl Road {
             })
             .collect();
         Ok(Road {
+            enveloped: None,
             obstacles,
             arcs,
             tracks,
@@ -1063,6 +1068,67 @@ impl Road {
             Some(b) if b.start_x() <= x => b.height_at(x),
             _ => 0.0,
         }
+    }
+
+    /// This road with the tandem-cam effective tracks of `cam` precomputed
+    /// ([`crate::enveloping`]), for [`Self::enveloped_contact_on`].
+    pub fn with_enveloping(&self, cam: &TandemCam) -> Road {
+        let track = |side: Side| {
+            let t = &self.tracks[side.index()];
+            let mut breaks = Vec::new();
+            for o in self.obstacles.iter().filter(|o| o.tracks.has(side)) {
+                breaks.extend([o.start_x(), o.end_x()]);
+                if let ObstacleShape::Trapezoid { .. } = o.shape {
+                    o.breakpoints(&mut breaks);
+                }
+            }
+            let (lo, hi) = match &t.polyline {
+                Some(p) => {
+                    breaks.extend(p.x.windows(2).filter(|w| w[0] == w[1]).map(|w| w[0]));
+                    (p.x[0], p.x[p.x.len() - 1])
+                }
+                None => (
+                    t.arcs.first().map_or(0.0, |b| b.start_x()),
+                    t.arcs.last().map_or(0.0, |b| b.end_x()),
+                ),
+            };
+            EffectiveTrack::new(*cam, |x| self.height_on(side, x), lo, hi, &breaks)
+        };
+        Road {
+            enveloped: Some(std::sync::Arc::new([track(Side::Left), track(Side::Right)])),
+            ..self.clone()
+        }
+    }
+
+    /// Contact of a tyre of unloaded `radius` (m) centred at (`centre_x`, `centre_z`) (m) with
+    /// the tandem-cam effective road of the track on `side` ([`crate::enveloping`]): the plane
+    /// through the effective height at `centre_x` with the effective slope. The penetration is
+    /// the centre's vertical interpenetration times the plane's cos(slope angle), its normal
+    /// distance for a locally plane road. `None` out of contact, for non-finite input, or on a
+    /// road without [`Self::with_enveloping`] (which the vehicle model always calls first).
+    pub fn enveloped_contact_on(
+        &self,
+        side: Side,
+        centre_x: f64,
+        centre_z: f64,
+        radius: f64,
+    ) -> Option<DiscContact> {
+        let tracks = self.enveloped.as_ref()?;
+        if !(centre_x.is_finite() && centre_z.is_finite()) {
+            return None;
+        }
+        let (w, slope) = tracks[side.index()].effective(centre_x);
+        let cos = 1.0 / slope.hypot(1.0);
+        let (normal_x, normal_z) = (-slope * cos, cos);
+        let penetration = (w + radius - centre_z) * cos;
+        let dist = radius - penetration;
+        (penetration > 0.0).then_some(DiscContact {
+            point_x: centre_x - dist * normal_x,
+            point_z: centre_z - dist * normal_z,
+            normal_x,
+            normal_z,
+            penetration,
+        })
     }
 
     /// Contact of a rigid disc with the left track; see [`Self::disc_contact_on`].

@@ -22,6 +22,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::enveloping::TandemCam;
 use crate::error::{CoreError, check_range};
 use crate::road::{Road, Side};
 
@@ -66,6 +67,10 @@ pub struct TyreParams {
     /// F_z = 7 kN, r = 0.3495 m, I_w = 1.5 kg m^2 and v_low = 4 m/s give lambda = 2140 1/s,
     /// h lambda = 2.14 at h = 1 ms; the limit is reached at 1.3 times that load.
     pub low_speed_limit_m_per_s: f64,
+    /// The tandem-cam enveloping contact (`[tyre.enveloping]`, [`crate::enveloping`]); absent:
+    /// the rigid disc on the exact profile.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enveloping: Option<TandemCam>,
 }
 
 impl TyreParams {
@@ -84,6 +89,7 @@ impl TyreParams {
             lateral_slip_stiffness: 10.0,
             rolling_resistance_coefficient: 0.012,
             low_speed_limit_m_per_s: 4.0,
+            enveloping: None,
         }
     }
 
@@ -143,6 +149,9 @@ impl TyreParams {
             0.01,
             20.0,
         )?;
+        if let Some(cam) = &self.enveloping {
+            cam.validate(&f("enveloping"))?;
+        }
         Ok(())
     }
 }
@@ -230,7 +239,12 @@ pub fn tyre_force(p: &TyreParams, road: &Road, input: &TyreInput) -> TyreForce {
         };
     }
     let side = Side::of_y(input.centre.y);
-    let Some(c) = road.disc_contact_on(side, input.centre.x, input.centre.z, p.radius_m) else {
+    let contact = if p.enveloping.is_some() {
+        road.enveloped_contact_on(side, input.centre.x, input.centre.z, p.radius_m)
+    } else {
+        road.disc_contact_on(side, input.centre.x, input.centre.z, p.radius_m)
+    };
+    let Some(c) = contact else {
         return TyreForce::free(input.centre);
     };
     let n = Vector3::new(c.normal_x, 0.0, c.normal_z);

@@ -511,6 +511,8 @@ fn closed_loop_velocity_transform_is_consistent() {
     probe.update(&zi, &vi).unwrap();
     let mr = probe.reduced_mass_matrix();
     assert_eq!(mr.nrows(), ni);
+    // the factorisation reads only the structural envelope: nothing non-zero outside it
+    assert_eq!(probe.reduced_mass_envelope_excess(), 0.0);
     assert!((&mr - mr.transpose()).abs().max() < 1e-14 * mr.abs().max());
     assert!(mr.clone().cholesky().is_some());
     let vv = DMatrix::from_column_slice(ni, 1, &vi);

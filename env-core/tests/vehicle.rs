@@ -381,3 +381,47 @@ fn dependent_coordinates_are_the_knuckle_angles_so_loops_solve_corner_by_corner(
     assert_eq!(dep, expected);
     assert_eq!(m.n_independent(), 16);
 }
+
+#[test]
+fn reduced_mass_matrix_is_zero_outside_the_factored_envelope() {
+    // The Cholesky of R_z^T M R_z reads only the envelope derived from the tree and the loops
+    // (leaves first, chassis last). Every entry outside it must be an exact zero of the
+    // brute-force R_z^T M R_z (a sum of products with a structural zero factor), on a bump.
+    let mut sim = sim_at(
+        25.0,
+        &VehicleConfig::paper_default(),
+        &Road::paper_default(),
+        1e-3,
+    );
+    for _ in 0..700 {
+        sim.step(0.0).unwrap();
+    }
+    let m = sim.vehicle().model();
+    let mr = m.reduced_mass_matrix();
+    let ni = mr.nrows();
+    // the zero pattern, leaves first (docs/performance.md)
+    let names: Vec<String> = m
+        .independent()
+        .iter()
+        .rev()
+        .map(|&k| format!("{}{}", m.body_name(m.coord_body(k)), k))
+        .collect();
+    for (j, name) in names.iter().enumerate() {
+        let row: String = (0..ni)
+            .map(|i| {
+                if mr[(ni - 1 - j, ni - 1 - i)] != 0.0 {
+                    'x'
+                } else {
+                    '.'
+                }
+            })
+            .collect();
+        println!("{row}  {name}");
+    }
+    println!("envelope first rows: {:?}", m.reduced_mass_envelope());
+    assert_eq!(m.reduced_mass_envelope_excess(), 0.0);
+    // the chassis' six columns come last; the leaves' columns are short
+    let env = m.reduced_mass_envelope();
+    let leaf_entries: usize = (0..ni - 6).map(|i| i - env[i]).sum();
+    assert!(leaf_entries <= 20, "{env:?}");
+}

@@ -10,7 +10,9 @@
 
 mod baselines;
 mod batch;
+mod env_common;
 mod render;
+mod robust;
 mod semi_active;
 
 use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3};
@@ -145,20 +147,6 @@ fn settings_to_json(s: &EpisodeSettings) -> String {
     serde_json::to_string(s).unwrap_or_default()
 }
 
-/// `obs_out` as a mutable slice of `dim` floats.
-fn obs_slice<'a>(
-    obs_out: &'a mut PyReadwriteArray1<'_, f32>,
-    dim: usize,
-) -> PyResult<&'a mut [f32]> {
-    let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-    if obs.len() != dim {
-        return Err(PyValueError::new_err(format!(
-            "obs_out must have length {dim}"
-        )));
-    }
-    Ok(obs)
-}
-
 fn road_dict<'py>(py: Python<'py>, env: &Env) -> PyResult<Bound<'py, PyDict>> {
     let r = env.road_layout();
     let d = PyDict::new(py);
@@ -191,6 +179,30 @@ pub(crate) fn summary_dict<'py>(
     Ok(d)
 }
 
+impl env_common::JsonEnv for Env {
+    fn settings_from_json(json: &str) -> CoreResult<EpisodeSettings> {
+        settings_from_json(json)
+    }
+    fn merge(base: &EpisodeSettings, overrides: &str) -> CoreResult<EpisodeSettings> {
+        merge_settings(base, overrides)
+    }
+    fn to_json(s: &EpisodeSettings) -> String {
+        settings_to_json(s)
+    }
+    fn own_settings(&self) -> &EpisodeSettings {
+        self.settings()
+    }
+    fn running_settings(&self) -> &EpisodeSettings {
+        self.episode_settings()
+    }
+    fn replace_settings(&mut self, s: EpisodeSettings) -> Result<(), CoreError> {
+        self.set_settings(s)
+    }
+    fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.summary().map(|s| summary_dict(py, s)).transpose()
+    }
+}
+
 /// One environment (see `ridegym.SpeedBumpsEnv` for the gymnasium wrapper).
 #[pyclass(module = "ridegym._ridegym", name = "Env")]
 pub struct PyEnv {
@@ -221,18 +233,7 @@ impl PyEnv {
         seed: Option<u64>,
         options_json: Option<&str>,
     ) -> PyResult<()> {
-        let options = options_json
-            .map(|j| merge_settings(self.inner.settings(), j))
-            .transpose()?;
-        let obs = obs_slice(&mut obs_out, self.inner.obs_dim())?;
-        let inner = &mut self.inner;
-        py.detach(|| {
-            let o = inner.reset(seed, options.as_ref())?;
-            obs.copy_from_slice(o);
-            Ok::<_, CoreError>(())
-        })
-        .map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::reset_one(py, &mut self.inner, &mut obs_out, seed, options_json)
     }
 
     /// One control step: writes the observation into `obs_out`, returns
@@ -243,16 +244,7 @@ impl PyEnv {
         action: f32,
         mut obs_out: PyReadwriteArray1<'_, f32>,
     ) -> PyResult<(f32, bool, bool)> {
-        let obs = obs_slice(&mut obs_out, self.inner.obs_dim())?;
-        let inner = &mut self.inner;
-        let r = py
-            .detach(|| {
-                let r = inner.step(action)?;
-                obs.copy_from_slice(inner.observation());
-                Ok::<_, CoreError>(r)
-            })
-            .map_err(CoreErrorWrapper)?;
-        Ok((r.reward, r.terminated, r.truncated))
+        env_common::step_one(py, &mut self.inner, &[action], &mut obs_out)
     }
 
     /// The raw physical state after the last step or reset, `STEP_INFO_FIELDS` in order.
@@ -290,10 +282,7 @@ impl PyEnv {
 
     /// The finished episode's summary as a dict, or None while it runs.
     fn episode_info<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.inner
-            .summary()
-            .map(|s| summary_dict(py, s))
-            .transpose()
+        env_common::JsonEnv::info_dict(&self.inner, py)
     }
 
     /// The env's own settings as JSON.
@@ -308,9 +297,7 @@ impl PyEnv {
 
     /// Replaces fields of the env's own settings (from the next reset).
     fn update_settings_json(&mut self, overrides_json: &str) -> PyResult<()> {
-        let s = merge_settings(self.inner.settings(), overrides_json)?;
-        self.inner.set_settings(s).map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::update_settings(&mut self.inner, overrides_json)
     }
 }
 
@@ -329,16 +316,8 @@ impl PyVecEnv {
     #[new]
     #[pyo3(signature = (settings_json, seed, num_threads=0))]
     fn new(settings_json: Vec<String>, seed: u64, num_threads: usize) -> PyResult<Self> {
-        let settings = settings_json
-            .iter()
-            .map(|j| settings_from_json(j))
-            .collect::<CoreResult<Vec<_>>>()?;
-        let mut inner = VecEnv::new(settings, seed).map_err(CoreErrorWrapper)?;
-        inner
-            .set_num_threads(num_threads)
-            .map_err(CoreErrorWrapper)?;
         Ok(PyVecEnv {
-            inner,
+            inner: env_common::new_vec(&settings_json, seed, num_threads)?,
             scene: ridegym_render::Scene::default(),
         })
     }
@@ -383,18 +362,13 @@ impl PyVecEnv {
         index: usize,
         mut out: PyReadwriteArray3<'_, u8>,
     ) -> PyResult<()> {
-        let n = self.inner.num_envs();
-        let e = self.inner.env(index).ok_or_else(|| index_err(index, n))?;
+        let e = env_common::sub_env(&self.inner, index)?;
         render::render_into(py, e, &mut self.scene, &mut out)
     }
 
     /// Sub-env `index`'s running road (as `Env.road`).
     fn road<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        let e = self
-            .inner
-            .env(index)
-            .ok_or_else(|| index_err(index, self.inner.num_envs()))?;
-        road_dict(py, e)
+        road_dict(py, env_common::sub_env(&self.inner, index)?)
     }
 
     /// Resets all sub-envs into `obs_out` (float32, shape (N, OBS_DIM)); `options_json` (one
@@ -408,50 +382,7 @@ impl PyVecEnv {
         seed: Option<u64>,
         options_json: Option<&str>,
     ) -> PyResult<()> {
-        let n = self.inner.num_envs();
-        let options = match options_json {
-            None => None,
-            Some(j) => {
-                let v: serde_json::Value =
-                    serde_json::from_str(j).map_err(|e| parse_error("reset options", e))?;
-                let per_env: Vec<Option<String>> = match v {
-                    serde_json::Value::Array(items) => {
-                        if items.len() != n {
-                            return Err(CoreErrorWrapper(CoreError::invalid(
-                                "options",
-                                format!("a list of {} entries", items.len()),
-                                format!("a dict, or a list of {n} dicts"),
-                            ))
-                            .into());
-                        }
-                        items
-                            .into_iter()
-                            .map(|x| (!x.is_null()).then(|| x.to_string()))
-                            .collect()
-                    }
-                    other => vec![Some(other.to_string()); n],
-                };
-                let mut all = Vec::with_capacity(n);
-                for (i, o) in per_env.iter().enumerate() {
-                    let base = self
-                        .inner
-                        .env(i)
-                        .map(Env::settings)
-                        .cloned()
-                        .unwrap_or_default();
-                    all.push(match o {
-                        Some(o) => merge_settings(&base, o)?,
-                        None => base,
-                    });
-                }
-                Some(all)
-            }
-        };
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let inner = &mut self.inner;
-        py.detach(|| inner.reset(seed, options.as_deref(), obs))
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::reset_vec(py, &mut self.inner, &mut obs_out, seed, options_json)
     }
 
     /// Steps all sub-envs (NEXT_STEP autoreset) with `actions` (float32, shape (N,)), writing
@@ -468,20 +399,15 @@ impl PyVecEnv {
         let actions = actions
             .as_slice()
             .map_err(|_| PyValueError::new_err("`actions` must be C-contiguous"))?;
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let rew = reward_out
-            .as_slice_mut()
-            .map_err(|_| slice_err("reward_out"))?;
-        let te = terminated_out
-            .as_slice_mut()
-            .map_err(|_| slice_err("terminated_out"))?;
-        let tr = truncated_out
-            .as_slice_mut()
-            .map_err(|_| slice_err("truncated_out"))?;
-        let inner = &mut self.inner;
-        py.detach(|| inner.step(actions, obs, rew, te, tr))
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::step_vec(
+            py,
+            &mut self.inner,
+            actions,
+            &mut obs_out,
+            &mut reward_out,
+            &mut terminated_out,
+            &mut truncated_out,
+        )
     }
 
     /// Resets now the sub-envs whose episode just ended (stable-baselines3's convention),
@@ -491,49 +417,27 @@ impl PyVecEnv {
         py: Python<'_>,
         mut obs_out: PyReadwriteArray2<'_, f32>,
     ) -> PyResult<usize> {
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let inner = &mut self.inner;
-        Ok(py
-            .detach(|| inner.reset_ended(obs))
-            .map_err(CoreErrorWrapper)?)
+        env_common::reset_ended_vec(py, &mut self.inner, &mut obs_out)
     }
 
     /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
     fn episode_infos<'py>(&self, py: Python<'py>) -> PyResult<Vec<(usize, Bound<'py, PyDict>)>> {
-        (0..self.inner.num_envs())
-            .filter_map(|i| self.inner.summary(i).map(|s| (i, s)))
-            .map(|(i, s)| Ok((i, summary_dict(py, s)?)))
-            .collect()
+        env_common::episode_infos_vec(py, &self.inner)
     }
 
     /// Sub-env `index`'s own settings as JSON.
     fn env_settings_json(&self, index: usize) -> PyResult<String> {
-        let e = self
-            .inner
-            .env(index)
-            .ok_or_else(|| index_err(index, self.inner.num_envs()))?;
-        Ok(settings_to_json(e.settings()))
+        env_common::env_settings_json(&self.inner, index, false)
     }
 
     /// Sub-env `index`'s running-episode settings as JSON.
     fn env_episode_settings_json(&self, index: usize) -> PyResult<String> {
-        let e = self
-            .inner
-            .env(index)
-            .ok_or_else(|| index_err(index, self.inner.num_envs()))?;
-        Ok(settings_to_json(e.episode_settings()))
+        env_common::env_settings_json(&self.inner, index, true)
     }
 
     /// Replaces fields of sub-env `index`'s own settings (from its next reset).
     fn update_env_settings_json(&mut self, index: usize, overrides_json: &str) -> PyResult<()> {
-        let n = self.inner.num_envs();
-        let e = self
-            .inner
-            .env_mut(index)
-            .ok_or_else(|| index_err(index, n))?;
-        let s = merge_settings(e.settings(), overrides_json)?;
-        e.set_settings(s).map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::update_env_settings(&mut self.inner, index, overrides_json)
     }
 
     /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
@@ -543,10 +447,6 @@ impl PyVecEnv {
             .map_err(CoreErrorWrapper)?;
         Ok(())
     }
-}
-
-fn index_err(index: usize, n: usize) -> PyErr {
-    pyo3::exceptions::PyIndexError::new_err(format!("sub-env index {index} out of range 0..{n}"))
 }
 
 /// The default settings of `env_version` ("v0" or "v1"; v0 if None) as JSON.
@@ -624,6 +524,7 @@ fn _ridegym(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVecEnv>()?;
     baselines::register(m)?;
     batch::register(m)?;
+    robust::register(m)?;
     semi_active::register(m)?;
     m.add_function(wrap_pyfunction!(default_settings_json, m)?)?;
     m.add_function(wrap_pyfunction!(resolve_settings_json, m)?)?;

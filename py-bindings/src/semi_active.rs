@@ -1,7 +1,9 @@
 //! `ridegym._ridegym.SemiActiveEnv`, `SemiActiveVecEnv` and `DampingBaseline`: SemiActive-v0
 //! and its classical damping policies, for `ridegym.semi_active`.
 
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2};
+use numpy::{
+    PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use ridegym_control::semi_active::{
@@ -10,7 +12,9 @@ use ridegym_control::semi_active::{
 use ridegym_core::CoreError;
 use ridegym_core::env::{SemiActiveEnv, SemiActiveSettings, SemiActiveVecEnv};
 
+use crate::env_common::{self, JsonEnv};
 use crate::{CoreErrorWrapper, CoreResult, json_map, slice_err, summary_dict};
+use pyo3::types::PyDict;
 
 fn settings_from_json(json: &str) -> CoreResult<SemiActiveSettings> {
     Ok(SemiActiveSettings::from_map(&json_map(json, "settings")?)?)
@@ -37,6 +41,8 @@ fn check_len(name: &str, got: usize, want: usize) -> PyResult<()> {
 #[pyclass(module = "ridegym._ridegym", name = "SemiActiveEnv")]
 pub struct PySemiActiveEnv {
     inner: SemiActiveEnv,
+    /// The scene of the last `render` (its buffers are reused).
+    scene: ridegym_render::Scene,
 }
 
 #[pymethods]
@@ -47,6 +53,7 @@ impl PySemiActiveEnv {
         let s = settings_from_json(settings_json)?;
         Ok(PySemiActiveEnv {
             inner: SemiActiveEnv::new(s, seed).map_err(CoreErrorWrapper)?,
+            scene: ridegym_render::Scene::default(),
         })
     }
 
@@ -60,18 +67,7 @@ impl PySemiActiveEnv {
         seed: Option<u64>,
         options_json: Option<&str>,
     ) -> PyResult<()> {
-        let options = options_json
-            .map(|j| merge(self.inner.settings(), j))
-            .transpose()?;
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        check_len("obs_out", obs.len(), self.inner.obs_dim())?;
-        let inner = &mut self.inner;
-        py.detach(|| {
-            obs.copy_from_slice(inner.reset(seed, options.as_ref())?);
-            Ok::<_, CoreError>(())
-        })
-        .map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::reset_one(py, &mut self.inner, &mut obs_out, seed, options_json)
     }
 
     /// One control step with `action` (float32, length `action_dim`), the observation into
@@ -85,17 +81,7 @@ impl PySemiActiveEnv {
         let action = action
             .as_slice()
             .map_err(|_| PyValueError::new_err("`action` must be C-contiguous"))?;
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        check_len("obs_out", obs.len(), self.inner.obs_dim())?;
-        let inner = &mut self.inner;
-        let r = py
-            .detach(|| {
-                let r = inner.step(action)?;
-                obs.copy_from_slice(inner.observation());
-                Ok::<_, CoreError>(r)
-            })
-            .map_err(CoreErrorWrapper)?;
-        Ok((r.reward, r.terminated, r.truncated))
+        env_common::step_one(py, &mut self.inner, action, &mut obs_out)
     }
 
     /// Observation length.
@@ -111,16 +97,29 @@ impl PySemiActiveEnv {
     }
 
     /// The finished episode's summary (SpeedBumps' keys, `episode_return` this env's), or None.
-    fn episode_info<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<Option<Bound<'py, pyo3::types::PyDict>>> {
-        episode_info(py, &self.inner)
+    fn episode_info<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.inner.info_dict(py)
     }
 
     /// The raw state after the last step (`STEP_INFO_FIELDS`).
     fn step_info(&self) -> Vec<f64> {
         self.inner.speed_bumps().step_info().to_vec()
+    }
+
+    /// Records the last `window_s` seconds of speed and CG vertical acceleration for `render`
+    /// (None stops); the trajectory is unchanged.
+    #[pyo3(signature = (window_s=None))]
+    fn record_scene_history(&mut self, window_s: Option<f64>) -> PyResult<()> {
+        self.inner
+            .record_scene_history(window_s)
+            .map_err(CoreErrorWrapper)?;
+        Ok(())
+    }
+
+    /// Draws the current state into `out` (uint8, C-contiguous, shape (H, W, 3)), the GIL
+    /// released: SpeedBumps' side view of the same vehicle and road.
+    fn render(&mut self, py: Python<'_>, mut out: PyReadwriteArray3<'_, u8>) -> PyResult<()> {
+        crate::render::render_into(py, self.inner.speed_bumps(), &mut self.scene, &mut out)
     }
 
     /// The env's own settings as JSON.
@@ -135,23 +134,39 @@ impl PySemiActiveEnv {
 
     /// Replaces fields of the env's own settings (from the next reset).
     fn update_settings_json(&mut self, overrides_json: &str) -> PyResult<()> {
-        let s = merge(self.inner.settings(), overrides_json)?;
-        self.inner.set_settings(s).map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::update_settings(&mut self.inner, overrides_json)
     }
 }
 
-fn episode_info<'py>(
-    py: Python<'py>,
-    env: &SemiActiveEnv,
-) -> PyResult<Option<Bound<'py, pyo3::types::PyDict>>> {
-    env.summary()
-        .map(|s| {
-            let d = summary_dict(py, s)?;
-            d.set_item("episode_return", env.episode_return())?;
-            Ok(d)
-        })
-        .transpose()
+impl JsonEnv for SemiActiveEnv {
+    fn settings_from_json(json: &str) -> CoreResult<SemiActiveSettings> {
+        settings_from_json(json)
+    }
+    fn merge(base: &SemiActiveSettings, overrides: &str) -> CoreResult<SemiActiveSettings> {
+        merge(base, overrides)
+    }
+    fn to_json(s: &SemiActiveSettings) -> String {
+        to_json(s)
+    }
+    fn own_settings(&self) -> &SemiActiveSettings {
+        self.settings()
+    }
+    fn running_settings(&self) -> &SemiActiveSettings {
+        self.episode_settings()
+    }
+    fn replace_settings(&mut self, s: SemiActiveSettings) -> Result<(), CoreError> {
+        self.set_settings(s)
+    }
+    /// SpeedBumps' summary keys, with `episode_return` this env's.
+    fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.summary()
+            .map(|s| {
+                let d = summary_dict(py, s)?;
+                d.set_item("episode_return", self.episode_return())?;
+                Ok(d)
+            })
+            .transpose()
+    }
 }
 
 /// N SemiActive-v0 envs stepped in Rust (see `ridegym.SemiActiveVectorEnv`).
@@ -166,15 +181,9 @@ impl PySemiActiveVecEnv {
     #[new]
     #[pyo3(signature = (settings_json, seed, num_threads=0))]
     fn new(settings_json: Vec<String>, seed: u64, num_threads: usize) -> PyResult<Self> {
-        let settings = settings_json
-            .iter()
-            .map(|j| settings_from_json(j))
-            .collect::<CoreResult<Vec<_>>>()?;
-        let mut inner = SemiActiveVecEnv::new(settings, seed).map_err(CoreErrorWrapper)?;
-        inner
-            .set_num_threads(num_threads)
-            .map_err(CoreErrorWrapper)?;
-        Ok(PySemiActiveVecEnv { inner })
+        Ok(PySemiActiveVecEnv {
+            inner: env_common::new_vec(&settings_json, seed, num_threads)?,
+        })
     }
 
     /// Number of sub-envs.
@@ -195,7 +204,8 @@ impl PySemiActiveVecEnv {
         self.inner.action_dim()
     }
 
-    /// Resets all sub-envs into `obs_out` (N, obs_dim); `options_json` one object for all.
+    /// Resets all sub-envs into `obs_out` (N, obs_dim); `options_json` (one JSON object for
+    /// all, or a list of N objects/nulls) overrides each sub-env's settings for this episode.
     #[pyo3(signature = (obs_out, seed=None, options_json=None))]
     fn reset(
         &mut self,
@@ -204,22 +214,7 @@ impl PySemiActiveVecEnv {
         seed: Option<u64>,
         options_json: Option<&str>,
     ) -> PyResult<()> {
-        let options = match options_json {
-            None => None,
-            Some(j) => {
-                let mut all = Vec::new();
-                for i in 0..self.inner.num_envs() {
-                    let base = self.inner.env(i).map(|e| e.settings().clone());
-                    all.push(merge(&base.unwrap_or_default(), j)?);
-                }
-                Some(all)
-            }
-        };
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let inner = &mut self.inner;
-        py.detach(|| inner.reset(seed, options.as_deref(), obs))
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::reset_vec(py, &mut self.inner, &mut obs_out, seed, options_json)
     }
 
     /// Steps all sub-envs (NEXT_STEP autoreset) with `actions` (N, action_dim).
@@ -235,20 +230,15 @@ impl PySemiActiveVecEnv {
         let actions = actions
             .as_slice()
             .map_err(|_| PyValueError::new_err("`actions` must be C-contiguous"))?;
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let rew = reward_out
-            .as_slice_mut()
-            .map_err(|_| slice_err("reward_out"))?;
-        let te = terminated_out
-            .as_slice_mut()
-            .map_err(|_| slice_err("terminated_out"))?;
-        let tr = truncated_out
-            .as_slice_mut()
-            .map_err(|_| slice_err("truncated_out"))?;
-        let inner = &mut self.inner;
-        py.detach(|| inner.step(actions, obs, rew, te, tr))
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
+        env_common::step_vec(
+            py,
+            &mut self.inner,
+            actions,
+            &mut obs_out,
+            &mut reward_out,
+            &mut terminated_out,
+            &mut truncated_out,
+        )
     }
 
     /// Resets now the sub-envs whose episode just ended (SB3's convention); returns how many.
@@ -257,35 +247,35 @@ impl PySemiActiveVecEnv {
         py: Python<'_>,
         mut obs_out: PyReadwriteArray2<'_, f32>,
     ) -> PyResult<usize> {
-        let obs = obs_out.as_slice_mut().map_err(|_| slice_err("obs_out"))?;
-        let inner = &mut self.inner;
-        Ok(py
-            .detach(|| inner.reset_ended(obs))
-            .map_err(CoreErrorWrapper)?)
+        env_common::reset_ended_vec(py, &mut self.inner, &mut obs_out)
     }
 
     /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
-    fn episode_infos<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<Vec<(usize, Bound<'py, pyo3::types::PyDict>)>> {
-        let mut out = Vec::new();
-        for i in 0..self.inner.num_envs() {
-            if let Some(e) = self.inner.env(i)
-                && let Some(d) = episode_info(py, e)?
-            {
-                out.push((i, d));
-            }
-        }
-        Ok(out)
+    fn episode_infos<'py>(&self, py: Python<'py>) -> PyResult<Vec<(usize, Bound<'py, PyDict>)>> {
+        env_common::episode_infos_vec(py, &self.inner)
     }
 
     /// Sub-env `index`'s own settings as JSON.
     fn env_settings_json(&self, index: usize) -> PyResult<String> {
+        env_common::env_settings_json(&self.inner, index, false)
+    }
+
+    /// Sub-env `index`'s running-episode settings as JSON.
+    fn env_episode_settings_json(&self, index: usize) -> PyResult<String> {
+        env_common::env_settings_json(&self.inner, index, true)
+    }
+
+    /// Replaces fields of sub-env `index`'s own settings (from its next reset).
+    fn update_env_settings_json(&mut self, index: usize, overrides_json: &str) -> PyResult<()> {
+        env_common::update_env_settings(&mut self.inner, index, overrides_json)
+    }
+
+    /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
+    fn set_num_threads(&mut self, num_threads: usize) -> PyResult<()> {
         self.inner
-            .env(index)
-            .map(|e| to_json(e.settings()))
-            .ok_or_else(|| PyValueError::new_err(format!("no sub-env {index}")))
+            .set_num_threads(num_threads)
+            .map_err(CoreErrorWrapper)?;
+        Ok(())
     }
 }
 

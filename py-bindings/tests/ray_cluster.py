@@ -5,7 +5,8 @@ separate processes on this machine, each with its own temp dir and fixed ports.
 Teardown kills the processes the cluster started, by their ids (the ``ray start --block``
 processes and their descendants), not with ``ray stop --force``: that kills every Ray process
 on the machine, also those of other users of it. Used by test_ray_cluster.py (sweeps) and
-test_rllib_cluster.py (RLlib training), one cluster per module.
+test_rllib_cluster.py (RLlib training) through conftest.py's module-scoped ``cluster``
+fixture, one cluster per module.
 """
 
 import contextlib
@@ -25,26 +26,24 @@ import pytest
 # Fixed ports, in a block that Ray's defaults (6379, 8265, 10001, 52365, 10002-19999 for
 # workers) and the other test modules do not use.
 HEAD_PORT = 46380
-HEAD_PORTS = dict(
-    node_manager=46381,
-    object_manager=46382,
-    dashboard_agent_listen=46383,
-    dashboard_agent_grpc=46384,
-    metrics_export=46385,
-    runtime_env_agent=46386,
-    min_worker=46400,
-    max_worker=46449,
+# Offsets of a node's ports from its base port; its worker processes take 50 ports from `workers`.
+_PORT_OFFSETS = dict(
+    node_manager=1,
+    object_manager=2,
+    dashboard_agent_listen=3,
+    dashboard_agent_grpc=4,
+    metrics_export=5,
+    runtime_env_agent=6,
 )
-WORKER_PORTS = dict(
-    node_manager=46391,
-    object_manager=46392,
-    dashboard_agent_listen=46393,
-    dashboard_agent_grpc=46394,
-    metrics_export=46395,
-    runtime_env_agent=46396,
-    min_worker=46450,
-    max_worker=46499,
-)
+
+
+def _port_block(base: int, workers: int) -> dict[str, int]:
+    ports = {name: base + off for name, off in _PORT_OFFSETS.items()}
+    return dict(ports, min_worker=workers, max_worker=workers + 49)
+
+
+HEAD_PORTS = _port_block(HEAD_PORT, workers=46400)
+WORKER_PORTS = _port_block(46390, workers=46450)
 RAY = str(Path(sys.executable).parent / "ray")
 
 

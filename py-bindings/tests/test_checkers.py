@@ -54,10 +54,30 @@ def test_spaces_and_fields():
     assert env.observation_space.contains(obs)
 
 
-def test_semi_active_check_env_with_warnings_as_errors_is_clean():
-    import warnings
-
-    env = gym.make(ridegym.SEMI_ACTIVE_ENV_ID, road_length_m=30.0).unwrapped
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_semi_active_check_env_with_render_is_clean_with_warnings_as_errors(render_mode):
+    # As SpeedBumps' above: with render_mode None the checker also makes the env of each
+    # declared render mode through the spec and checks its render.
+    env = gym.make(ridegym.SEMI_ACTIVE_ENV_ID, render_mode=render_mode, road_length_m=30.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        gym_check_env(env, skip_render_check=True)
+        gym_check_env(env.unwrapped)
+    if render_mode is not None:
+        frame = env.unwrapped.render()
+        assert frame.shape == (*ridegym.envs.RENDER_SIZE, 3) and frame.dtype == np.uint8
+        assert frame.std() > 0, "a blank frame"
+
+
+def test_semi_active_render_does_not_change_the_trajectory():
+    runs = []
+    for render_mode in [None, "rgb_array"]:
+        env = ridegym.SemiActiveEnv(render_mode=render_mode, road_length_m=30.0)
+        obs, _ = env.reset(seed=3)
+        trace = [obs]
+        for k in range(40):
+            obs, *_ = env.step(np.full(4, (k % 5) / 2.0 - 1.0, dtype=np.float32))
+            if render_mode is not None:
+                env.render()
+            trace.append(obs)
+        runs.append(np.array(trace))
+    assert runs[0].tobytes() == runs[1].tobytes()

@@ -327,3 +327,28 @@ def test_oracle_targets_include_each_methods_own_time_on_the_paper_episodes() ->
     # 7.75 lies within the spacing of 7.8 (already solved); the others are new.
     assert ORACLE_TARGET_SPACING_S < 0.2
     assert merged == [6.5, 7.8, 9.1, 7.0, 10.3]
+
+
+def test_oracle_cache_made_before_the_road_settings_keys_still_matches() -> None:
+    """Regression: the settings gained road keys (road, obstacles, road_toml, road_seed,
+    road_length_m) after the 2026-12-18 oracle cache was written; the cached solutions then
+    matched no episode (their stored settings lack those keys) and their cache keys changed,
+    so compare silently lost the oracle and every solve was redone. At their defaults the new
+    keys reproduce the old episodes: the stored settings still match and the key is the one
+    under which that report stored its paper-25 solution (g 100, popsize 16, sigma0 0.05,
+    time penalty 6)."""
+    from ridegym._settings import resolve
+    from ridegym.rl import oracle
+
+    e = next(x for x in eps.paper_episodes() if x.name == "paper-25kmh-initial")
+    now = resolve(dict(e.settings))
+    before = {k: v for k, v in now.items() if k not in oracle._KEYS_ADDED_SINCE_V3}
+    assert before != now and oracle.same_settings(before, now)
+    assert not oracle.same_settings({**before, "bump_height_m": 0.07}, now)
+    key = oracle.cache_key(e, 6.547000000001042, 100, 16, 0, 0.05, 0.05, 6.0)
+    assert key == "33506e8ff6a8021f"
+    # A road that is not the default one is part of the key.
+    other = e.with_settings(
+        obstacles=[{"type": "pothole", "centre_x_m": 5.0, "depth_m": 0.05, "length_m": 0.5}]
+    )
+    assert oracle.cache_key(other, 6.547000000001042, 100, 16, 0, 0.05, 0.05, 6.0) != key

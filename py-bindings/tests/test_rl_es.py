@@ -187,3 +187,91 @@ def test_residual_policy_with_zero_weights_is_the_preview_controller(tmp_path: P
     # and the dead-beat command by as little; a real difference of policy would show in
     # the first digits.
     np.testing.assert_allclose(got.peaks, want.peaks, rtol=1e-6)
+
+
+SETPOINT = [
+    "--hp",
+    "action=setpoint",
+    "--hp",
+    "obs_fields=[speed,front_next_bump_distance,rear_next_bump_distance]",
+]
+
+
+def test_setpoint_head_tracks_the_target_speed_within_the_authority() -> None:
+    """The set-point head's command, against the law written out by hand: target speed
+    lo + (hi - lo) (y + 1) / 2, acceleration (v_set - v) / tau, clipped to +-2 m/s^2 (v1's
+    authority), as the action a_cmd / 2 m/s^2."""
+    from ridegym.rl.es import SetpointHead
+
+    head = SetpointHead((6.0, 54.0), 0.3, 2.0, 0, 20.0)
+    v = np.array([20.0, 20.0, 20.0, 5.0]) / 3.6  # m/s
+    y = np.array([0.0, -1.0, 1.0, -1.0])
+    obs = np.zeros((4, 3))
+    obs[:, 0] = v / 20.0
+    got = head.actions(y, obs)
+    v_set = np.array([30.0, 6.0, 54.0, 6.0]) / 3.6
+    want = np.clip((v_set - v) / 0.3 / 2.0, -1.0, 1.0)
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    # 30 km/h from 20 km/h is 2.78 m/s in 0.3 s: beyond the authority, full drive; 6 km/h
+    # from 5 km/h is 0.28 m/s: a partial command of 0.46.
+    assert got[0] == 1.0 and got[1] == -1.0 and 0.4 < got[3] < 0.5
+
+
+def test_setpoint_run_saves_a_policy_that_loads_and_acts_as_trained(tmp_path: Path) -> None:
+    """A set-point run's model.json (ridegym-setpoint-1) loads through the comparison's
+    loader; its actions are the head's law applied to the MLP's output on the chosen fields
+    (MlpShape's forward pass of the saved float32 weights), and compare and evaluate take it."""
+    from ridegym.rl.es import SETPOINT_FORMAT, SetpointHead
+
+    assert main(_args(tmp_path, 0, "--steps", "600", *SETPOINT)) == 0
+    run = tmp_path / "cmaes-seed0"
+    doc = json.loads((run / "model.json").read_text())
+    assert doc["format"] == SETPOINT_FORMAT and doc["env_id"] == DEFAULT_ENV_ID
+    assert doc["input_fields"] == ["speed", "front_next_bump_distance", "rear_next_bump_distance"]
+    mlp = doc["mlp"]
+    theta = np.concatenate(
+        [
+            np.concatenate([np.ravel(layer["weight"]), np.ravel(layer["bias"])])
+            for layer in mlp["layers"]
+        ]
+    )
+    shape = MlpShape(3, [4])
+    assert theta.size == shape.n_params
+    fields = list(doc["obs_fields"])
+    idx = [fields.index(f) for f in doc["input_fields"]]
+    head = SetpointHead((6.0, 54.0), 0.3, 2.0, fields.index("speed"), 20.0)
+    policy = load(run)
+    import gymnasium as gym
+
+    env = gym.make(DEFAULT_ENV_ID)
+    obs, _ = env.reset(seed=3)
+    for _ in range(10):
+        a, _ = policy.predict(obs)
+        o = obs[None, :].astype(np.float64)
+        want = head.actions(shape.act(theta[None, :], o[:, idx]), o)
+        np.testing.assert_allclose(a, want.astype(np.float32), rtol=1e-6, atol=1e-7)
+        obs, *_ = env.step(a)
+    assert find_runs([tmp_path]) == {"cmaes-setpoint": [run]}
+    assert main(["evaluate", str(run), "--episodes", "1"]) == 0
+    with pytest.raises(ValueError, match="SpeedBumps-v0"):
+        load(run, env_id="ridegym/SpeedBumps-v0")
+
+
+@pytest.mark.parametrize(
+    ("extra", "names"),
+    [
+        (["--hp", "obs_fields=[speed,wheel_speed]"], ["obs_fields", "wheel_speed"]),
+        (["--hp", "obs_fields=[speed]"], ["obs_fields", "action = setpoint"]),
+        (["--hp", "action=setpoint", "--hp", "setpoint_kmh=[40,20]"], ["setpoint_kmh"]),
+        (["--hp", "action=setpoint", "--hp", "base=preview"], ["action = setpoint", "base"]),
+    ],
+)
+def test_bad_setpoint_hyperparameter_names_the_key_and_trains_nothing(
+    tmp_path: Path, capsys, extra: list[str], names: list[str]
+) -> None:
+    code = main(_args(tmp_path, 0, *extra))
+    err = capsys.readouterr().err
+    assert code == 2
+    for n in names:
+        assert n in err, err
+    assert not any(tmp_path.iterdir())

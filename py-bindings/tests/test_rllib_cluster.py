@@ -19,7 +19,6 @@ pytest.importorskip("torch")
 pytest.importorskip("yaml")
 
 import gymnasium as gym  # noqa: E402
-from ray_cluster import two_node_cluster  # noqa: E402
 
 import ridegym  # noqa: E402
 from ridegym import ray as ridegym_ray  # noqa: E402
@@ -87,12 +86,6 @@ def test_env_runner_vector_env_is_the_rust_env_with_disjoint_seed_blocks():
             assert env.unwrapped.episode_settings["initial_speed_kmh"] == speeds[i]
     single_env = ridegym_ray.EnvCreator(ridegym.ENV_ID_V1)({})
     assert single_env.observation_space == venv.single_observation_space
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    with two_node_cluster() as c:
-        yield c
 
 
 def test_rllib_ppo_trains_with_two_env_runners_on_two_nodes(cluster, tmp_path: Path):

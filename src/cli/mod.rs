@@ -11,10 +11,7 @@ pub mod video;
 
 use std::path::PathBuf;
 
-use ridegym_core::env::setting_refusal;
 use ridegym_core::road::Road;
-use ridegym_core::sim::Integrator;
-use ridegym_core::vehicle::{BUILTIN_VEHICLES, VehicleConfig};
 
 /// The default of `--integrator` in every study command (simulate, evaluate, optimize,
 /// reproduce): Heun meets the accuracy contract (`accuracy_contract_against_rk4_eighth_ms`)
@@ -24,20 +21,10 @@ pub const DEFAULT_INTEGRATOR: &str = "heun";
 
 /// `--integrator`: the fixed-step method, spelt as the episode setting `integrator`; a bad
 /// value gets the setting's own refusal (its allowed values).
-pub fn parse_integrator(value: &str) -> Result<Integrator, String> {
-    serde_json::from_value(serde_json::Value::String(value.into()))
-        .map_err(|_| setting_refusal("integrator", value).to_string())
-}
+pub use ridegym_study::robust_file::parse_integrator;
 
 /// `--vehicle`: a built-in name (paper, paper-realistic-tyre) or a TOML vehicle file.
-pub fn load_vehicle(spec: &str) -> Result<VehicleConfig, String> {
-    if BUILTIN_VEHICLES.contains(&spec) {
-        return VehicleConfig::builtin(spec).map_err(|e| e.to_string());
-    }
-    let text = std::fs::read_to_string(spec)
-        .map_err(|e| format!("cannot read vehicle file {spec}: {e}"))?;
-    VehicleConfig::from_toml_str(&text).map_err(|e| format!("{spec}: {e}"))
-}
+pub use ridegym_study::robust_file::load_vehicle;
 
 /// `--road`: a TOML road file, or the paper's road when none is given.
 pub fn load_road(path: &Option<PathBuf>) -> Result<Road, String> {
@@ -54,6 +41,7 @@ pub fn load_road(path: &Option<PathBuf>) -> Result<Road, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ridegym_core::sim::Integrator;
 
     #[test]
     fn integrator_flag_takes_the_setting_values_and_names_the_key_otherwise() {

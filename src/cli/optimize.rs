@@ -118,14 +118,27 @@ pub fn study_of(args: &OptimizeArgs) -> Result<SuspensionStudy, String> {
 
 /// Runs `study` with a progress bar on stderr (none when `quiet`).
 pub fn run_with_progress(study: &SuspensionStudy, quiet: bool) -> Result<StudyResult, String> {
+    with_simulation_bar("simulations", 0, quiet, |progress| {
+        run_study(study, progress)
+    })
+}
+
+/// Runs `run(progress)` with a bar of its simulations on stderr (hidden when `quiet`); the
+/// deterministic and the robust study share it.
+pub fn with_simulation_bar<T>(
+    label: &str,
+    total: usize,
+    quiet: bool,
+    run: impl FnOnce(&(dyn Fn(usize, usize) + Sync)) -> Result<T, ridegym_study::StudyError>,
+) -> Result<T, String> {
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
-        let b = ProgressBar::new(0);
+        let b = ProgressBar::new(total as u64);
         b.set_style(
-            ProgressStyle::with_template(
-                "{spinner} simulations {pos}/{len} [{bar:40}] {elapsed_precise} (eta {eta})",
-            )
+            ProgressStyle::with_template(&format!(
+                "{{spinner}} {label} {{pos}}/{{len}} [{{bar:40}}] {{elapsed_precise}} (eta {{eta}})"
+            ))
             .map_err(|e| e.to_string())?
             .progress_chars("=> "),
         );
@@ -136,7 +149,7 @@ pub fn run_with_progress(study: &SuspensionStudy, quiet: bool) -> Result<StudyRe
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let result = run_study(study, &progress);
+    let result = run(&progress);
     bar.finish_and_clear();
     result.map_err(|e| e.to_string())
 }

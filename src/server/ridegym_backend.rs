@@ -1,10 +1,11 @@
 //! The server's backend onto ridegym's in-process vector environment
-//! ([`ridegym_core::env::VecEnv`]): `ridegym/SpeedBumps-v0` and `-v1`, plus, with the `testing`
-//! feature, the cheap test env `ridegym/Toy-v0` of `server::toy`.
+//! ([`ridegym_core::env::VecEnvOf`]): `ridegym/SpeedBumps-v0` and `-v1`, `ridegym/SemiActive-v0`,
+//! plus, with the `testing` feature, the cheap test env `ridegym/Toy-v0` of `server::toy`.
 
+use ridegym_core::env::semi_active::{ENV_ID as SEMI_ACTIVE_ID, OBS_BOUND};
 use ridegym_core::env::{
-    EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, STEP_INFO_FIELDS, VecEnv,
-    observation_bounds,
+    Env, EnvVersion, EpisodeSettings, EpisodeSummary, InfoValue, STEP_INFO_FIELDS, SemiActiveEnv,
+    SemiActiveSettings, SubEnv, VecEnvOf, observation_bounds,
 };
 use ridegym_core::{CoreError, ErrorKind};
 use serde_json::{Map, Value};
@@ -19,9 +20,96 @@ pub const SPEED_BUMPS_ENV_ID: &str = "ridegym/SpeedBumps-v0";
 /// The env id of version 1 (symmetric action, speed floor, peak reward, order-one
 /// observations): the same env on [`EpisodeSettings::defaults_for`]`(EnvVersion::V1)`.
 pub const SPEED_BUMPS_V1_ENV_ID: &str = "ridegym/SpeedBumps-v1";
+/// The env id of the semi-active suspension env (damping as the action).
+pub const SEMI_ACTIVE_ENV_ID: &str = SEMI_ACTIVE_ID;
 
-/// Makes `ridegym/SpeedBumps-v0` and `-v1` vector envs (and `ridegym/Toy-v0` with the `testing`
-/// feature).
+/// What the server needs of one env beside [`SubEnv`]: settings merged from the client's
+/// JSON maps, the spaces, the per-step raw state and the summary it reports.
+pub trait ServedEnv: SubEnv<Settings: Default> {
+    /// `base` with the keys of `overrides` replaced (the core's one merge).
+    fn merge(
+        base: &Self::Settings,
+        overrides: &Map<String, Value>,
+    ) -> Result<Self::Settings, CoreError>;
+    /// The env's own settings.
+    fn own_settings(&self) -> &Self::Settings;
+    /// Replaces the env's own settings (from its next reset).
+    fn replace_settings(&mut self, s: Self::Settings) -> Result<(), CoreError>;
+    /// The observation and action bounds of envs with `settings`.
+    fn spaces_of(settings: &Self::Settings) -> Spaces;
+    /// The raw state after the last step ([`STEP_INFO_FIELDS`]).
+    fn raw_state(&self) -> [f64; STEP_INFO_FIELDS.len()];
+    /// The ended episode's summary as reported (its `episode_return` this env's).
+    fn reported_summary(&self) -> Option<EpisodeSummary>;
+}
+
+impl ServedEnv for Env {
+    fn merge(
+        base: &EpisodeSettings,
+        overrides: &Map<String, Value>,
+    ) -> Result<EpisodeSettings, CoreError> {
+        base.with_overrides(overrides)
+    }
+    fn own_settings(&self) -> &EpisodeSettings {
+        self.settings()
+    }
+    fn replace_settings(&mut self, s: EpisodeSettings) -> Result<(), CoreError> {
+        self.set_settings(s)
+    }
+    fn spaces_of(settings: &EpisodeSettings) -> Spaces {
+        // The bounds' length is the version's observation size (11 for v0, 12 for v1).
+        let (lo, hi) = observation_bounds(settings);
+        Spaces {
+            obs_low: lo.to_vec(),
+            obs_high: hi.to_vec(),
+            action_low: vec![-1.0],
+            action_high: vec![1.0],
+        }
+    }
+    fn raw_state(&self) -> [f64; STEP_INFO_FIELDS.len()] {
+        self.step_info()
+    }
+    fn reported_summary(&self) -> Option<EpisodeSummary> {
+        self.summary().cloned()
+    }
+}
+
+impl ServedEnv for SemiActiveEnv {
+    fn merge(
+        base: &SemiActiveSettings,
+        overrides: &Map<String, Value>,
+    ) -> Result<SemiActiveSettings, CoreError> {
+        base.with_overrides(overrides)
+    }
+    fn own_settings(&self) -> &SemiActiveSettings {
+        self.settings()
+    }
+    fn replace_settings(&mut self, s: SemiActiveSettings) -> Result<(), CoreError> {
+        self.set_settings(s)
+    }
+    fn spaces_of(settings: &SemiActiveSettings) -> Spaces {
+        let (d, a) = (settings.obs_dim(), settings.action_dim());
+        Spaces {
+            obs_low: vec![-OBS_BOUND; d],
+            obs_high: vec![OBS_BOUND; d],
+            action_low: vec![-1.0; a],
+            action_high: vec![1.0; a],
+        }
+    }
+    fn raw_state(&self) -> [f64; STEP_INFO_FIELDS.len()] {
+        self.speed_bumps().step_info()
+    }
+    fn reported_summary(&self) -> Option<EpisodeSummary> {
+        // As in-process (`ridegym.SemiActiveEnv`): the return is SemiActive's reward's.
+        self.summary().cloned().map(|mut s| {
+            s.episode_return = self.episode_return();
+            s
+        })
+    }
+}
+
+/// Makes `ridegym/SpeedBumps-v0`, `-v1` and `ridegym/SemiActive-v0` vector envs (and
+/// `ridegym/Toy-v0` with the `testing` feature).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct RideGymFactory;
 
@@ -33,12 +121,28 @@ fn core_error(e: CoreError) -> BackendError {
     }
 }
 
-/// Settings maps (JSON objects) onto `base`: the core's one merge.
-fn merged(
-    base: &EpisodeSettings,
-    overrides: &Map<String, Value>,
-) -> Result<EpisodeSettings, BackendError> {
-    base.with_overrides(overrides).map_err(core_error)
+/// A backend of `num_envs` sub-envs, each of `base` with its client map merged in.
+fn backend<E: ServedEnv + 'static>(
+    base: &E::Settings,
+    num_envs: usize,
+    settings: &[Settings],
+) -> Result<Box<dyn EnvBackend>, BackendError> {
+    let per_env = settings
+        .iter()
+        .map(|s| E::merge(base, &s.0).map_err(core_error))
+        .collect::<Result<Vec<_>, _>>()?;
+    if per_env.len() != num_envs {
+        return Err(BackendError::invalid(format!(
+            "settings: {} maps for num_envs = {num_envs}",
+            per_env.len()
+        )));
+    }
+    let env = VecEnvOf::<E>::new(per_env, 0).map_err(core_error)?;
+    Ok(Box::new(VecBackend {
+        env,
+        scratch: Vec::new(),
+        step_info: Vec::new(),
+    }))
 }
 
 impl BackendFactory for RideGymFactory {
@@ -46,6 +150,7 @@ impl BackendFactory for RideGymFactory {
         let ids = vec![
             SPEED_BUMPS_ENV_ID.to_owned(),
             SPEED_BUMPS_V1_ENV_ID.to_owned(),
+            SEMI_ACTIVE_ENV_ID.to_owned(),
         ];
         #[cfg(feature = "testing")]
         let ids = [ids, vec![TOY_ENV_ID.to_owned()]].concat();
@@ -65,23 +170,10 @@ impl BackendFactory for RideGymFactory {
                 } else {
                     EnvVersion::V0
                 };
-                let base = EpisodeSettings::defaults_for(version);
-                let per_env = settings
-                    .iter()
-                    .map(|s| merged(&base, &s.0))
-                    .collect::<Result<Vec<_>, _>>()?;
-                if per_env.len() != num_envs {
-                    return Err(BackendError::invalid(format!(
-                        "settings: {} maps for num_envs = {num_envs}",
-                        per_env.len()
-                    )));
-                }
-                let env = VecEnv::new(per_env, 0).map_err(core_error)?;
-                Ok(Box::new(SpeedBumpsBackend {
-                    env,
-                    scratch: Vec::new(),
-                    step_info: Vec::new(),
-                }))
+                backend::<Env>(&EpisodeSettings::defaults_for(version), num_envs, settings)
+            }
+            SEMI_ACTIVE_ENV_ID => {
+                backend::<SemiActiveEnv>(&SemiActiveSettings::default(), num_envs, settings)
             }
             #[cfg(feature = "testing")]
             TOY_ENV_ID => ToyFactory.make(env_id, num_envs, settings),
@@ -94,15 +186,15 @@ impl BackendFactory for RideGymFactory {
 }
 
 /// One client's vector env.
-struct SpeedBumpsBackend {
-    env: VecEnv,
+struct VecBackend<E: ServedEnv> {
+    env: VecEnvOf<E>,
     /// Per-env summaries of the episodes that just ended (reused).
     scratch: Vec<Option<EpisodeSummary>>,
     /// Per-step infos, `num_envs x STEP_INFO_FIELDS` row-major (reused).
     step_info: Vec<f64>,
 }
 
-impl SpeedBumpsBackend {
+impl<E: ServedEnv> VecBackend<E> {
     /// gymnasium's vector info layout for the sub-envs whose episode just ended, from the
     /// core's one summary-to-info mapping ([`EpisodeSummary::info_entries`]): each key an array
     /// over the sub-envs plus a `_key` mask, zeros where the mask is false; per-bump values as
@@ -189,8 +281,10 @@ impl SpeedBumpsBackend {
         let n = self.env.num_envs();
         let w = STEP_INFO_FIELDS.len();
         self.step_info.resize(n * w, 0.0);
-        if self.env.step_infos(&mut self.step_info).is_err() {
-            return; // The buffer is sized just above, so this cannot happen.
+        for (i, row) in self.step_info.chunks_mut(w).enumerate() {
+            if let Some(e) = self.env.env(i) {
+                row.copy_from_slice(&e.raw_state());
+            }
         }
         let shape = vec![n as u64];
         let mask = vec![true; n];
@@ -202,24 +296,15 @@ impl SpeedBumpsBackend {
     }
 }
 
-impl EnvBackend for SpeedBumpsBackend {
+impl<E: ServedEnv> EnvBackend for VecBackend<E> {
     fn num_envs(&self) -> usize {
         self.env.num_envs()
     }
 
     fn spaces(&self) -> Spaces {
-        let s = self
-            .env
-            .env(0)
-            .map(|e| e.settings().clone())
-            .unwrap_or_default();
-        // The bounds' length is the version's observation size (11 for v0, 12 for v1).
-        let (lo, hi) = observation_bounds(&s);
-        Spaces {
-            obs_low: lo.to_vec(),
-            obs_high: hi.to_vec(),
-            action_low: vec![-1.0],
-            action_high: vec![1.0],
+        match self.env.env(0) {
+            Some(e) => E::spaces_of(e.own_settings()),
+            None => E::spaces_of(&E::Settings::default()),
         }
     }
 
@@ -244,9 +329,9 @@ impl EnvBackend for SpeedBumpsBackend {
                     let base = self
                         .env
                         .env(i)
-                        .map(|e| e.settings().clone())
+                        .map(|e| e.own_settings().clone())
                         .unwrap_or_default();
-                    v.push(merged(&base, &m.0)?);
+                    v.push(E::merge(&base, &m.0).map_err(core_error)?);
                 }
                 Some(v)
             }
@@ -266,7 +351,7 @@ impl EnvBackend for SpeedBumpsBackend {
         for i in 0..n {
             let ended = out.terminated[i] || out.truncated[i];
             self.scratch.push(if ended {
-                self.env.summary(i).cloned()
+                self.env.env(i).and_then(E::reported_summary)
             } else {
                 None
             });
@@ -286,7 +371,7 @@ impl EnvBackend for SpeedBumpsBackend {
         let env = self.env.env_mut(index).ok_or_else(|| {
             BackendError::invalid(format!("env_index {index} out of range 0..{n}"))
         })?;
-        let s = merged(env.settings(), &settings.0)?;
-        env.set_settings(s).map_err(core_error)
+        let s = E::merge(env.own_settings(), &settings.0).map_err(core_error)?;
+        env.replace_settings(s).map_err(core_error)
     }
 }

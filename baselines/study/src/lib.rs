@@ -42,6 +42,7 @@ mod output;
 pub mod pareto;
 pub mod report;
 pub mod robust;
+pub mod robust_file;
 mod robust_output;
 pub mod scenarios;
 mod surrogate;
@@ -426,7 +427,7 @@ impl SuspensionStudy {
 }
 
 /// The simulated responses at one point.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct TrueResponse {
     /// Acceleration peak over each bump, m/s^2.
     pub accel_peaks: Vec<f64>,
@@ -716,30 +717,59 @@ impl StudyResult {
     }
 }
 
-/// Simulates every point in parallel, results in input order, calling `progress`.
-fn simulate_all(
-    study: &SuspensionStudy,
-    points: &[Vec<f64>],
-    done: &AtomicUsize,
+/// Counts finished simulations for a `progress(done, total)` callback (called from the worker
+/// threads).
+struct Progress<'a> {
+    done: AtomicUsize,
     total: usize,
-    progress: &(dyn Fn(usize, usize) + Sync),
+    report: &'a (dyn Fn(usize, usize) + Sync),
+}
+
+impl<'a> Progress<'a> {
+    fn new(total: usize, report: &'a (dyn Fn(usize, usize) + Sync)) -> Self {
+        Self {
+            done: AtomicUsize::new(0),
+            total,
+            report,
+        }
+    }
+    fn tick(&self) {
+        let n = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        (self.report)(n.min(self.total), self.total);
+    }
+}
+
+/// Simulates every item in parallel (on the current rayon pool), results in input order,
+/// each counted in `progress`.
+fn simulate_each<T: Sync>(
+    items: &[T],
+    progress: &Progress<'_>,
+    simulate: impl Fn(&T) -> Result<TrueResponse, StudyError> + Sync,
 ) -> Result<Vec<TrueResponse>, StudyError> {
-    let settings = study.settings();
-    points
+    items
         .par_iter()
-        .map(|x| {
-            let r = simulate_point(
-                &study.vehicle,
-                &study.road,
-                &settings,
-                study.time_limit_s,
-                x,
-            );
-            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-            progress(n.min(total), total);
+        .map(|item| {
+            let r = simulate(item);
+            progress.tick();
             r
         })
         .collect()
+}
+
+/// Runs `f` on a rayon pool of `threads` threads (`None`: one per CPU); returns its value and
+/// the pool's size.
+fn in_pool<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> Result<T, StudyError> + Send,
+) -> Result<(T, usize), StudyError> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        builder = builder.num_threads(t);
+    }
+    let pool = builder
+        .build()
+        .map_err(|e| StudyError::ThreadPool(e.to_string()))?;
+    Ok((pool.install(f)?, pool.current_num_threads()))
 }
 
 /// Runs the whole study (see the module documentation). `progress(done, total)` is called
@@ -749,14 +779,7 @@ pub fn run_study(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<StudyResult, StudyError> {
     study.validate()?;
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(t) = study.threads {
-        builder = builder.num_threads(t);
-    }
-    let pool = builder
-        .build()
-        .map_err(|e| StudyError::ThreadPool(e.to_string()))?;
-    pool.install(|| run_in_pool(study, progress))
+    in_pool(study.threads, || run_in_pool(study, progress)).map(|(r, _)| r)
 }
 
 fn run_in_pool(
@@ -774,7 +797,17 @@ fn run_in_pool(
         0
     };
     let total = n + 1 + grid_runs + 2 * n_limits;
-    let done = AtomicUsize::new(0);
+    let counter = Progress::new(total, progress);
+    let settings = study.settings();
+    let simulate = |x: &Vec<f64>| {
+        simulate_point(
+            &study.vehicle,
+            &study.road,
+            &settings,
+            study.time_limit_s,
+            x,
+        )
+    };
 
     // 1. Design over n levels per factor.
     let ese = study.design()?;
@@ -786,7 +819,7 @@ fn run_in_pool(
     let t = Instant::now();
     let mut points = design.rows();
     points.push(study.initial_point());
-    let mut sims = simulate_all(study, &points, &done, total, progress)?;
+    let mut sims = simulate_each(&points, &counter, simulate)?;
     let initial_sim = sims
         .pop()
         .ok_or_else(|| StudyError::invalid("n_samples", 0, ">= 11"))?;
@@ -866,7 +899,7 @@ fn run_in_pool(
             check_points.push(p.x.clone());
         }
     }
-    let mut checked = simulate_all(study, &check_points, &done, total, progress)?.into_iter();
+    let mut checked = simulate_each(&check_points, &counter, simulate)?.into_iter();
     let full_factorial_true: Vec<SampleRecord> = grid_points
         .into_iter()
         .zip(checked.by_ref())

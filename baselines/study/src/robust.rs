@@ -33,14 +33,13 @@
 //! collected in input order, and the bootstrap is seeded, so the thread count changes only
 //! the timings.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use ridegym_core::road::{Road, RoadConfig};
 use ridegym_core::sim::{Integrator, SimSettings};
@@ -50,8 +49,9 @@ use ridegym_optim::doe::{EseOptions, Factor, optimal_lhs, paper_factors};
 use super::pareto::{ParetoPoint, epsilon_sweep};
 use super::scenarios::{CargoBed, Scenario, ScenarioSpace};
 use super::{
-    PAPER_TABLE5, PARAMETER_PATHS, ResponseFits, StudyError, SurrogateOptimum, SurrogateTerms,
-    TrueResponse, ZLimit, fit_response_surfaces, optimize_surrogate, simulate_point,
+    PAPER_TABLE5, PARAMETER_PATHS, Progress, ResponseFits, StudyError, SurrogateOptimum,
+    SurrogateTerms, TrueResponse, ZLimit, fit_response_surfaces, in_pool, optimize_surrogate,
+    simulate_point,
 };
 
 /// What is minimised, and constrained, over the scenarios.
@@ -261,13 +261,16 @@ impl RobustStudy {
                 "finite, > 0",
             ));
         }
-        self.settings(&Scenario::NOMINAL).validate().map_err(|e| {
-            StudyError::invalid(
-                "simulation.physics_step_s",
-                self.physics_step_s,
-                &e.to_string(),
-            )
-        })?;
+        self.simulation()
+            .settings(&Scenario::NOMINAL)
+            .validate()
+            .map_err(|e| {
+                StudyError::invalid(
+                    "simulation.physics_step_s",
+                    self.physics_step_s,
+                    &e.to_string(),
+                )
+            })?;
         if self.threads == Some(0) {
             return Err(StudyError::invalid(
                 "threads",
@@ -343,12 +346,15 @@ impl RobustStudy {
         Ok(())
     }
 
-    fn settings(&self, s: &Scenario) -> SimSettings {
-        SimSettings {
+    /// What every simulation of the study shares (for [`RobustSimulation::simulate_wave`]).
+    pub fn simulation(&self) -> RobustSimulation {
+        RobustSimulation {
+            vehicle: self.vehicle.clone(),
+            road: self.road.clone(),
+            bed: self.bed,
             physics_step_s: self.physics_step_s,
-            initial_speed_m_per_s: s.speed_kmh / 3.6,
             integrator: self.integrator,
-            ..SimSettings::default()
+            time_limit_s: self.time_limit_s,
         }
     }
 
@@ -371,6 +377,40 @@ impl RobustStudy {
     }
 }
 
+/// What every simulation of a robust study shares: the vehicle, the road (its bump heights set
+/// by each scenario), where the payload sits, and the integration. Serialisable, so that
+/// another process (a Ray task: `ridegym.robust`) runs a [`Wave`]'s simulations bit for bit as
+/// this one would (the workspace's `serde_json` has `float_roundtrip`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobustSimulation {
+    /// The vehicle (its k_f, c_f, c_r are replaced by each task's).
+    pub vehicle: VehicleConfig,
+    /// The road.
+    pub road: RoadConfig,
+    /// Where the payload sits.
+    pub bed: CargoBed,
+    /// Integration step, s.
+    pub physics_step_s: f64,
+    /// The integrator.
+    pub integrator: Integrator,
+    /// Simulated-time limit of each run, s.
+    pub time_limit_s: f64,
+}
+
+/// One wave of the study's independent simulations: task `k` is the suspension
+/// `tasks[k].0` (k_f N m/rad, c_f N s/m, c_r N s/m) on the scenario `scenarios[tasks[k].1]`.
+/// A study has two: the designs on the training and nominal scenarios, then the checked points
+/// and the Pareto front.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wave {
+    /// The scenarios the tasks refer to.
+    pub scenarios: Vec<Scenario>,
+    /// (suspension, scenario index).
+    pub tasks: Vec<(Vec<f64>, usize)>,
+}
+
 /// One scenario's vehicle, road and settings, built once and shared by every design.
 struct Context {
     vehicle: VehicleConfig,
@@ -378,39 +418,68 @@ struct Context {
     settings: SimSettings,
 }
 
-fn contexts(study: &RobustStudy, scenarios: &[Scenario]) -> Result<Vec<Context>, StudyError> {
-    scenarios
-        .iter()
-        .map(|s| {
-            Ok(Context {
-                vehicle: s.vehicle(&study.vehicle, &study.bed)?,
-                road: Road::from_config(&s.road(&study.road))
-                    .map_err(|e| StudyError::invalid("road", "bump height", &e.to_string()))?,
-                settings: study.settings(s),
-            })
-        })
-        .collect()
-}
+impl RobustSimulation {
+    fn settings(&self, s: &Scenario) -> SimSettings {
+        SimSettings {
+            physics_step_s: self.physics_step_s,
+            initial_speed_m_per_s: s.speed_kmh / 3.6,
+            integrator: self.integrator,
+            ..SimSettings::default()
+        }
+    }
 
-/// Simulates every (point, context) pair in parallel, results in input order.
-fn simulate_pairs(
-    study: &RobustStudy,
-    ctx: &[Context],
-    tasks: &[(Vec<f64>, usize)],
-    done: &AtomicUsize,
-    total: usize,
-    progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Vec<TrueResponse>, StudyError> {
-    tasks
-        .par_iter()
-        .map(|(x, c)| {
-            let c = &ctx[*c];
-            let r = simulate_point(&c.vehicle, &c.road, &c.settings, study.time_limit_s, x);
-            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-            progress(n.min(total), total);
-            r
+    fn context(&self, s: &Scenario) -> Result<Context, StudyError> {
+        Ok(Context {
+            vehicle: s.vehicle(&self.vehicle, &self.bed)?,
+            road: Road::from_config(&s.road(&self.road))
+                .map_err(|e| StudyError::invalid("road", "bump height", &e.to_string()))?,
+            settings: self.settings(s),
         })
-        .collect()
+    }
+
+    /// Simulates every task of `wave` in parallel on the current rayon pool; result `k` is
+    /// task `k`'s (a scenario that cannot be built, or a failed run, is an error in its slot).
+    pub fn simulate_wave(&self, wave: &Wave) -> Vec<Result<TrueResponse, StudyError>> {
+        self.simulate_wave_counted(wave, &|| {})
+    }
+
+    fn simulate_wave_counted(
+        &self,
+        wave: &Wave,
+        tick: &(dyn Fn() + Sync),
+    ) -> Vec<Result<TrueResponse, StudyError>> {
+        // Only the scenarios the tasks use (a Ray task gets a chunk of the wave).
+        let mut used = vec![false; wave.scenarios.len()];
+        for &(_, c) in &wave.tasks {
+            if let Some(u) = used.get_mut(c) {
+                *u = true;
+            }
+        }
+        let contexts: Vec<Option<Result<Context, StudyError>>> = wave
+            .scenarios
+            .par_iter()
+            .zip(&used)
+            .map(|(s, &u)| u.then(|| self.context(s)))
+            .collect();
+        wave.tasks
+            .par_iter()
+            .map(|(x, c)| {
+                let r = match contexts.get(*c) {
+                    Some(Some(Ok(ctx))) => {
+                        simulate_point(&ctx.vehicle, &ctx.road, &ctx.settings, self.time_limit_s, x)
+                    }
+                    Some(Some(Err(e))) => Err(e.clone()),
+                    _ => Err(StudyError::invalid(
+                        "scenario index",
+                        c,
+                        &format!("< {} (the wave's scenarios)", wave.scenarios.len()),
+                    )),
+                };
+                tick();
+                r
+            })
+            .collect()
+    }
 }
 
 /// The two statistics of a point over a set of scenarios.
@@ -563,22 +632,24 @@ fn paired_bootstrap(
     (quantile(&diffs, tail), quantile(&diffs, 1.0 - tail))
 }
 
-/// Runs the robust study (see the module documentation). `progress(done, total)` is called
-/// after every simulation, from the worker threads.
+/// Runs the robust study (see the module documentation) on a rayon pool of `study.threads`.
+/// `progress(done, total)` is called after every simulation, from the worker threads.
 pub fn run_robust(
     study: &RobustStudy,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<RobustResult, StudyError> {
     study.validate()?;
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(t) = study.threads {
-        builder = builder.num_threads(t);
-    }
-    let pool = builder
-        .build()
-        .map_err(|e| StudyError::ThreadPool(e.to_string()))?;
-    let threads = pool.current_num_threads();
-    let mut r = pool.install(|| robust_in_pool(study, progress))?;
+    let simulation = study.simulation();
+    let counter = Progress::new(study.simulation_count(), progress);
+    let (mut r, threads) = in_pool(study.threads, || {
+        run_robust_with(study, &mut |wave| {
+            simulation
+                .simulate_wave_counted(wave, &|| counter.tick())
+                .into_iter()
+                .collect()
+        })
+    })?;
+    progress(counter.total, counter.total);
     r.threads = threads;
     Ok(r)
 }
@@ -588,14 +659,32 @@ fn column<'a>(rows: impl Iterator<Item = &'a TrueResponse>) -> (Vec<f64>, Vec<f6
         .unzip()
 }
 
+/// Runs the robust study with its two waves of simulations done by `evaluate` (the responses
+/// of a [`Wave`]'s tasks, in task order): [`run_robust`] simulates them on a rayon pool, the
+/// Python entry `ridegym.robust.run` as Ray tasks. Everything else (design, statistics,
+/// surfaces, NLPQL, bootstrap) runs here. The result equals [`run_robust`]'s bit for bit
+/// when `evaluate` returns what [`RobustSimulation::simulate_wave`] does, except
+/// `wall_time_s` and `threads` (left 0).
 #[allow(clippy::too_many_lines)]
-fn robust_in_pool(
+pub fn run_robust_with(
     study: &RobustStudy,
-    progress: &(dyn Fn(usize, usize) + Sync),
+    evaluate: &mut dyn FnMut(&Wave) -> Result<Vec<TrueResponse>, StudyError>,
 ) -> Result<RobustResult, StudyError> {
+    study.validate()?;
+    let simulations = std::cell::Cell::new(0);
+    let mut evaluate = |wave: &Wave| -> Result<Vec<TrueResponse>, StudyError> {
+        let r = evaluate(wave)?;
+        if r.len() != wave.tasks.len() {
+            return Err(StudyError::invalid(
+                "evaluated wave",
+                format!("{} responses", r.len()),
+                &format!("one per task ({})", wave.tasks.len()),
+            ));
+        }
+        simulations.set(simulations.get() + r.len());
+        Ok(r)
+    };
     let t0 = Instant::now();
-    let total = study.simulation_count();
-    let done = AtomicUsize::new(0);
     let (n, s, h) = (study.n_designs, study.n_scenarios, study.n_holdout);
     let stat = study.statistic;
 
@@ -616,7 +705,6 @@ fn robust_in_pool(
     let mut all = scenarios.clone();
     all.push(Scenario::NOMINAL);
     all.extend(holdout.iter().copied());
-    let ctx = contexts(study, &all)?;
     let nominal = s;
     let holdout_ctx = |k: usize| s + 1 + k;
 
@@ -628,7 +716,10 @@ fn robust_in_pool(
         .iter()
         .flat_map(|x| (0..=s).map(move |c| (x.clone(), c)))
         .collect();
-    let sims = simulate_pairs(study, &ctx, &tasks, &done, total, progress)?;
+    let sims = evaluate(&Wave {
+        scenarios: all.clone(),
+        tasks,
+    })?;
     let per_point: Vec<&[TrueResponse]> = sims.chunks(s + 1).collect();
 
     // 4. Statistics per design.
@@ -720,7 +811,10 @@ fn robust_in_pool(
             tasks.extend((0..s).map(|c| (x.clone(), c)));
         }
     }
-    let sims = simulate_pairs(study, &ctx, &tasks, &done, total, progress)?;
+    let sims = evaluate(&Wave {
+        scenarios: all,
+        tasks,
+    })?;
     let mut it = sims.iter();
     let mut verified = Vec::with_capacity(checked.len());
     for (i, (label, x)) in checked.into_iter().enumerate() {
@@ -776,7 +870,6 @@ fn robust_in_pool(
             });
         }
     }
-    progress(total, total);
     Ok(RobustResult {
         statistic: stat,
         factors,
@@ -794,7 +887,7 @@ fn robust_in_pool(
         verified,
         losses,
         pareto,
-        simulations: done.load(Ordering::Relaxed),
+        simulations: simulations.get(),
         wall_time_s: t0.elapsed().as_secs_f64(),
         threads: 0,
     })

@@ -9,7 +9,8 @@ use ridegym_optim::doe::{EseOptions, full_factorial, paper_factors};
 use ridegym_optim::rsm::{RsmModel, quadratic_terms};
 use ridegym_study::pareto::{epsilon_sweep, is_monotone};
 use ridegym_study::robust::{
-    DETERMINISTIC, INITIAL, PAPER, ROBUST, RobustStudy, Statistic, run_robust,
+    DETERMINISTIC, INITIAL, PAPER, ROBUST, RobustSimulation, RobustStudy, Statistic, Wave,
+    run_robust, run_robust_with,
 };
 use ridegym_study::scenarios::{Interval, ScenarioSpace};
 use ridegym_study::{StudyError, SuspensionStudy, ZLimit, run_study};
@@ -118,6 +119,39 @@ fn robust_pareto_front_is_monotone_and_the_points_are_verified() {
         assert!(s.mean_peak.is_finite() && s.z_c.is_finite());
     }
     assert_eq!(r.simulations, study.simulation_count());
+
+    // The same study with its waves sent through JSON (what a Ray task of `ridegym.robust`
+    // receives) and simulated there in chunks of 7 on a one-thread pool: every field but the
+    // wall time and the pool size equals the rayon run's, bit for bit (serde_json writes the
+    // shortest round-trip form and, with `float_roundtrip`, reads it back exactly).
+    let shared = serde_json::to_string(&study.simulation()).expect("simulation to JSON");
+    let remote: RobustSimulation = serde_json::from_str(&shared).expect("simulation from JSON");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let mut waves = 0;
+    let mut chunked = run_robust_with(&study, &mut |wave| {
+        waves += 1;
+        let mut out = Vec::new();
+        for tasks in wave.tasks.chunks(7) {
+            let chunk = Wave {
+                scenarios: wave.scenarios.clone(),
+                tasks: tasks.to_vec(),
+            };
+            let text = serde_json::to_string(&chunk).expect("wave to JSON");
+            let back: Wave = serde_json::from_str(&text).expect("wave from JSON");
+            for r in pool.install(|| remote.simulate_wave(&back)) {
+                out.push(r?);
+            }
+        }
+        Ok(out)
+    })
+    .expect("robust study, evaluated by chunks");
+    assert_eq!(waves, 2);
+    chunked.wall_time_s = r.wall_time_s;
+    chunked.threads = r.threads;
+    assert_eq!(chunked, r);
 }
 
 /// Scaled factor in [-1, 1] of Table 2's range `k`.

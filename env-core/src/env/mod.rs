@@ -21,7 +21,6 @@ mod info;
 mod observation;
 mod scene;
 pub mod semi_active;
-mod semi_active_vec;
 mod settings;
 mod vec_env;
 
@@ -35,7 +34,6 @@ pub use scene::{
     VIEW_BEHIND_M, fill_scene,
 };
 pub use semi_active::{SemiActiveEnv, SemiActiveSettings};
-pub use semi_active_vec::SemiActiveVecEnv;
 pub use settings::{
     ACCEL_LIMIT_RANGE, BUMP_HEIGHT_RANGE_M, BUMP_SPACING_RANGE_M, BUMP_WIDTH_RANGE_M, C_F_PATH,
     C_R_PATH, CONTROL_PERIOD_RANGE_S, DAMPER_RANGE, EpisodeDraw, EpisodeSettings,
@@ -44,7 +42,7 @@ pub use settings::{
     TIME_LIMIT_RANGE_S, TIME_WEIGHT_RANGE, VehicleValue, setting_allowed, setting_refusal,
 };
 pub use settings::{COMFORT_SCALE_RANGE_M_PER_S2, EnvVersion, MIN_SPEED_RANGE_KMH};
-pub use vec_env::VecEnv;
+pub use vec_env::{SemiActiveVecEnv, SubEnv, VecEnv, VecEnvOf};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

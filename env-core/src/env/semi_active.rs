@@ -496,6 +496,19 @@ impl SemiActiveEnv {
         self.episode_return
     }
 
+    /// Starts (or with `None` stops) recording the last `window_s` seconds for
+    /// [`Self::scene`], as [`Env::record_scene_history`]; the trajectory is unchanged.
+    pub fn record_scene_history(&mut self, window_s: Option<f64>) -> Result<(), CoreError> {
+        self.inner.record_scene_history(window_s)
+    }
+
+    /// Fills `scene` with what a rendered frame of the current state shows: SpeedBumps' side
+    /// view (the road's two tracks, the chassis with its pitch and heave, the wheels, the
+    /// strip of speed and vertical acceleration).
+    pub fn scene(&self, scene: &mut ridegym_render::Scene) {
+        self.inner.scene(scene);
+    }
+
     /// The SpeedBumps env underneath (its simulation, road, step infos).
     pub fn speed_bumps(&self) -> &Env {
         &self.inner

@@ -473,6 +473,7 @@ impl ModelBuilder {
         model.part.s = vec![0.0; m];
         model.part.rdc = DMatrix::zeros(m, ni);
         model.ws.mr = DMatrix::zeros(ni, ni);
+        model.ws.root_w = vec![[0.0; super::linalg::ROOT]; ni];
         model.ws.fr = vec![0.0; ni];
         model.ws.zwork = DMatrix::zeros(n, ni);
         model.solve_positions(false)?;

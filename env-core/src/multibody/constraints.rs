@@ -206,6 +206,7 @@ impl Model {
                 self.part.cset.push(j);
             }
         }
+        self.reduced_envelope();
         self.part.nr_bodies.clear();
         for i in 0..self.topo.bodies.len() {
             let bk = &self.topo.bodies[i];
@@ -223,6 +224,62 @@ impl Model {
         self.part.generation += 1;
         self.part.lu_valid = false;
         Ok(())
+    }
+
+    /// Whether coordinates `k` and `l` have a structural mass-matrix entry: one's body is an
+    /// ancestor of the other's, or the same.
+    fn coords_coupled(&self, k: usize, l: usize) -> bool {
+        let (a, mut b) = {
+            let (x, y) = (self.topo.coord_body[k], self.topo.coord_body[l]);
+            (x.min(y), x.max(y))
+        };
+        // parents have smaller indices than their children
+        while b > a {
+            match self.topo.bodies[b].parent {
+                Some(p) => b = p,
+                None => return false,
+            }
+        }
+        b == a
+    }
+
+    /// The envelope of `R_z^T M R_z` in the leaves-first order (`part.env_first`), from the
+    /// structure: `M_ii` where the bodies are on one path, and for a coupled column (in `cset`)
+    /// every row whose coordinate shares a mass entry with some dependent coordinate (R_dC is
+    /// taken as dense, a superset). Reversing the tree order puts descendants before ancestors,
+    /// so a branch's columns reach only as far as its own and its ancestors' rows.
+    fn reduced_envelope(&mut self) {
+        let ni = self.part.indep.len();
+        let coupled_col = |s: &Self, a: usize| s.topo.in_loop[s.part.indep[a]];
+        let touches_dep = |s: &Self, a: usize| {
+            let k = s.part.indep[a];
+            s.part.dep.iter().any(|&d| s.coords_coupled(d, k))
+        };
+        let pattern = |s: &Self, a: usize, b: usize| {
+            let (ca, cb) = (coupled_col(s, a), coupled_col(s, b));
+            s.coords_coupled(s.part.indep[a], s.part.indep[b])
+                || (ca && cb)
+                || (ca && touches_dep(s, b))
+                || (cb && touches_dep(s, a))
+        };
+        self.part.env_first.clear();
+        self.part.env_first.resize(ni, 0);
+        for a in 0..ni {
+            let last = (a + 1..ni)
+                .rev()
+                .find(|&b| pattern(self, a, b))
+                .unwrap_or(a);
+            self.part.env_first[ni - 1 - a] = ni - 1 - last;
+        }
+        // column i, row j of the reversed order: M[indep[ni-1-i], indep[ni-1-j]], upper part
+        let n = self.topo.n;
+        self.part.env_src.clear();
+        for i in 0..ni {
+            let kp = self.part.indep[ni - 1 - i];
+            for j in self.part.env_first[i]..=i {
+                self.part.env_src.push(kp + self.part.indep[ni - 1 - j] * n);
+            }
+        }
     }
 
     pub(super) fn max_active_residual(&self) -> f64 {

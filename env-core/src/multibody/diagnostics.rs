@@ -119,6 +119,28 @@ impl Model {
         r.transpose() * self.mass_matrix() * r
     }
 
+    /// The largest |entry| of [`Model::reduced_mass_matrix`] outside the envelope that the
+    /// factorisation reads (allocates): `0.0` exactly when the structural envelope, derived
+    /// from the tree and the loops, holds every non-zero.
+    pub fn reduced_mass_envelope_excess(&self) -> f64 {
+        let mr = self.reduced_mass_matrix();
+        let ni = mr.nrows();
+        let mut worst = 0.0_f64;
+        // column i, row j of the leaves-first order are independent positions ni-1-i, ni-1-j
+        for (i, &f) in self.part.env_first.iter().enumerate() {
+            for j in 0..f {
+                worst = worst.max(mr[(ni - 1 - j, ni - 1 - i)].abs());
+            }
+        }
+        worst
+    }
+
+    /// The first row of each column of the reduced mass matrix's envelope, in the
+    /// leaves-first order (the independent coordinates reversed) it is factored in.
+    pub fn reduced_mass_envelope(&self) -> &[usize] {
+        &self.part.env_first
+    }
+
     /// The 6x6 spatial inertia `M^S_i` accumulated over body `b`'s subtree (global, about the
     /// origin) at the current state (diagnostic).
     pub fn accumulated_inertia(&self, b: BodyId) -> Matrix6<f64> {

@@ -129,12 +129,24 @@ impl Model {
         let bk = &self.topo.bodies[i];
         let a = &self.state.rot[i];
         let g = self.state.pos[i] + a * bk.com;
-        // The dense products, kept as they are: a symmetric-triangle form of them saves ~0.3k
-        // instructions per evaluation but changes round-off, which SpeedBumps-v0's bit-exact
-        // fixture (test_determinism.py) refuses.
-        let jg = a * bk.inertia * a.transpose();
         let m = bk.mass;
-        let jo = jg + (Mat3::identity() * g.norm_squared() - g * g.transpose()) * m;
+        // J_G = A J A^T and J_O = J_G + m (|g|^2 I - g g^T), both symmetric: the 6 entries of
+        // the upper triangle, each in the operation order of the dense products.
+        let aj = a * bk.inertia;
+        let g2 = g.norm_squared();
+        let mut jg = Mat3::zeros();
+        let mut jo = Mat3::zeros();
+        for r in 0..3 {
+            for c in r..3 {
+                let v = aj[(r, 0)] * a[(c, 0)] + aj[(r, 1)] * a[(c, 1)] + aj[(r, 2)] * a[(c, 2)];
+                let d = if r == c { g2 } else { 0.0 };
+                let o = v + (d - g[r] * g[c]) * m;
+                jg[(r, c)] = v;
+                jg[(c, r)] = v;
+                jo[(r, c)] = o;
+                jo[(c, r)] = o;
+            }
+        }
         (Inertia6 { m, h: g * m, j: jo }, g, jg)
     }
 
@@ -161,19 +173,30 @@ impl Model {
         }
     }
 
-    /// Forms the upper triangle of `R_z^T M R_z` in `mr` and `R_z^T (rhs - M S_c)` in `fr`,
-    /// using that the independent rows of R_z are unit rows and the dependent rows are non-zero
-    /// only in the coupled columns `cset`.
+    /// Forms `R_z^T M R_z` in `mr`, in the leaves-first order of [`linalg::arrow_cholesky_factor`]
+    /// (the independent coordinates reversed, upper triangle, the envelope `part.env_first`),
+    /// and `R_z^T (rhs - M S_c)` in `fr` (independent order), using that the independent rows
+    /// of R_z are unit rows and the dependent rows are non-zero only in the coupled columns
+    /// `cset`.
     pub(super) fn form_reduced(&mut self) {
         let n = self.topo.n;
         let m = self.part.m;
         let ni = n - m;
         let mf = self.ws.mfull.as_slice();
         let mr = self.ws.mr.as_mut_slice();
-        if m == 0 {
-            for b in 0..n {
-                mr[b * ni..b * ni + b + 1].copy_from_slice(&mf[b * n..b * n + b + 1]);
+        // entry (p, q), p <= q in independent positions, of the reversed matrix's upper triangle
+        let at = |p: usize, q: usize| (ni - 1 - q) + (ni - 1 - p) * ni;
+        // M_ii inside the envelope (column i of the reversed order is independent position
+        // ni - 1 - i), gathered through the indices of `part.env_src`
+        let mut src = self.part.env_src.as_slice();
+        for (i, &f) in self.part.env_first.iter().enumerate() {
+            let (col, rest) = src.split_at(i + 1 - f);
+            for (d, &k) in mr[i * ni + f..=i * ni + i].iter_mut().zip(col) {
+                *d = mf[k];
             }
+            src = rest;
+        }
+        if m == 0 {
             self.ws.fr.copy_from_slice(&self.ws.rhs);
             return;
         }
@@ -187,13 +210,7 @@ impl Model {
                 *f -= x * sr;
             }
         }
-        // M_ii, upper triangle
         for b in 0..ni {
-            let col = &mf[self.part.indep[b] * n..(self.part.indep[b] + 1) * n];
-            let dst = &mut mr[b * ni..b * ni + b + 1];
-            for (d, &k) in dst.iter_mut().zip(&self.part.indep[..b + 1]) {
-                *d = col[k];
-            }
             self.ws.fr[b] = self.ws.frhs[self.part.indep[b]];
         }
         let nc = self.part.cset.len();
@@ -220,10 +237,10 @@ impl Model {
             // upper triangle (p <= q) of Y E_C^T + E_C Y^T, Y = Z[indep, :]:
             // column jc gets Y[p, c] for p <= jc; row jc gets Y[q, c] for q >= jc
             for p in 0..=jc {
-                mr[p + jc * ni] += zc[self.part.indep[p]];
+                mr[at(p, jc)] += zc[self.part.indep[p]];
             }
             for q in jc..ni {
-                mr[jc + q * ni] += zc[self.part.indep[q]];
+                mr[at(jc, q)] += zc[self.part.indep[q]];
             }
             // W = R_dC^T M_dd R_dC, upper triangle
             for d in 0..nc {
@@ -236,7 +253,7 @@ impl Model {
                 for r in 0..m {
                     v += rdc[r + c * ldr] * zd[self.part.dep[r]];
                 }
-                mr[jc + jd * ni] += v;
+                mr[at(jc, jd)] += v;
             }
             let mut v = 0.0;
             for r in 0..m {
@@ -319,8 +336,8 @@ impl Model {
             }
         }
         for k in 0..n {
-            self.ws.rhs[k] =
-                self.state.bcol[k].dot(&self.ws.qs[self.topo.coord_body[k]]) + self.state.qext[k];
+            self.ws.rhs[k] = dot6(&self.state.bcol[k], &self.ws.qs[self.topo.coord_body[k]])
+                + self.state.qext[k];
         }
         for ei in 0..self.topo.elements.len() {
             if let ForceElement::Joint {
@@ -351,12 +368,26 @@ impl Model {
         }
 
         self.form_reduced();
-        if !linalg::cholesky_factor(&mut self.ws.mr, ni) {
+        if !linalg::arrow_cholesky_factor(
+            &mut self.ws.mr,
+            ni,
+            &self.part.env_first,
+            &mut self.ws.root_w,
+        ) {
             return Err(CoreError::Singular(
                 "reduced mass matrix is not positive definite (a massless leaf body?)".into(),
             ));
         }
-        linalg::cholesky_solve(&self.ws.mr, ni, &mut self.ws.fr);
+        // the factor is in the leaves-first (reversed) order
+        self.ws.fr.reverse();
+        linalg::arrow_cholesky_solve(
+            &self.ws.mr,
+            ni,
+            &self.part.env_first,
+            &self.ws.root_w,
+            &mut self.ws.fr,
+        );
+        self.ws.fr.reverse();
         for a in 0..ni {
             let x = self.ws.fr[a];
             if !x.is_finite() {

@@ -91,97 +91,224 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, n: usize, piv: &[usize], b: &mut [f64])
     }
 }
 
-/// Cholesky `A = U^T U` of the leading `n x n` block of the symmetric `a`, in place, by
-/// columns of U (up-looking): every inner product runs over two contiguous column segments.
-/// Only the upper triangle is read and written. Returns `false` if `A` is not positive
-/// definite (a non-positive or non-finite pivot).
-pub(crate) fn cholesky_factor(a: &mut DMatrix<f64>, n: usize) -> bool {
+/// Envelope (profile) Cholesky `A = U^T U` of the leading `n x n` block of the symmetric `a`,
+/// in place, by columns of U: column `i` is read and written from row `first[i]` to `i` only
+/// (`first[i] <= i`; entries above are structural zeros of A and stay zeros of U, since an
+/// envelope Cholesky has no fill outside the envelope). Each inner product runs over the
+/// rows both columns share. Returns `false` if `A` is not positive definite.
+///
+/// With a tree's coordinates ordered leaves first, every column of a branch starts at the
+/// branch and the root's columns come last: the factor costs about the root's dense block and
+/// the branches' few couplings to it instead of `n^3 / 6`.
+pub(crate) fn envelope_cholesky_factor(a: &mut DMatrix<f64>, n: usize, first: &[usize]) -> bool {
     let ld = a.nrows();
-    if ld == n && a.ncols() == n {
-        // Fixed-size instances for the usual sizes: known loop bounds let the compiler drop
-        // the bounds checks and unroll the short inner products.
-        macro_rules! fixed {
-            ($($k:literal)*) => {
-                match n {
-                    $($k => return cholesky_fixed::<$k>(a.as_mut_slice()),)*
-                    _ => {}
-                }
-            };
-        }
-        fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24);
-    }
     let s = a.as_mut_slice();
+    let first = &first[..n];
+    // Plain indexed loops: the columns of a branch are a few entries long, where slicing and
+    // vector prologues cost more than the arithmetic.
     for i in 0..n {
-        let (done, rest) = s.split_at_mut(i * ld);
-        let ci = &mut rest[..i + 1];
-        for j in 0..i {
-            let cj = &done[j * ld..j * ld + j + 1];
-            let mut acc = ci[j];
-            for (x, y) in ci[..j].iter().zip(&cj[..j]) {
-                acc -= x * y;
+        let fi = first[i];
+        let ci = i * ld;
+        for j in fi..i {
+            let cj = j * ld;
+            let mut acc = s[ci + j];
+            for k in first[j].max(fi)..j {
+                acc -= s[ci + k] * s[cj + k];
             }
-            ci[j] = acc / cj[j];
+            s[ci + j] = acc / s[cj + j];
         }
-        let mut d = ci[i];
-        for x in &ci[..i] {
-            d -= x * x;
+        let mut d = s[ci + i];
+        for k in fi..i {
+            d -= s[ci + k] * s[ci + k];
         }
         if d <= 0.0 || !d.is_finite() {
             return false;
         }
-        ci[i] = d.sqrt();
+        s[ci + i] = d.sqrt();
     }
     true
 }
 
-fn cholesky_fixed<const N: usize>(s: &mut [f64]) -> bool {
-    let (cols, _) = s.as_chunks_mut::<N>();
-    for i in 0..N {
-        let (done, rest) = cols.split_at_mut(i);
-        let ci = &mut rest[0];
-        for j in 0..i {
-            let cj = &done[j];
-            let mut acc = ci[j];
-            for k in 0..j {
-                acc -= ci[k] * cj[k];
-            }
-            ci[j] = acc / cj[j];
-        }
-        let mut d = ci[i];
-        for k in 0..i {
-            d -= ci[k] * ci[k];
-        }
-        if d <= 0.0 || !d.is_finite() {
-            return false;
-        }
-        ci[i] = d.sqrt();
-    }
-    true
+/// Solves `U^T U x = b` in place with the factor of [`envelope_cholesky_factor`] (same
+/// `first`).
+pub(crate) fn envelope_cholesky_solve(a: &DMatrix<f64>, n: usize, first: &[usize], b: &mut [f64]) {
+    envelope_forward(a, n, first, b);
+    envelope_backward(a, n, first, b);
 }
 
-/// Solves `U^T U x = b` in place with the factor of [`cholesky_factor`].
-pub(crate) fn cholesky_solve(a: &DMatrix<f64>, n: usize, b: &mut [f64]) {
+/// `U^T y = b` in place on the leading `n` entries: row j of U^T is column j of U.
+fn envelope_forward(a: &DMatrix<f64>, n: usize, first: &[usize], b: &mut [f64]) {
     let ld = a.nrows();
     let s = a.as_slice();
-    let b = &mut b[..n];
-    // U^T y = b: row j of U^T is column j of U
-    for j in 0..n {
-        let col = &s[j * ld..j * ld + j + 1];
+    for (j, &f) in first[..n].iter().enumerate() {
+        let cj = j * ld;
         let mut acc = b[j];
-        for (x, u) in b[..j].iter().zip(col) {
-            acc -= x * u;
+        for k in f..j {
+            acc -= b[k] * s[cj + k];
         }
-        b[j] = acc / col[j];
+        b[j] = acc / s[cj + j];
     }
-    // U x = y
+}
+
+/// `U x = y` in place on the leading `n` entries.
+fn envelope_backward(a: &DMatrix<f64>, n: usize, first: &[usize], b: &mut [f64]) {
+    let ld = a.nrows();
+    let s = a.as_slice();
     for j in (0..n).rev() {
-        let col = &s[j * ld..j * ld + j + 1];
-        b[j] /= col[j];
-        let bj = b[j];
-        for (x, u) in b[..j].iter_mut().zip(col) {
-            *x -= u * bj;
+        let cj = j * ld;
+        let bj = b[j] / s[cj + j];
+        b[j] = bj;
+        for k in first[j]..j {
+            b[k] -= s[cj + k] * bj;
         }
     }
+}
+
+/// Width of the dense trailing block of [`arrow_cholesky_factor`]: a floating base's six
+/// coordinates, which every other coordinate of a tree couples to.
+pub(crate) const ROOT: usize = 6;
+
+/// Cholesky `A = U^T U` of an arrow matrix `[A_l B; B^T C]` (upper triangle of the leading
+/// `n x n` block of `a`): `A_l`, the first `n - ROOT` columns, within its envelope `first`
+/// (the branches, [`envelope_cholesky_factor`]); `C`, the last [`ROOT`] columns, dense. Then
+/// `U = [U_l W; 0 U_c]` with `U_l^T W = B`, held row by row in `w` (one [`ROOT`]-vector per
+/// leading row, so each update is a fixed-width vector operation), and
+/// `U_c^T U_c = C - W^T W` (the Schur complement) written over `C`. Exact for any pattern of
+/// `B` and `C` (entries above `first` are taken as zeros); `n < ROOT` falls back to the
+/// envelope form. Returns `false` if `A` is not
+/// positive definite.
+pub(crate) fn arrow_cholesky_factor(
+    a: &mut DMatrix<f64>,
+    n: usize,
+    first: &[usize],
+    w: &mut [[f64; ROOT]],
+) -> bool {
+    if n < ROOT {
+        return envelope_cholesky_factor(a, n, first);
+    }
+    let nl = n - ROOT;
+    if !envelope_cholesky_factor(a, nl, first) {
+        return false;
+    }
+    let ld = a.nrows();
+    let s = a.as_mut_slice();
+    let w = &mut w[..nl];
+    // W = U_l^-T B, row by row (forward substitution with U_l's columns)
+    for j in 0..nl {
+        let mut x = [0.0; ROOT];
+        for (c, xc) in x.iter_mut().enumerate() {
+            // above the envelope: a structural zero, not necessarily stored
+            if j >= first[nl + c] {
+                *xc = s[j + (nl + c) * ld];
+            }
+        }
+        let f = first[j];
+        let (col, ujj) = s[j * ld + f..=j * ld + j].split_at(j - f);
+        for (wk, &u) in w[f..j].iter().zip(col) {
+            for c in 0..ROOT {
+                x[c] -= u * wk[c];
+            }
+        }
+        let inv = 1.0 / ujj[0];
+        for xc in &mut x {
+            *xc *= inv;
+        }
+        w[j] = x;
+    }
+    // S = C - W^T W, the full square (fixed-width rows vectorise; S stays symmetric)
+    let mut sm = [[0.0; ROOT]; ROOT];
+    for (i, si) in sm.iter_mut().enumerate() {
+        for (r, x) in si.iter_mut().enumerate() {
+            let (p, q) = (nl + r.min(i), nl + r.max(i));
+            if p >= first[q] {
+                *x = s[p + q * ld];
+            }
+        }
+    }
+    for wj in w.iter() {
+        for (si, &wi) in sm.iter_mut().zip(wj) {
+            for (x, &wr) in si.iter_mut().zip(wj) {
+                *x -= wr * wi;
+            }
+        }
+    }
+    // U_c: column i of the factor in sm[i][..=i]
+    for i in 0..ROOT {
+        for j in 0..i {
+            let mut acc = sm[i][j];
+            for k in 0..j {
+                acc -= sm[i][k] * sm[j][k];
+            }
+            sm[i][j] = acc / sm[j][j];
+        }
+        let mut d = sm[i][i];
+        for k in 0..i {
+            d -= sm[i][k] * sm[i][k];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        sm[i][i] = d.sqrt();
+    }
+    for (i, si) in sm.iter().enumerate() {
+        for (r, &x) in si[..=i].iter().enumerate() {
+            s[(nl + r) + (nl + i) * ld] = x;
+        }
+    }
+    true
+}
+
+/// Solves `U^T U x = b` in place with the factor of [`arrow_cholesky_factor`] (same `first`
+/// and `w`).
+pub(crate) fn arrow_cholesky_solve(
+    a: &DMatrix<f64>,
+    n: usize,
+    first: &[usize],
+    w: &[[f64; ROOT]],
+    b: &mut [f64],
+) {
+    if n < ROOT {
+        envelope_cholesky_solve(a, n, first, b);
+        return;
+    }
+    let nl = n - ROOT;
+    let ld = a.nrows();
+    let s = a.as_slice();
+    let w = &w[..nl];
+    envelope_forward(a, nl, first, b);
+    // U_c^T y_c = b_c - W^T y_l
+    let mut t = [0.0; ROOT];
+    t.copy_from_slice(&b[nl..n]);
+    for (wj, &yj) in w.iter().zip(&b[..nl]) {
+        for c in 0..ROOT {
+            t[c] -= wj[c] * yj;
+        }
+    }
+    let uc = |r: usize, i: usize| s[(nl + r) + (nl + i) * ld];
+    for i in 0..ROOT {
+        let mut acc = t[i];
+        for k in 0..i {
+            acc -= uc(k, i) * t[k];
+        }
+        t[i] = acc / uc(i, i);
+    }
+    // U_c x_c = y_c
+    for i in (0..ROOT).rev() {
+        t[i] /= uc(i, i);
+        for k in 0..i {
+            t[k] -= uc(k, i) * t[i];
+        }
+    }
+    b[nl..n].copy_from_slice(&t);
+    // U_l x_l = y_l - W x_c
+    for (wj, y) in w.iter().zip(&mut b[..nl]) {
+        let mut acc = 0.0;
+        for c in 0..ROOT {
+            acc += wj[c] * t[c];
+        }
+        *y -= acc;
+    }
+    envelope_backward(a, nl, first, b);
 }
 
 #[cfg(test)]
@@ -216,9 +343,9 @@ mod tests {
             .map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum())
             .collect();
         let mut f = a.clone();
-        assert!(cholesky_factor(&mut f, 3));
+        assert!(envelope_cholesky_factor(&mut f, 3, &[0; 3]));
         let mut y = b.clone();
-        cholesky_solve(&f, 3, &mut y);
+        envelope_cholesky_solve(&f, 3, &[0; 3], &mut y);
         for i in 0..3 {
             assert!((y[i] - x[i]).abs() < 1e-14);
         }
@@ -226,18 +353,78 @@ mod tests {
         let mut g = a.clone();
         g[(1, 0)] = f64::NAN;
         g[(2, 0)] = 1e300;
-        assert!(cholesky_factor(&mut g, 3));
+        assert!(envelope_cholesky_factor(&mut g, 3, &[0; 3]));
         let mut z = b.clone();
-        cholesky_solve(&g, 3, &mut z);
+        envelope_cholesky_solve(&g, 3, &[0; 3], &mut z);
         assert_eq!(y, z);
         let mut bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert!(!cholesky_factor(&mut bad, 2));
+        assert!(!envelope_cholesky_factor(&mut bad, 2, &[0; 2]));
     }
 
-    /// The fixed-size (n = 16) and generic (n = 30) Cholesky paths agree with nalgebra's
-    /// Cholesky on random SPD matrices to 1e-12 relative.
+    /// The envelope and the arrow Cholesky of an arrow matrix (leaf blocks, then a dense
+    /// 6-column root block, as the reduced mass matrix in the leaves-first order) solve like
+    /// nalgebra's dense Cholesky to 1e-12 relative, without reading above the envelope.
     #[test]
-    fn cholesky_fixed_and_generic_paths_match_nalgebra() {
+    fn envelope_cholesky_of_an_arrow_matrix_matches_nalgebra() {
+        let n = 16;
+        // leaf blocks [0, 3), [3, 5), [5, 10) (rows 5..10 a 5-block), root 10..16
+        let block_start = [0usize, 0, 0, 3, 3, 5, 5, 5, 5, 5];
+        let first: Vec<usize> = (0..n)
+            .map(|i| if i < 10 { block_start[i] } else { 0 })
+            .collect();
+        let mut seed = 777u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut a = DMatrix::zeros(n, n);
+        for i in 0..n {
+            for j in first[i]..i {
+                let v = rnd();
+                a[(j, i)] = v;
+                a[(i, j)] = v;
+            }
+            a[(i, i)] = n as f64;
+        }
+        let b: Vec<f64> = (0..n).map(|_| rnd()).collect();
+        let reference = a
+            .clone()
+            .cholesky()
+            .unwrap()
+            .solve(&nalgebra::DVector::from_column_slice(&b));
+        let mut f = a.clone();
+        // garbage above the envelope must not be read
+        for i in 0..n {
+            for j in 0..first[i] {
+                f[(j, i)] = f64::NAN;
+            }
+        }
+        let mut g = f.clone();
+        assert!(envelope_cholesky_factor(&mut f, n, &first));
+        let mut x = b.clone();
+        envelope_cholesky_solve(&f, n, &first, &mut x);
+        for i in 0..n {
+            assert!((x[i] - reference[i]).abs() < 1e-12 * reference.amax());
+        }
+        // the arrow form: the same leaves, the last six columns as the dense block
+        let mut w = vec![[0.0; ROOT]; n];
+        assert!(arrow_cholesky_factor(&mut g, n, &first, &mut w));
+        let mut y = b.clone();
+        arrow_cholesky_solve(&g, n, &first, &w, &mut y);
+        for i in 0..n {
+            assert!((y[i] - reference[i]).abs() < 1e-12 * reference.amax());
+        }
+        let mut bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(!envelope_cholesky_factor(&mut bad, 2, &[0, 0]));
+    }
+
+    /// The arrow Cholesky with a full envelope (a dense matrix: leading block and the dense
+    /// trailing block) agrees with nalgebra's Cholesky on random SPD matrices to 1e-12
+    /// relative.
+    #[test]
+    fn dense_arrow_cholesky_matches_nalgebra() {
         for n in [16usize, 30] {
             let mut seed = 12345u64;
             let mut rnd = || {
@@ -255,9 +442,11 @@ mod tests {
                 .unwrap()
                 .solve(&nalgebra::DVector::from_column_slice(&b));
             let mut f = a.clone();
-            assert!(cholesky_factor(&mut f, n));
+            let first = vec![0; n];
+            let mut w = vec![[0.0; ROOT]; n];
+            assert!(arrow_cholesky_factor(&mut f, n, &first, &mut w));
             let mut x = b.clone();
-            cholesky_solve(&f, n, &mut x);
+            arrow_cholesky_solve(&f, n, &first, &w, &mut x);
             for i in 0..n {
                 assert!(
                     (x[i] - reference[i]).abs() < 1e-12 * reference.amax(),

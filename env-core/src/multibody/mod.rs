@@ -183,6 +183,13 @@ struct Partition {
     rdc: DMatrix<f64>,
     /// Dependent part of S_c.
     s: Vec<f64>,
+    /// Envelope of the reduced mass matrix in the leaves-first order (the independent
+    /// coordinates reversed): `env_first[i]` is the first row of column `i` that can be
+    /// structurally non-zero. With the chassis' columns last the factor has no fill outside it.
+    env_first: Vec<usize>,
+    /// For each envelope entry of the reduced matrix (column by column), the index in M's
+    /// storage of its `M_ii` part, so that the copy is one flat gather.
+    env_src: Vec<usize>,
 }
 
 impl Partition {
@@ -204,6 +211,8 @@ impl Partition {
             lu_valid: false,
             rdc: DMatrix::zeros(0, 0),
             s: Vec::new(),
+            env_first: Vec::with_capacity(n),
+            env_src: Vec::with_capacity(n * (n + 1) / 2),
         }
     }
 }

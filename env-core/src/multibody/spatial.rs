@@ -57,12 +57,15 @@ pub(super) fn six(a: Vec3, b: Vec3) -> Vec6 {
     Vec6::new(a.x, a.y, a.z, b.x, b.y, b.z)
 }
 
-/// 6-vector dot product written out on fixed-size arrays (constant indices, no loop).
+/// 6-vector dot product written out on fixed-size arrays (constant indices, no loop), as two
+/// partial sums over the even and the odd entries: adjacent entries then sit in the two lanes
+/// of one SSE2 register, so the compiler forms it in 3 multiplications and 2 additions of
+/// pairs. The order of the additions is fixed, so the result does not depend on the machine.
 #[inline(always)]
 pub(super) fn dot6(a: &Vec6, b: &Vec6) -> f64 {
     let a: &[f64; 6] = a.as_ref();
     let b: &[f64; 6] = b.as_ref();
-    (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) + (a[3] * b[3] + a[4] * b[4] + a[5] * b[5])
+    (a[0] * b[0] + a[2] * b[2] + a[4] * b[4]) + (a[1] * b[1] + a[3] * b[3] + a[5] * b[5])
 }
 
 #[cfg(test)]

@@ -29,6 +29,8 @@ pub(super) struct Workspace {
     pub(super) frhs: Vec<f64>,
     /// R_z^T M R_z (upper triangle), then its Cholesky factor.
     pub(super) mr: DMatrix<f64>,
+    /// The coupling rows W of the reduced matrix's factor to its last six columns.
+    pub(super) root_w: Vec<[f64; super::linalg::ROOT]>,
     /// R_z^T (rhs - M S_c), then z''_i.
     pub(super) fr: Vec<f64>,
     /// M[:, dep] R_dC (n x |cset|).
@@ -54,6 +56,7 @@ impl Workspace {
             rhs: vec![0.0; n],
             frhs: vec![0.0; n],
             mr: DMatrix::zeros(0, 0),
+            root_w: Vec::new(),
             fr: Vec::new(),
             zwork: DMatrix::zeros(0, 0),
         }

@@ -375,7 +375,11 @@ impl VehicleModel {
         let empty = TyreForce::free(Vec3::zeros());
         let mut vm = VehicleModel {
             cfg: cfg.clone(),
-            road: road.clone(),
+            // The enveloping tyre reads the tandem-cam effective road, computed once here.
+            road: match &cfg.tyre.enveloping {
+                Some(cam) => road.with_enveloping(cam),
+                None => road.clone(),
+            },
             model,
             bodies,
             dampers: [dampers[0], dampers[1], dampers[2], dampers[3]],

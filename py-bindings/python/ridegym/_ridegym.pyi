@@ -4,6 +4,8 @@ Checked against the compiled module by stubtest (scripts/lint-python.sh). pyo3 c
 their arguments in ``__new__`` and cannot be subclassed, hence ``@final``.
 """
 
+import os
+from collections.abc import Callable
 from typing import final
 
 import numpy as np
@@ -38,6 +40,9 @@ __all__ = [
     "observation_bounds_of",
     "observation_fields_of",
     "resolve_settings_json",
+    "robust_check",
+    "robust_run_json",
+    "robust_simulate_wave_json",
     "semi_active_default_settings_json",
     "semi_active_resolve",
     "setting_refusal_message",
@@ -167,6 +172,22 @@ def check_batch_json(
 ) -> None:
     """Checks a batch as ``simulate_batch_arrays`` would, without running it."""
 
+def robust_check(study_toml: str) -> tuple[str, int]:
+    """Checks a robust-study file (TOML text): (its simulations' shared part as JSON, the
+    number of simulations it runs)."""
+
+def robust_run_json(
+    study_toml: str,
+    threads: int | None = None,
+    evaluate: Callable[[str], str] | None = None,
+    out: str | os.PathLike[str] | None = None,
+) -> str:
+    """Runs the robust study (``ridegym optimize --robust FILE --json``'s result as JSON), its
+    waves simulated here or by ``evaluate`` (wave JSON to one ``{"Ok"|"Err": ...}`` per task)."""
+
+def robust_simulate_wave_json(simulation_json: str, wave_json: str, threads: int) -> str:
+    """One wave (or chunk) of robust-study simulations: one ``{"Ok"|"Err": ...}`` per task."""
+
 @final
 class SemiActiveEnv:
     """One SemiActive-v0 env (``ridegym.SemiActiveEnv`` wraps it)."""
@@ -187,6 +208,8 @@ class SemiActiveEnv:
     def action_dim(self) -> int: ...
     def episode_info(self) -> dict[str, object] | None: ...
     def step_info(self) -> list[float]: ...
+    def record_scene_history(self, window_s: float | None = None) -> None: ...
+    def render(self, out: npt.NDArray[np.uint8]) -> None: ...
     def settings_json(self) -> str: ...
     def episode_settings_json(self) -> str: ...
     def update_settings_json(self, overrides_json: str) -> None: ...
@@ -219,6 +242,9 @@ class SemiActiveVecEnv:
     def reset_ended(self, obs_out: npt.NDArray[np.float32]) -> int: ...
     def episode_infos(self) -> list[tuple[int, dict[str, object]]]: ...
     def env_settings_json(self, index: int) -> str: ...
+    def env_episode_settings_json(self, index: int) -> str: ...
+    def update_env_settings_json(self, index: int, overrides_json: str) -> None: ...
+    def set_num_threads(self, num_threads: int) -> None: ...
 
 @final
 class DampingBaseline:

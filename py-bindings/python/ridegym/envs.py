@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from typing import Any, SupportsFloat
+from typing import Any, Protocol, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -81,48 +82,29 @@ def _action_scalar(action: Any) -> float:
     return float(a.reshape(-1)[0])
 
 
-class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
-    """A vehicle driving over a series of speed bumps; the agent commands its longitudinal
-    acceleration. Keyword arguments are episode settings (see `ridegym.default_settings()`);
-    `env_version="v1"` selects SpeedBumps-v1 (v0 by default here; `gym.make` of
-    ``ridegym/SpeedBumps-v1`` passes it). `reset(options=...)` overrides settings for one
-    episode.
+class _NativeSingleEnv(Protocol):
+    """What `NativeEnv` needs of a native single env (`_ridegym.Env`, `_ridegym.SemiActiveEnv`)."""
 
-    v0: observation `OBSERVATION_FIELDS`; action [-1, 1] mapped to [-a_brake_max, a_drive_max]
-    m/s^2; reward -(measure of |a_z| + time_weight) * dt. v1: observation
-    `OBSERVATION_FIELDS_V1` (order one); action x 2 m/s^2, symmetric; a 5 km/h speed floor;
-    reward -(increment of mean bump peak / a_ref + w_time * dt). Every step's info carries the
-    raw state `STEP_INFO_FIELDS`; `road()` gives the episode's bumps.
-
-    ``render_mode="rgb_array"``: `render()` returns a ``(render_height, render_width, 3)``
-    uint8 frame (default 384 x 640): a side view of the road, its bumps, the chassis and
-    wheels, and a strip chart of the last `RENDER_HISTORY_S` seconds of speed and CG vertical
-    acceleration. ``metadata["render_fps"]`` is 1 / control_period_s (one frame per step).
-    Rendering never changes the trajectory.
-    """
-
-    metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 10.0}
-
-    def __init__(
+    def reset(
         self,
-        render_mode: str | None = None,
-        render_width: int | None = None,
-        render_height: int | None = None,
-        **settings: Any,
-    ) -> None:
-        self._frame_shape = _render_setup(render_mode, render_width, render_height)
-        self.render_mode = render_mode
-        self._settings = resolve(settings)
-        settings_json = to_json(self._settings)
-        self.observation_space, self.action_space = _spaces(settings_json)
-        self._native = _ridegym.Env(settings_json, random_seed())
-        if render_mode is not None:
-            self._native.record_scene_history(RENDER_HISTORY_S)
-        self.metadata = {**type(self).metadata, "render_fps": _render_fps(self._settings)}
-        self._obs = np.zeros(self._native.obs_dim, dtype=np.float32)
-        self.observation_fields: tuple[str, ...] = tuple(
-            _ridegym.observation_fields_of(settings_json)
-        )
+        obs_out: npt.NDArray[np.float32],
+        seed: int | None = None,
+        options_json: str | None = None,
+    ) -> None: ...
+    def step_info(self) -> list[float]: ...
+    def render(self, out: npt.NDArray[np.uint8]) -> None: ...
+    def settings_json(self) -> str: ...
+    def episode_settings_json(self) -> str: ...
+
+
+class NativeEnv(gym.Env[np.ndarray, np.ndarray]):
+    """What SpeedBumpsEnv and SemiActiveEnv share over their native env: the settings, reset,
+    the per-step info and the render (a subclass's constructor sets `_native`, `_obs`,
+    `_frame_shape` and `render_mode`)."""
+
+    _native: _NativeSingleEnv
+    _obs: np.ndarray
+    _frame_shape: tuple[int, int]
 
     @property
     def settings(self) -> dict[str, Any]:
@@ -146,6 +128,60 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
     def _step_info(self) -> dict[str, Any]:
         return dict(zip(STEP_INFO_FIELDS, self._native.step_info(), strict=False))
 
+    def render(self) -> np.ndarray | None:
+        """The current state as a new ``(H, W, 3)`` uint8 frame (``rgb_array``), or None
+        without a render mode."""
+        if self.render_mode is None:
+            return None
+        frame = np.empty((*self._frame_shape, 3), dtype=np.uint8)
+        self._native.render(frame)
+        return frame
+
+
+class SpeedBumpsEnv(NativeEnv):
+    """A vehicle driving over a series of speed bumps; the agent commands its longitudinal
+    acceleration. Keyword arguments are episode settings (see `ridegym.default_settings()`);
+    `env_version="v1"` selects SpeedBumps-v1 (v0 by default here; `gym.make` of
+    ``ridegym/SpeedBumps-v1`` passes it). `reset(options=...)` overrides settings for one
+    episode.
+
+    v0: observation `OBSERVATION_FIELDS`; action [-1, 1] mapped to [-a_brake_max, a_drive_max]
+    m/s^2; reward -(measure of |a_z| + time_weight) * dt. v1: observation
+    `OBSERVATION_FIELDS_V1` (order one); action x 2 m/s^2, symmetric; a 5 km/h speed floor;
+    reward -(increment of mean bump peak / a_ref + w_time * dt). Every step's info carries the
+    raw state `STEP_INFO_FIELDS`; `road()` gives the episode's bumps.
+
+    ``render_mode="rgb_array"``: `render()` returns a ``(render_height, render_width, 3)``
+    uint8 frame (default 384 x 640): a side view of the road, its bumps, the chassis and
+    wheels, and a strip chart of the last `RENDER_HISTORY_S` seconds of speed and CG vertical
+    acceleration. ``metadata["render_fps"]`` is 1 / control_period_s (one frame per step).
+    Rendering never changes the trajectory.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 10.0}
+    _native: _ridegym.Env
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        render_width: int | None = None,
+        render_height: int | None = None,
+        **settings: Any,
+    ) -> None:
+        self._frame_shape = _render_setup(render_mode, render_width, render_height)
+        self.render_mode = render_mode
+        self._settings = resolve(settings)
+        settings_json = to_json(self._settings)
+        self.observation_space, self.action_space = _spaces(settings_json)
+        self._native = _ridegym.Env(settings_json, random_seed())
+        if render_mode is not None:
+            self._native.record_scene_history(RENDER_HISTORY_S)
+        self.metadata = {**type(self).metadata, "render_fps": _render_fps(self._settings)}
+        self._obs = np.zeros(self._native.obs_dim, dtype=np.float32)
+        self.observation_fields: tuple[str, ...] = tuple(
+            _ridegym.observation_fields_of(settings_json)
+        )
+
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         reward, terminated, truncated = self._native.step(_action_scalar(action), self._obs)
         info = self._step_info()
@@ -157,15 +193,6 @@ class SpeedBumpsEnv(gym.Env[np.ndarray, np.ndarray]):
         """The running episode's road: ``bump_starts_m`` (list, m, the front axle starts at
         x = 0), ``bump_height_m`` and ``bump_width_m`` (m)."""
         return self._native.road()
-
-    def render(self) -> np.ndarray | None:
-        """The current state as a new ``(H, W, 3)`` uint8 frame (``rgb_array``), or None
-        without a render mode."""
-        if self.render_mode is None:
-            return None
-        frame = np.empty((*self._frame_shape, 3), dtype=np.uint8)
-        self._native.render(frame)
-        return frame
 
 
 class EnvChecker(gym.wrappers.PassiveEnvChecker):
@@ -195,18 +222,20 @@ class EnvChecker(gym.wrappers.PassiveEnvChecker):
             raise
 
 
-class _EnvMaker:
-    """``gymnasium.make``'s entry point: a :class:`SpeedBumpsEnv` under :class:`EnvChecker`.
-    Its `metadata` (the env's) lets ``gym.make`` apply its render wrappers, e.g. for
+class EnvMaker:
+    """``gymnasium.make``'s entry point: an env of `env_class` under :class:`EnvChecker`.
+    Its `metadata` (the env class's) lets ``gym.make`` apply its render wrappers, e.g. for
     ``render_mode="rgb_array_list"``."""
 
-    metadata: dict[str, Any] = SpeedBumpsEnv.metadata
+    def __init__(self, env_class: type[gym.Env[np.ndarray, np.ndarray]]) -> None:
+        self._env_class = env_class
+        self.metadata: dict[str, Any] = env_class.metadata
 
     def __call__(self, **kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
-        return EnvChecker(SpeedBumpsEnv(**kwargs))
+        return EnvChecker(self._env_class(**kwargs))
 
 
-make_env = _EnvMaker()
+make_env = EnvMaker(SpeedBumpsEnv)
 
 
 def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[str, Any]:
@@ -224,6 +253,29 @@ def _vector_info(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict
             info[key][i] = value
             info["_" + key][i] = True
     return info
+
+
+def vector_seed(seed: int | Sequence[int | None] | None) -> int | None:
+    """A vector env's reset seed as the native one: an int, None, or gymnasium's default list
+    ``[s, s+1, ...]`` (or all None), which maps onto the native ``seed + i`` seeding."""
+    if isinstance(seed, (list, tuple)):
+        if seed and seed[0] is not None and list(seed) == [seed[0] + i for i in range(len(seed))]:
+            return check_seed(seed[0])
+        if all(s is None for s in seed):
+            return None
+        raise _ridegym.InvalidSettingError("a list of seeds must be [s, s+1, ..., s+N-1]")
+    return check_seed(seed)
+
+
+def vector_step_result(
+    venv: Any, info: dict[str, Any]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """A vector env's step result from its buffers: copies, or the buffers themselves with
+    ``copy=False`` (overwritten by the next step)."""
+    out = (venv._obs, venv._rewards, venv._terminated, venv._truncated)
+    if venv.copy:
+        out = tuple(x.copy() for x in out)
+    return (*out, info)
 
 
 class SpeedBumpsVectorEnv(VectorEnv):
@@ -308,19 +360,7 @@ class SpeedBumpsVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Resets all sub-envs; sub-env i is seeded `seed + i`. `options`: a dict for all, or
         a list with one dict (or None) per sub-env."""
-        if isinstance(seed, (list, tuple)):
-            # Only gymnasium's default list, [s, s+1, ...], maps onto the native seeding.
-            if (
-                seed
-                and seed[0] is not None
-                and list(seed) == [seed[0] + i for i in range(len(seed))]
-            ):
-                seed = seed[0]
-            elif all(s is None for s in seed):
-                seed = None
-            else:
-                raise _ridegym.InvalidSettingError("a list of seeds must be [s, s+1, ..., s+N-1]")
-        seed = check_seed(seed)
+        seed = vector_seed(seed)
         super().reset(seed=seed)
         options_json = None
         if options:
@@ -359,15 +399,7 @@ class SpeedBumpsVectorEnv(VectorEnv):
         info = self._raw_info()
         if self._terminated.any() or self._truncated.any():
             info.update(_vector_info(self.num_envs, self._native.episode_infos()))
-        if self.copy:
-            return (
-                self._obs.copy(),
-                self._rewards.copy(),
-                self._terminated.copy(),
-                self._truncated.copy(),
-                info,
-            )
-        return self._obs, self._rewards, self._terminated, self._truncated, info
+        return vector_step_result(self, info)
 
     def render_env(self, index: int) -> np.ndarray:
         """Sub-env `index`'s current state as a new ``(H, W, 3)`` uint8 frame (also without a

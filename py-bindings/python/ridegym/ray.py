@@ -45,8 +45,11 @@ __all__ = [
     "ChunkDone",
     "EnvCreator",
     "EnvRunnerVectorEnv",
+    "check_chunking",
     "check_env_config",
+    "connect",
     "register",
+    "run_chunks",
     "sweep",
 ]
 
@@ -117,15 +120,28 @@ def _check_reachable(address: str, timeout_s: float) -> None:
         ) from None
 
 
-def _progress(total: int, enabled: bool) -> Any:
-    """A tqdm bar if tqdm is installed and ``enabled``, else None."""
-    if not enabled:
+def _progress(total: int, title: str | None, unit: str) -> Any:
+    """A tqdm bar titled ``title`` if tqdm is installed and a title is given, else None."""
+    if title is None:
         return None
     try:
         from tqdm.auto import tqdm
     except ImportError:
         return None
-    return tqdm(total=total, unit="episode", desc="ridegym sweep")
+    return tqdm(total=total, unit=unit, desc=title)
+
+
+def check_chunking(chunk: int, threads_per_task: int, max_retries: int) -> None:
+    """Refuses a chunk size or thread count below 1, or retries below 0, naming the argument."""
+    for name, value, low in (
+        ("chunk", chunk, 1),
+        ("threads_per_task", threads_per_task, 1),
+        ("max_retries", max_retries, 0),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise _ridegym.InvalidSettingError(
+                f"invalid value for `{name}`: {value!r} (allowed: an int >= {low})"
+            )
 
 
 def sweep(
@@ -148,15 +164,7 @@ def sweep(
     :func:`ridegym.simulate_batch`. ``progress`` shows a tqdm bar (if tqdm is installed);
     ``on_chunk`` is called as each chunk arrives. See the module docs for errors and retries.
     """
-    for name, value, low in (("chunk", chunk, 1), ("threads_per_task", threads_per_task, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise _ridegym.InvalidSettingError(
-                f"invalid value for `{name}`: {value!r} (allowed: an int >= {low})"
-            )
-    if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
-        raise _ridegym.InvalidSettingError(
-            f"invalid value for `max_retries`: {max_retries!r} (allowed: an int >= 0)"
-        )
+    check_chunking(chunk, threads_per_task, max_retries)
     policies = [policy] if isinstance(policy, str) else list(policy)
     jsons = settings_json_list(settings_list)
     n = len(jsons)
@@ -164,11 +172,63 @@ def sweep(
     config_json = policy_config_json(policy_config)
     # Every item is checked here, before a task is sent.
     _ridegym.check_batch_json(jsons, policies, seeds, config_json)
+    starts = list(range(0, n, chunk))
+
+    def args(start: int) -> tuple[Any, ...]:
+        end = min(start + chunk, n)
+        item_policies = policies if len(policies) == 1 else policies[start:end]
+        return (jsons[start:end], item_policies, seeds[start:end], threads_per_task, config_json)
+
+    def failed(start: int, why: str) -> BatchResult:
+        end = min(start + chunk, n)
+        item_policies = policies if len(policies) == 1 else policies[start:end]
+        return _failed_chunk(start, seeds[start:end], item_policies, why)
+
+    parts = run_chunks(
+        _run_chunk,
+        [(start, min(start + chunk, n) - start, args(start)) for start in starts],
+        failed=failed,
+        address=address,
+        threads_per_task=threads_per_task,
+        max_retries=max_retries,
+        progress="ridegym sweep" if progress else None,
+        unit="episode",
+        on_chunk=on_chunk,
+        connect_timeout_s=connect_timeout_s,
+    )
+    return BatchResult.concatenate(parts)
+
+
+def connect(address: str | None, connect_timeout_s: float = 5.0) -> None:
+    """``ray.init(address)`` unless Ray is initialised already; an address nothing listens on
+    raises :class:`ridegym.RideGymError` within ``connect_timeout_s``."""
     if not ray.is_initialized():
         if address is not None:
             _check_reachable(address, connect_timeout_s)
         ray.init(address=address, log_to_driver=False)
-    task = ray.remote(_run_chunk).options(
+
+
+def run_chunks(
+    fn: Callable[..., tuple[Any, str]],
+    chunks: Sequence[tuple[int, int, tuple[Any, ...]]],
+    *,
+    failed: Callable[[int, str], Any],
+    address: str | None = None,
+    threads_per_task: int = 1,
+    max_retries: int = 3,
+    progress: str | None = None,
+    unit: str = "item",
+    on_chunk: Callable[[ChunkDone], None] | None = None,
+    connect_timeout_s: float = 5.0,
+) -> list[Any]:
+    """The machinery of :func:`sweep` (and of ``ridegym.robust.run``): runs ``fn(*args)`` as one
+    Ray task per ``(start, count, args)`` chunk (``threads_per_task`` CPUs each, spread over
+    the nodes, retried ``max_retries`` times when its worker or node dies) and returns the
+    first values of ``fn``'s ``(value, node id)`` in the chunks' order. A chunk that fails for
+    good gets ``failed(start, why)``; a chunk that arrives twice or not at all raises.
+    ``progress``: the tqdm bar's title (None: no bar)."""
+    connect(address, connect_timeout_s)
+    task = ray.remote(fn).options(
         num_cpus=threads_per_task,
         max_retries=max_retries,
         # Only a dead worker or node is retried: the task itself does not raise (its
@@ -177,41 +237,36 @@ def sweep(
         scheduling_strategy="SPREAD",
     )
     pending: dict[Any, tuple[int, int]] = {}
-    for start in range(0, n, chunk):
-        end = min(start + chunk, n)
-        item_policies = policies if len(policies) == 1 else policies[start:end]
-        ref = task.remote(
-            jsons[start:end], item_policies, seeds[start:end], threads_per_task, config_json
-        )
-        pending[ref] = (start, end)
-    results: dict[int, BatchResult] = {}
-    bar = _progress(n, progress)
+    for start, count, args in chunks:
+        pending[task.remote(*args)] = (start, count)
+    total = sum(count for _, count, _ in chunks)
+    results: dict[int, Any] = {}
+    bar = _progress(total, progress, unit)
     done = 0
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                start, end = pending.pop(ref)
+                start, count = pending.pop(ref)
                 try:
                     part, node = ray.get(ref)
                 except ray.exceptions.RayError as e:
-                    item_policies = policies if len(policies) == 1 else policies[start:end]
-                    part, node = _failed_chunk(start, seeds[start:end], item_policies, str(e)), ""
+                    part, node = failed(start, str(e)), ""
                 if start in results:
                     raise _ridegym.RideGymError(f"chunk at item {start} arrived twice")
                 results[start] = part
-                done += end - start
+                done += count
                 if bar is not None:
-                    bar.update(end - start)
+                    bar.update(count)
                 if on_chunk is not None:
-                    on_chunk(ChunkDone(start, end - start, node, done, n))
+                    on_chunk(ChunkDone(start, count, node, done, total))
     finally:
         if bar is not None:
             bar.close()
-    starts = sorted(results)
-    if starts != list(range(0, n, chunk)):
-        raise _ridegym.RideGymError(f"sweep lost chunks: got {starts}")
-    return BatchResult.concatenate([results[s] for s in starts])
+    expected = [start for start, _, _ in chunks]
+    if sorted(results) != sorted(expected):
+        raise _ridegym.RideGymError(f"sweep lost chunks: got {sorted(results)}")
+    return [results[start] for start in expected]
 
 
 # ----------------------------------------------------------------------------- Tune / RLlib

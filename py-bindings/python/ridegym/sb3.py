@@ -89,6 +89,25 @@ def _remote_episode_infos(num_envs: int, infos: dict[str, np.ndarray]) -> list[d
     return out
 
 
+def _finish_episodes(v: Any, infos: list[dict[str, Any]], episode_start: float) -> None:
+    """SB3's end of episode for the in-process vector env `v` after a step with a done: each
+    finished sub-env's info gets its summary, ``terminal_observation``,
+    ``TimeLimit.truncated`` and Monitor's ``episode``; then those sub-envs are reset now."""
+    native: Any = v._native  # its summaries' values are typed object
+    now = time.time()
+    for i, summary in native.episode_infos():
+        info = infos[i]
+        info.update(summary)
+        info["terminal_observation"] = v._obs[i].copy()
+        info["TimeLimit.truncated"] = bool(v._truncated[i] and not v._terminated[i])
+        info["episode"] = {
+            "r": float(summary["episode_return"]),
+            "l": int(summary["episode_length"]),
+            "t": round(now - episode_start, 6),
+        }
+    native.reset_ended(v._obs)
+
+
 class VecEnv(_SB3VecEnv):
     """``num_envs`` SpeedBumps envs as one stable-baselines3 VecEnv. Arguments as
     :class:`ridegym.SpeedBumpsVectorEnv`; ``env_id`` picks the version (SpeedBumps-v1 by
@@ -254,18 +273,7 @@ class VecEnv(_SB3VecEnv):
             dict(zip(STEP_INFO_FIELDS, row, strict=False)) for row in v._step_infos.tolist()
         ]
         if dones.any():
-            now = time.time()
-            for i, summary in native.episode_infos():
-                info = infos[i]
-                info.update(summary)
-                info["terminal_observation"] = v._obs[i].copy()
-                info["TimeLimit.truncated"] = bool(v._truncated[i] and not v._terminated[i])
-                info["episode"] = {
-                    "r": float(summary["episode_return"]),
-                    "l": int(summary["episode_length"]),
-                    "t": round(now - self._episode_start, 6),
-                }
-            native.reset_ended(v._obs)
+            _finish_episodes(v, infos, self._episode_start)
         return v._obs.copy(), v._rewards.copy(), dones, infos
 
     def close(self) -> None:
@@ -342,18 +350,7 @@ class SemiActiveVecEnv(_SB3VecEnv):
         dones = v._terminated | v._truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if dones.any():
-            now = time.time()
-            for i, summary in native.episode_infos():
-                info = infos[i]
-                info.update(summary)
-                info["terminal_observation"] = v._obs[i].copy()
-                info["TimeLimit.truncated"] = bool(v._truncated[i] and not v._terminated[i])
-                info["episode"] = {
-                    "r": float(summary["episode_return"]),
-                    "l": int(summary["episode_length"]),
-                    "t": round(now - self._episode_start, 6),
-                }
-            native.reset_ended(v._obs)
+            _finish_episodes(v, infos, self._episode_start)
         return v._obs.copy(), v._rewards.copy(), dones, infos
 
     def close(self) -> None:

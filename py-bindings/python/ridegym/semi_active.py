@@ -18,7 +18,6 @@ import json
 from collections.abc import Mapping
 from typing import Any, SupportsFloat
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -26,7 +25,17 @@ from gymnasium.vector.utils import batch_space
 
 from . import _ridegym
 from ._settings import check_seed, random_seed, to_json
-from .envs import STEP_INFO_FIELDS, EnvChecker, _vector_info
+from .envs import (
+    RENDER_HISTORY_S,
+    RENDER_MODES,
+    EnvMaker,
+    NativeEnv,
+    _render_fps,
+    _render_setup,
+    _vector_info,
+    vector_seed,
+    vector_step_result,
+)
 
 OBS_BOUND = 10.0
 """Every observation is scaled and clipped to [-OBS_BOUND, OBS_BOUND]."""
@@ -53,48 +62,45 @@ def _no_render(render_mode: str | None) -> None:
         raise _ridegym.InvalidSettingError(f"render_mode {render_mode!r}: no render modes")
 
 
-class SemiActiveEnv(gym.Env[np.ndarray, np.ndarray]):
+class SemiActiveEnv(NativeEnv):
     """One SemiActive-v0 env (see the module docs). Keyword arguments are settings;
-    ``reset(options=...)`` overrides them for one episode."""
+    ``reset(options=...)`` overrides them for one episode.
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    ``render_mode="rgb_array"``: `render()` returns SpeedBumps' ``(render_height,
+    render_width, 3)`` uint8 frame of the same vehicle and road (side view, chassis pitch and
+    heave, wheels, a strip of speed and vertical acceleration); ``metadata["render_fps"]`` is
+    1 / control_period_s. Rendering never changes the trajectory."""
 
-    def __init__(self, render_mode: str | None = None, **settings: Any) -> None:
-        _no_render(render_mode)
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 100.0}
+
+    _native: _ridegym.SemiActiveEnv
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        render_width: int | None = None,
+        render_height: int | None = None,
+        **settings: Any,
+    ) -> None:
+        self._frame_shape = _render_setup(render_mode, render_width, render_height)
         self.render_mode = render_mode
         settings_json, self.observation_fields, action_dim = _resolve(settings)
         self.observation_space, self.action_space = _spaces(
             len(self.observation_fields), action_dim
         )
         self._native = _ridegym.SemiActiveEnv(settings_json, random_seed())
+        if render_mode is not None:
+            self._native.record_scene_history(RENDER_HISTORY_S)
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": _render_fps(json.loads(settings_json)),
+        }
         self._obs = np.zeros(self._native.obs_dim, dtype=np.float32)
         self._action = np.zeros(action_dim, dtype=np.float32)
-
-    @property
-    def settings(self) -> dict[str, Any]:
-        """The env's own settings."""
-        return json.loads(self._native.settings_json())
-
-    @property
-    def episode_settings(self) -> dict[str, Any]:
-        """The settings of the running episode."""
-        return json.loads(self._native.episode_settings_json())
 
     def update_settings(self, **settings: Any) -> None:
         """Changes the env's own settings from the next reset."""
         self._native.update_settings_json(to_json(settings))
-
-    def reset(
-        self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        seed = check_seed(seed)
-        super().reset(seed=seed)
-        options_json = to_json(dict(options)) if options else None
-        self._native.reset(self._obs, seed, options_json)
-        return self._obs.copy(), self._step_info()
-
-    def _step_info(self) -> dict[str, Any]:
-        return dict(zip(STEP_INFO_FIELDS, self._native.step_info(), strict=False))
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float32)
@@ -110,9 +116,8 @@ class SemiActiveEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
 
 
-def make_env(**kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
-    """``gymnasium.make``'s entry point: a :class:`SemiActiveEnv` under ridegym's checker."""
-    return EnvChecker(SemiActiveEnv(**kwargs))
+make_env = EnvMaker(SemiActiveEnv)
+"""``gymnasium.make``'s entry point: a :class:`SemiActiveEnv` under ridegym's checker."""
 
 
 class SemiActiveVectorEnv(VectorEnv):
@@ -162,18 +167,7 @@ class SemiActiveVectorEnv(VectorEnv):
         seed: int | list[int | None] | None = None,
         options: Mapping[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        if isinstance(seed, (list, tuple)):
-            if (
-                seed
-                and seed[0] is not None
-                and list(seed) == [seed[0] + i for i in range(len(seed))]
-            ):
-                seed = seed[0]
-            elif all(s is None for s in seed):
-                seed = None
-            else:
-                raise _ridegym.InvalidSettingError("a list of seeds must be [s, s+1, ..., s+N-1]")
-        seed = check_seed(seed)
+        seed = vector_seed(seed)
         super().reset(seed=seed)
         options_json = to_json(dict(options)) if options else None
         self._native.reset(self._obs, seed, options_json)
@@ -194,15 +188,7 @@ class SemiActiveVectorEnv(VectorEnv):
         info: dict[str, Any] = {}
         if self._terminated.any() or self._truncated.any():
             info = _vector_info(self.num_envs, self._native.episode_infos())
-        if self.copy:
-            return (
-                self._obs.copy(),
-                self._rewards.copy(),
-                self._terminated.copy(),
-                self._truncated.copy(),
-                info,
-            )
-        return self._obs, self._rewards, self._terminated, self._truncated, info
+        return vector_step_result(self, info)
 
 
 def make_vector_env(num_envs: int = 1, **kwargs: Any) -> SemiActiveVectorEnv:

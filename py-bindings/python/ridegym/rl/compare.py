@@ -232,8 +232,22 @@ def compare(
         ]
         if oracle == "compute":
             # Solves the missing problems into the cache, which is then read as in "cache"
-            # mode (so solutions at other targets, and refined ones, are used too).
+            # mode (so solutions at other targets, and refined ones, are used too). Missing:
+            # no feasible cached solution at that target under any budget (a cheaper budget
+            # for new targets does not redo the old ones).
             t = time.time()
+            solved = _cached_targets(cache)
+            from .._settings import resolve as _resolve
+
+            problems = [
+                (e, tgt)
+                for e, tgt in problems
+                if not any(
+                    abs(tgt - t2) < 1e-6
+                    and oracle_mod.same_settings(s2, _resolve(dict(e.settings)))
+                    for t2, s2 in solved.get(e.name, [])
+                )
+            ]
             oracle_mod.solve(
                 problems,
                 generations=oracle_generations,
@@ -257,7 +271,11 @@ def compare(
             ]
             for e in episodes:
                 s = resolve(dict(e.settings))
-                mine = [o for o in stored if o.episode == e.name and o.settings == s]
+                mine = [
+                    o
+                    for o in stored
+                    if o.episode == e.name and oracle_mod.same_settings(o.settings, s)
+                ]
                 for tgt in sorted({round(o.target_time, 6) for o in mine}):
                     cands = [o for o in mine if round(o.target_time, 6) == tgt]
                     oracle_rows.append(
@@ -446,6 +464,16 @@ def compare(
     timing["total_s"] = time.time() - t0
     (out / "timing.json").write_text(json.dumps(timing, indent=1, sort_keys=True) + "\n")
     return doc
+
+
+def _cached_targets(cache: Path) -> dict[str, list[tuple[float, dict[str, Any]]]]:
+    """(target time, settings) of every feasible cached oracle solution, per episode name."""
+    out: dict[str, list[tuple[float, dict[str, Any]]]] = {}
+    if cache.exists():
+        for v in json.loads(cache.read_text()).values():
+            if v.get("feasible") and "settings" in v:
+                out.setdefault(v["episode"], []).append((float(v["target_time"]), v["settings"]))
+    return out
 
 
 #: Oracle targets closer than this (s) to one already asked for are not solved again: twice

@@ -38,6 +38,17 @@ function, which is what this env asks for. It is a standard RL baseline (Saliman
   ``ridegym-residual-1`` document (base parameters + the MLP), which ``compare`` and
   ``evaluate`` read, but not the Rust ``MlpPolicy`` or :func:`ridegym.rl.pretrained` (whose
   contract is raw observations only).
+- **Action head** (``action``): ``accel`` (default) takes the MLP's output as the env's action
+  (a_cmd = output x 2 m/s^2 on v1); ``setpoint`` reads it as a target speed,
+  ``v_set = lo + (hi - lo) (y + 1) / 2`` over ``setpoint_kmh: [lo, hi]``, tracked by a
+  proportional law ``a = (v_set - v) / setpoint_tau_s`` clipped to the env's authority. A
+  set-point policy can hold a speed with zero output gradient and brake into an impact with
+  one unit, where an acceleration policy must learn the integrator itself: far fewer
+  weights do (measured in docs/comparison.md). Saved as ``ridegym-setpoint-1`` (the MLP plus
+  the head's constants), which ``compare``, ``evaluate`` and :func:`ridegym.rl.policy.load`
+  read.
+- **Inputs** (``obs_fields``): the MLP reads only these v1 fields (default all twelve),
+  so a small policy need not learn to ignore the body states.
 - **Budget**: env steps (every control step of every candidate counts, as for SB3) or wall
   seconds, checked after each generation; a generation is never half-counted.
 - **Checkpoints and resume**: every checkpoint writes ``checkpoints/step_<N>.json`` (listed in
@@ -70,10 +81,58 @@ from .train import (
     _write_json,
 )
 
-__all__ = ["RESIDUAL_FORMAT", "EsTrainer", "MlpShape", "ResidualPolicy", "load_residual"]
+__all__ = [
+    "RESIDUAL_FORMAT",
+    "SETPOINT_FORMAT",
+    "EsTrainer",
+    "MlpShape",
+    "ResidualPolicy",
+    "SetpointHead",
+    "load_residual",
+    "load_setpoint",
+]
 
 #: Format tag of a residual policy document (a base controller plus a ``ridegym-mlp-1`` MLP).
 RESIDUAL_FORMAT = "ridegym-residual-1"
+#: Format tag of a set-point policy document (an MLP on some observation fields, read as a
+#: target speed and tracked by a proportional law).
+SETPOINT_FORMAT = "ridegym-setpoint-1"
+
+
+class SetpointHead:
+    """The set-point action head: MLP output y in [-1, 1] -> target speed (m/s) in
+    ``setpoint_kmh`` -> commanded acceleration ``(v_set - v) / tau_s`` (m/s^2), clipped to
+    +-``accel_max_m_per_s2`` -> the env's action (a_cmd / accel_max). ``speed_index`` and
+    ``speed_scale_m_per_s`` read the speed from the raw observation (v1: field ``speed``,
+    speed / 20 m/s)."""
+
+    def __init__(
+        self,
+        setpoint_kmh: tuple[float, float],
+        tau_s: float,
+        accel_max_m_per_s2: float,
+        speed_index: int,
+        speed_scale_m_per_s: float,
+    ) -> None:
+        self.lo, self.hi = setpoint_kmh[0] / 3.6, setpoint_kmh[1] / 3.6
+        self.tau_s = tau_s
+        self.accel_max = accel_max_m_per_s2
+        self.speed_index = speed_index
+        self.speed_scale = speed_scale_m_per_s
+
+    def actions(self, y: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        v_set = self.lo + (self.hi - self.lo) * 0.5 * (np.asarray(y, np.float64) + 1.0)
+        v = np.asarray(obs, np.float64)[:, self.speed_index] * self.speed_scale
+        return np.clip((v_set - v) / (self.tau_s * self.accel_max), -1.0, 1.0)
+
+    def document(self) -> dict[str, Any]:
+        return {
+            "setpoint_kmh": [self.lo * 3.6, self.hi * 3.6],
+            "tau_s": self.tau_s,
+            "accel_max_m_per_s2": self.accel_max,
+            "speed_index": self.speed_index,
+            "speed_scale_m_per_s": self.speed_scale,
+        }
 
 
 class MlpShape:
@@ -135,13 +194,53 @@ def _idle_settings() -> dict[str, Any]:
     return dict(_IDLE_SETTINGS)
 
 
+def policy_head(
+    env_id: str, hp: dict[str, Any], settings: dict[str, Any] | None = None
+) -> tuple[list[str], SetpointHead | None]:
+    """The MLP's input fields and the action head of a run's hyperparameters; ``ValueError``
+    naming the key for a field the env does not have or a combination that cannot be saved."""
+    fields = _obs_fields(env_id)
+    inputs = list(hp.get("obs_fields", fields))
+    unknown = [f for f in inputs if f not in fields]
+    if unknown:
+        raise ValueError(
+            f"hyperparameter obs_fields: {unknown} are not observation fields of {env_id} "
+            f"(allowed: {', '.join(fields)})"
+        )
+    if str(hp.get("action", "accel")) == "setpoint":
+        if not env_id.endswith("-v1"):
+            raise ValueError(
+                f"hyperparameter action = setpoint: v1 only (v1's scales), not {env_id}"
+            )
+        if hp.get("base", "none") != "none":
+            raise ValueError("hyperparameter action = setpoint: not with a base controller")
+        lo, hi = hp.get("setpoint_kmh", SETPOINT_KMH)
+        return inputs, _v1_setpoint_head(
+            (float(lo), float(hi)),
+            float(hp.get("setpoint_tau_s", SETPOINT_TAU_S)),
+            fields.index("speed"),
+            settings or {},
+        )
+    if inputs != fields:
+        # An acceleration policy is saved as ridegym-mlp-1 (the Rust MlpPolicy, pretrained()),
+        # which reads every field.
+        raise ValueError(
+            f"hyperparameter obs_fields: a subset {inputs} needs action = setpoint "
+            "(an acceleration policy reads every field)"
+        )
+    return inputs, None
+
+
 class EsTrainer(Trainer):
     """One CMA-ES run in the layout of :class:`ridegym.rl.train.Trainer`'s runs."""
 
     def __init__(self, cfg: Any) -> None:
         super().__init__(cfg)
         hp = cfg.hyperparams
-        self.shape = MlpShape(len(_obs_fields(cfg.env_id)), list(hp.get("net_arch", [16])))
+        self.inputs, self.head = policy_head(cfg.env_id, hp, dict(cfg.settings))
+        fields = _obs_fields(cfg.env_id)
+        self.input_idx = np.array([fields.index(f) for f in self.inputs], dtype=int)
+        self.shape = MlpShape(len(self.inputs), list(hp.get("net_arch", [16])))
         self.popsize = int(hp.get("popsize", 16))
         self.k = int(hp.get("episodes_per_generation", 1))
         self.mode = str(hp.get("train_episodes", "env"))
@@ -150,7 +249,11 @@ class EsTrainer(Trainer):
         self._curves: dict[str, Any] = {}
         self.physics_s = 0.0
         # The comparison's group name: a residual learner is not the from-scratch one.
-        cfg.extra["method"] = "cmaes" if self.base == "none" else f"cmaes-residual-{self.base}"
+        cfg.extra["method"] = (
+            f"cmaes-residual-{self.base}"
+            if self.base != "none"
+            else ("cmaes-setpoint" if self.head is not None else "cmaes")
+        )
 
     # --- episodes
     def _episodes(self, rng: np.random.Generator) -> tuple[list[dict[str, Any]], int]:
@@ -214,7 +317,7 @@ class EsTrainer(Trainer):
             traverse = np.full(n, np.nan)
             steps = 0
             while not done.all():
-                a = self.shape.act(th, obs)
+                a = self.act(th, obs)
                 if base is not None:
                     a = np.clip(base.actions(obs) + a, -1.0, 1.0)
                 a = a.astype(np.float32).reshape(n, 1)
@@ -234,6 +337,11 @@ class EsTrainer(Trainer):
             score = self._matched(episodes, peak.reshape(c, k), traverse.reshape(c, k))
             return score.mean(axis=1), steps
         return ret.reshape(c, k).mean(axis=1), steps
+
+    def act(self, thetas: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Actions (n,) of n sub-envs (candidate weights ``thetas[i]`` on ``obs[i]``)."""
+        y = self.shape.act(thetas, np.asarray(obs)[:, self.input_idx])
+        return y if self.head is None else self.head.actions(y, obs)
 
     def _matched(
         self, episodes: list[dict[str, Any]], peak: np.ndarray, traverse: np.ndarray
@@ -281,7 +389,17 @@ class EsTrainer(Trainer):
 
     # --- saving
     def save_mlp(self, theta: np.ndarray, path: Path, env_steps: int, wall_s: float) -> None:
-        doc = self.shape.document(theta, self.cfg.env_id, _obs_fields(self.cfg.env_id))
+        doc = self.shape.document(theta, self.cfg.env_id, self.inputs)
+        if self.head is not None:
+            doc = {
+                "format": SETPOINT_FORMAT,
+                "env_id": self.cfg.env_id,
+                "algo": "cmaes",
+                "obs_fields": _obs_fields(self.cfg.env_id),
+                "input_fields": self.inputs,
+                "head": self.head.document(),
+                "mlp": doc,
+            }
         if self.base != "none":
             doc = {
                 "format": RESIDUAL_FORMAT,
@@ -460,6 +578,95 @@ class EsTrainer(Trainer):
             w.writeheader()
             w.writerows(rows)
         tmp.replace(path)
+
+
+#: Default set-point range (km/h) and tracking time constant (s) of ``action: setpoint``: the
+#: range spans the held-out episodes' speeds (15-45 km/h) with room below for the crossings
+#: and above the v1 floor (5 km/h); 0.3 s is three control steps, quick enough to brake
+#: into an impact 1 m ahead at town speeds without a dead-beat law's step-to-step chatter.
+SETPOINT_KMH = (6.0, 54.0)
+SETPOINT_TAU_S = 0.3
+
+
+def _v1_setpoint_head(
+    setpoint_kmh: tuple[float, float], tau_s: float, speed_index: int, settings: dict[str, Any]
+) -> SetpointHead:
+    """The set-point head on v1's action and speed scales (the action's from the run's
+    settings over v1's defaults)."""
+    from .._settings import default_settings
+
+    s = {**default_settings("v1"), **settings}
+    if s["a_drive_max_m_per_s2"] != s["a_brake_max_m_per_s2"]:
+        raise ValueError(
+            "hyperparameter action = setpoint: needs a symmetric action map "
+            f"(a_drive_max_m_per_s2 = {s['a_drive_max_m_per_s2']}, "
+            f"a_brake_max_m_per_s2 = {s['a_brake_max_m_per_s2']})"
+        )
+    return SetpointHead(
+        setpoint_kmh, tau_s, float(s["a_drive_max_m_per_s2"]), speed_index, V1_SPEED_SCALE_M_PER_S
+    )
+
+
+#: v1's speed observation scale (m/s): README's observation table, `scale_v1::SPEED_M_PER_S`.
+V1_SPEED_SCALE_M_PER_S = 20.0
+
+
+class SetpointPolicy:
+    """A saved set-point policy (``ridegym-setpoint-1``) with SB3's ``predict`` on raw v1
+    observations."""
+
+    def __init__(self, doc: dict[str, Any], path: str) -> None:
+        from .policy import MlpForward
+
+        if doc.get("format") != SETPOINT_FORMAT:
+            raise ValueError(f"{path}: not a {SETPOINT_FORMAT} document")
+        self.env_id = str(doc["env_id"])
+        fields = list(doc["obs_fields"])
+        self.obs_dim = len(fields)
+        self.input_idx = np.array([fields.index(f) for f in doc["input_fields"]], dtype=int)
+        h = doc["head"]
+        self.head = SetpointHead(
+            (float(h["setpoint_kmh"][0]), float(h["setpoint_kmh"][1])),
+            float(h["tau_s"]),
+            float(h["accel_max_m_per_s2"]),
+            int(h["speed_index"]),
+            float(h["speed_scale_m_per_s"]),
+        )
+        self.mlp = MlpForward(doc["mlp"])
+        self.meta = {**doc.get("provenance", {}), "weights": path}
+
+    def check_env_id(self, env_id: str) -> None:
+        from .policy import EnvVersionMismatch
+
+        if env_id != self.env_id:
+            raise EnvVersionMismatch(
+                f"this policy was trained on {self.env_id!r}; it cannot act for {env_id!r}"
+            )
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = obs.reshape(1, -1) if single else obs
+        if batch.shape[1] != self.obs_dim:
+            from .policy import EnvVersionMismatch
+
+            raise EnvVersionMismatch(
+                f"observations of shape {obs.shape}: this policy ({self.env_id}) takes "
+                f"{self.obs_dim} fields per observation"
+            )
+        y = self.mlp(batch[:, self.input_idx])[:, 0]
+        a = self.head.actions(y, batch).astype(np.float32)
+        return (a.reshape(1) if single else a.reshape(-1, 1)), None
+
+
+def load_setpoint(path: str | Path) -> SetpointPolicy:
+    return SetpointPolicy(json.loads(Path(path).read_text()), str(path))
 
 
 def _base_controller(kind: str) -> Any:

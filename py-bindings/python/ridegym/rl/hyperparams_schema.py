@@ -209,6 +209,21 @@ def _layer_widths(v: Any) -> str | None:
     return None if ok else "a list of hidden layer widths in [1, 256] (may be empty: linear)"
 
 
+def _setpoint_kmh(v: Any) -> str | None:
+    ok = (
+        isinstance(v, list)
+        and len(v) == 2
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        and 5.0 <= v[0] < v[1] <= 150.0
+    )
+    return None if ok else "[lo, hi] in km/h with 5 <= lo < hi <= 150"
+
+
+def _obs_fields(v: Any) -> str | None:
+    ok = isinstance(v, list) and len(v) >= 1 and all(isinstance(x, str) for x in v)
+    return None if ok else "a non-empty list of observation field names (the env's own)"
+
+
 #: The evolution strategy's keys (ridegym.rl.es), not SB3 arguments.
 SCHEMAS["cmaes"] = {
     "n_timesteps": _int(1),
@@ -222,6 +237,10 @@ SCHEMAS["cmaes"] = {
     "base": _choice("none", "preview"),
     "fitness": _choice("return", "matched_time"),
     "episode_pool": _int(1, 4096),
+    "action": _choice("accel", "setpoint"),
+    "setpoint_kmh": _setpoint_kmh,
+    "setpoint_tau_s": _float(0.05, 5.0),
+    "obs_fields": _obs_fields,
 }
 
 

@@ -50,7 +50,7 @@ from .episodes import Episode
 from .methods import PLANNING_ACCEL_LIMITS, Road, SpeedPlanPolicy, constant_speed_curves, rollout
 from .preview import PreviewParams, load_params
 
-__all__ = ["OracleResult", "add_arguments", "refine", "run", "solve"]
+__all__ = ["OracleResult", "add_arguments", "refine", "run", "same_settings", "solve"]
 
 #: Penalty slope on a missed traverse time (m/s^2 per s).
 TIME_PENALTY = 50.0
@@ -89,6 +89,20 @@ class OracleResult:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def same_settings(stored: dict[str, Any], resolved: dict[str, Any]) -> bool:
+    """Whether a cached solution's ``stored`` settings are the episode's ``resolved`` ones.
+    Stored settings are re-resolved first: a settings key added since the solution was
+    cached (e.g. ``road``, ``obstacles``) takes its default, which reproduces the episode the
+    solution was made for, so the solution stays valid (regression: the cache of 2026-12-18
+    stopped matching when the road keys were added, and compare silently lost the oracle)."""
+    if stored == resolved:
+        return True
+    try:
+        return resolve(dict(stored)) == resolved
+    except Exception:  # a key since removed or renamed: not the same episode any more
+        return False
 
 
 class _Plan:
@@ -177,6 +191,19 @@ def _objective(r: Any, target: float, tol: float, penalty: float = TIME_PENALTY)
 SIGMA0 = 0.08
 
 
+#: Settings keys added after the cache format (ORACLE_VERSION 3) was fixed. At their
+#: defaults they reproduce the episodes cached before them, so they are left out of the key
+#: then and old solutions keep their keys (otherwise every solve is redone).
+_KEYS_ADDED_SINCE_V3 = ("road", "obstacles", "road_toml", "road_seed", "road_length_m")
+
+
+def _key_settings(s: dict[str, Any]) -> dict[str, Any]:
+    from .._settings import default_settings
+
+    d = default_settings("v0")
+    return {k: v for k, v in s.items() if not (k in _KEYS_ADDED_SINCE_V3 and v == d.get(k))}
+
+
 def cache_key(
     episode: Episode,
     target: float,
@@ -187,7 +214,7 @@ def cache_key(
     sigma0: float = SIGMA0,
     time_penalty: float = TIME_PENALTY,
 ) -> str:
-    s = resolve(dict(episode.settings))
+    s = _key_settings(resolve(dict(episode.settings)))
     fields: dict[str, Any] = {
         "v": ORACLE_VERSION,
         "settings": s,
@@ -315,7 +342,7 @@ def solve(
             prior = [
                 OracleResult(**v)
                 for v in cached.values()
-                if v.get("settings") == s
+                if same_settings(v.get("settings", {}), s)
                 and abs(v["target_time"] - target) < 1e-6
                 and v["feasible"]
                 and v["plan"]
@@ -437,6 +464,7 @@ def refine(
     popsize: int = 10,
     seed: int = 0,
     time_penalty: float = TIME_PENALTY,
+    sigma0: float = 0.0,
     cache: Path | None = None,
     num_threads: int = 0,
     log: Any = print,
@@ -449,10 +477,13 @@ def refine(
     [-4, +2] m/s^2. Every compared method's own profile is thus a candidate of the oracle at its
     traverse time, so the oracle bounds it there by construction; the search then improves
     on the best. Refined results are stored in ``cache`` beside the plan solutions (keyed by
-    the problem, the budget and the candidates)."""
+    the problem, the budget and the candidates). ``sigma0``: the initial step (m/s^2; 0:
+    ``REFINE_SIGMA0``)."""
     import cma
 
     from .methods import OpenLoopPolicy
+
+    sigma0 = sigma0 or REFINE_SIGMA0
 
     lo_a, hi_a = PLANNING_ACCEL_LIMITS
     cached: dict[str, Any] = (
@@ -475,10 +506,18 @@ def refine(
     keys, base, base_name, best = [], {}, {}, {}
     for k, row in enumerate(rows):
         names = ",".join(sorted(n for n, _ in candidates[k]))
-        blob = json.dumps(
-            {"of": row.key, "g": generations, "p": popsize, "seed": seed, "from": names},
-            sort_keys=True,
-        )
+        fields: dict[str, Any] = {
+            "of": row.key,
+            "g": generations,
+            "p": popsize,
+            "seed": seed,
+            "from": names,
+        }
+        if sigma0 != REFINE_SIGMA0:  # keys of default-step refinements stay as they were
+            fields["sigma0"] = sigma0
+        if time_penalty != TIME_PENALTY:
+            fields["time_penalty"] = time_penalty
+        blob = json.dumps(fields, sort_keys=True)
         keys.append(hashlib.sha256(blob.encode()).hexdigest()[:16])
         feas = [
             (r.mean_peak, name, prof, r)
@@ -495,7 +534,7 @@ def refine(
     ess = {
         k: cma.CMAEvolutionStrategy(
             np.zeros(knots[k].size),
-            REFINE_SIGMA0,
+            sigma0,
             {"popsize": popsize, "seed": seed + 101 + k, "verbose": -9},
         )
         for k in todo
@@ -615,6 +654,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=TIME_PENALTY,
         help="penalty slope on a missed traverse time (m/s^2 per s)",
     )
+    p.add_argument(
+        "--refine",
+        type=int,
+        default=0,
+        metavar="G",
+        help="then refine each solution over its open-loop acceleration profile for G "
+        "generations (oracle.refine; 0: no refinement)",
+    )
+    p.add_argument(
+        "--refine-sigma0",
+        type=float,
+        default=REFINE_SIGMA0,
+        help=f"initial step of the refinement (m/s^2, default {REFINE_SIGMA0})",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
     p.add_argument(
@@ -653,6 +706,20 @@ def run(args: argparse.Namespace) -> int:
         cache=Path(args.out) / "oracle.json",
         num_threads=args.threads,
     )
+    if args.refine > 0:
+        by_name = {e.name: e for e in eps}
+        results = refine(
+            results,
+            [by_name[r.episode] for r in results],
+            [[] for _ in results],
+            generations=args.refine,
+            popsize=args.popsize,
+            seed=args.seed,
+            time_penalty=args.time_penalty,
+            sigma0=args.refine_sigma0,
+            cache=Path(args.out) / "oracle.json",
+            num_threads=args.threads,
+        )
     for r in results:
         print(
             f"{r.episode} T*={r.target_time:.3f} s: mean peak {r.mean_peak:.3f} m/s^2"

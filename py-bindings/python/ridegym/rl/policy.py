@@ -109,13 +109,14 @@ def load(path: str | Path, env_id: str | None = None) -> LearnedPolicy:
     if p.is_dir() and (p / "model.json").is_file() and not (p / "model.zip").exists():
         p = p / "model.json"  # a CMA-ES run (ridegym.rl.es) saves its policy as an MLP document
     if p.suffix == ".json":
-        if json.loads(p.read_text()).get("format") == "ridegym-residual-1":
-            from .es import load_residual
+        fmt = json.loads(p.read_text()).get("format")
+        if fmt in ("ridegym-residual-1", "ridegym-setpoint-1"):
+            from .es import load_residual, load_setpoint
 
-            res = load_residual(p)
+            planner = load_residual(p) if fmt == "ridegym-residual-1" else load_setpoint(p)
             if env_id is not None:
-                res.check_env_id(env_id)
-            return res  # type: ignore[return-value]
+                planner.check_env_id(env_id)
+            return planner  # type: ignore[return-value]
         pol = load_mlp(p)
     else:
         zip_path = p / "model.zip" if p.is_dir() else p

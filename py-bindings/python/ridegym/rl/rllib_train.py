@@ -401,14 +401,7 @@ class RLlibTrainer(Trainer):
                 {"dir": d.name, "env_steps": env_steps, "wall_s": wall_s},
             )
             _write_json(self.cfg.run_dir / "meta.json", self.meta(env_steps, wall_s, "running"))
-            index = self.ckpt_dir / "index.csv"
-            new = not index.exists()
-            with index.open("a", newline="") as f:
-                w = csv.writer(f)
-                if new:
-                    w.writerow(["env_steps", "wall_s", "path"])
-                w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{d.name}"])
-            self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
+            self.append_index(env_steps, wall_s, d.name)
 
     # --- the CSV log
     def _csv(self) -> tuple[Any, Any]:
@@ -488,15 +481,7 @@ class RLlibTrainer(Trainer):
             signal.signal(s, _raise_interrupt)
         try:
             while (budget_steps is None or steps < budget_steps) and self.wall_s() < budget_wall:
-                due_steps = (
-                    c.checkpoint_every_steps is not None
-                    and steps - self.last_ckpt_steps >= c.checkpoint_every_steps
-                )
-                due_wall = (
-                    c.checkpoint_every_s is not None
-                    and self.wall_s() - self.last_ckpt_wall >= c.checkpoint_every_s
-                )
-                if steps > self.last_ckpt_steps and (due_steps or due_wall):
+                if self.checkpoint_due(steps):
                     self.checkpoint(None, steps, self.wall_s())
                 self.in_train = True
                 result = self.algo.train()

@@ -235,6 +235,13 @@ def prepare(args: Any, argv: list[str] | None = None) -> RunConfig:
         raise UsageError(str(e)) from None
     settings = {**dict(hp.get("env_kwargs") or {}), **sets}
     check_settings(env_id, settings)
+    if algo == "cmaes":
+        from .es import policy_head
+
+        try:
+            policy_head(env_id, hp, settings)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
     hp_file = (
         str(Path(args.hparams).resolve())
         if args.hparams
@@ -522,6 +529,21 @@ class Trainer:
             **c.extra,
         }
 
+    def checkpoint_due(self, env_steps: int) -> bool:
+        """Whether a checkpoint is due at `env_steps`: past the last one, and either
+        `--checkpoint-every` env steps or `--checkpoint-every-s` seconds since it (one rule for
+        both backends)."""
+        c = self.cfg
+        due_steps = (
+            c.checkpoint_every_steps is not None
+            and env_steps - self.last_ckpt_steps >= c.checkpoint_every_steps
+        )
+        due_wall = (
+            c.checkpoint_every_s is not None
+            and self.wall_s() - self.last_ckpt_wall >= c.checkpoint_every_s
+        )
+        return env_steps > self.last_ckpt_steps and (due_steps or due_wall)
+
     # --- saving
     def save_model(self, model: Any, path: Path) -> None:
         _atomic_save(model.save, path)
@@ -570,14 +592,19 @@ class Trainer:
             path = self.ckpt_dir / f"step_{env_steps}.zip"
             self.save_model(model, path)
             self.save_resume_state(model, env_steps, wall_s)
-            index = self.ckpt_dir / "index.csv"
-            new = not index.exists()
-            with index.open("a", newline="") as f:
-                w = csv.writer(f)
-                if new:
-                    w.writerow(["env_steps", "wall_s", "path"])
-                w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{path.name}"])
-            self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
+            self.append_index(env_steps, wall_s, path.name)
+
+    def append_index(self, env_steps: int, wall_s: float, name: str) -> None:
+        """Lists the checkpoint ``checkpoints/name`` in index.csv (both backends) and marks it
+        the last one."""
+        index = self.ckpt_dir / "index.csv"
+        new = not index.exists()
+        with index.open("a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(["env_steps", "wall_s", "path"])
+            w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{name}"])
+        self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
 
     def _trim_index(self, env_steps: int) -> None:
         """Drops index rows past the resume state (written after it, before a kill)."""
@@ -812,16 +839,7 @@ class _Callback(_callback_base()):  # type: ignore[misc]
     def _on_rollout_start(self) -> None:
         t = self.t
         steps = self.model.num_timesteps
-        c = t.cfg
-        due_steps = (
-            c.checkpoint_every_steps is not None
-            and steps - t.last_ckpt_steps >= c.checkpoint_every_steps
-        )
-        due_wall = (
-            c.checkpoint_every_s is not None
-            and t.wall_s() - t.last_ckpt_wall >= c.checkpoint_every_s
-        )
-        if steps > t.last_ckpt_steps and (due_steps or due_wall):
+        if t.checkpoint_due(steps):
             t.checkpoint(self.model, steps, t.wall_s())
         t.rollout_start_steps = steps
         t.in_rollout = True

@@ -3,7 +3,11 @@
 # tanh layers), popsize (candidates a generation), sigma0 (initial step on every weight),
 # episodes_per_generation, train_episodes (env: the env's own settings; random: draws from
 # the held-out random set's ranges with training seeds), diagonal (separable CMA-ES, linear
-# cost in the number of weights), env_kwargs (env settings).
+# cost in the number of weights), env_kwargs (env settings), base (none | preview: residual
+# learning), fitness (return | matched_time), episode_pool, action (accel: the MLP's output is
+# the action; setpoint: it is a target speed over setpoint_kmh [lo, hi], tracked with time
+# constant setpoint_tau_s), obs_fields (the MLP's inputs, a subset of the env's fields;
+# setpoint only).
 #
 # Why these values: 12 order-one inputs and one action need few hidden units; 8 tanh units
 # give 113 weights, few enough for CMA-ES to adapt within a 10-minute budget (about 100
