@@ -21,7 +21,6 @@ repeat. Usage: ``python benchmarks/python/bench_rllib.py [--envs-per-runner 64 1
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 from typing import Any
@@ -179,12 +178,12 @@ def main() -> None:
     args = p.parse_args()
     import ray
 
-    # Ray starts its workers at niceness 15 (its `worker_niceness`); on a shared machine the env
-    # runners then get a fraction of the CPU the raw env in this process gets (measured
-    # 2026-12-19: 8 % CPU inside `sample` at load 5), and the ratio measures the scheduler,
-    # not RLlib. Same priority for both sides, unless the caller set it.
-    os.environ.setdefault("RAY_worker_niceness", "0")
-    ray.init(num_cpus=RUNNERS, log_to_driver=False, include_dashboard=False)
+    from ridegym import ray as rg_ray
+
+    # connect(): a local Ray whose workers run at niceness 0, as the raw env in this process
+    # does (at Ray's default of 15 the ratio measured the scheduler, not RLlib: 8 % CPU inside
+    # `sample` at load 5 on 2026-12-19).
+    rg_ray.connect(None, num_cpus=RUNNERS)
     settings = dict(CHEAP) if args.cheap else {}
     label = "cheap (dt 5 ms, control 20 ms)" if args.cheap else "default (dt 1 ms, control 100 ms)"
     print(

@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 from typing import Any
 
+import ridegym.ray
 import ridegym.robust
 
 
@@ -37,10 +37,8 @@ def main() -> None:
     local = ridegym.robust.run(args.study, use_ray=False, threads=args.cpus)
     t_local = time.perf_counter() - t0
     print(f"{n} simulations; in-process on {args.cpus} threads: {t_local:.2f} s")
-    # Ray's workers run at niceness 15 by default (`worker_niceness`): on a shared machine
-    # that starves them against the in-process run. Same priority for both, unless set.
-    os.environ.setdefault("RAY_worker_niceness", "0")
-    ray.init(num_cpus=args.cpus, log_to_driver=False, include_dashboard=False)
+    # connect(): a local Ray whose workers have the same priority as the in-process run.
+    ridegym.ray.connect(None, num_cpus=args.cpus)
     try:
         # Warm-up: the workers start and import ridegym once.
         ridegym.robust.run(args.study, chunk=max(args.chunks), progress=False)

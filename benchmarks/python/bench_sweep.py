@@ -37,10 +37,7 @@ def main() -> None:
     p.add_argument("--address", default=None)
     a = p.parse_args()
     items = [{"initial_speed_kmh": 15.0 + 30.0 * k / max(a.items - 1, 1)} for k in range(a.items)]
-    if a.address is None:
-        ray.init(num_cpus=a.cpus, log_to_driver=False, include_dashboard=False)
-    else:
-        ray.init(address=a.address, log_to_driver=False)
+    rg_ray.connect(a.address, num_cpus=a.cpus)
     # Warm up the workers (their first task imports ridegym).
     rg_ray.sweep(items[: a.cpus], chunk=1, progress=False)
     t0 = time.perf_counter()

@@ -124,6 +124,19 @@ def test_wall_clock_budget_stops_training(tmp_path: Path) -> None:
     assert meta["env_steps"] % 64 == 0 and meta["env_steps"] >= 64
 
 
+def test_resume_of_a_finished_run_keeps_its_throughput_record(tmp_path: Path) -> None:
+    """Regression: `--resume` of a run whose budget was spent trained 0 steps and wrote
+    0 steps/s over the throughput of the process that trained it."""
+    assert _train(tmp_path, "--steps", "64", *TINY_PPO) == 0
+    run = tmp_path / "ppo-seed0"
+    first = json.loads((run / "meta.json").read_text())["throughput"]
+    assert first["env_steps_this_process"] == 64 and first["env_steps_per_s"] > 0
+    assert _train(tmp_path, "--resume") == 0
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["env_steps"] == 64 and meta["status"] == "done"
+    assert meta["throughput"] == first
+
+
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_off_policy_algorithms_train_and_save_their_replay_buffer(
     tmp_path: Path, algo: str

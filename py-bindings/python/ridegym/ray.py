@@ -13,7 +13,8 @@ episode does not depend on the thread count or on which node runs it.
   Failures inside the simulation are in their item's slot (``BatchResult.errors``); a chunk
   that still fails after its retries puts a :class:`ridegym.RideGymError` in each of its slots
   and the rest of the sweep is kept.
-- ``address=None`` uses the running Ray (``ray.init`` already called) or starts a local one;
+- ``address=None`` uses the running Ray (``ray.init`` already called) or starts a local one
+  (:func:`connect`: its workers at niceness 0, not Ray's 15);
   an address that does not answer raises :class:`ridegym.RideGymError` within
   ``connect_timeout_s``, instead of waiting on Ray's own retries.
 
@@ -27,6 +28,7 @@ Every node needs ridegym installed in the Python that runs its Ray workers.
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -199,13 +201,37 @@ def sweep(
     return BatchResult.concatenate(parts)
 
 
-def connect(address: str | None, connect_timeout_s: float = 5.0) -> None:
-    """``ray.init(address)`` unless Ray is initialised already; an address nothing listens on
-    raises :class:`ridegym.RideGymError` within ``connect_timeout_s``."""
-    if not ray.is_initialized():
-        if address is not None:
-            _check_reachable(address, connect_timeout_s)
+#: Niceness of the Ray workers of a Ray that ridegym starts itself (Ray's default is 15).
+LOCAL_WORKER_NICENESS = "0"
+
+
+def connect(
+    address: str | None,
+    connect_timeout_s: float = 5.0,
+    *,
+    num_cpus: int | None = None,
+) -> bool:
+    """The one way ridegym reaches Ray; returns whether it started Ray itself.
+
+    - Ray initialised already (``ray.init`` called by the user): used as it is.
+    - ``address`` given: ``ray.init(address)``, after checking within ``connect_timeout_s`` that
+      something listens there (a wrong address is a :class:`ridegym.RideGymError`, not a hang).
+    - Else a local Ray on ``num_cpus`` CPUs (None: all), without the dashboard, whose workers run
+      at niceness ``LOCAL_WORKER_NICENESS`` unless ``RAY_worker_niceness`` is set: Ray's default
+      of 15 makes a local sweep or RLlib run lose its cores to any other process on a shared
+      machine (measured 2026-12-19: RLlib sampling 0.21 of the raw env at niceness 15, 1.02 at
+      0), and the user asked for this work. A cluster's own nodes keep their ``ray start``
+      settings.
+    """
+    if ray.is_initialized():
+        return False
+    if address is not None:
+        _check_reachable(address, connect_timeout_s)
         ray.init(address=address, log_to_driver=False)
+        return True
+    os.environ.setdefault("RAY_worker_niceness", LOCAL_WORKER_NICENESS)
+    ray.init(num_cpus=num_cpus, log_to_driver=False, include_dashboard=False)
+    return True
 
 
 def run_chunks(

@@ -556,15 +556,7 @@ class EsTrainer(Trainer):
             self.es_checkpoint(state, steps, wall)
         self.save_mlp(state["es"].mean, c.run_dir / "model.json", steps, wall)
         learn_wall = time.perf_counter() - self.started
-        c.extra["throughput"] = {
-            "env_steps_this_process": steps - self.env_steps0,
-            "wall_s_this_process": round(learn_wall, 3),
-            "env_steps_per_s": round((steps - self.env_steps0) / max(learn_wall, 1e-9), 2),
-            "physics_s": round(self.physics_s, 3),
-            "learner_share": round(1.0 - self.physics_s / max(learn_wall, 1e-9), 4),
-            "physics_threads": c.physics_threads,
-            "torch_threads": 0,
-        }
+        self.record_throughput(steps, learn_wall, self.physics_s, 0)
         c.extra["generations"] = state["generation"]
         meta = self.meta(steps, wall, "done")
         _write_json(c.run_dir / "meta.json", meta)

@@ -297,8 +297,9 @@ class RLlibTrainer(Trainer):
         )
 
     def build(self) -> Any:
-        import ray
         import torch
+
+        from ridegym import ray as rg_ray
 
         c = self.cfg
         torch.set_num_threads(c.torch_threads)
@@ -311,13 +312,7 @@ class RLlibTrainer(Trainer):
             shutil.rmtree(self.ckpt_dir, ignore_errors=True)
         seed = (c.seed + self.env_steps0) % TRAINING_SEED_LIMIT
         config = self.algo_config(seed)
-        if not ray.is_initialized():
-            if c.address is not None:
-                from ridegym.ray import _check_reachable
-
-                _check_reachable(c.address, 5.0)
-            ray.init(address=c.address, log_to_driver=False)
-            self.started_ray = True
+        self.started_ray = rg_ray.connect(c.address, 5.0)
         self.algo = config.build_algo()
         if resume_state is not None:
             self.algo.restore_from_path(str((self.ckpt_dir / resume_state["dir"]).resolve()))
@@ -538,13 +533,7 @@ class RLlibTrainer(Trainer):
             self.checkpoint(None, steps, wall)
         self.export_policy(c.run_dir / "model.json", steps, wall)
         learn_wall = time.perf_counter() - self.started
-        c.extra["throughput"] = {
-            "env_steps_this_process": steps - self.env_steps0,
-            "wall_s_this_process": round(learn_wall, 3),
-            "env_steps_per_s": round((steps - self.env_steps0) / max(learn_wall, 1e-9), 2),
-            "physics_threads": c.physics_threads,
-            "torch_threads": c.torch_threads,
-        }
+        self.record_throughput(steps, learn_wall, None, c.torch_threads)
         meta = self.meta(steps, wall, "done")
         _write_json(c.run_dir / "meta.json", meta)
         return meta

@@ -529,6 +529,35 @@ class Trainer:
             **c.extra,
         }
 
+    def record_throughput(
+        self, steps: int, learn_wall: float, physics_s: float | None, torch_threads: int
+    ) -> None:
+        """Puts this process's training throughput into the run's meta (``throughput``):
+        env steps per wall second, and with ``physics_s`` (the time inside the env's step) the
+        learner's share. A resumed run that trains no further step (its budget was spent)
+        keeps the record of the process that did the training (regression: it was overwritten
+        with 0 steps/s)."""
+        c = self.cfg
+        if steps == self.env_steps0 and c.resume:
+            meta_path = c.run_dir / "meta.json"
+            previous = (
+                json.loads(meta_path.read_text()).get("throughput") if meta_path.is_file() else None
+            )
+            if previous is not None:
+                c.extra["throughput"] = previous
+                return
+        record: dict[str, Any] = {
+            "env_steps_this_process": steps - self.env_steps0,
+            "wall_s_this_process": round(learn_wall, 3),
+            "env_steps_per_s": round((steps - self.env_steps0) / max(learn_wall, 1e-9), 2),
+        }
+        if physics_s is not None:
+            record["physics_s"] = round(physics_s, 3)
+            record["learner_share"] = round(1.0 - physics_s / max(learn_wall, 1e-9), 4)
+        record["physics_threads"] = c.physics_threads
+        record["torch_threads"] = torch_threads
+        c.extra["throughput"] = record
+
     def checkpoint_due(self, env_steps: int) -> bool:
         """Whether a checkpoint is due at `env_steps`: past the last one, and either
         `--checkpoint-every` env steps or `--checkpoint-every-s` seconds since it (one rule for
@@ -680,8 +709,18 @@ class Trainer:
             )
         return Logger(str(self.cfg.run_dir), formats)
 
+    def release(self) -> None:
+        """Drops the run directory's lock (regression: it stayed held by the finished trainer
+        until garbage collection, so a `--resume` in the same process was refused as "another
+        process is training")."""
+        lock = getattr(self, "_lock_file", None)
+        if lock is not None:
+            lock.close()
+            self._lock_file = None
+
     def _lock(self) -> Any:
-        """An exclusive lock on the run directory, held until the process ends."""
+        """An exclusive lock on the run directory, held until :meth:`release` (or the process
+        ends: a killed run leaves no stale lock)."""
         import fcntl
 
         f = (self.cfg.run_dir / ".lock").open("w")
@@ -748,17 +787,8 @@ class Trainer:
         if steps > self.last_ckpt_steps:
             self.checkpoint(model, steps, wall)
         self.save_model(model, c.run_dir / "model.zip")
-        physics = self.timer.physics_s
         learn_wall = time.perf_counter() - self.started
-        self.cfg.extra["throughput"] = {
-            "env_steps_this_process": steps - self.env_steps0,
-            "wall_s_this_process": round(learn_wall, 3),
-            "env_steps_per_s": round((steps - self.env_steps0) / max(learn_wall, 1e-9), 2),
-            "physics_s": round(physics, 3),
-            "learner_share": round(1.0 - physics / max(learn_wall, 1e-9), 4),
-            "physics_threads": c.physics_threads,
-            "torch_threads": c.torch_threads,
-        }
+        self.record_throughput(steps, learn_wall, self.timer.physics_s, c.torch_threads)
         meta = self.meta(steps, wall, "done")
         _write_json(c.run_dir / "meta.json", meta)
         return meta
@@ -896,20 +926,24 @@ def run(args: Any, argv: list[str] | None = None) -> int:
     except UsageError as e:
         print(f"ridegym-rl train: error: {e}", file=sys.stderr)
         return 2
+    trainer: Trainer
+    if cfg.algo == "cmaes":
+        from .es import EsTrainer
+
+        trainer = EsTrainer(cfg)
+    elif cfg.backend == "rllib":
+        from .rllib_train import RLlibTrainer
+
+        trainer = RLlibTrainer(cfg)
+    else:
+        trainer = Trainer(cfg)
     try:
-        if cfg.algo == "cmaes":
-            from .es import EsTrainer
-
-            out = EsTrainer(cfg).run()
-        elif cfg.backend == "rllib":
-            from .rllib_train import RLlibTrainer
-
-            out = RLlibTrainer(cfg).run()
-        else:
-            out = Trainer(cfg).run()
+        out = trainer.run()
     except UsageError as e:
         print(f"ridegym-rl train: error: {e}", file=sys.stderr)
         return 2
+    finally:
+        trainer.release()
     if out["status"] == "interrupted":
         return 130
     tp = out.get("throughput", {})
