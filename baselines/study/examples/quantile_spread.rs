@@ -11,9 +11,17 @@ use ridegym_study::robust_file::study_of_text;
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).map_or("examples/robust-20k.toml", String::as_str);
-    let n: usize = args.get(2).map_or(Ok(300), |s| s.parse()).map_err(|e| format!("N: {e}"))?;
-    let sets: u64 = args.get(3).map_or(Ok(12), |s| s.parse()).map_err(|e| format!("SETS: {e}"))?;
+    let path = args
+        .get(1)
+        .map_or("examples/robust-20k.toml", String::as_str);
+    let n: usize = args
+        .get(2)
+        .map_or(Ok(300), |s| s.parse())
+        .map_err(|e| format!("N: {e}"))?;
+    let sets: u64 = args
+        .get(3)
+        .map_or(Ok(12), |s| s.parse())
+        .map_err(|e| format!("SETS: {e}"))?;
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
     let study = study_of_text(&text, None)?;
     let sim = study.simulation();
@@ -23,7 +31,10 @@ fn main() -> Result<(), String> {
         let scenarios = study.space.sample(n, seed).map_err(|e| e.to_string())?;
         let speeds: Vec<f64> = scenarios.iter().map(|s| s.speed_kmh).collect();
         let heights: Vec<f64> = scenarios.iter().map(|s| s.bump_height_m).collect();
-        let wave = Wave { scenarios, tasks: (0..n).map(|k| (x.clone(), k)).collect() };
+        let wave = Wave {
+            scenarios,
+            tasks: (0..n).map(|k| (x.clone(), k)).collect(),
+        };
         let mut z = Vec::with_capacity(n);
         let mut peak = Vec::with_capacity(n);
         for r in sim.simulate_wave(&wave) {
