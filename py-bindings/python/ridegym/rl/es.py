@@ -248,6 +248,9 @@ class EsTrainer(Trainer):
         self.fitness = str(hp.get("fitness", "return"))
         self._curves: dict[str, Any] = {}
         self.physics_s = 0.0
+        # Simulating the matched-time fitness's constant-speed curves: physics, but no env step
+        # of the learner's (kept apart so the learner's share is not overstated).
+        self.curves_s = 0.0
         # The comparison's group name: a residual learner is not the from-scratch one.
         cfg.extra["method"] = (
             f"cmaes-residual-{self.base}"
@@ -353,6 +356,7 @@ class EsTrainer(Trainer):
 
         eps = [Episode(f"train-{j}", e, j, {"set": "training"}) for j, e in enumerate(episodes)]
         keys = [json.dumps(e, sort_keys=True) for e in episodes]
+        t0 = time.perf_counter()
         missing = [j for j, key in enumerate(keys) if key not in self._curves]
         if missing:
             for j, curve in zip(
@@ -363,11 +367,13 @@ class EsTrainer(Trainer):
                 strict=True,
             ):
                 self._curves[keys[j]] = curve
+        self.curves_s += time.perf_counter() - t0
         out = np.full(peak.shape, -1.0)
         for j, key in enumerate(keys):
             curve = self._curves[key]
             curve.episode = eps[j].name
             ok = np.isfinite(traverse[:, j])
+            t0 = time.perf_counter()
             try:
                 curve = extend_curves(
                     [curve],
@@ -378,6 +384,7 @@ class EsTrainer(Trainer):
                 self._curves[key] = curve
             except ValueError:
                 pass
+            self.curves_s += time.perf_counter() - t0
             for ci in np.nonzero(ok)[0]:
                 try:
                     out[ci, j] = metrics.matched_time_reduction(
@@ -556,7 +563,7 @@ class EsTrainer(Trainer):
             self.es_checkpoint(state, steps, wall)
         self.save_mlp(state["es"].mean, c.run_dir / "model.json", steps, wall)
         learn_wall = time.perf_counter() - self.started
-        self.record_throughput(steps, learn_wall, self.physics_s, 0)
+        self.record_throughput(steps, learn_wall, self.physics_s, 0, curves_s=self.curves_s)
         c.extra["generations"] = state["generation"]
         meta = self.meta(steps, wall, "done")
         _write_json(c.run_dir / "meta.json", meta)

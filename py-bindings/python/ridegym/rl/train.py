@@ -530,13 +530,20 @@ class Trainer:
         }
 
     def record_throughput(
-        self, steps: int, learn_wall: float, physics_s: float | None, torch_threads: int
+        self,
+        steps: int,
+        learn_wall: float,
+        physics_s: float | None,
+        torch_threads: int,
+        *,
+        curves_s: float | None = None,
     ) -> None:
         """Puts this process's training throughput into the run's meta (``throughput``):
         env steps per wall second, and with ``physics_s`` (the time inside the env's step) the
-        learner's share. A resumed run that trains no further step (its budget was spent)
-        keeps the record of the process that did the training (regression: it was overwritten
-        with 0 steps/s)."""
+        learner's share; ``curves_s``: physics outside the learner's env steps (the constant-
+        speed curves of a matched-time fitness), its own share, not the learner's. A resumed
+        run that trains no further step (its budget was spent) keeps the record of the process
+        that did the training (regression: it was overwritten with 0 steps/s)."""
         c = self.cfg
         if steps == self.env_steps0 and c.resume:
             meta_path = c.run_dir / "meta.json"
@@ -553,7 +560,12 @@ class Trainer:
         }
         if physics_s is not None:
             record["physics_s"] = round(physics_s, 3)
-            record["learner_share"] = round(1.0 - physics_s / max(learn_wall, 1e-9), 4)
+            other = 0.0
+            if curves_s is not None:
+                record["fitness_curves_s"] = round(curves_s, 3)
+                record["fitness_curves_share"] = round(curves_s / max(learn_wall, 1e-9), 4)
+                other = curves_s
+            record["learner_share"] = round(1.0 - (physics_s + other) / max(learn_wall, 1e-9), 4)
         record["physics_threads"] = c.physics_threads
         record["torch_threads"] = torch_threads
         c.extra["throughput"] = record
@@ -948,6 +960,8 @@ def run(args: Any, argv: list[str] | None = None) -> int:
         return 130
     tp = out.get("throughput", {})
     share = f", learner share {100 * tp['learner_share']:.0f}%" if "learner_share" in tp else ""
+    if "fitness_curves_share" in tp:
+        share += f", fitness curves {100 * tp['fitness_curves_share']:.0f}%"
     on = f" ({cfg.env_runners} env runners x {cfg.envs_per_runner} envs)" if cfg.env_runners else ""
     print(
         f"trained {cfg.algo} seed {cfg.seed} on {cfg.env_id}{on}: {out['env_steps']} env steps "
