@@ -26,6 +26,8 @@ from ridegym.rl.__main__ import main
 from ridegym.rl.evaluate import run_episode
 from ridegym.rl.policy import EnvVersionMismatch, export_mlp, load
 
+SB3_ALGOS = ("ppo", "sac", "td3")
+
 # A tiny PPO: 2 envs x 32 steps per update.
 TINY_PPO = ["--hp", "n_envs=2", "--hp", "n_steps=32", "--hp", "batch_size=32", "--hp", "n_epochs=1"]
 
@@ -294,16 +296,56 @@ def test_bad_hyperparameter_file_names_the_key(tmp_path: Path, capsys) -> None:
 
 
 def test_shipped_hyperparameter_files_are_valid_for_every_algorithm() -> None:
-    from ridegym.rl import ENV_VERSION_SETTINGS
+    from ridegym.rl import ENV_VERSION_SETTINGS, SEMI_ACTIVE_ENV_ID
     from ridegym.rl import hyperparams_schema as hps
 
     assert DEFAULT_ENV_ID in ENV_VERSION_SETTINGS
     for algo in hps.ALGOS:
-        for env_id in ENV_VERSION_SETTINGS:
+        # SemiActive-v0 is for SB3's algorithms (the others act on speed).
+        env_ids = [e for e in ENV_VERSION_SETTINGS if e != SEMI_ACTIVE_ENV_ID or algo in SB3_ALGOS]
+        for env_id in env_ids:
             hp = hps.validate(algo, hps.load(algo, env_id))
             assert hp["n_timesteps"] >= 1
             # SB3's vectorised envs, or the evolution strategy's population.
             assert hp.get("n_envs", hp.get("popsize", 0)) >= 1
+
+
+def test_sac_trains_on_semi_active_and_the_loaded_policy_drives_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`ridegym-rl train --env-id ridegym/SemiActive-v0`: SB3 on the semi-active env's own
+    settings (a bad one named), saved and loaded as a policy acting on its raw observations."""
+    import gymnasium as gym
+
+    from ridegym.rl import SEMI_ACTIVE_ENV_ID
+
+    short = ["--set", "road_length_m=20", "--set", "damper_action=axle"]
+    tiny = ["--hp", "n_envs=2", "--hp", "learning_starts=32", "--hp", "batch_size=32"]
+    env_flag = ["--env-id", SEMI_ACTIVE_ENV_ID]
+    assert _train(tmp_path, *env_flag, "--steps", "128", *short, *tiny, algo="sac") == 0
+    run = tmp_path / "sac-seed0"
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["env_id"] == SEMI_ACTIVE_ENV_ID and meta["env_steps"] == 128
+    assert meta["settings"]["damper_action"] == "axle"
+    policy = load(run)
+    env = gym.make(SEMI_ACTIVE_ENV_ID, road_length_m=20.0, damper_action="axle")
+    obs, _ = env.reset(seed=10**9)
+    for _ in range(20):
+        a, _ = policy.predict(obs)
+        assert a.shape == env.action_space.shape and env.action_space.contains(a)
+        obs, r, terminated, truncated, _ = env.step(a)
+        assert np.isfinite(r) and env.observation_space.contains(obs)
+        if terminated or truncated:
+            break
+    env.close()
+    # A bad semi-active setting is refused before training, naming the key.
+    capsys.readouterr()
+    bad = _train(tmp_path / "bad", *env_flag, "--steps", "64", "--set", "damper_action=wheel")
+    assert bad == 2 and not (tmp_path / "bad" / "ppo-seed0").exists()
+    assert "damper_action" in capsys.readouterr().err
+    # CMA-ES acts on speed: no hyperparameters for SemiActive, refused naming the env id.
+    assert _train(tmp_path / "es", *env_flag, "--steps", "64", algo="cmaes") == 2
+    assert SEMI_ACTIVE_ENV_ID in capsys.readouterr().err
 
 
 def test_policy_refuses_another_env_version(tmp_path: Path) -> None:

@@ -19,10 +19,17 @@ from typing import Any
 #: documented default (SpeedBumps-v1), defined once in ``ridegym``.
 from .. import DEFAULT_ENV_ID
 
-#: The settings that select each env id's version (passed to the native envs).
+#: The semi-active suspension env (issue 11): ``ridegym-rl train`` trains SB3's PPO, SAC and
+#: TD3 on it (its own settings keys; the speed-specific methods, CMA-ES and the comparison of
+#: speed policies, are for SpeedBumps only).
+SEMI_ACTIVE_ENV_ID = "ridegym/SemiActive-v0"
+
+#: The settings that select each env id's version (passed to the native envs); its keys are the
+#: env ids ``ridegym-rl train`` accepts.
 ENV_VERSION_SETTINGS: dict[str, dict[str, Any]] = {
     "ridegym/SpeedBumps-v0": {},
     "ridegym/SpeedBumps-v1": {"env_version": "v1"},
+    SEMI_ACTIVE_ENV_ID: {},
 }
 
 #: Training seeds are below this; held-out evaluation episodes use seeds >= 10**9.
@@ -42,4 +49,10 @@ def pretrained(name: str = "ppo") -> LearnedPolicy:
     return _load_pretrained(name)
 
 
-__all__ = ["DEFAULT_ENV_ID", "ENV_VERSION_SETTINGS", "TRAINING_SEED_LIMIT", "pretrained"]
+__all__ = [
+    "DEFAULT_ENV_ID",
+    "ENV_VERSION_SETTINGS",
+    "SEMI_ACTIVE_ENV_ID",
+    "TRAINING_SEED_LIMIT",
+    "pretrained",
+]

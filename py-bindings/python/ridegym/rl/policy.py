@@ -52,8 +52,8 @@ class LearnedPolicy:
     def predict(
         self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[np.ndarray, None]:
-        """Actions for one observation (shape ``(obs_dim,)`` -> ``(1,)``) or a batch
-        (``(n, obs_dim)`` -> ``(n, 1)``), SB3's convention."""
+        """Actions for one observation (shape ``(obs_dim,)`` -> ``(action_dim,)``) or a batch
+        (``(n, obs_dim)`` -> ``(n, action_dim)``), SB3's convention."""
         o = np.asarray(obs, dtype=np.float32)
         if o.shape[-1:] != (self.obs_dim,) or o.ndim not in (1, 2):
             raise EnvVersionMismatch(
@@ -63,7 +63,10 @@ class LearnedPolicy:
             )
         single = o.ndim == 1
         a = self._act(o.reshape(1, -1) if single else o, deterministic)
-        a = np.asarray(a, dtype=np.float32).reshape(-1, 1)
+        # One row per observation, whatever the action's size (regression: `reshape(-1, 1)`
+        # split SemiActive-v0's 2- and 4-component actions into rows of one).
+        rows = 1 if single else o.shape[0]
+        a = np.asarray(a, dtype=np.float32).reshape(rows, -1)
         return (a[0] if single else a), None
 
 

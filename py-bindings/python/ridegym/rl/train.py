@@ -38,11 +38,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import DEFAULT_ENV_ID, ENV_VERSION_SETTINGS, TRAINING_SEED_LIMIT
+from . import DEFAULT_ENV_ID, ENV_VERSION_SETTINGS, SEMI_ACTIVE_ENV_ID, TRAINING_SEED_LIMIT
 from . import hyperparams_schema as hps
 from .hyperparams_schema import HyperparamError
 
 CHECKPOINT_COUNT = 20  # default number of learning-curve checkpoints over the budget
+#: Episode-end infos logged as ``rollout/<key>`` (SpeedBumps': peaks and times; SemiActive's:
+#: the Wk-weighted RMS it rewards).
+EPISODE_METRICS = (
+    "mean_bump_accel_peak_m_per_s2",
+    "traverse_time_s",
+    "episode_time_s",
+    "weighted_rms_m_per_s2",
+)
 
 
 class UsageError(Exception):
@@ -336,6 +344,10 @@ def check_settings(env_id: str, settings: dict[str, Any]) -> dict[str, Any]:
     from ridegym._settings import resolve
 
     try:
+        if env_id == SEMI_ACTIVE_ENV_ID:
+            from ridegym.semi_active import _resolve
+
+            return dict(json.loads(_resolve(settings)[0]))
         return resolve({**ENV_VERSION_SETTINGS[env_id], **settings})
     except ridegym.RideGymError as e:
         raise UsageError(f"bad env setting: {e}") from None
@@ -419,9 +431,11 @@ def make_vec_env(
     """The native SB3 VecEnv of ``env_id`` with ``settings``."""
     import inspect
 
-    from ridegym.sb3 import VecEnv
+    from ridegym.sb3 import SemiActiveVecEnv, VecEnv
 
     kwargs: dict[str, Any] = {"seed": seed, "num_threads": physics_threads}
+    if env_id == SEMI_ACTIVE_ENV_ID:
+        return SemiActiveVecEnv(n_envs, **kwargs, **settings)
     if "env_id" in inspect.signature(VecEnv.__init__).parameters:
         # The VecEnv picks the version itself (and its default is not v0).
         return VecEnv(n_envs, env_id=env_id, **kwargs, **settings)
@@ -906,11 +920,7 @@ class _Callback(_callback_base()):  # type: ignore[misc]
     def _on_step(self) -> bool:
         for info in self.locals.get("infos", ()):
             if "episode" in info:
-                e = {
-                    k: float(info[k])
-                    for k in ("mean_bump_accel_peak_m_per_s2", "traverse_time_s", "episode_time_s")
-                    if k in info
-                }
+                e = {k: float(info[k]) for k in EPISODE_METRICS if k in info}
                 self.episodes.append(e)
                 self.finished += "traverse_time_s" in info
         if self.bar is not None:

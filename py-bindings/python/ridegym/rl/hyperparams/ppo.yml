@@ -69,3 +69,27 @@ ridegym/SpeedBumps-v0:
     net_arch: [64, 64]
     activation_fn: tanh
     log_std_init: -1.5
+
+# SemiActive-v0 (issue 11): scaled observations, so no normalisation of them; the reward is a
+# per-step Wk-weighted mean square (dense, ~0.01 per step), normalised by its running scale;
+# gamma 0.99 / GAE 0.95: a 1 s horizon at 10 ms control, the body modes' period; 2048 steps
+# per update (8 x 256) is about 1.3 episodes of 1600 steps.
+ridegym/SemiActive-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  normalize: {norm_obs: false, norm_reward: true}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -1.0

@@ -42,3 +42,27 @@ ridegym/SpeedBumps-v0:
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: relu
+
+# SemiActive-v0 (issue 11: damping commands per corner, 10 ms control, 200 m of ISO 8608 class C
+# at 45 km/h, a new road each episode): the observations are scaled to order one by the env,
+# so no normalisation; gamma 0.99 is a 1 s horizon at 10 ms, the period of the body's heave
+# and pitch modes (1-1.5 Hz), which is how far a damping command's effect reaches; the zoo's
+# other defaults as above. Episodes are 1600 steps, so learning_starts 2000 is about one
+# episode per env of random damping.
+ridegym/SemiActive-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  normalize: false
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  learning_rate: !!float 3e-4
+  train_freq: 8
+  gradient_steps: 8
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu

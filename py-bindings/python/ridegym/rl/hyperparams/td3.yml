@@ -48,3 +48,26 @@ ridegym/SpeedBumps-v0:
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: relu
+
+# SemiActive-v0: as sac.yml's entry (scaled observations, gamma 0.99: 1 s at 10 ms control).
+ridegym/SemiActive-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  normalize: false
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  learning_rate: !!float 1e-3
+  train_freq: 8
+  gradient_steps: 8
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  noise_type: normal
+  noise_std: 0.1
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
