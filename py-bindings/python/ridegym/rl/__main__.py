@@ -1,5 +1,5 @@
 """The ``ridegym-rl`` command (also ``python -m ridegym.rl``): ``train``, ``evaluate``,
-``compare``, ``oracle``."""
+``compare``, ``oracle``, ``damping``."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--name", default="ppo", help="policy name (default ppo)")
     ex.add_argument("--out-dir", default=None, help="directory (default: the package's weights/)")
     extra = {}
-    for name in ("compare", "oracle"):
+    for name in ("compare", "oracle", "damping"):
         try:
             module = __import__(f"ridegym.rl.{name}", fromlist=["add_arguments"])
         except ImportError:
