@@ -514,6 +514,12 @@ fn closed_loop_velocity_transform_is_consistent() {
     // the factorisation reads only the structural envelope: nothing non-zero outside it
     assert_eq!(probe.reduced_mass_envelope_excess(), 0.0);
     assert!((&mr - mr.transpose()).abs().max() < 1e-14 * mr.abs().max());
+    // The dynamics accumulate it by the tree with the loop bodies' equivalent columns (here
+    // a rod and a cut ball joint across branches): equal to the brute-force product to
+    // round-off (the bound as in tests/vehicle.rs).
+    let tree = probe.reduced_mass_matrix_by_tree();
+    let rel = (&tree - &mr).norm() / mr.norm();
+    assert!(rel < 1e-12, "{rel:e}");
     assert!(mr.clone().cholesky().is_some());
     let vv = DMatrix::from_column_slice(ni, 1, &vi);
     let t = 0.5 * (vv.transpose() * &mr * &vv)[(0, 0)];

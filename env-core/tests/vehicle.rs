@@ -383,6 +383,36 @@ fn dependent_coordinates_are_the_knuckle_angles_so_loops_solve_corner_by_corner(
 }
 
 #[test]
+fn reduced_mass_matrix_by_the_tree_equals_the_brute_force_product() {
+    // The dynamics accumulate R_z^T M R_z in the backward pass with the knuckles' columns
+    // expressed in the coupled coordinates (rack, lower arms); the reference is the product
+    // of the full 22x22 M and the full R_z. Both sum the same products of M^S, b and R_dC,
+    // in different orders: each entry has at most ~40 terms, each rounded to 1.1e-16 of its
+    // size, and the terms are at most ~100x the matrix norm (R_dC's entries reach ~10 rad/m),
+    // so their difference is below ~1e-13 of the norm; 1e-12 leaves a factor of ten, while
+    // a missing or doubled term (a wrong weight, a lost coupling) is an error of order 1e-3.
+    let mut sim = sim_at(
+        25.0,
+        &VehicleConfig::paper_default(),
+        &Road::paper_default(),
+        1e-3,
+    );
+    // over the first bump: the front axle reaches it after the 10 m run-in (1.44 s), the
+    // rear one 0.59 s later
+    let mut worst = 0.0_f64;
+    for i in 0..2200 {
+        sim.step(0.0).unwrap();
+        if i >= 1400 && i % 20 == 0 {
+            let m = sim.vehicle().model();
+            let (tree, brute) = (m.reduced_mass_matrix_by_tree(), m.reduced_mass_matrix());
+            worst = worst.max((&tree - &brute).norm() / brute.norm());
+        }
+    }
+    println!("worst relative difference {worst:e}");
+    assert!(worst < 1e-12, "{worst:e}");
+}
+
+#[test]
 fn reduced_mass_matrix_is_zero_outside_the_factored_envelope() {
     // The Cholesky of R_z^T M R_z reads only the envelope derived from the tree and the loops
     // (leaves first, chassis last). Every entry outside it must be an exact zero of the

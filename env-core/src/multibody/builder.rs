@@ -4,7 +4,9 @@
 use super::constraints::{ConKind, Constraint};
 use super::dynamics::{ForceElement, MassPattern};
 use super::joint::{BodyKin, Kind};
-use super::{BodyDef, BodyId, Joint, Mat3, Model, Partition, State, Topology, Vec3, Workspace};
+use super::{
+    BodyDef, BodyId, Joint, Mat3, Model, Partition, State, Topology, Vec3, Vec6, Workspace,
+};
 use crate::CoreError;
 use nalgebra::DMatrix;
 
@@ -461,6 +463,10 @@ impl ModelBuilder {
                 model.topo.constraints[ci].kind = ConKind::Distance(l2);
             }
         }
+        let (bodies, in_loop) = (&model.topo.bodies, &model.topo.in_loop);
+        model.part.prog.reserve(bodies, in_loop);
+        // one equivalent column per reserved slot, so re-partitions never allocate
+        model.ws.ecol = vec![Vec6::zeros(); model.part.prog.col_j.capacity()];
         // Partition at z0 over all rows; rank-deficient rows are structurally redundant.
         model.eval_phi();
         model.eval_phiz();
@@ -475,7 +481,7 @@ impl ModelBuilder {
         model.ws.mr = DMatrix::zeros(ni, ni);
         model.ws.root_w = vec![[0.0; super::linalg::ROOT]; ni];
         model.ws.fr = vec![0.0; ni];
-        model.ws.zwork = DMatrix::zeros(n, ni);
+
         model.solve_positions(false)?;
         // Redundant rows must be satisfied too, else the model is inconsistent.
         let worst = model.constraint_residual();

@@ -2,7 +2,7 @@
 //! Newton-Raphson position solve and `R_z`.
 
 use super::spatial::{bot, top};
-use super::{Model, Vec3, linalg};
+use super::{Model, Vec3, Vec6, linalg};
 use crate::CoreError;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -206,7 +206,18 @@ impl Model {
                 self.part.cset.push(j);
             }
         }
+        for k in 0..n {
+            self.part.dep_pos[k] = usize::MAX;
+        }
+        for (a, &k) in self.part.dep.iter().enumerate() {
+            self.part.dep_pos[k] = a;
+        }
         self.reduced_envelope();
+        self.rdc_pattern();
+        self.reduced_program();
+        for a in self.ws.sacc.iter_mut() {
+            *a = Vec6::zeros();
+        }
         self.part.nr_bodies.clear();
         for i in 0..self.topo.bodies.len() {
             let bk = &self.topo.bodies[i];
@@ -271,15 +282,136 @@ impl Model {
                 .unwrap_or(a);
             self.part.env_first[ni - 1 - a] = ni - 1 - last;
         }
-        // column i, row j of the reversed order: M[indep[ni-1-i], indep[ni-1-j]], upper part
-        let n = self.topo.n;
-        self.part.env_src.clear();
-        for i in 0..ni {
-            let kp = self.part.indep[ni - 1 - i];
-            for j in self.part.env_first[i]..=i {
-                self.part.env_src.push(kp + self.part.indep[ni - 1 - j] * n);
+    }
+
+    /// Whether constraint `ci` has an active row.
+    fn constraint_active(&self, ci: usize) -> bool {
+        let c = &self.topo.constraints[ci];
+        let rows = if c.kind == ConKind::Point { 3 } else { 1 };
+        self.part
+            .active_rows
+            .iter()
+            .any(|&r| r >= c.row && r < c.row + rows)
+    }
+
+    /// `part.rdc_nz` from the loop groups: active constraints joined through a shared
+    /// dependent coordinate (`ws.con_group` labels each by its group's smallest index).
+    fn rdc_pattern(&mut self) {
+        let nk = self.topo.constraints.len();
+        let (m, nc) = (self.part.m, self.part.cset.len());
+        for ci in 0..nk {
+            self.ws.con_group[ci] = ci;
+        }
+        let shares_dep = |s: &Self, a: usize, b: usize| {
+            let (ca, cb) = (&s.topo.constraints[a].cols, &s.topo.constraints[b].cols);
+            ca.iter()
+                .any(|&(k, _)| s.part.dep_pos[k] != usize::MAX && cb.iter().any(|&(k2, _)| k2 == k))
+        };
+        let mut changed = true;
+        while changed {
+            changed = false;
+            for a in 0..nk {
+                for b in a + 1..nk {
+                    let (ga, gb) = (self.ws.con_group[a], self.ws.con_group[b]);
+                    if ga != gb
+                        && self.constraint_active(a)
+                        && self.constraint_active(b)
+                        && shares_dep(self, a, b)
+                    {
+                        self.ws.con_group[a] = ga.min(gb);
+                        self.ws.con_group[b] = ga.min(gb);
+                        changed = true;
+                    }
+                }
             }
         }
+        self.part.rdc_nz.clear();
+        self.part.rdc_nz.resize(m * nc, false);
+        for c in 0..nc {
+            let kc = self.part.indep[self.part.cset[c]];
+            for ci in 0..nk {
+                let has = self.topo.constraints[ci].cols.iter().any(|&(k, _)| k == kc);
+                if !has || !self.constraint_active(ci) {
+                    continue;
+                }
+                for cj in 0..nk {
+                    if self.ws.con_group[cj] != self.ws.con_group[ci] || !self.constraint_active(cj)
+                    {
+                        continue;
+                    }
+                    for &(k, _) in &self.topo.constraints[cj].cols {
+                        let a = self.part.dep_pos[k];
+                        if a != usize::MAX {
+                            self.part.rdc_nz[a + c * m] = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The [`super::dynamics::ReducedProgram`] of the current partition (after `rdc_pattern`).
+    fn reduced_program(&mut self) {
+        let ni = self.part.indep.len();
+        let m = self.part.m;
+        let part = &mut self.part;
+        let p = &mut part.prog;
+        p.first.clear();
+        p.col_j.clear();
+        p.term_start.clear();
+        p.terms.clear();
+        p.entry_start.clear();
+        p.entries.clear();
+        for bl in &self.topo.bodies {
+            p.first.push(p.col_j.len());
+            let own = bl.q0..bl.q0 + bl.nq;
+            let has_dep = own.clone().any(|k| part.dep_pos[k] != usize::MAX);
+            for (j, &k) in part.indep.iter().enumerate() {
+                let start = p.terms.len();
+                if own.contains(&k) {
+                    p.terms.push((k, usize::MAX));
+                }
+                let coupled = part.cset.iter().position(|&x| x == j);
+                if let (true, Some(c)) = (has_dep, coupled) {
+                    for kd in own.clone() {
+                        let a = part.dep_pos[kd];
+                        if a != usize::MAX && part.rdc_nz[a + c * m] {
+                            p.terms.push((kd, a + c * m));
+                        }
+                    }
+                }
+                if p.terms.len() > start {
+                    p.term_start.push(start);
+                    p.col_j.push(j);
+                }
+            }
+        }
+        p.first.push(p.col_j.len());
+        p.term_start.push(p.terms.len());
+        // entry (p, q), p <= q in independent positions, of the reversed upper triangle
+        let at = |a: usize, b: usize| {
+            let (lo, hi) = (a.min(b), a.max(b));
+            (ni - 1 - hi) + (ni - 1 - lo) * ni
+        };
+        for (l, bl) in self.topo.bodies.iter().enumerate() {
+            for e in p.first[l]..p.first[l + 1] {
+                p.entry_start.push(p.entries.len());
+                let j = p.col_j[e];
+                for e2 in p.first[l]..=e {
+                    p.entries.push((e2, at(p.col_j[e2], j), 1.0));
+                }
+                let mut anc = bl.parent;
+                while let Some(k) = anc {
+                    for e2 in p.first[k]..p.first[k + 1] {
+                        let j2 = p.col_j[e2];
+                        p.entries
+                            .push((e2, at(j2, j), if j2 == j { 2.0 } else { 1.0 }));
+                    }
+                    anc = self.topo.bodies[k].parent;
+                }
+            }
+        }
+        p.entry_start.push(p.entries.len());
     }
 
     pub(super) fn max_active_residual(&self) -> f64 {

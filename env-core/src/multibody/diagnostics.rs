@@ -76,8 +76,8 @@ impl Model {
         h
     }
 
-    /// The full mass matrix M (n_coords x n_coords) at the current state (allocates).
-    pub fn mass_matrix(&self) -> DMatrix<f64> {
+    /// M^S per body: the spatial inertias accumulated over the subtrees (allocates).
+    fn subtree_inertias(&self) -> Vec<Inertia6> {
         let nb = self.topo.bodies.len();
         let mut ms: Vec<Inertia6> = (0..nb).map(|i| self.body_inertia(i).0).collect();
         for i in (0..nb).rev() {
@@ -86,6 +86,12 @@ impl Model {
                 ms[p].add(&x);
             }
         }
+        ms
+    }
+
+    /// The full mass matrix M (n_coords x n_coords) at the current state (allocates).
+    pub fn mass_matrix(&self) -> DMatrix<f64> {
+        let ms = self.subtree_inertias();
         let mut out = DMatrix::zeros(self.topo.n, self.topo.n);
         assemble_mass(
             &self.topo.bodies,
@@ -117,6 +123,29 @@ impl Model {
     pub fn reduced_mass_matrix(&self) -> DMatrix<f64> {
         let r = self.velocity_transform();
         r.transpose() * self.mass_matrix() * r
+    }
+
+    /// `R_z^T M R_z` as the dynamics form it, accumulated by the tree with the equivalent
+    /// columns of the loop bodies, without M (allocates): to be compared with the
+    /// brute-force [`Model::reduced_mass_matrix`].
+    pub fn reduced_mass_matrix_by_tree(&self) -> DMatrix<f64> {
+        let ms = self.subtree_inertias();
+        let prog = &self.part.prog;
+        let mut cols = vec![Vec6::zeros(); prog.len()];
+        prog.columns(&self.state.bcol, self.part.rdc.as_slice(), &mut cols);
+        let ni = self.topo.n - self.part.m;
+        let mut rev = vec![0.0; ni * ni];
+        prog.accumulate(&ms, &cols, &mut rev);
+        // column i, row j <= i of the reversed order: independent positions ni-1-i, ni-1-j
+        let mut out = DMatrix::zeros(ni, ni);
+        for i in 0..ni {
+            for j in 0..=i {
+                let v = rev[j + i * ni];
+                out[(ni - 1 - i, ni - 1 - j)] = v;
+                out[(ni - 1 - j, ni - 1 - i)] = v;
+            }
+        }
+        out
     }
 
     /// The largest |entry| of [`Model::reduced_mass_matrix`] outside the envelope that the

@@ -60,7 +60,8 @@ impl MassPattern {
 
 /// Fills the upper triangle of M (pattern entries only) from M^S and the b columns:
 /// M_kl = b_k^T M^S_l b_l for k on the path to l (k's body an ancestor of l's, or l's own).
-/// Ancestors' coordinates have smaller indices, so k <= l.
+/// Ancestors' coordinates have smaller indices, so k <= l. (Diagnostics: the dynamics form
+/// `R_z^T M R_z` by [`ReducedProgram`] without M.)
 pub(super) fn assemble_mass_upper(
     bodies: &[BodyKin],
     pattern: &MassPattern,
@@ -80,6 +81,103 @@ pub(super) fn assemble_mass_upper(
                 col[k] = dot6(&bcol[k], &x);
             }
             cl += 1;
+        }
+    }
+}
+
+/// `R_z^T M R_z` accumulated by the tree, with equivalent columns. Body L's twist per unit
+/// rate of independent coordinate j is `c_Lj = sum over L's own coordinates k of b_k R_kj`:
+/// `b_k` for an own independent coordinate and, for a body with dependent coordinates,
+/// `sum b_k R_dC(k, c)` for each coupled column c its loop group reaches. With `C_L` these
+/// columns, `R_z^T M R_z = sum over L [C_L^T M^S_L C_L + sum over strict ancestors K of L
+/// (C_K^T M^S_L C_L + C_L^T M^S_L C_K)]`: the semi-recursive mass matrix of a tree whose
+/// loop bodies move with the coupled coordinates, so neither M nor its dependent columns are
+/// formed. Built with the partition (capacities reserved at build: allocation-free).
+#[derive(Clone, Debug, Default)]
+pub(super) struct ReducedProgram {
+    /// Equivalent columns of body L: `first[L]..first[L + 1]` (bodies in tree order).
+    pub(super) first: Vec<usize>,
+    /// Independent position j of each equivalent column.
+    pub(super) col_j: Vec<usize>,
+    /// Terms of equivalent column e, `terms[term_start[e]..term_start[e + 1]]`: a coordinate
+    /// k and the flat index of its factor in R_dC (`usize::MAX`: the unit factor of an own
+    /// independent coordinate).
+    pub(super) term_start: Vec<usize>,
+    pub(super) terms: Vec<(usize, usize)>,
+    /// For equivalent column e of body L, `entries[entry_start[e]..entry_start[e + 1]]`: the
+    /// products `c_e2 . (M^S_L c_e)` to add (e2 one of L's columns up to e, then every
+    /// ancestor's), as e2, the flat index of the entry in the reversed upper triangle that
+    /// [`linalg::arrow_cholesky_factor`] reads, and a weight: 2 when a cross term and its
+    /// transpose land on the same diagonal entry, else 1.
+    pub(super) entry_start: Vec<usize>,
+    pub(super) entries: Vec<(usize, usize, f64)>,
+}
+
+impl ReducedProgram {
+    /// Reserves for any partition of these bodies: a body has at most its own coordinates
+    /// plus every loop coordinate as equivalent columns (only loop coordinates become
+    /// dependent or coupled).
+    pub(super) fn reserve(&mut self, bodies: &[BodyKin], in_loop: &[bool]) {
+        let nloop = in_loop.iter().filter(|&&x| x).count();
+        let ecap = |b: &BodyKin| {
+            let looped = (b.q0..b.q0 + b.nq).any(|k| in_loop[k]);
+            b.nq + if looped { nloop } else { 0 }
+        };
+        let (mut ne, mut nt, mut nn) = (0, 0, 0);
+        for b in bodies {
+            let e = ecap(b);
+            ne += e;
+            nt += e * (1 + b.nq);
+            let mut path = e;
+            let mut p = b.parent;
+            while let Some(pp) = p {
+                path += ecap(&bodies[pp]);
+                p = bodies[pp].parent;
+            }
+            nn += e * path;
+        }
+        self.first.reserve(bodies.len() + 1);
+        self.col_j.reserve(ne);
+        self.term_start.reserve(ne + 1);
+        self.terms.reserve(nt);
+        self.entry_start.reserve(ne + 1);
+        self.entries.reserve(nn);
+    }
+
+    /// Number of equivalent columns.
+    pub(super) fn len(&self) -> usize {
+        self.col_j.len()
+    }
+
+    /// The equivalent columns at the current b columns and R_dC (`rdc` column-major).
+    pub(super) fn columns(&self, bcol: &[Vec6], rdc: &[f64], out: &mut [Vec6]) {
+        let term = |&(k, r): &(usize, usize)| {
+            if r == usize::MAX {
+                bcol[k]
+            } else {
+                bcol[k] * rdc[r]
+            }
+        };
+        for (e, o) in out[..self.len()].iter_mut().enumerate() {
+            let ts = &self.terms[self.term_start[e]..self.term_start[e + 1]];
+            let mut c = term(&ts[0]);
+            for t in &ts[1..] {
+                c += term(t);
+            }
+            *o = c;
+        }
+    }
+
+    /// Adds `R_z^T M R_z` (upper triangle, reversed order, leading dimension as `mr`'s
+    /// entries were indexed at build) into `mr` from M^S per body and the equivalent columns.
+    pub(super) fn accumulate(&self, ms: &[Inertia6], cols: &[Vec6], mr: &mut [f64]) {
+        for (l, msl) in ms.iter().enumerate() {
+            for e in self.first[l]..self.first[l + 1] {
+                let x = msl.mul(&cols[e]);
+                for &(e2, t, w) in &self.entries[self.entry_start[e]..self.entry_start[e + 1]] {
+                    mr[t] += w * dot6(&cols[e2], &x);
+                }
+            }
         }
     }
 }
@@ -173,96 +271,6 @@ impl Model {
         }
     }
 
-    /// Forms `R_z^T M R_z` in `mr`, in the leaves-first order of [`linalg::arrow_cholesky_factor`]
-    /// (the independent coordinates reversed, upper triangle, the envelope `part.env_first`),
-    /// and `R_z^T (rhs - M S_c)` in `fr` (independent order), using that the independent rows
-    /// of R_z are unit rows and the dependent rows are non-zero only in the coupled columns
-    /// `cset`.
-    pub(super) fn form_reduced(&mut self) {
-        let n = self.topo.n;
-        let m = self.part.m;
-        let ni = n - m;
-        let mf = self.ws.mfull.as_slice();
-        let mr = self.ws.mr.as_mut_slice();
-        // entry (p, q), p <= q in independent positions, of the reversed matrix's upper triangle
-        let at = |p: usize, q: usize| (ni - 1 - q) + (ni - 1 - p) * ni;
-        // M_ii inside the envelope (column i of the reversed order is independent position
-        // ni - 1 - i), gathered through the indices of `part.env_src`
-        let mut src = self.part.env_src.as_slice();
-        for (i, &f) in self.part.env_first.iter().enumerate() {
-            let (col, rest) = src.split_at(i + 1 - f);
-            for (d, &k) in mr[i * ni + f..=i * ni + i].iter_mut().zip(col) {
-                *d = mf[k];
-            }
-            src = rest;
-        }
-        if m == 0 {
-            self.ws.fr.copy_from_slice(&self.ws.rhs);
-            return;
-        }
-        // f = rhs - M S_c (S_c is non-zero on the dependent rows only; M symmetric, so the
-        // columns of M serve as its rows)
-        self.ws.frhs.copy_from_slice(&self.ws.rhs);
-        for r in 0..m {
-            let sr = self.part.s[r];
-            let col = &mf[self.part.dep[r] * n..(self.part.dep[r] + 1) * n];
-            for (f, x) in self.ws.frhs.iter_mut().zip(col) {
-                *f -= x * sr;
-            }
-        }
-        for b in 0..ni {
-            self.ws.fr[b] = self.ws.frhs[self.part.indep[b]];
-        }
-        let nc = self.part.cset.len();
-        // Z = M[:, dep] R_dC (n x nc), column by column (contiguous axpys)
-        let rdc = self.part.rdc.as_slice();
-        let ldr = self.part.rdc.nrows();
-        let z = self.ws.zwork.as_mut_slice();
-        for c in 0..nc {
-            let zc = &mut z[c * n..(c + 1) * n];
-            zc.fill(0.0);
-            for r in 0..m {
-                let coef = rdc[r + c * ldr];
-                if coef != 0.0 {
-                    let col = &mf[self.part.dep[r] * n..(self.part.dep[r] + 1) * n];
-                    for (x, y) in zc.iter_mut().zip(col) {
-                        *x += y * coef;
-                    }
-                }
-            }
-        }
-        for c in 0..nc {
-            let jc = self.part.cset[c];
-            let zc = &z[c * n..(c + 1) * n];
-            // upper triangle (p <= q) of Y E_C^T + E_C Y^T, Y = Z[indep, :]:
-            // column jc gets Y[p, c] for p <= jc; row jc gets Y[q, c] for q >= jc
-            for p in 0..=jc {
-                mr[at(p, jc)] += zc[self.part.indep[p]];
-            }
-            for q in jc..ni {
-                mr[at(jc, q)] += zc[self.part.indep[q]];
-            }
-            // W = R_dC^T M_dd R_dC, upper triangle
-            for d in 0..nc {
-                let jd = self.part.cset[d];
-                if jd < jc {
-                    continue;
-                }
-                let zd = &z[d * n..(d + 1) * n];
-                let mut v = 0.0;
-                for r in 0..m {
-                    v += rdc[r + c * ldr] * zd[self.part.dep[r]];
-                }
-                mr[at(jc, jd)] += v;
-            }
-            let mut v = 0.0;
-            for r in 0..m {
-                v += rdc[r + c * ldr] * self.ws.frhs[self.part.dep[r]];
-            }
-            self.ws.fr[jc] += v;
-        }
-    }
-
     /// Gravity + force elements + applied forces; backward pass; reduced equations; Cholesky.
     /// Writes `z''_i` (ordered as [`Model::independent`]). No heap allocation.
     pub fn accelerations(&mut self, zi_ddot: &mut [f64]) -> Result<(), CoreError> {
@@ -276,7 +284,22 @@ impl Model {
                 format!("{ni} (independent coordinates)"),
             ));
         }
-        // Body inertias and velocity-dependent forces, Q-bar - M-bar P.
+        // S_c taken into the bias accelerations: the twist accelerations of z''_d = S_c,
+        // accumulated down the loop bodies (the others keep zero), so that the backward pass
+        // gives rhs - M S_c directly.
+        for j in 0..self.part.nr_bodies.len() {
+            let i = self.part.nr_bodies[j];
+            let bk = &self.topo.bodies[i];
+            let mut a = bk.parent.map_or(Vec6::zeros(), |p| self.ws.sacc[p]);
+            for k in bk.q0..bk.q0 + bk.nq {
+                let d = self.part.dep_pos[k];
+                if d != usize::MAX {
+                    a += self.state.bcol[k] * self.part.s[d];
+                }
+            }
+            self.ws.sacc[i] = a;
+        }
+        // Body inertias and velocity-dependent forces, Q-bar - M-bar (P + S_c's part).
         let grav = self.topo.gravity;
         for i in 0..self.topo.bodies.len() {
             if self.topo.bodies[i].inert {
@@ -299,7 +322,7 @@ impl Model {
                 f - wv * mass,
                 n_o - g.cross(&wv) * mass - w.cross(&(jg * w)),
             );
-            self.ws.qs[i] = q - i6.mul(&self.state.pacc[i]);
+            self.ws.qs[i] = q - i6.mul(&(self.state.pacc[i] + self.ws.sacc[i]));
             self.ws.ms[i] = i6;
         }
         // Point force elements act on the bodies' Q.
@@ -352,22 +375,26 @@ impl Model {
                     -k * (self.state.z[coord] - rest) - c * self.state.zd[coord] + preload;
             }
         }
-        assemble_mass_upper(
-            &self.topo.bodies,
-            &self.topo.mass_pattern,
-            &self.state.bcol,
-            &self.ws.ms,
-            &mut self.ws.mfull,
-        );
-        // form_reduced reads whole columns of M for the dependent coordinates: mirror those
-        for r in 0..self.part.m {
-            let d = self.part.dep[r];
-            for k in d + 1..n {
-                self.ws.mfull[(k, d)] = self.ws.mfull[(d, k)];
-            }
+        // R_z^T (rhs - M S_c): the independent rows of R_z are unit rows, the dependent ones
+        // R_dC on the coupled columns.
+        for (f, &k) in self.ws.fr.iter_mut().zip(&self.part.indep) {
+            *f = self.ws.rhs[k];
         }
-
-        self.form_reduced();
+        let ldr = self.part.rdc.nrows();
+        let rdc = self.part.rdc.as_slice();
+        for (c, &jc) in self.part.cset.iter().enumerate() {
+            let mut v = 0.0;
+            for (a, &d) in self.part.dep.iter().enumerate() {
+                v += rdc[a + c * ldr] * self.ws.rhs[d];
+            }
+            self.ws.fr[jc] += v;
+        }
+        self.part
+            .prog
+            .columns(&self.state.bcol, rdc, &mut self.ws.ecol);
+        let mr = self.ws.mr.as_mut_slice();
+        mr.fill(0.0);
+        self.part.prog.accumulate(&self.ws.ms, &self.ws.ecol, mr);
         if !linalg::arrow_cholesky_factor(
             &mut self.ws.mr,
             ni,

@@ -187,9 +187,15 @@ struct Partition {
     /// coordinates reversed): `env_first[i]` is the first row of column `i` that can be
     /// structurally non-zero. With the chassis' columns last the factor has no fill outside it.
     env_first: Vec<usize>,
-    /// For each envelope entry of the reduced matrix (column by column), the index in M's
-    /// storage of its `M_ii` part, so that the copy is one flat gather.
-    env_src: Vec<usize>,
+    /// Position of each coordinate in `dep` (`usize::MAX` for an independent one).
+    dep_pos: Vec<usize>,
+    /// `rdc_nz[a + c * m]`: whether R_dC's entry (a, c) can be non-zero. Phi_zd is
+    /// block-diagonal by loop group (active constraints joined through a shared dependent
+    /// coordinate), so its inverse is too, and dependent `a` sees only the coupled columns
+    /// that its group's constraints contain.
+    rdc_nz: Vec<bool>,
+    /// The reduced mass matrix by the tree, [`dynamics::ReducedProgram`].
+    prog: dynamics::ReducedProgram,
 }
 
 impl Partition {
@@ -212,7 +218,9 @@ impl Partition {
             rdc: DMatrix::zeros(0, 0),
             s: Vec::new(),
             env_first: Vec::with_capacity(n),
-            env_src: Vec::with_capacity(n * (n + 1) / 2),
+            dep_pos: vec![usize::MAX; n],
+            rdc_nz: Vec::with_capacity(n * n),
+            prog: dynamics::ReducedProgram::default(),
         }
     }
 }

@@ -23,18 +23,20 @@ pub(super) struct Workspace {
     pub(super) row_used: Vec<bool>,
     pub(super) col_used: Vec<bool>,
     pub(super) tmp_m: Vec<f64>,
-    /// M (upper triangle, plus the dependent columns mirrored).
-    pub(super) mfull: DMatrix<f64>,
+    /// Loop group label per constraint (partition time).
+    pub(super) con_group: Vec<usize>,
+    /// Twist accelerations of `z''_d = S_c` per body (zero outside the loop bodies).
+    pub(super) sacc: Vec<Vec6>,
+    /// b^T (Q^S - M^S P) plus the joint forces, per coordinate.
     pub(super) rhs: Vec<f64>,
-    pub(super) frhs: Vec<f64>,
+    /// The equivalent columns of [`super::dynamics::ReducedProgram`].
+    pub(super) ecol: Vec<Vec6>,
     /// R_z^T M R_z (upper triangle), then its Cholesky factor.
     pub(super) mr: DMatrix<f64>,
     /// The coupling rows W of the reduced matrix's factor to its last six columns.
     pub(super) root_w: Vec<[f64; super::linalg::ROOT]>,
     /// R_z^T (rhs - M S_c), then z''_i.
     pub(super) fr: Vec<f64>,
-    /// M[:, dep] R_dC (n x |cset|).
-    pub(super) zwork: DMatrix<f64>,
 }
 
 impl Workspace {
@@ -52,13 +54,13 @@ impl Workspace {
             row_used: vec![false; m_all],
             col_used: vec![false; n],
             tmp_m: Vec::new(),
-            mfull: DMatrix::zeros(n, n),
+            con_group: vec![0; m_all],
+            sacc: vec![Vec6::zeros(); nb],
             rhs: vec![0.0; n],
-            frhs: vec![0.0; n],
+            ecol: Vec::new(),
             mr: DMatrix::zeros(0, 0),
             root_w: Vec::new(),
             fr: Vec::new(),
-            zwork: DMatrix::zeros(0, 0),
         }
     }
 }
