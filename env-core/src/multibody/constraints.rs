@@ -214,6 +214,7 @@ impl Model {
         }
         self.reduced_envelope();
         self.rdc_pattern();
+        self.phizd_blocks();
         self.reduced_program();
         for a in self.ws.sacc.iter_mut() {
             *a = Vec6::zeros();
@@ -350,6 +351,58 @@ impl Model {
         }
     }
 
+    /// Loop group (`ws.con_group`) of the constraint holding equation `row`.
+    fn row_group(&self, row: usize) -> usize {
+        let ci = self
+            .topo
+            .constraints
+            .iter()
+            .rposition(|c| c.row <= row)
+            .expect("every row belongs to a constraint");
+        self.ws.con_group[ci]
+    }
+
+    /// Loop group of dependent coordinate `k`: that of an active constraint containing it.
+    fn dep_group(&self, k: usize) -> Option<usize> {
+        (0..self.topo.constraints.len())
+            .find(|&ci| {
+                self.constraint_active(ci)
+                    && self.topo.constraints[ci].cols.iter().any(|c| c.0 == k)
+            })
+            .map(|ci| self.ws.con_group[ci])
+    }
+
+    /// `part.blocks` (after `rdc_pattern`): runs of one loop group in the active-row order,
+    /// kept only if the dependent order has the same group at every position and no group
+    /// comes back after its run; otherwise Phi_zd is factored as one block.
+    fn phizd_blocks(&mut self) {
+        let m = self.part.m;
+        self.part.blocks.clear();
+        let mut ok = true;
+        let mut o = 0;
+        while o < m && ok {
+            let g = self.row_group(self.part.active_rows[o]);
+            let mut e = o;
+            while e < m && self.row_group(self.part.active_rows[e]) == g {
+                ok &= self.dep_group(self.part.dep[e]) == Some(g);
+                e += 1;
+            }
+            ok &= (e..m).all(|a| {
+                self.row_group(self.part.active_rows[a]) != g
+                    && self.dep_group(self.part.dep[a]) != Some(g)
+            });
+            self.part.blocks.push((o, e - o));
+            o = e;
+        }
+        if !ok {
+            self.part.blocks.clear();
+            self.part.blocks.push((0, m));
+        }
+        if m == 0 {
+            self.part.blocks.clear();
+        }
+    }
+
     /// The [`super::dynamics::ReducedProgram`] of the current partition (after `rdc_pattern`).
     fn reduced_program(&mut self) {
         let ni = self.part.indep.len();
@@ -426,15 +479,29 @@ impl Model {
         r
     }
 
-    /// Copies Phi_zd (active rows x dependent columns) into `lu` and factors it.
+    /// Copies the diagonal blocks of Phi_zd (active rows x dependent columns) into `lu` and
+    /// factors them (`(min, max)` pivot magnitude over all blocks).
     pub(super) fn factor_phizd(&mut self) -> (f64, f64) {
-        let m = self.part.m;
-        for (a, &r) in self.part.active_rows.iter().enumerate() {
-            for (b, &k) in self.part.dep.iter().enumerate() {
-                self.part.lu[(a, b)] = self.ws.phiz[(r, k)];
+        let (mut mn, mut mx) = (f64::INFINITY, 0.0_f64);
+        let part = &mut self.part;
+        for &(o, k) in &part.blocks {
+            for a in o..o + k {
+                let r = part.active_rows[a];
+                for b in o..o + k {
+                    part.lu[(a, b)] = self.ws.phiz[(r, part.dep[b])];
+                }
             }
+            let (bmn, bmx) = linalg::lu_factor(&mut part.lu, o, k, &mut part.piv[o..o + k]);
+            mx = mx.max(bmx);
+            if bmn == 0.0 {
+                return (0.0, mx);
+            }
+            mn = mn.min(bmn);
         }
-        linalg::lu_factor(&mut self.part.lu, m, &mut self.part.piv)
+        if part.blocks.is_empty() {
+            return (0.0, 0.0);
+        }
+        (mn, mx)
     }
 
     /// Newton-Raphson on the dependent coordinates after a full forward kinematics. With
@@ -473,12 +540,7 @@ impl Model {
             for (a, &r) in self.part.active_rows.iter().enumerate() {
                 self.ws.tmp_m[a] = self.state.phi[r];
             }
-            linalg::lu_solve(
-                &self.part.lu,
-                self.part.m,
-                &self.part.piv,
-                &mut self.ws.tmp_m,
-            );
+            self.part.phizd_solve(&mut self.ws.tmp_m);
             for (a, &k) in self.part.dep.iter().enumerate() {
                 self.state.z[k] -= self.ws.tmp_m[a];
             }
@@ -490,17 +552,26 @@ impl Model {
         })
     }
 
-    /// R_z (dependent rows, coupled columns) = -Phi_zd^-1 Phi_zC with the current LU.
+    /// R_z (dependent rows, coupled columns) = -Phi_zd^-1 Phi_zC with the current LU, block
+    /// by block: a block whose loop group does not contain the column gets zeros.
     pub(super) fn compute_rdc(&mut self) {
         let m = self.part.m;
-        for c in 0..self.part.cset.len() {
-            let k = self.part.indep[self.part.cset[c]];
-            for (a, &r) in self.part.active_rows.iter().enumerate() {
-                self.ws.tmp_m[a] = -self.ws.phiz[(r, k)];
-            }
-            linalg::lu_solve(&self.part.lu, m, &self.part.piv, &mut self.ws.tmp_m);
-            for a in 0..m {
-                self.part.rdc[(a, c)] = self.ws.tmp_m[a];
+        let part = &mut self.part;
+        for c in 0..part.cset.len() {
+            let k = part.indep[part.cset[c]];
+            for &(o, nb) in &part.blocks {
+                let x = &mut self.ws.tmp_m[o..o + nb];
+                if part.rdc_nz[o + c * m] {
+                    for (xa, &r) in x.iter_mut().zip(&part.active_rows[o..o + nb]) {
+                        *xa = -self.ws.phiz[(r, k)];
+                    }
+                    linalg::lu_solve(&part.lu, o, nb, &part.piv[o..o + nb], x);
+                } else {
+                    x.fill(0.0);
+                }
+                for (a, &xa) in x.iter().enumerate() {
+                    part.rdc[(o + a, c)] = xa;
+                }
             }
         }
     }

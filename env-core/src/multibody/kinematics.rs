@@ -3,7 +3,7 @@
 
 use super::joint::{Kind, axis_rotation, cardan};
 use super::spatial::{bot, six, top};
-use super::{Mat3, Model, Vec3, Vec6, linalg};
+use super::{Mat3, Model, Vec3, Vec6};
 use crate::CoreError;
 
 impl Model {
@@ -303,12 +303,7 @@ impl Model {
             for (a, &r) in self.part.active_rows.iter().enumerate() {
                 self.ws.tmp_m[a] = -self.ws.cvec[r];
             }
-            linalg::lu_solve(
-                &self.part.lu,
-                self.part.m,
-                &self.part.piv,
-                &mut self.ws.tmp_m,
-            );
+            self.part.phizd_solve(&mut self.ws.tmp_m);
             self.part.s.copy_from_slice(&self.ws.tmp_m);
         }
         for e in self.state.ext.iter_mut() {

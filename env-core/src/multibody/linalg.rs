@@ -5,12 +5,14 @@
 
 use nalgebra::DMatrix;
 
-/// LU with partial (row) pivoting of the leading `n x n` block of `a`, in place.
-/// Returns `(min |u_kk|, max |u_kk|)`; a zero pivot gives `min = 0` (the factors are then
-/// unusable). `piv[k]` is the row swapped with row `k` at step `k`.
-pub(crate) fn lu_factor(a: &mut DMatrix<f64>, n: usize, piv: &mut [usize]) -> (f64, f64) {
+/// LU with partial (row) pivoting of the diagonal block `o..o + n` of `a` (rows and
+/// columns), in place; the rest of `a` is neither read nor written, so the diagonal blocks of
+/// a block-diagonal matrix are factored each on its own. Returns `(min |u_kk|, max |u_kk|)`;
+/// a zero pivot gives `min = 0` (the factors are then unusable). `piv[k]` is the row (of the
+/// block) swapped with row `k` at step `k`.
+pub(crate) fn lu_factor(a: &mut DMatrix<f64>, o: usize, n: usize, piv: &mut [usize]) -> (f64, f64) {
     let ld = a.nrows();
-    let s = a.as_mut_slice();
+    let s = &mut a.as_mut_slice()[o * ld + o..];
     let mut min_p = f64::INFINITY;
     let mut max_p = 0.0_f64;
     if n == 0 {
@@ -37,7 +39,8 @@ pub(crate) fn lu_factor(a: &mut DMatrix<f64>, n: usize, piv: &mut [usize]) -> (f
                 s.swap(k + j * ld, p + j * ld);
             }
         }
-        let (left, right) = s.split_at_mut((k + 1) * ld);
+        // (the slice of a last block ends before a whole column of `ld` rows)
+        let (left, right) = s.split_at_mut(((k + 1) * ld).min(s.len()));
         let colk = &mut left[k * ld..k * ld + n];
         let inv = 1.0 / colk[k];
         for x in &mut colk[k + 1..] {
@@ -57,10 +60,11 @@ pub(crate) fn lu_factor(a: &mut DMatrix<f64>, n: usize, piv: &mut [usize]) -> (f
     (min_p, max_p)
 }
 
-/// Solves `A x = b` in place (`b` becomes `x`) with the factors of [`lu_factor`].
-pub(crate) fn lu_solve(a: &DMatrix<f64>, n: usize, piv: &[usize], b: &mut [f64]) {
+/// Solves `A x = b` in place (`b`, of the block's length, becomes `x`) with the factors of
+/// [`lu_factor`] of the diagonal block `o..o + n`.
+pub(crate) fn lu_solve(a: &DMatrix<f64>, o: usize, n: usize, piv: &[usize], b: &mut [f64]) {
     let ld = a.nrows();
-    let s = a.as_slice();
+    let s = &a.as_slice()[o * ld + o..];
     let b = &mut b[..n];
     for k in 0..n {
         let p = piv[k];
@@ -325,10 +329,32 @@ mod tests {
             .collect();
         let mut f = a.clone();
         let mut piv = [0; 3];
-        let (mn, _) = lu_factor(&mut f, 3, &mut piv);
+        let (mn, _) = lu_factor(&mut f, 0, 3, &mut piv);
         assert!(mn > 0.0);
         let mut y = b.clone();
-        lu_solve(&f, 3, &piv, &mut y);
+        lu_solve(&f, 0, 3, &piv, &mut y);
+        for i in 0..3 {
+            assert!((y[i] - x[i]).abs() < 1e-14);
+        }
+    }
+
+    /// The same system as the second diagonal block of a larger matrix: the other entries are
+    /// neither read (NaN there) nor written.
+    #[test]
+    fn lu_factors_a_diagonal_block_alone() {
+        let a3 = DMatrix::from_row_slice(3, 3, &[0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0]);
+        let mut f = DMatrix::from_element(5, 5, f64::NAN);
+        f.view_mut((2, 2), (3, 3)).copy_from(&a3);
+        let mut piv = [0; 3];
+        let (mn, mx) = lu_factor(&mut f, 2, 3, &mut piv);
+        assert!(mn > 0.0 && mx.is_finite());
+        assert!(f.view((0, 0), (5, 2)).iter().all(|x| x.is_nan()));
+        assert!(f.view((0, 2), (2, 3)).iter().all(|x| x.is_nan()));
+        let x = [1.0, -2.0, 0.5];
+        let mut y: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|j| a3[(i, j)] * x[j]).sum())
+            .collect();
+        lu_solve(&f, 2, 3, &piv, &mut y);
         for i in 0..3 {
             assert!((y[i] - x[i]).abs() < 1e-14);
         }

@@ -194,6 +194,11 @@ struct Partition {
     /// coordinate), so its inverse is too, and dependent `a` sees only the coupled columns
     /// that its group's constraints contain.
     rdc_nz: Vec<bool>,
+    /// Diagonal blocks `(first, size)` of Phi_zd in the active-row and dependent orders, one
+    /// per loop group when each group's rows and coordinates are contiguous there (one
+    /// front corner each in a vehicle), else the single block `(0, m)`: `lu` holds the blocks'
+    /// factors only.
+    blocks: Vec<(usize, usize)>,
     /// The reduced mass matrix by the tree, [`dynamics::ReducedProgram`].
     prog: dynamics::ReducedProgram,
 }
@@ -220,7 +225,18 @@ impl Partition {
             env_first: Vec::with_capacity(n),
             dep_pos: vec![usize::MAX; n],
             rdc_nz: Vec::with_capacity(n * n),
+            blocks: Vec::with_capacity(m_all.max(1)),
             prog: dynamics::ReducedProgram::default(),
+        }
+    }
+}
+
+impl Partition {
+    /// Solves `Phi_zd x = b` in place with the block factors in `lu` (`b` in the active-row
+    /// order, `x` in the dependent order).
+    fn phizd_solve(&self, b: &mut [f64]) {
+        for &(o, k) in &self.blocks {
+            linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], &mut b[o..o + k]);
         }
     }
 }
