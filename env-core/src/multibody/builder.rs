@@ -465,8 +465,8 @@ impl ModelBuilder {
         }
         let (bodies, in_loop) = (&model.topo.bodies, &model.topo.in_loop);
         model.part.prog.reserve(bodies, in_loop);
-        // one equivalent column per reserved slot, so re-partitions never allocate
-        model.ws.ecol = vec![Vec6::zeros(); model.part.prog.col_j.capacity()];
+        // the b columns and one mixed column per reserved slot: re-partitions never allocate
+        model.ws.ecol = vec![Vec6::zeros(); n + model.part.prog.mixed.capacity()];
         // Partition at z0 over all rows; rank-deficient rows are structurally redundant.
         model.eval_phi();
         model.eval_phiz();

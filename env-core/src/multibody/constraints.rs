@@ -415,6 +415,9 @@ impl Model {
         p.terms.clear();
         p.entry_start.clear();
         p.entries.clear();
+        p.col_src.clear();
+        p.mixed.clear();
+        p.n = self.topo.n;
         for bl in &self.topo.bodies {
             p.first.push(p.col_j.len());
             let own = bl.q0..bl.q0 + bl.nq;
@@ -434,6 +437,12 @@ impl Model {
                     }
                 }
                 if p.terms.len() > start {
+                    if p.terms.len() == start + 1 && p.terms[start].1 == usize::MAX {
+                        p.col_src.push(k);
+                    } else {
+                        p.col_src.push(p.n + p.mixed.len());
+                        p.mixed.push(p.col_j.len());
+                    }
                     p.term_start.push(start);
                     p.col_j.push(j);
                 }
@@ -451,14 +460,14 @@ impl Model {
                 p.entry_start.push(p.entries.len());
                 let j = p.col_j[e];
                 for e2 in p.first[l]..=e {
-                    p.entries.push((e2, at(p.col_j[e2], j), 1.0));
+                    p.entries.push((p.col_src[e2], at(p.col_j[e2], j), 1.0));
                 }
                 let mut anc = bl.parent;
                 while let Some(k) = anc {
                     for e2 in p.first[k]..p.first[k + 1] {
                         let j2 = p.col_j[e2];
-                        p.entries
-                            .push((e2, at(j2, j), if j2 == j { 2.0 } else { 1.0 }));
+                        let w = if j2 == j { 2.0 } else { 1.0 };
+                        p.entries.push((p.col_src[e2], at(j2, j), w));
                     }
                     anc = self.topo.bodies[k].parent;
                 }

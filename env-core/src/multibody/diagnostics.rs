@@ -131,7 +131,7 @@ impl Model {
     pub fn reduced_mass_matrix_by_tree(&self) -> DMatrix<f64> {
         let ms = self.subtree_inertias();
         let prog = &self.part.prog;
-        let mut cols = vec![Vec6::zeros(); prog.len()];
+        let mut cols = vec![Vec6::zeros(); prog.buffer_len()];
         prog.columns(&self.state.bcol, self.part.rdc.as_slice(), &mut cols);
         let ni = self.topo.n - self.part.m;
         let mut rev = vec![0.0; ni * ni];

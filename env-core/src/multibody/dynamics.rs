@@ -104,9 +104,17 @@ pub(super) struct ReducedProgram {
     /// independent coordinate).
     pub(super) term_start: Vec<usize>,
     pub(super) terms: Vec<(usize, usize)>,
+    /// Where each equivalent column is read in the column buffer of [`Self::columns`]: `k`
+    /// for a plain `b_k` (the buffer starts with all b columns, copied whole), `n + i` for
+    /// the i-th column of `mixed`.
+    pub(super) col_src: Vec<usize>,
+    /// The equivalent columns that are not a single `b_k` (the loop bodies').
+    pub(super) mixed: Vec<usize>,
+    /// Number of coordinates n (the b columns at the head of the buffer).
+    pub(super) n: usize,
     /// For equivalent column e of body L, `entries[entry_start[e]..entry_start[e + 1]]`: the
     /// products `c_e2 . (M^S_L c_e)` to add (e2 one of L's columns up to e, then every
-    /// ancestor's), as e2, the flat index of the entry in the reversed upper triangle that
+    /// ancestor's), as e2's place in the column buffer, the flat index of the entry in the reversed upper triangle that
     /// [`linalg::arrow_cholesky_factor`] reads, and a weight: 2 when a cross term and its
     /// transpose land on the same diagonal entry, else 1.
     pub(super) entry_start: Vec<usize>,
@@ -140,17 +148,22 @@ impl ReducedProgram {
         self.col_j.reserve(ne);
         self.term_start.reserve(ne + 1);
         self.terms.reserve(nt);
+        self.col_src.reserve(ne);
+        self.mixed.reserve(ne);
         self.entry_start.reserve(ne + 1);
         self.entries.reserve(nn);
     }
 
-    /// Number of equivalent columns.
-    pub(super) fn len(&self) -> usize {
-        self.col_j.len()
+    /// Length of the column buffer of [`Self::columns`].
+    pub(super) fn buffer_len(&self) -> usize {
+        self.n + self.mixed.len()
     }
 
-    /// The equivalent columns at the current b columns and R_dC (`rdc` column-major).
+    /// The column buffer at the current b columns and R_dC (`rdc` column-major): all b
+    /// columns, then the mixed equivalent columns.
     pub(super) fn columns(&self, bcol: &[Vec6], rdc: &[f64], out: &mut [Vec6]) {
+        let (plain, mixed) = out.split_at_mut(self.n);
+        plain.copy_from_slice(bcol);
         let term = |&(k, r): &(usize, usize)| {
             if r == usize::MAX {
                 bcol[k]
@@ -158,7 +171,7 @@ impl ReducedProgram {
                 bcol[k] * rdc[r]
             }
         };
-        for (e, o) in out[..self.len()].iter_mut().enumerate() {
+        for (&e, o) in self.mixed.iter().zip(mixed) {
             let ts = &self.terms[self.term_start[e]..self.term_start[e + 1]];
             let mut c = term(&ts[0]);
             for t in &ts[1..] {
@@ -173,7 +186,7 @@ impl ReducedProgram {
     pub(super) fn accumulate(&self, ms: &[Inertia6], cols: &[Vec6], mr: &mut [f64]) {
         for (l, msl) in ms.iter().enumerate() {
             for e in self.first[l]..self.first[l + 1] {
-                let x = msl.mul(&cols[e]);
+                let x = msl.mul(&cols[self.col_src[e]]);
                 for &(e2, t, w) in &self.entries[self.entry_start[e]..self.entry_start[e + 1]] {
                     mr[t] += w * dot6(&cols[e2], &x);
                 }

@@ -29,7 +29,8 @@ pub(super) struct Workspace {
     pub(super) sacc: Vec<Vec6>,
     /// b^T (Q^S - M^S P) plus the joint forces, per coordinate.
     pub(super) rhs: Vec<f64>,
-    /// The equivalent columns of [`super::dynamics::ReducedProgram`].
+    /// The column buffer of [`super::dynamics::ReducedProgram`] (the b columns, then the
+    /// loop bodies' equivalent columns).
     pub(super) ecol: Vec<Vec6>,
     /// R_z^T M R_z (upper triangle), then its Cholesky factor.
     pub(super) mr: DMatrix<f64>,
