@@ -319,44 +319,35 @@ pub(crate) fn arrow_cholesky_solve(
 mod tests {
     use super::*;
 
-    /// LU solve reproduces a known solution of a pivoting-requiring system to roundoff.
-    #[test]
-    fn lu_solves_system_needing_pivoting() {
+    /// A 3x3 system that needs pivoting (a zero leading entry), its solution x and A x.
+    fn pivoting_system() -> (DMatrix<f64>, [f64; 3], Vec<f64>) {
         let a = DMatrix::from_row_slice(3, 3, &[0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0]);
         let x = [1.0, -2.0, 0.5];
-        let b: Vec<f64> = (0..3)
+        let b = (0..3)
             .map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum())
             .collect();
-        let mut f = a.clone();
-        let mut piv = [0; 3];
-        let (mn, _) = lu_factor(&mut f, 0, 3, &mut piv);
-        assert!(mn > 0.0);
-        let mut y = b.clone();
-        lu_solve(&f, 0, 3, &piv, &mut y);
-        for i in 0..3 {
-            assert!((y[i] - x[i]).abs() < 1e-14);
-        }
+        (a, x, b)
     }
 
-    /// The same system as the second diagonal block of a larger matrix: the other entries are
+    /// LU solve reproduces a known solution of a pivoting-requiring system to roundoff, alone
+    /// and as the second diagonal block of a larger matrix, whose other entries are then
     /// neither read (NaN there) nor written.
     #[test]
-    fn lu_factors_a_diagonal_block_alone() {
-        let a3 = DMatrix::from_row_slice(3, 3, &[0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0]);
-        let mut f = DMatrix::from_element(5, 5, f64::NAN);
-        f.view_mut((2, 2), (3, 3)).copy_from(&a3);
-        let mut piv = [0; 3];
-        let (mn, mx) = lu_factor(&mut f, 2, 3, &mut piv);
-        assert!(mn > 0.0 && mx.is_finite());
-        assert!(f.view((0, 0), (5, 2)).iter().all(|x| x.is_nan()));
-        assert!(f.view((0, 2), (2, 3)).iter().all(|x| x.is_nan()));
-        let x = [1.0, -2.0, 0.5];
-        let mut y: Vec<f64> = (0..3)
-            .map(|i| (0..3).map(|j| a3[(i, j)] * x[j]).sum())
-            .collect();
-        lu_solve(&f, 2, 3, &piv, &mut y);
-        for i in 0..3 {
-            assert!((y[i] - x[i]).abs() < 1e-14);
+    fn lu_solves_system_needing_pivoting() {
+        let (a, x, b) = pivoting_system();
+        for (size, o) in [(3, 0), (5, 2)] {
+            let mut f = DMatrix::from_element(size, size, f64::NAN);
+            f.view_mut((o, o), (3, 3)).copy_from(&a);
+            let mut piv = [0; 3];
+            let (mn, mx) = lu_factor(&mut f, o, 3, &mut piv);
+            assert!(mn > 0.0 && mx.is_finite());
+            assert!(f.view((0, 0), (size, o)).iter().all(|v| v.is_nan()));
+            assert!(f.view((0, o), (o, 3)).iter().all(|v| v.is_nan()));
+            let mut y = b.clone();
+            lu_solve(&f, o, 3, &piv, &mut y);
+            for i in 0..3 {
+                assert!((y[i] - x[i]).abs() < 1e-14);
+            }
         }
     }
 
