@@ -2,7 +2,7 @@
 //! Newton-Raphson position solve and `R_z`.
 
 use super::spatial::{bot, top};
-use super::{Model, Vec3, linalg};
+use super::{Model, Vec3, Vec6, linalg};
 use crate::CoreError;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -206,7 +206,19 @@ impl Model {
                 self.part.cset.push(j);
             }
         }
+        for k in 0..n {
+            self.part.dep_pos[k] = usize::MAX;
+        }
+        for (a, &k) in self.part.dep.iter().enumerate() {
+            self.part.dep_pos[k] = a;
+        }
         self.reduced_envelope();
+        self.rdc_pattern();
+        self.phizd_blocks();
+        self.reduced_program();
+        for a in self.ws.sacc.iter_mut() {
+            *a = Vec6::zeros();
+        }
         self.part.nr_bodies.clear();
         for i in 0..self.topo.bodies.len() {
             let bk = &self.topo.bodies[i];
@@ -271,15 +283,197 @@ impl Model {
                 .unwrap_or(a);
             self.part.env_first[ni - 1 - a] = ni - 1 - last;
         }
-        // column i, row j of the reversed order: M[indep[ni-1-i], indep[ni-1-j]], upper part
-        let n = self.topo.n;
-        self.part.env_src.clear();
-        for i in 0..ni {
-            let kp = self.part.indep[ni - 1 - i];
-            for j in self.part.env_first[i]..=i {
-                self.part.env_src.push(kp + self.part.indep[ni - 1 - j] * n);
+    }
+
+    /// Whether constraint `ci` has an active row.
+    fn constraint_active(&self, ci: usize) -> bool {
+        let c = &self.topo.constraints[ci];
+        let rows = if c.kind == ConKind::Point { 3 } else { 1 };
+        self.part
+            .active_rows
+            .iter()
+            .any(|&r| r >= c.row && r < c.row + rows)
+    }
+
+    /// `part.rdc_nz` from the loop groups: active constraints joined through a shared
+    /// dependent coordinate (`ws.con_group` labels each by its group's smallest index).
+    fn rdc_pattern(&mut self) {
+        let nk = self.topo.constraints.len();
+        let (m, nc) = (self.part.m, self.part.cset.len());
+        for ci in 0..nk {
+            self.ws.con_group[ci] = ci;
+        }
+        let shares_dep = |s: &Self, a: usize, b: usize| {
+            let (ca, cb) = (&s.topo.constraints[a].cols, &s.topo.constraints[b].cols);
+            ca.iter()
+                .any(|&(k, _)| s.part.dep_pos[k] != usize::MAX && cb.iter().any(|&(k2, _)| k2 == k))
+        };
+        let mut changed = true;
+        while changed {
+            changed = false;
+            for a in 0..nk {
+                for b in a + 1..nk {
+                    let (ga, gb) = (self.ws.con_group[a], self.ws.con_group[b]);
+                    if ga != gb
+                        && self.constraint_active(a)
+                        && self.constraint_active(b)
+                        && shares_dep(self, a, b)
+                    {
+                        self.ws.con_group[a] = ga.min(gb);
+                        self.ws.con_group[b] = ga.min(gb);
+                        changed = true;
+                    }
+                }
             }
         }
+        self.part.rdc_nz.clear();
+        self.part.rdc_nz.resize(m * nc, false);
+        for c in 0..nc {
+            let kc = self.part.indep[self.part.cset[c]];
+            for ci in 0..nk {
+                let has = self.topo.constraints[ci].cols.iter().any(|&(k, _)| k == kc);
+                if !has || !self.constraint_active(ci) {
+                    continue;
+                }
+                for cj in 0..nk {
+                    if self.ws.con_group[cj] != self.ws.con_group[ci] || !self.constraint_active(cj)
+                    {
+                        continue;
+                    }
+                    for &(k, _) in &self.topo.constraints[cj].cols {
+                        let a = self.part.dep_pos[k];
+                        if a != usize::MAX {
+                            self.part.rdc_nz[a + c * m] = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Loop group (`ws.con_group`) of the constraint holding equation `row`.
+    fn row_group(&self, row: usize) -> usize {
+        let ci = self
+            .topo
+            .constraints
+            .iter()
+            .rposition(|c| c.row <= row)
+            .expect("every row belongs to a constraint");
+        self.ws.con_group[ci]
+    }
+
+    /// Loop group of dependent coordinate `k`: that of an active constraint containing it.
+    fn dep_group(&self, k: usize) -> Option<usize> {
+        (0..self.topo.constraints.len())
+            .find(|&ci| {
+                self.constraint_active(ci)
+                    && self.topo.constraints[ci].cols.iter().any(|c| c.0 == k)
+            })
+            .map(|ci| self.ws.con_group[ci])
+    }
+
+    /// `part.blocks` (after `rdc_pattern`): runs of one loop group in the active-row order,
+    /// kept only if the dependent order has the same group at every position and no group
+    /// comes back after its run; otherwise Phi_zd is factored as one block.
+    fn phizd_blocks(&mut self) {
+        let m = self.part.m;
+        self.part.blocks.clear();
+        let mut ok = true;
+        let mut o = 0;
+        while o < m && ok {
+            let g = self.row_group(self.part.active_rows[o]);
+            let mut e = o;
+            while e < m && self.row_group(self.part.active_rows[e]) == g {
+                ok &= self.dep_group(self.part.dep[e]) == Some(g);
+                e += 1;
+            }
+            ok &= (e..m).all(|a| {
+                self.row_group(self.part.active_rows[a]) != g
+                    && self.dep_group(self.part.dep[a]) != Some(g)
+            });
+            self.part.blocks.push((o, e - o));
+            o = e;
+        }
+        if !ok {
+            self.part.blocks.clear();
+            self.part.blocks.push((0, m));
+        }
+        if m == 0 {
+            self.part.blocks.clear();
+        }
+    }
+
+    /// The [`super::dynamics::ReducedProgram`] of the current partition (after `rdc_pattern`).
+    fn reduced_program(&mut self) {
+        let ni = self.part.indep.len();
+        let m = self.part.m;
+        let part = &mut self.part;
+        let p = &mut part.prog;
+        p.first.clear();
+        p.col_j.clear();
+        p.term_start.clear();
+        p.terms.clear();
+        p.entry_start.clear();
+        p.entries.clear();
+        p.col_src.clear();
+        p.mixed.clear();
+        p.n = self.topo.n;
+        for bl in &self.topo.bodies {
+            p.first.push(p.col_j.len());
+            let own = bl.q0..bl.q0 + bl.nq;
+            let has_dep = own.clone().any(|k| part.dep_pos[k] != usize::MAX);
+            for (j, &k) in part.indep.iter().enumerate() {
+                let start = p.terms.len();
+                if own.contains(&k) {
+                    p.terms.push((k, usize::MAX));
+                }
+                let coupled = part.cset.iter().position(|&x| x == j);
+                if let (true, Some(c)) = (has_dep, coupled) {
+                    for kd in own.clone() {
+                        let a = part.dep_pos[kd];
+                        if a != usize::MAX && part.rdc_nz[a + c * m] {
+                            p.terms.push((kd, a + c * m));
+                        }
+                    }
+                }
+                if p.terms.len() > start {
+                    if p.terms.len() == start + 1 && p.terms[start].1 == usize::MAX {
+                        p.col_src.push(k);
+                    } else {
+                        p.col_src.push(p.n + p.mixed.len());
+                        p.mixed.push(p.col_j.len());
+                    }
+                    p.term_start.push(start);
+                    p.col_j.push(j);
+                }
+            }
+        }
+        p.first.push(p.col_j.len());
+        p.term_start.push(p.terms.len());
+        // entry (p, q), p <= q in independent positions, of the reversed upper triangle
+        let at = |a: usize, b: usize| {
+            let (lo, hi) = (a.min(b), a.max(b));
+            (ni - 1 - hi) + (ni - 1 - lo) * ni
+        };
+        for (l, bl) in self.topo.bodies.iter().enumerate() {
+            for e in p.first[l]..p.first[l + 1] {
+                p.entry_start.push(p.entries.len());
+                let j = p.col_j[e];
+                for e2 in p.first[l]..=e {
+                    p.entries.push((p.col_src[e2], at(p.col_j[e2], j), 1.0));
+                }
+                let mut anc = bl.parent;
+                while let Some(k) = anc {
+                    for e2 in p.first[k]..p.first[k + 1] {
+                        let j2 = p.col_j[e2];
+                        let w = if j2 == j { 2.0 } else { 1.0 };
+                        p.entries.push((p.col_src[e2], at(j2, j), w));
+                    }
+                    anc = self.topo.bodies[k].parent;
+                }
+            }
+        }
+        p.entry_start.push(p.entries.len());
     }
 
     pub(super) fn max_active_residual(&self) -> f64 {
@@ -294,15 +488,29 @@ impl Model {
         r
     }
 
-    /// Copies Phi_zd (active rows x dependent columns) into `lu` and factors it.
+    /// Copies the diagonal blocks of Phi_zd (active rows x dependent columns) into `lu` and
+    /// factors them (`(min, max)` pivot magnitude over all blocks).
     pub(super) fn factor_phizd(&mut self) -> (f64, f64) {
-        let m = self.part.m;
-        for (a, &r) in self.part.active_rows.iter().enumerate() {
-            for (b, &k) in self.part.dep.iter().enumerate() {
-                self.part.lu[(a, b)] = self.ws.phiz[(r, k)];
+        let (mut mn, mut mx) = (f64::INFINITY, 0.0_f64);
+        let part = &mut self.part;
+        for &(o, k) in &part.blocks {
+            for a in o..o + k {
+                let r = part.active_rows[a];
+                for b in o..o + k {
+                    part.lu[(a, b)] = self.ws.phiz[(r, part.dep[b])];
+                }
             }
+            let (bmn, bmx) = linalg::lu_factor(&mut part.lu, o, k, &mut part.piv[o..o + k]);
+            mx = mx.max(bmx);
+            if bmn == 0.0 {
+                return (0.0, mx);
+            }
+            mn = mn.min(bmn);
         }
-        linalg::lu_factor(&mut self.part.lu, m, &mut self.part.piv)
+        if part.blocks.is_empty() {
+            return (0.0, 0.0);
+        }
+        (mn, mx)
     }
 
     /// Newton-Raphson on the dependent coordinates after a full forward kinematics. With
@@ -341,12 +549,7 @@ impl Model {
             for (a, &r) in self.part.active_rows.iter().enumerate() {
                 self.ws.tmp_m[a] = self.state.phi[r];
             }
-            linalg::lu_solve(
-                &self.part.lu,
-                self.part.m,
-                &self.part.piv,
-                &mut self.ws.tmp_m,
-            );
+            self.part.phizd_solve(&mut self.ws.tmp_m);
             for (a, &k) in self.part.dep.iter().enumerate() {
                 self.state.z[k] -= self.ws.tmp_m[a];
             }
@@ -358,17 +561,26 @@ impl Model {
         })
     }
 
-    /// R_z (dependent rows, coupled columns) = -Phi_zd^-1 Phi_zC with the current LU.
+    /// R_z (dependent rows, coupled columns) = -Phi_zd^-1 Phi_zC with the current LU, block
+    /// by block: a block whose loop group does not contain the column gets zeros.
     pub(super) fn compute_rdc(&mut self) {
         let m = self.part.m;
-        for c in 0..self.part.cset.len() {
-            let k = self.part.indep[self.part.cset[c]];
-            for (a, &r) in self.part.active_rows.iter().enumerate() {
-                self.ws.tmp_m[a] = -self.ws.phiz[(r, k)];
-            }
-            linalg::lu_solve(&self.part.lu, m, &self.part.piv, &mut self.ws.tmp_m);
-            for a in 0..m {
-                self.part.rdc[(a, c)] = self.ws.tmp_m[a];
+        let part = &mut self.part;
+        for c in 0..part.cset.len() {
+            let k = part.indep[part.cset[c]];
+            for &(o, nb) in &part.blocks {
+                let x = &mut self.ws.tmp_m[o..o + nb];
+                if part.rdc_nz[o + c * m] {
+                    for (xa, &r) in x.iter_mut().zip(&part.active_rows[o..o + nb]) {
+                        *xa = -self.ws.phiz[(r, k)];
+                    }
+                    linalg::lu_solve(&part.lu, o, nb, &part.piv[o..o + nb], x);
+                } else {
+                    x.fill(0.0);
+                }
+                for (a, &xa) in x.iter().enumerate() {
+                    part.rdc[(o + a, c)] = xa;
+                }
             }
         }
     }

@@ -187,9 +187,20 @@ struct Partition {
     /// coordinates reversed): `env_first[i]` is the first row of column `i` that can be
     /// structurally non-zero. With the chassis' columns last the factor has no fill outside it.
     env_first: Vec<usize>,
-    /// For each envelope entry of the reduced matrix (column by column), the index in M's
-    /// storage of its `M_ii` part, so that the copy is one flat gather.
-    env_src: Vec<usize>,
+    /// Position of each coordinate in `dep` (`usize::MAX` for an independent one).
+    dep_pos: Vec<usize>,
+    /// `rdc_nz[a + c * m]`: whether R_dC's entry (a, c) can be non-zero. Phi_zd is
+    /// block-diagonal by loop group (active constraints joined through a shared dependent
+    /// coordinate), so its inverse is too, and dependent `a` sees only the coupled columns
+    /// that its group's constraints contain.
+    rdc_nz: Vec<bool>,
+    /// Diagonal blocks `(first, size)` of Phi_zd in the active-row and dependent orders, one
+    /// per loop group when each group's rows and coordinates are contiguous there (one
+    /// front corner each in a vehicle), else the single block `(0, m)`: `lu` holds the blocks'
+    /// factors only.
+    blocks: Vec<(usize, usize)>,
+    /// The reduced mass matrix by the tree, [`dynamics::ReducedProgram`].
+    prog: dynamics::ReducedProgram,
 }
 
 impl Partition {
@@ -212,7 +223,20 @@ impl Partition {
             rdc: DMatrix::zeros(0, 0),
             s: Vec::new(),
             env_first: Vec::with_capacity(n),
-            env_src: Vec::with_capacity(n * (n + 1) / 2),
+            dep_pos: vec![usize::MAX; n],
+            rdc_nz: Vec::with_capacity(n * n),
+            blocks: Vec::with_capacity(m_all.max(1)),
+            prog: dynamics::ReducedProgram::default(),
+        }
+    }
+}
+
+impl Partition {
+    /// Solves `Phi_zd x = b` in place with the block factors in `lu` (`b` in the active-row
+    /// order, `x` in the dependent order).
+    fn phizd_solve(&self, b: &mut [f64]) {
+        for &(o, k) in &self.blocks {
+            linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], &mut b[o..o + k]);
         }
     }
 }
