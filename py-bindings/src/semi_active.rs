@@ -9,6 +9,7 @@ use pyo3::prelude::*;
 use ridegym_control::semi_active::{
     DampingPolicy, Groundhook, Hybrid, Passive, Skyhook, SkyhookPolicy,
 };
+use ridegym_control::semi_active_lqr::{ClippedLqr, LqrLimits};
 use ridegym_core::CoreError;
 use ridegym_core::env::{SemiActiveEnv, SemiActiveSettings, SemiActiveVecEnv};
 
@@ -342,11 +343,15 @@ impl DampingBaseline {
                 need(3)?;
                 Box::new(Hybrid::new([p[0], p[1]], p[2]).map_err(err)?)
             }
+            "lqr" => {
+                need(3)?;
+                Box::new(ClippedLqr::new(LqrLimits::new(p[0], p[1], p[2]).map_err(err)?))
+            }
             other => {
                 return Err(CoreErrorWrapper(CoreError::invalid(
                     "kind",
                     other,
-                    "passive, skyhook-on-off, skyhook, groundhook, hybrid",
+                    "passive, skyhook-on-off, skyhook, groundhook, hybrid, lqr",
                 ))
                 .into());
             }
@@ -357,8 +362,8 @@ impl DampingBaseline {
 #[pymethods]
 impl DampingBaseline {
     /// A policy of `kind` with its parameters (passive: c_f, c_r in N s/m; skyhook: c_sky
-    /// front, rear; groundhook: c_gnd front, rear; hybrid: gain front, rear, alpha) for envs
-    /// of `settings_json`.
+    /// front, rear; groundhook: c_gnd front, rear; hybrid: gain front, rear, alpha; lqr: the
+    /// limits force_n (N), travel_m (m), tyre_deflection_m (m)) for envs of `settings_json`.
     #[new]
     #[pyo3(signature = (kind, params, settings_json = "{}"))]
     fn new(kind: &str, params: Vec<f64>, settings_json: &str) -> PyResult<Self> {
@@ -379,6 +384,18 @@ impl DampingBaseline {
     #[getter]
     fn name(&self) -> String {
         self.policies[0].name()
+    }
+
+    /// Starts a new episode for the rows `rows` (a stateful policy, the LQR's observer,
+    /// forgets its estimate; the others have no state).
+    fn reset_rows(&mut self, rows: Vec<usize>) -> PyResult<()> {
+        for i in rows {
+            if let Some(p) = self.policies.get_mut(i) {
+                p.reset(&self.settings)
+                    .map_err(|e| crate::batch::policy_error(&e, ""))?;
+            }
+        }
+        Ok(())
     }
 
     /// Actions for a batch of observations (N, obs_dim) into `out` (N, action_dim).

@@ -74,6 +74,42 @@ def test_return_is_minus_the_wk_mean_square_times_the_time_and_baselines_predict
         ridegym.DampingBaseline("sky")
 
 
+def _lqr_episode(env, policy, seed):
+    """An episode under a stateful baseline: episode_start at the reset, as SB3 passes it."""
+    obs, _ = env.reset(seed=seed)
+    start, total = True, 0.0
+    while True:
+        action, _ = policy.predict(obs, episode_start=np.array([start]))
+        start = False
+        assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
+        obs, r, te, tr, info = env.step(action)
+        total += r
+        if te or tr:
+            return total, info
+
+
+def test_lqr_baseline_predict_round_trip_repeats_and_refuses_bad_limits():
+    env = ridegym.SemiActiveEnv(road_seed=4, **SHORT)
+    lqr = ridegym.DampingBaseline("lqr", (2000.0, 0.05, 0.003), **SHORT)
+    assert lqr.name.startswith("lqr(")
+    first, info = _lqr_episode(env, lqr, 0)
+    # episode_start resets the observer: the same road repeats bit for bit, and a fresh
+    # baseline gives the same episode.
+    again, _ = _lqr_episode(env, lqr, 0)
+    fresh, _ = _lqr_episode(env, ridegym.DampingBaseline("lqr", (2000.0, 0.05, 0.003), **SHORT), 0)
+    assert first == again == fresh
+    expected = -(info["weighted_rms_m_per_s2"] ** 2) * info["episode_time_s"]
+    assert info["episode_return"] == pytest.approx(expected, rel=1e-9)
+    passive, _ = _episode(env, ridegym.DampingBaseline("passive", (4400.0, 7400.0), **SHORT), 0)
+    assert first != passive
+    actions, _ = lqr.predict(np.zeros((3, 23), np.float32))
+    assert actions.shape == (3, 4) and np.all(np.abs(actions) <= 1.0)
+    with pytest.raises(ridegym.InvalidSettingError, match=r"travel_m.*0.*\[0.001, 1\]"):
+        ridegym.DampingBaseline("lqr", (2000.0, 0.0, 0.003))
+    with pytest.raises(ValueError, match="3 parameters"):
+        ridegym.DampingBaseline("lqr", (2000.0,))
+
+
 def test_make_vec_rows_equal_single_envs():
     v = gym.make_vec(ridegym.SEMI_ACTIVE_ENV_ID, num_envs=2, **SHORT)
     assert isinstance(v.unwrapped, ridegym.SemiActiveVectorEnv)

@@ -1,7 +1,10 @@
 //! Tunes the semi-active baselines by grid search and measures them against passive dampers,
 //! writing the record to `baselines/control/tuning/semi_active.json`.
 //!
-//! `cargo run --release -p ridegym-control --example semi_active_tune [-- --quick] [-- --threads N]`
+//! `cargo run --release -p ridegym-control --example semi_active_tune [-- --quick] [-- --threads N] [-- --only NAME]`
+//!
+//! `--only NAME` tunes that controller alone (a name of the table, e.g. `lqr`) and merges its
+//! rows into the existing record, replacing its old ones.
 //!
 //! Protocol (sized to the shared 2-core machine):
 //! - ISO 8608 class C, 110 m, 45 km/h constant speed, SemiActive-v0 defaults (10 ms control,
@@ -13,11 +16,14 @@
 //!   for the metric on that road); the paper's initial (4400, 7400) and NLPQL (4270, 5800)
 //!   dampers (Table 5).
 //! - Lag: each controller evaluated again with `lag_time_constant_s = 0`, retuned there.
+//! - LQR (clipped optimal, `ridegym_control::semi_active_lqr`): a grid over its three Bryson
+//!   limits (force, suspension travel, tyre deflection), 5 x 3 x 3 = 45 points.
 
 use rayon::prelude::*;
 use ridegym_control::semi_active::{
     DampingPolicy, Groundhook, Hybrid, Passive, Skyhook, SkyhookPolicy, run_damping_episode,
 };
+use ridegym_control::semi_active_lqr::{ClippedLqr, LqrLimits};
 use ridegym_core::env::{SemiActiveEnv, SemiActiveSettings};
 use serde_json::{Map, Value, json};
 
@@ -60,6 +66,8 @@ enum Spec {
     Sky([f64; 2]),
     Ground([f64; 2]),
     Hybrid([f64; 2], f64),
+    /// Clipped LQR: (F_max N, s_max m, t_max m).
+    Lqr([f64; 3]),
 }
 
 impl Spec {
@@ -72,6 +80,7 @@ impl Spec {
             }
             Spec::Ground(c) => Box::new(Groundhook::new(*c).unwrap()),
             Spec::Hybrid(g, a) => Box::new(Hybrid::new(*g, *a).unwrap()),
+            Spec::Lqr(l) => Box::new(ClippedLqr::new(LqrLimits::new(l[0], l[1], l[2]).unwrap())),
         }
     }
     fn json(&self) -> Value {
@@ -83,6 +92,10 @@ impl Spec {
             Spec::Hybrid(g, a) => {
                 json!({"law": "hybrid", "gain_f": g[0], "gain_r": g[1], "alpha": a})
             }
+            Spec::Lqr(l) => json!({
+                "law": "lqr", "force_n": l[0], "travel_m": l[1], "tyre_deflection_m": l[2],
+                "estimator": "steady-state Kalman on the observation",
+            }),
         }
     }
 }
@@ -160,6 +173,19 @@ fn grids(quick: bool) -> Vec<(&'static str, Vec<Spec>)> {
             hybrid.push(Spec::Hybrid(g, a));
         }
     }
+    let mut lqr = Vec::new();
+    let forces: &[f64] = if quick {
+        &[1000.0, 4000.0]
+    } else {
+        &[500.0, 1000.0, 2000.0, 4000.0, 8000.0]
+    };
+    for &f in forces {
+        for s in [0.02, 0.05, 0.2] {
+            for t in [0.001, 0.003, 0.01] {
+                lqr.push(Spec::Lqr([f, s, t]));
+            }
+        }
+    }
     vec![
         ("passive (tuned)", passive),
         ("skyhook on/off", vec![Spec::SkyOnOff]),
@@ -178,6 +204,7 @@ fn grids(quick: bool) -> Vec<(&'static str, Vec<Spec>)> {
                 .collect(),
         ),
         ("hybrid", hybrid),
+        ("lqr", lqr),
     ]
 }
 
@@ -190,6 +217,11 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|t| t.parse().ok())
         .unwrap_or(2);
+    let only = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|i| args.get(i + 1))
+        .cloned();
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
@@ -204,19 +236,26 @@ fn main() {
         for lag in [0.015, 0.0] {
             let s = settings(road, lag);
             let mut rows = Vec::new();
-            let fixed = [
+            let fixed: &[(&str, Spec)] = if only.is_some() {
+                &[]
+            } else {
+                &[
                 (
                     "paper initial (4400, 7400)",
                     Spec::Passive([4400.0, 7400.0]),
                 ),
-                ("paper NLPQL (4270, 5800)", Spec::Passive([4270.0, 5800.0])),
-            ];
+                    ("paper NLPQL (4270, 5800)", Spec::Passive([4270.0, 5800.0])),
+                ]
+            };
             for (name, spec) in fixed {
-                let m = mean_over(&s, &spec, road, &HELD_OUT_SEEDS);
+                let m = mean_over(&s, spec, road, &HELD_OUT_SEEDS);
                 eprintln!("{road_name} lag {lag}: {name}: {m:.4}");
                 rows.push(json!({"controller": name, "spec": spec.json(), "held_out": m}));
             }
             for (name, grid) in grids(quick) {
+                if only.as_deref().is_some_and(|o| o != name) {
+                    continue;
+                }
                 let (spec, tuned, n) = tune(&s, grid, road);
                 let m = mean_over(&s, &spec, road, &HELD_OUT_SEEDS);
                 eprintln!(
@@ -235,6 +274,11 @@ fn main() {
             }));
         }
     }
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tuning/semi_active.json");
+    if only.is_some() {
+        merge_into(&path, record, started.elapsed().as_secs_f64());
+        return;
+    }
     let out = json!({
         "command": "cargo run --release -p ridegym-control --example semi_active_tune",
         "quick": quick,
@@ -242,8 +286,28 @@ fn main() {
         "wall_time_s": started.elapsed().as_secs_f64(),
         "results": record,
     });
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tuning/semi_active.json");
     std::fs::create_dir_all(path.parent().unwrap()).unwrap();
     std::fs::write(&path, serde_json::to_string_pretty(&out).unwrap() + "\n").unwrap();
     eprintln!("wrote {}", path.display());
+}
+
+/// Replaces the rows of the controllers in `record` in the record at `path` (same road and
+/// lag), keeping the others.
+fn merge_into(path: &std::path::Path, record: Vec<Value>, wall_time_s: f64) {
+    let text = std::fs::read_to_string(path).expect("an existing record to merge into");
+    let mut old: Value = serde_json::from_str(&text).expect("a JSON record");
+    let results = old["results"].as_array_mut().expect("results");
+    for block in record {
+        let same = |b: &Value| b["road"] == block["road"] && b["lag_time_constant_s"] == block["lag_time_constant_s"];
+        let target = results.iter_mut().find(|b| same(b)).expect("the same road and lag");
+        let rows = target["rows"].as_array_mut().expect("rows");
+        for row in block["rows"].as_array().expect("rows") {
+            rows.retain(|r| r["controller"] != row["controller"]);
+            rows.push(row.clone());
+        }
+    }
+    let note = format!("merged by `--only` ({wall_time_s:.0} s)");
+    old["merged"] = json!(note);
+    std::fs::write(path, serde_json::to_string_pretty(&old).unwrap() + "\n").unwrap();
+    eprintln!("merged into {}", path.display());
 }

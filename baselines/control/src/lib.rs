@@ -15,3 +15,4 @@ pub mod policy;
 pub mod protocol;
 pub mod riccati;
 pub mod semi_active;
+pub mod semi_active_lqr;

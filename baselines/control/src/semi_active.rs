@@ -60,7 +60,8 @@ struct Corner {
     rate: f64,
 }
 
-fn corners(obs: &[f32]) -> Result<[Corner; 4], PolicyError> {
+/// Refuses an observation shorter than SemiActive-v0's or with a non-finite field.
+pub(crate) fn check_observation(obs: &[f32]) -> Result<(), PolicyError> {
     if obs.len() < OBSERVATION_FIELDS.len() {
         return Err(invalid(
             "observation",
@@ -71,6 +72,11 @@ fn corners(obs: &[f32]) -> Result<[Corner; 4], PolicyError> {
     if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
         return Err(invalid(&format!("observation[{i}]"), obs[i], "finite"));
     }
+    Ok(())
+}
+
+fn corners(obs: &[f32]) -> Result<[Corner; 4], PolicyError> {
+    check_observation(obs)?;
     Ok([0, 1, 2, 3].map(|i| Corner {
         v_body: f64::from(obs[OBS_BODY_VEL + i]) * scale::BODY_VEL_M_PER_S,
         rate: f64::from(obs[OBS_TRAVEL_RATE + i]) * scale::TRAVEL_RATE_M_PER_S,
@@ -78,7 +84,9 @@ fn corners(obs: &[f32]) -> Result<[Corner; 4], PolicyError> {
 }
 
 /// The ranges per corner (FL, FR, RL, RR) of the settings' vehicle.
-fn ranges(settings: &SemiActiveSettings) -> Result<[SemiActiveDamperConfig; 4], PolicyError> {
+pub(crate) fn ranges(
+    settings: &SemiActiveSettings,
+) -> Result<[SemiActiveDamperConfig; 4], PolicyError> {
     let v = settings.episode.vehicle_config()?;
     let missing = |axle: &str| {
         invalid(
@@ -94,7 +102,7 @@ fn ranges(settings: &SemiActiveSettings) -> Result<[SemiActiveDamperConfig; 4], 
 
 /// Writes the normalised commands `u` (FL, FR, RL, RR, in [0, 1]) as the action: per axle, the
 /// mean of the two corners.
-fn write_action(settings: &SemiActiveSettings, u: [f64; 4], action: &mut [f32]) {
+pub(crate) fn write_action(settings: &SemiActiveSettings, u: [f64; 4], action: &mut [f32]) {
     let a = |u: f64| (2.0 * u - 1.0).clamp(-1.0, 1.0) as f32;
     action.fill(0.0);
     match settings.damper_components() {

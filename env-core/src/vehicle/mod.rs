@@ -65,6 +65,17 @@ pub struct VehicleBodies {
     pub wheel: [BodyId; 4],
 }
 
+/// The inputs of [`VehicleModel::evaluate_with_inputs`], per corner in [`WHEEL_NAMES`] order.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VehicleInputs {
+    /// Ideal force along each damper's axis, pushing its mounts apart, N.
+    pub damper_force_n: [f64; 4],
+    /// Road height under each tyre above the profile, m.
+    pub road_lift_m: [f64; 4],
+    /// Vertical velocity of that road height, m/s.
+    pub road_lift_rate_m_per_s: [f64; 4],
+}
+
 /// Damper mount points (body, local point) per corner, for suspension travel.
 #[derive(Debug, Clone, Copy)]
 struct DamperMount {
@@ -490,6 +501,36 @@ impl VehicleModel {
         self.model.accelerations(zi_ddot)
     }
 
+    /// [`Self::evaluate`] with two inputs of the linearised vehicle added
+    /// (`ridegym_control::semi_active_lqr`): `inputs.damper_force_n[i]`, an ideal force (N)
+    /// along damper i's axis pushing its mounts apart (the actuator of an active suspension),
+    /// and `inputs.road_lift_m[i]` / `inputs.road_lift_rate_m_per_s[i]`, a height (m) and
+    /// vertical velocity (m/s) of the road under tyre i on top of the profile. The lift is
+    /// applied as the opposite offset of the wheel centre seen by the tyre (exact on a locally
+    /// flat road, which the tyre cannot tell from a raised one). No heap allocation.
+    pub fn evaluate_with_inputs(
+        &mut self,
+        zi: &[f64],
+        zi_dot: &[f64],
+        inputs: &VehicleInputs,
+        zi_ddot: &mut [f64],
+    ) -> Result<(), CoreError> {
+        self.model.update(zi, zi_dot)?;
+        self.apply_forces_lifted(inputs);
+        for (d, &f) in self.dampers.iter().zip(&inputs.damper_force_n) {
+            let pa = self.model.point_position(d.top.0, d.top.1);
+            let pb = self.model.point_position(d.bottom.0, d.bottom.1);
+            let l = (pb - pa).norm();
+            if l > 1e-12 && f != 0.0 {
+                let e = (pb - pa) / l;
+                self.model.apply_force(d.bottom.0, pb, e * f);
+                self.model.apply_force(d.top.0, pa, -e * f);
+            }
+        }
+        self.set_damper_coefficients()?;
+        self.model.accelerations(zi_ddot)
+    }
+
     /// Makes the four dampers continuously variable, each settled at the normalised command
     /// `u[i]` (clamped to [0, 1]) at time `time_s`, with the range and lag of the vehicle file's
     /// `semi_active_damper` tables. Without those tables: an error naming the missing one.
@@ -615,18 +656,32 @@ impl VehicleModel {
     }
 
     fn apply_forces(&mut self) {
+        self.apply_forces_lifted(&VehicleInputs::default());
+    }
+
+    fn apply_forces_lifted(&mut self, inputs: &VehicleInputs) {
         let bd = self.bodies;
         for (i, &w) in bd.wheel.iter().enumerate() {
-            let centre = self.model.body_position(w);
+            let mut centre = self.model.body_position(w);
+            let mut centre_velocity = self.model.point_velocity(w, Vec3::zeros());
+            let (lift, lift_rate) = (inputs.road_lift_m[i], inputs.road_lift_rate_m_per_s[i]);
+            // Skipped at zero so that the plain evaluation stays bit for bit.
+            if lift != 0.0 || lift_rate != 0.0 {
+                centre.z -= lift;
+                centre_velocity.z -= lift_rate;
+            }
             let rot = self.model.body_rotation(w);
             let input = TyreInput {
                 centre,
-                centre_velocity: self.model.point_velocity(w, Vec3::zeros()),
+                centre_velocity,
                 spin_axis: rot * Vec3::y(),
                 angular_velocity: self.model.angular_velocity(w),
                 slip_floor_per_newton: self.slip_floor_per_newton,
             };
-            let tf = tyre_force(&self.cfg.tyre, &self.road, &input);
+            let mut tf = tyre_force(&self.cfg.tyre, &self.road, &input);
+            if lift != 0.0 {
+                tf.point.z += lift;
+            }
             if tf.in_contact {
                 self.model.apply_force(w, tf.point, tf.force);
             }

@@ -202,8 +202,11 @@ class DampingBaseline:
 
     ``kind``: ``"passive"`` (params c_f, c_r in N s/m), ``"skyhook-on-off"`` (none),
     ``"skyhook"`` (c_sky front, rear), ``"groundhook"`` (c_gnd front, rear), ``"hybrid"``
-    (gain front, rear, alpha); ``settings``: those of the envs it drives (for the damper
-    ranges and the action layout)."""
+    (gain front, rear, alpha), ``"lqr"`` (the clipped-optimal LQR with its Kalman observer:
+    force_n, travel_m, tyre_deflection_m, the largest acceptable damper force, suspension
+    travel and tyre deflection of its cost); ``settings``: those of the envs it drives (for
+    the damper ranges and the action layout). The LQR keeps an estimate per row: pass
+    ``episode_start`` (one bool per row, as SB3 does) to ``predict`` at a reset."""
 
     def __init__(self, kind: str, params: tuple[float, ...] = (), **settings: Any) -> None:
         settings_json, fields, self._action_dim = _resolve(settings)
@@ -222,10 +225,14 @@ class DampingBaseline:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
-        """Actions for one observation or a batch (N, obs_dim), as SB3's ``predict``."""
+        """Actions for one observation or a batch (N, obs_dim), as SB3's ``predict``; rows
+        whose ``episode_start`` is true start a new episode first."""
         obs = np.ascontiguousarray(observation, dtype=np.float32)
         single = obs.ndim == 1
         batch = obs.reshape(1, -1) if single else obs
+        if episode_start is not None:
+            starts = np.atleast_1d(np.asarray(episode_start, dtype=bool))
+            self._native.reset_rows([int(i) for i in np.flatnonzero(starts)])
         out = np.zeros((batch.shape[0], self._action_dim), dtype=np.float32)
         self._native.act(batch, out)
         return (out[0] if single else out), None

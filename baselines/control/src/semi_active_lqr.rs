@@ -1,0 +1,1029 @@
+//! The clipped-optimal semi-active baseline of `ridegym/SemiActive-v0` (issue 11): an LQR on
+//! the full vehicle linearised from the simulator, a steady-state Kalman observer on the
+//! observation, and the clipping of the wanted damper force to what the damper can give
+//! (Butsuen 1989; Tseng & Hrovat 1990).
+//!
+//! # Linear model ([`LinearVehicle::linearise`])
+//! The vehicle of the episode's settings, passive dampers set to 0 N s/m (the dampers are the
+//! actuators), on a flat road at the episode's initial speed, in the state the simulation
+//! starts from (static equilibrium, rolling at the cruise torque). Its state
+//! `[z_i; z_i']` (the 16 independent coordinates and their rates) is differentiated by central
+//! differences of [`VehicleModel::evaluate_with_inputs`], the simulator's own state derivative,
+//! with the inputs `F` (the ideal force along each damper's axis, pushing its mounts apart, N)
+//! and the road height and vertical velocity under each tyre.
+//! Steps: 1e-6 (m, rad) on positions and road heights, 1e-5 (m/s, rad/s) on rates, 10 N on the
+//! forces. Central differences err by h^2 f''' / 6 and by round-off eps |f| / h: for lengths of
+//! order 0.1-1 m the two balance near h = eps^(1/3) x 0.1 m ~ 1e-6 m; the loop-closure Newton
+//! stops at |Phi| < 1e-12, a noise of 1e-12 / 1e-6 = 1e-6 relative; the forces enter linearly,
+//! so their step only has to be far above round-off.
+//!
+//! Dropped states: the chassis x, y and yaw and the four wheel-spin angles (the flat road and
+//! the forces are invariant under them: their columns are zero, and as integrators (eigenvalue
+//! 0) that no damper force reaches they would make the Riccati equation unsolvable), and the
+//! longitudinal velocities (chassis v_x and the four spin rates: the driveline holds the
+//! cruise; the damper forces, vertical, do not reach them to first order and they do not feed
+//! the vertical dynamics at constant speed). The lateral velocity and the yaw rate stay (roll
+//! couples to them through the tyres' lateral forces). What remains: 9 positions, 11 rates.
+//!
+//! Road: each tyre's road height h_i is a state, `h_i' = -omega_c h_i + w_i` with w_i white:
+//! ISO 8608's `G_d(n) ~ n^-2` is a white road velocity at constant speed, and omega_c =
+//! 2 pi 0.011 cycles/m x V is the lower end of ISO 8608's band (it keeps the road states
+//! stable, hence the Riccati equations solvable). The two-sided intensity of w is
+//! `2 pi^2 n0^2 G_d(n0) V` (m^2/s; ISO class C, n0 = 0.1 cycles/m).
+//!
+//! # LQR ([`ClippedLqr`])
+//! Cost `integral (a^2 / a_ref^2 + sum s_i^2 / s_max^2 + sum t_i^2 / t_max^2 + sum F_i^2 /
+//! F_max^2) dt` with a the chassis vertical acceleration at the CG (a = C x + D F: the force
+//! appears in it, hence the cross-weighted form), s_i the damper extensions, t_i the tyre
+//! deflections (wheel centre height above the road); a_ref = 1 m/s^2 and (F_max, s_max,
+//! t_max) the parameters (Bryson's rule). Solved by [`lqr_gain`] on the transformed problem
+//! `A - B R^-1 N^T`, `Q - N R^-1 N^T`; `K = R^-1 (B^T P + N^T)`, `F* = -K x_hat`.
+//!
+//! # Estimator
+//! A steady-state Kalman filter on the 18 measured signals of the observation (body vertical
+//! velocity and acceleration at the four top mounts, damper extensions and rates, roll and
+//! pitch rates): the gain from the dual CARE, the continuous observer
+//! `x' = A x + B F + L (y - C x - D F)` integrated exactly over each control period with the
+//! measurements and the damper forces interpolated linearly between the last two samples
+//! (first-order hold), so that the estimate at t_k uses y_k. The damper force the filter is
+//! told is what the damper gives, `-c(u_eff) L'`, with u_eff the valve lag's output tracked
+//! from the commands (the same exact first-order solution as the env's). Sensor noise (one
+//! sigma per sample): 0.005 m/s, 0.05 m/s^2, 0.5 mm, 0.005 m/s, 0.002 rad/s, chosen before any
+//! run as the float32 observation's model error, not tuned. The feedthrough of the road
+//! velocity into the accelerations (tyre damping) is left out of the filter's noise model.
+//!
+//! # Clipping
+//! Per corner, `c = F* / (-L')` where `F* L' < 0` (the damper can give F*: dissipative), else
+//! c_min; clipped to [c_min, c_max]; in rebound with a rebound/compression ratio other than 1
+//! the compression coefficient `c / ratio` is commanded ([`clipped_coefficient`]).
+
+use nalgebra::{DMatrix, DVector};
+use ridegym_core::env::SemiActiveSettings;
+use ridegym_core::env::semi_active::scale;
+use ridegym_core::iso8608::{N0_CYCLES_PER_M, RoadClass};
+use ridegym_core::road::Road;
+use ridegym_core::sim::{SimSettings, Simulation};
+use ridegym_core::vehicle::{SemiActiveDamperConfig, VehicleInputs, VehicleModel};
+
+use crate::policy::PolicyError;
+use crate::riccati::{care_residual, lqr_gain};
+use crate::semi_active::DampingPolicy;
+
+/// Finite-difference step on positions (m, rad) and road heights (m).
+const POSITION_STEP: f64 = 1e-6;
+/// Finite-difference step on rates (m/s, rad/s) and road velocities (m/s).
+const RATE_STEP: f64 = 1e-5;
+/// Finite-difference step on the damper forces, N.
+const FORCE_STEP_N: f64 = 10.0;
+/// Lower end of the ISO 8608 band, cycles/m: the road states' corner.
+const ISO_BAND_LOW_CYCLES_PER_M: f64 = 0.011;
+/// Comfort reference of the cost, m/s^2.
+const ACCEL_REF_M_PER_S2: f64 = 1.0;
+
+/// The 18 measured signals, in [`LinearVehicle::measured`]'s rows.
+pub const MEASURED: [&str; 18] = [
+    "body_vel_z_fl",
+    "body_vel_z_fr",
+    "body_vel_z_rl",
+    "body_vel_z_rr",
+    "body_accel_z_fl",
+    "body_accel_z_fr",
+    "body_accel_z_rl",
+    "body_accel_z_rr",
+    "travel_fl",
+    "travel_fr",
+    "travel_rl",
+    "travel_rr",
+    "travel_rate_fl",
+    "travel_rate_fr",
+    "travel_rate_rl",
+    "travel_rate_rr",
+    "roll_rate",
+    "pitch_rate",
+];
+/// Scales of the measured signals in the observation (its fields 0-17).
+const MEASURED_SCALE: [f64; 18] = [
+    scale::BODY_VEL_M_PER_S,
+    scale::BODY_VEL_M_PER_S,
+    scale::BODY_VEL_M_PER_S,
+    scale::BODY_VEL_M_PER_S,
+    scale::BODY_ACCEL_M_PER_S2,
+    scale::BODY_ACCEL_M_PER_S2,
+    scale::BODY_ACCEL_M_PER_S2,
+    scale::BODY_ACCEL_M_PER_S2,
+    scale::TRAVEL_M,
+    scale::TRAVEL_M,
+    scale::TRAVEL_M,
+    scale::TRAVEL_M,
+    scale::TRAVEL_RATE_M_PER_S,
+    scale::TRAVEL_RATE_M_PER_S,
+    scale::TRAVEL_RATE_M_PER_S,
+    scale::TRAVEL_RATE_M_PER_S,
+    scale::ANGULAR_RATE_RAD_PER_S,
+    scale::ANGULAR_RATE_RAD_PER_S,
+];
+/// Sensor noise, one sigma per sample, in the units of [`MEASURED`] (module docs).
+const SENSOR_SIGMA: [f64; 5] = [0.005, 0.05, 0.5e-3, 0.005, 0.002];
+/// First observation index of the damper rates.
+const OBS_TRAVEL_RATE: usize = 12;
+/// First observation index of the last commands.
+const OBS_COMMAND: usize = 19;
+
+/// Outputs of [`LinearVehicle`]: the weighted ones (CG acceleration, damper extensions, tyre
+/// deflections: 9) then the measured ones (18).
+const N_WEIGHTED: usize = 9;
+const N_OUTPUTS: usize = N_WEIGHTED + 18;
+
+/// The vehicle linearised about its operating point (module docs): `x' = A x + B F + G_h h +
+/// G_v h'` with x the kept states' deviations, F the damper forces (N), h the road heights (m);
+/// outputs `y = C x + D F + E_h h`.
+#[derive(Debug, Clone)]
+pub struct LinearVehicle {
+    /// Names of the kept states (`z[k]` / `z'[k]`, k the coordinate index).
+    pub states: Vec<String>,
+    /// State matrix (1/s, 1/s^2).
+    pub a: DMatrix<f64>,
+    /// Damper-force input (per N).
+    pub b: DMatrix<f64>,
+    /// Road-height input (per m).
+    pub g_height: DMatrix<f64>,
+    /// Road-velocity input (per m/s).
+    pub g_velocity: DMatrix<f64>,
+    /// Outputs: CG vertical acceleration (m/s^2), damper extensions (m), wheel-centre heights
+    /// above the road (m), then [`MEASURED`].
+    pub c: DMatrix<f64>,
+    /// Outputs' force feedthrough.
+    pub d: DMatrix<f64>,
+    /// Outputs' road-height feedthrough.
+    pub e_height: DMatrix<f64>,
+    /// The outputs at the operating point.
+    pub outputs_at_rest: DVector<f64>,
+    /// Largest |A[kept, dropped] x| over the dropped states (1/s^2 per unit): how much the
+    /// dropped states would feed the kept ones (a check of the reduction).
+    pub dropped_coupling: f64,
+    /// Index (into the full state [z_i; z_i']) of each kept state.
+    kept: Vec<usize>,
+    /// The operating point [z_i; z_i'] and the model at it.
+    y0: Vec<f64>,
+    vehicle: VehicleModel,
+}
+
+fn core(e: ridegym_core::CoreError) -> PolicyError {
+    PolicyError::Core(e)
+}
+
+impl LinearVehicle {
+    /// Linearises the vehicle of `settings` at its initial speed (module docs).
+    pub fn linearise(settings: &SemiActiveSettings) -> Result<Self, PolicyError> {
+        let ep = &settings.episode;
+        let mut cfg = ep.vehicle_config()?;
+        cfg.front.damper_n_s_per_m = 0.0;
+        cfg.rear.damper_n_s_per_m = 0.0;
+        let road = Road::flat(1000.0).map_err(core)?;
+        let sim_settings = SimSettings {
+            physics_step_s: ep.physics_step_s,
+            initial_speed_m_per_s: ep.initial_speed_kmh / 3.6,
+            run_in_m: 10.0,
+            integrator: ep.integrator,
+        };
+        let sim = Simulation::new(&cfg, &road, &sim_settings).map_err(core)?;
+        let vehicle = sim.vehicle().clone();
+        let y0 = sim.state().to_vec();
+        let n = vehicle.dof();
+        let model = vehicle.model();
+        let ch = vehicle.bodies().chassis;
+        let coord = |k: usize| model.independent().iter().position(|&z| z == k);
+        let spins: Vec<usize> = vehicle.spin_coords().iter().filter_map(|&k| coord(k)).collect();
+        let cx = coord(model.coord_index(ch, 0));
+        let cy = coord(model.coord_index(ch, 1));
+        let cyaw = coord(model.coord_index(ch, 5));
+        let mut kept = Vec::new();
+        let mut states = Vec::new();
+        let indep = model.independent().to_vec();
+        for i in 0..n {
+            let p = Some(i);
+            if p != cx && p != cy && p != cyaw && !spins.contains(&i) {
+                kept.push(i);
+                states.push(format!("z[{}]", indep[i]));
+            }
+        }
+        for i in 0..n {
+            if Some(i) != cx && !spins.contains(&i) {
+                kept.push(n + i);
+                states.push(format!("z'[{}]", indep[i]));
+            }
+        }
+        let mut lin = LinearVehicle {
+            states,
+            a: DMatrix::zeros(0, 0),
+            b: DMatrix::zeros(0, 0),
+            g_height: DMatrix::zeros(0, 0),
+            g_velocity: DMatrix::zeros(0, 0),
+            c: DMatrix::zeros(0, 0),
+            d: DMatrix::zeros(0, 0),
+            e_height: DMatrix::zeros(0, 0),
+            outputs_at_rest: DVector::zeros(N_OUTPUTS),
+            dropped_coupling: 0.0,
+            kept,
+            y0,
+            vehicle,
+        };
+        lin.differentiate()?;
+        Ok(lin)
+    }
+
+    /// Number of kept states.
+    pub fn n_states(&self) -> usize {
+        self.kept.len()
+    }
+
+    /// The full state derivative and the outputs at the full state `y` with `inputs`.
+    pub fn evaluate(
+        &mut self,
+        y: &[f64],
+        inputs: &VehicleInputs,
+        y_dot: &mut [f64],
+        outputs: &mut [f64],
+    ) -> Result<(), PolicyError> {
+        let n = self.vehicle.dof();
+        let vm = &mut self.vehicle;
+        y_dot[..n].copy_from_slice(&y[n..]);
+        vm.evaluate_with_inputs(&y[..n], &y[n..], inputs, &mut y_dot[n..])
+            .map_err(core)?;
+        let m = vm.model();
+        let ch = vm.bodies().chassis;
+        let wheels = vm.bodies().wheel;
+        let (vz, az) = vm.corner_body_vertical();
+        let lengths = vm.damper_lengths();
+        let rates = vm.damper_rates();
+        let w = m.angular_velocity(ch);
+        outputs[0] = m.point_acceleration(ch, vm.cg_local()).z;
+        for i in 0..4 {
+            outputs[1 + i] = lengths[i];
+            outputs[5 + i] = m.body_position(wheels[i]).z - inputs.road_lift_m[i];
+            outputs[N_WEIGHTED + i] = vz[i];
+            outputs[N_WEIGHTED + 4 + i] = az[i];
+            outputs[N_WEIGHTED + 8 + i] = lengths[i];
+            outputs[N_WEIGHTED + 12 + i] = rates[i];
+        }
+        outputs[N_WEIGHTED + 16] = w.x;
+        outputs[N_WEIGHTED + 17] = w.y;
+        Ok(())
+    }
+
+    /// The operating point [z_i; z_i'].
+    pub fn operating_point(&self) -> &[f64] {
+        &self.y0
+    }
+
+    /// Index (into the full state) of each kept state.
+    pub fn kept(&self) -> &[usize] {
+        &self.kept
+    }
+
+    fn differentiate(&mut self) -> Result<(), PolicyError> {
+        let n2 = self.y0.len();
+        let n = n2 / 2;
+        let ns = self.kept.len();
+        let mut yd_p = vec![0.0; n2];
+        let mut yd_m = vec![0.0; n2];
+        let mut o_p = vec![0.0; N_OUTPUTS];
+        let mut o_m = vec![0.0; N_OUTPUTS];
+        let mut rest = vec![0.0; N_OUTPUTS];
+        let y0 = self.y0.clone();
+        self.evaluate(&y0, &VehicleInputs::default(), &mut yd_p, &mut rest)?;
+        self.outputs_at_rest = DVector::from_vec(rest);
+        // One central-difference column: (state rows, output rows) of d/dp.
+        let mut column = |lin: &mut Self,
+                          perturb: &dyn Fn(&mut Vec<f64>, &mut VehicleInputs, f64),
+                          h: f64|
+         -> Result<(Vec<f64>, Vec<f64>), PolicyError> {
+            let mut y = y0.clone();
+            let mut u = VehicleInputs::default();
+            perturb(&mut y, &mut u, h);
+            lin.evaluate(&y, &u, &mut yd_p, &mut o_p)?;
+            let mut y = y0.clone();
+            let mut u = VehicleInputs::default();
+            perturb(&mut y, &mut u, -h);
+            lin.evaluate(&y, &u, &mut yd_m, &mut o_m)?;
+            let ds = (0..n2).map(|r| (yd_p[r] - yd_m[r]) / (2.0 * h)).collect();
+            let dout = (0..N_OUTPUTS).map(|r| (o_p[r] - o_m[r]) / (2.0 * h)).collect();
+            Ok((ds, dout))
+        };
+        let kept = self.kept.clone();
+        let mut a = DMatrix::zeros(ns, ns);
+        let mut c = DMatrix::zeros(N_OUTPUTS, ns);
+        let mut coupling: f64 = 0.0;
+        for j in 0..n2 {
+            let h = if j < n { POSITION_STEP } else { RATE_STEP };
+            let perturb = |y: &mut Vec<f64>, _: &mut VehicleInputs, d: f64| y[j] += d;
+            let (ds, dout) = column(self, &perturb, h)?;
+            match kept.iter().position(|&k| k == j) {
+                Some(col) => {
+                    for (r, &k) in kept.iter().enumerate() {
+                        a[(r, col)] = ds[k];
+                    }
+                    for r in 0..N_OUTPUTS {
+                        c[(r, col)] = dout[r];
+                    }
+                }
+                None => {
+                    // A dropped state: how much would it feed the kept accelerations?
+                    for &k in kept.iter().filter(|&&k| k >= n) {
+                        coupling = coupling.max(ds[k].abs());
+                    }
+                }
+            }
+        }
+        let mut b = DMatrix::zeros(ns, 4);
+        let mut gh = DMatrix::zeros(ns, 4);
+        let mut gv = DMatrix::zeros(ns, 4);
+        let mut d = DMatrix::zeros(N_OUTPUTS, 4);
+        let mut eh = DMatrix::zeros(N_OUTPUTS, 4);
+        for i in 0..4 {
+            let perturb = |_: &mut Vec<f64>, u: &mut VehicleInputs, x: f64| {
+                u.damper_force_n[i] += x;
+            };
+            let (ds, dout) = column(self, &perturb, FORCE_STEP_N)?;
+            for (r, &k) in kept.iter().enumerate() {
+                b[(r, i)] = ds[k];
+            }
+            d.set_column(i, &DVector::from_vec(dout));
+            let perturb = |_: &mut Vec<f64>, u: &mut VehicleInputs, x: f64| {
+                u.road_lift_m[i] += x;
+            };
+            let (ds, dout) = column(self, &perturb, POSITION_STEP)?;
+            for (r, &k) in kept.iter().enumerate() {
+                gh[(r, i)] = ds[k];
+            }
+            eh.set_column(i, &DVector::from_vec(dout));
+            let perturb = |_: &mut Vec<f64>, u: &mut VehicleInputs, x: f64| {
+                u.road_lift_rate_m_per_s[i] += x;
+            };
+            let (ds, _) = column(self, &perturb, RATE_STEP)?;
+            for (r, &k) in kept.iter().enumerate() {
+                gv[(r, i)] = ds[k];
+            }
+        }
+        self.a = a;
+        self.b = b;
+        self.g_height = gh;
+        self.g_velocity = gv;
+        self.c = c;
+        self.d = d;
+        self.e_height = eh;
+        self.dropped_coupling = coupling;
+        Ok(())
+    }
+
+    /// The road-augmented model (module docs) at speed `v` (m/s): state `[x; h]`,
+    /// `(A, B, G_w, C, D)` with `G_w` the white road velocity's input.
+    pub fn with_road_states(&self, v: f64) -> AugmentedModel {
+        let ns = self.n_states();
+        let na = ns + 4;
+        let omega_c = 2.0 * std::f64::consts::PI * ISO_BAND_LOW_CYCLES_PER_M * v.max(0.1);
+        let mut a = DMatrix::zeros(na, na);
+        a.view_mut((0, 0), (ns, ns)).copy_from(&self.a);
+        a.view_mut((0, ns), (ns, 4))
+            .copy_from(&(&self.g_height - &self.g_velocity * omega_c));
+        for i in 0..4 {
+            a[(ns + i, ns + i)] = -omega_c;
+        }
+        let mut b = DMatrix::zeros(na, 4);
+        b.view_mut((0, 0), (ns, 4)).copy_from(&self.b);
+        let mut g = DMatrix::zeros(na, 4);
+        g.view_mut((0, 0), (ns, 4)).copy_from(&self.g_velocity);
+        for i in 0..4 {
+            g[(ns + i, i)] = 1.0;
+        }
+        let mut c = DMatrix::zeros(N_OUTPUTS, na);
+        c.view_mut((0, 0), (N_OUTPUTS, ns)).copy_from(&self.c);
+        // (The outputs' road-velocity feedthrough is left out: module docs.)
+        c.view_mut((0, ns), (N_OUTPUTS, 4)).copy_from(&self.e_height);
+        AugmentedModel {
+            a,
+            b,
+            g,
+            c,
+            d: self.d.clone(),
+        }
+    }
+
+/// The road-augmented linear model: `x' = A x + B F + G w`, `y = C x + D F`.
+#[derive(Debug, Clone)]
+pub struct AugmentedModel {
+    /// State matrix.
+    pub a: DMatrix<f64>,
+    /// Damper-force input, per N.
+    pub b: DMatrix<f64>,
+    /// Road-velocity noise input, per m/s.
+    pub g: DMatrix<f64>,
+    /// Outputs (weighted 9, then measured 18).
+    pub c: DMatrix<f64>,
+    /// Force feedthrough.
+    pub d: DMatrix<f64>,
+}
+
+/// The LQR weights as the largest acceptable values (Bryson's rule, module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LqrLimits {
+    /// Damper force F_max, N, in [10, 1e5].
+    pub force_n: f64,
+    /// Damper extension s_max, m, in [1e-3, 1].
+    pub travel_m: f64,
+    /// Tyre deflection t_max, m, in [1e-4, 1].
+    pub tyre_deflection_m: f64,
+}
+
+/// Allowed range of [`LqrLimits::force_n`], N.
+pub const FORCE_RANGE_N: [f64; 2] = [10.0, 1e5];
+/// Allowed range of [`LqrLimits::travel_m`], m.
+pub const TRAVEL_RANGE_M: [f64; 2] = [1e-3, 1.0];
+/// Allowed range of [`LqrLimits::tyre_deflection_m`], m.
+pub const TYRE_DEFLECTION_RANGE_M: [f64; 2] = [1e-4, 1.0];
+
+impl LqrLimits {
+    /// Checked limits; a bad one is refused naming its key, value and range.
+    pub fn new(force_n: f64, travel_m: f64, tyre_deflection_m: f64) -> Result<Self, PolicyError> {
+        for (name, v, r) in [
+            ("force_n", force_n, FORCE_RANGE_N),
+            ("travel_m", travel_m, TRAVEL_RANGE_M),
+            ("tyre_deflection_m", tyre_deflection_m, TYRE_DEFLECTION_RANGE_M),
+        ] {
+            if !(v.is_finite() && (r[0]..=r[1]).contains(&v)) {
+                return Err(PolicyError::Invalid {
+                    name: name.into(),
+                    value: v.to_string(),
+                    allowed: format!("a number in [{}, {}]", r[0], r[1]),
+                });
+            }
+        }
+        Ok(LqrLimits {
+            force_n,
+            travel_m,
+            tyre_deflection_m,
+        })
+    }
+}
+
+/// The design: gain, observer and what was checked.
+#[derive(Debug, Clone)]
+pub struct LqrDesignReport {
+    /// Feedback gain K (4 x states), `F* = -K x`.
+    pub k: DMatrix<f64>,
+    /// Observer gain L (states x 18).
+    pub l: DMatrix<f64>,
+    /// Relative CARE residual ||res|| / ||Q|| of the regulator's Riccati equation.
+    pub care_residual: f64,
+    /// Relative residual of the filter's (dual) Riccati equation.
+    pub filter_residual: f64,
+    /// Largest real part of the closed-loop regulator's eigenvalues, 1/s.
+    pub slowest_regulator_pole: f64,
+}
+
+fn riccati_err(e: crate::riccati::RiccatiError) -> PolicyError {
+    PolicyError::Invalid {
+        name: "lqr".into(),
+        value: e.to_string(),
+        allowed: "a solvable Riccati equation".into(),
+    }
+}
+
+/// Designs the regulator and the filter for `m` with `limits` at speed `v` (m/s).
+pub fn design(
+    m: &AugmentedModel,
+    limits: &LqrLimits,
+    v: f64,
+    period_s: f64,
+) -> Result<LqrDesignReport, PolicyError> {
+    // Weighted outputs.
+    let cw = m.c.rows(0, N_WEIGHTED).into_owned();
+    let dw = m.d.rows(0, N_WEIGHTED).into_owned();
+    let mut wdiag = DVector::zeros(N_WEIGHTED);
+    wdiag[0] = 1.0 / ACCEL_REF_M_PER_S2.powi(2);
+    for i in 0..4 {
+        wdiag[1 + i] = 1.0 / limits.travel_m.powi(2);
+        wdiag[5 + i] = 1.0 / limits.tyre_deflection_m.powi(2);
+    }
+    let w = DMatrix::from_diagonal(&wdiag);
+    let q = cw.transpose() * &w * &cw;
+    let nq = cw.transpose() * &w * &dw;
+    let r = DMatrix::identity(4, 4) / limits.force_n.powi(2) + dw.transpose() * &w * &dw;
+    let r = (&r + r.transpose()) * 0.5;
+    let r_inv = r.clone().try_inverse().ok_or_else(|| PolicyError::Invalid {
+        name: "force_n".into(),
+        value: limits.force_n.to_string(),
+        allowed: "a weight that leaves R invertible".into(),
+    })?;
+    let a_t = &m.a - &m.b * &r_inv * nq.transpose();
+    let q_t = &q - &nq * &r_inv * nq.transpose();
+    let q_t = (&q_t + q_t.transpose()) * 0.5;
+    let lqr = lqr_gain(&a_t, &m.b, &q_t, &r).map_err(riccati_err)?;
+    let res = care_residual(&a_t, &m.b, &q_t, &r, &lqr.p)
+        .map(|x| x.norm() / q_t.norm().max(f64::MIN_POSITIVE))
+        .unwrap_or(f64::INFINITY);
+    let k = &r_inv * (m.b.transpose() * &lqr.p + nq.transpose());
+    let slowest = lqr
+        .closed_loop_eigenvalues
+        .iter()
+        .map(|z| z.re)
+        .fold(f64::NEG_INFINITY, f64::max);
+
+    // Filter: the road velocity's intensity (ISO class C at v); a sensor noise of variance
+    // sigma^2 per sample of period T is a continuous intensity sigma^2 T.
+    let g0 = RoadClass::C.gd_n0_m3();
+    let intensity = 2.0 * std::f64::consts::PI.powi(2) * N0_CYCLES_PER_M.powi(2) * g0 * v.max(0.1);
+    let qn = &m.g * &m.g.transpose() * intensity;
+    let qn = (&qn + qn.transpose()) * 0.5;
+    let cm = m.c.rows(N_WEIGHTED, 18).into_owned();
+    let mut vdiag = DVector::zeros(18);
+    for i in 0..18 {
+        let group = if i < 16 { i / 4 } else { 4 };
+        vdiag[i] = SENSOR_SIGMA[group].powi(2) * period_s;
+    }
+    let vn = DMatrix::from_diagonal(&vdiag);
+    let filt = lqr_gain(&m.a.transpose(), &cm.transpose(), &qn, &vn).map_err(riccati_err)?;
+    let fres = care_residual(&m.a.transpose(), &cm.transpose(), &qn, &vn, &filt.p)
+        .map(|x| x.norm() / qn.norm().max(f64::MIN_POSITIVE))
+        .unwrap_or(f64::INFINITY);
+    Ok(LqrDesignReport {
+        k,
+        l: filt.k.transpose(),
+        care_residual: res,
+        filter_residual: fres,
+        slowest_regulator_pole: slowest,
+    })
+}
+
+/// The clipped-optimal coefficient (N s/m) of one damper: `F* / (-L')` where `F* L' < 0`, else
+/// c_min, clipped to [c_min, c_max]; `f_star` the wanted force (N, pushing the mounts apart),
+/// `rate` the damper's extension rate L' (m/s).
+pub fn clipped_coefficient(range: &SemiActiveDamperConfig, f_star: f64, rate: f64) -> f64 {
+    let (lo, hi) = (range.c_min_n_s_per_m, range.c_max_n_s_per_m);
+    if f_star * rate < 0.0 {
+        (-f_star / rate).clamp(lo, hi)
+    } else {
+        lo
+    }
+}
+
+/// The normalised command of [`clipped_coefficient`]: in rebound the compression coefficient
+/// that gives it (`c / rebound_to_compression`).
+pub fn clipped_command(range: &SemiActiveDamperConfig, f_star: f64, rate: f64) -> f64 {
+    let c = clipped_coefficient(range, f_star, rate);
+    let c_comp = if rate > 0.0 {
+        c / range.rebound_to_compression
+    } else {
+        c
+    };
+    range.command_of(c_comp)
+}
+
+/// The clipped-optimal LQR as a [`DampingPolicy`] (kind `"lqr"`).
+#[derive(Debug, Clone)]
+pub struct ClippedLqr {
+    /// The weights.
+    pub limits: LqrLimits,
+    run: Option<Running>,
+}
+
+/// The designed controller of the running episode's settings.
+#[derive(Debug, Clone)]
+struct Running {
+    settings: SemiActiveSettings,
+    ranges: [SemiActiveDamperConfig; 4],
+    report: LqrDesignReport,
+    /// Observer transition over one control period, and the first-order-hold inputs of the
+    /// previous and the current sample ([F; y]).
+    phi: DMatrix<f64>,
+    gamma_prev: DMatrix<f64>,
+    gamma_now: DMatrix<f64>,
+    /// Measured outputs at the operating point.
+    y_rest: DVector<f64>,
+    /// Valve lag factor exp(-T / tau) per corner.
+    lag_factor: [f64; 4],
+    // Episode state.
+    x_hat: DVector<f64>,
+    x_next: DVector<f64>,
+    input_prev: DVector<f64>,
+    input_now: DVector<f64>,
+    f_star: DVector<f64>,
+    u_eff: [f64; 4],
+    started: bool,
+}
+
+impl ClippedLqr {
+    /// A clipped LQR with `limits`.
+    pub fn new(limits: LqrLimits) -> Self {
+        ClippedLqr { limits, run: None }
+    }
+
+    /// The design of the running episode (after a reset).
+    pub fn report(&self) -> Option<&LqrDesignReport> {
+        self.run.as_ref().map(|r| &r.report)
+    }
+
+    fn build(&self, settings: &SemiActiveSettings) -> Result<Running, PolicyError> {
+        let lin = LinearVehicle::linearise(settings)?;
+        let v = settings.episode.initial_speed_kmh / 3.6;
+        let m = lin.with_road_states(v);
+        let t = settings.episode.control_period_s;
+        let report = design(&m, &self.limits, v, t)?;
+        let na = m.a.nrows();
+        let cm = m.c.rows(N_WEIGHTED, 18).into_owned();
+        let dm = m.d.rows(N_WEIGHTED, 18).into_owned();
+        let l = &report.l;
+        // Observer x' = (A - L C) x + [B - L D, L] [F; y]; first-order hold over T.
+        let mo = &m.a - l * &cm;
+        let mut no = DMatrix::zeros(na, 22);
+        no.view_mut((0, 0), (na, 4)).copy_from(&(&m.b - l * &dm));
+        no.view_mut((0, 4), (na, 18)).copy_from(l);
+        let big = na + 44;
+        let mut e = DMatrix::zeros(big, big);
+        e.view_mut((0, 0), (na, na)).copy_from(&(&mo * t));
+        e.view_mut((0, na), (na, 22)).copy_from(&(&no * t));
+        e.view_mut((na, na + 22), (22, 22))
+            .copy_from(&DMatrix::identity(22, 22));
+        let ex = e.exp();
+        let phi = ex.view((0, 0), (na, na)).into_owned();
+        let f12 = ex.view((0, na), (na, 22)).into_owned();
+        let f13 = ex.view((0, na + 22), (na, 22)).into_owned();
+        let ranges = crate::semi_active::ranges(settings)?;
+        let lag_factor = ranges.map(|r| {
+            if r.lag_time_constant_s > 0.0 {
+                (-t / r.lag_time_constant_s).exp()
+            } else {
+                0.0
+            }
+        });
+        let y_rest = lin.outputs_at_rest.rows(N_WEIGHTED, 18).into_owned();
+        Ok(Running {
+            settings: settings.clone(),
+            ranges,
+            report,
+            phi,
+            gamma_prev: &f12 - &f13,
+            gamma_now: f13,
+            y_rest,
+            lag_factor,
+            x_hat: DVector::zeros(na),
+            x_next: DVector::zeros(na),
+            input_prev: DVector::zeros(22),
+            input_now: DVector::zeros(22),
+            f_star: DVector::zeros(4),
+            u_eff: [0.0; 4],
+            started: false,
+        })
+    }
+}
+
+impl DampingPolicy for ClippedLqr {
+    fn name(&self) -> String {
+        format!(
+            "lqr(F={:.0},s={:.3},t={:.4})",
+            self.limits.force_n, self.limits.travel_m, self.limits.tyre_deflection_m
+        )
+    }
+
+    fn reset(&mut self, settings: &SemiActiveSettings) -> Result<(), PolicyError> {
+        // The design depends on the settings only: redo it when they change.
+        let same = self.run.as_ref().is_some_and(|r| &r.settings == settings);
+        if !same {
+            self.run = Some(self.build(settings)?);
+        }
+        if let Some(r) = &mut self.run {
+            r.x_hat.fill(0.0);
+            r.started = false;
+        }
+        Ok(())
+    }
+
+    fn act(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), PolicyError> {
+        let Some(r) = &mut self.run else {
+            return Err(PolicyError::Invalid {
+                name: "policy".into(),
+                value: "not reset".into(),
+                allowed: "reset(settings) before act".into(),
+            });
+        };
+        crate::semi_active::check_observation(obs)?;
+        // The valve lag's output now, from the command the env applied over the last period
+        // (the observation's `damping_command_*`; an episode starts settled at it).
+        for i in 0..4 {
+            let u = f64::from(obs[OBS_COMMAND + i]);
+            r.u_eff[i] = if r.started {
+                u + (r.u_eff[i] - u) * r.lag_factor[i]
+            } else {
+                u
+            };
+        }
+        // [F; y]: the force the dampers give now, the measured deviations.
+        for i in 0..4 {
+            let rate = f64::from(obs[OBS_TRAVEL_RATE + i]) * scale::TRAVEL_RATE_M_PER_S;
+            r.input_now[i] = -r.ranges[i].coefficient(r.u_eff[i], rate) * rate;
+        }
+        for j in 0..18 {
+            r.input_now[4 + j] = f64::from(obs[j]) * MEASURED_SCALE[j] - r.y_rest[j];
+        }
+        if r.started {
+            r.x_next.gemv(1.0, &r.phi, &r.x_hat, 0.0);
+            r.x_next.gemv(1.0, &r.gamma_prev, &r.input_prev, 1.0);
+            r.x_next.gemv(1.0, &r.gamma_now, &r.input_now, 1.0);
+            std::mem::swap(&mut r.x_hat, &mut r.x_next);
+        }
+        r.started = true;
+        r.input_prev.copy_from(&r.input_now);
+        r.f_star.gemv(-1.0, &r.report.k, &r.x_hat, 0.0);
+        let mut u = [0.0; 4];
+        for i in 0..4 {
+            let rate = f64::from(obs[OBS_TRAVEL_RATE + i]) * scale::TRAVEL_RATE_M_PER_S;
+            u[i] = clipped_command(&r.ranges[i], r.f_star[i], rate);
+        }
+        crate::semi_active::write_action(&r.settings, u, action);
+        Ok(())
+    }
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::semi_active::run_damping_episode;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use ridegym_core::env::SemiActiveEnv;
+
+    /// RK4 of `f` from `y` over `steps` steps of `h` (s).
+    fn rk4(
+        y: &mut [f64],
+        h: f64,
+        steps: usize,
+        f: &mut dyn FnMut(f64, &[f64], &mut [f64]),
+        record: &mut dyn FnMut(usize, &[f64]),
+    ) {
+        let n = y.len();
+        let (mut k1, mut k2, mut k3, mut k4, mut ys) = (
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+        );
+        for s in 0..steps {
+            let t = s as f64 * h;
+            f(t, y, &mut k1);
+            for i in 0..n {
+                ys[i] = y[i] + 0.5 * h * k1[i];
+            }
+            f(t + 0.5 * h, &ys, &mut k2);
+            for i in 0..n {
+                ys[i] = y[i] + 0.5 * h * k2[i];
+            }
+            f(t + 0.5 * h, &ys, &mut k3);
+            for i in 0..n {
+                ys[i] = y[i] + h * k3[i];
+            }
+            f(t + h, &ys, &mut k4);
+            for i in 0..n {
+                y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+            record(s + 1, y);
+        }
+    }
+
+    const PULSE_S: f64 = 0.05;
+    const H: f64 = 1e-3;
+    const STEPS: usize = 1000;
+
+    fn pulse(t: f64, amplitude: f64) -> f64 {
+        if t < PULSE_S - 1e-9 { amplitude } else { 0.0 }
+    }
+
+    /// The outputs compared: CG vertical acceleration, damper extensions, body vertical
+    /// velocities at the mounts, roll and pitch rates.
+    const COMPARED: [usize; 11] = [0, 1, 2, 3, 4, 9, 10, 11, 12, 25, 26];
+
+    /// The nonlinear response of the outputs (perturbed minus unperturbed run) to a force
+    /// pulse of `amplitude` N on damper `corner`, at every step.
+    fn nonlinear_response(lin: &mut LinearVehicle, corner: usize, amplitude: f64) -> Vec<Vec<f64>> {
+        let mut runs = Vec::new();
+        for amp in [0.0, amplitude] {
+            let mut y = lin.operating_point().to_vec();
+            let mut states = vec![y.clone()];
+            let mut out = vec![0.0; N_OUTPUTS];
+            let lin_ref = &mut *lin;
+            rk4(
+                &mut y,
+                H,
+                STEPS,
+                &mut |t, y, dy| {
+                    let mut u = VehicleInputs::default();
+                    u.damper_force_n[corner] = pulse(t, amp);
+                    lin_ref.evaluate(y, &u, dy, &mut out).unwrap();
+                },
+                &mut |_, y| states.push(y.to_vec()),
+            );
+            let mut dy = vec![0.0; y.len()];
+            let outputs: Vec<Vec<f64>> = states
+                .iter()
+                .enumerate()
+                .map(|(s, y)| {
+                    let mut u = VehicleInputs::default();
+                    u.damper_force_n[corner] = pulse(s as f64 * H, amp);
+                    lin.evaluate(y, &u, &mut dy, &mut out).unwrap();
+                    COMPARED.iter().map(|&k| out[k]).collect()
+                })
+                .collect();
+            runs.push(outputs);
+        }
+        runs[1]
+            .iter()
+            .zip(&runs[0])
+            .map(|(p, z)| p.iter().zip(z).map(|(a, b)| a - b).collect())
+            .collect()
+    }
+
+    fn linear_response(lin: &LinearVehicle, corner: usize, amplitude: f64) -> Vec<Vec<f64>> {
+        let ns = lin.n_states();
+        let mut x = vec![0.0; ns];
+        let mut states = vec![x.clone()];
+        let (a, b) = (&lin.a, &lin.b);
+        rk4(
+            &mut x,
+            H,
+            STEPS,
+            &mut |t, x, dx| {
+                let f = pulse(t, amplitude);
+                for r in 0..ns {
+                    let mut s = b[(r, corner)] * f;
+                    for c in 0..ns {
+                        s += a[(r, c)] * x[c];
+                    }
+                    dx[r] = s;
+                }
+            },
+            &mut |_, x| states.push(x.to_vec()),
+        );
+        states
+            .iter()
+            .enumerate()
+            .map(|(s, x)| {
+                let f = pulse(s as f64 * H, amplitude);
+                COMPARED
+                    .iter()
+                    .map(|&k| {
+                        let mut v = lin.d[(k, corner)] * f;
+                        for c in 0..ns {
+                            v += lin.c[(k, c)] * x[c];
+                        }
+                        v
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Largest |nonlinear - linear| over the trajectory relative to the largest |linear|,
+    /// maximised over the compared outputs.
+    fn relative_error(nl: &[Vec<f64>], li: &[Vec<f64>]) -> f64 {
+        (0..COMPARED.len())
+            .map(|j| {
+                let peak = li.iter().map(|x| x[j].abs()).fold(0.0, f64::max);
+                let err = nl
+                    .iter()
+                    .zip(li)
+                    .map(|(a, b)| (a[j] - b[j]).abs())
+                    .fold(0.0, f64::max);
+                err / peak
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// The linear model's response to a small damper-force pulse (FL and RR, 50 ms) against
+    /// the nonlinear simulator's (its state derivative integrated by the same RK4, minus the
+    /// unperturbed run), over 1 s. A 200 N pulse moves the corner by millimetres, so the
+    /// geometric nonlinearity (travel / arm length) is of order 1 %; the reduction's dropped
+    /// states add what they feed back. The error must be below 2 %, and halving the pulse must
+    /// reduce it about fourfold (between 3x and 5x): the residual is the second-order term, not
+    /// a wrong first-order model.
+    #[test]
+    fn linear_response_to_a_damper_force_pulse_matches_the_nonlinear_one() {
+        let mut lin = LinearVehicle::linearise(&SemiActiveSettings::default()).unwrap();
+        for corner in [0, 3] {
+            let e_big = relative_error(
+                &nonlinear_response(&mut lin, corner, 400.0),
+                &linear_response(&lin, corner, 400.0),
+            );
+            let e_small = relative_error(
+                &nonlinear_response(&mut lin, corner, 200.0),
+                &linear_response(&lin, corner, 200.0),
+            );
+            eprintln!("corner {corner}: relative error {e_big:.3e} (400 N), {e_small:.3e} (200 N)");
+            assert!(e_small < 0.02, "corner {corner}: {e_small}");
+            let ratio = e_big / e_small;
+            assert!((3.0..5.0).contains(&ratio), "corner {corner}: ratio {ratio}");
+        }
+    }
+
+    #[test]
+    fn the_riccati_equations_are_solved_and_the_loops_stable() {
+        let s = SemiActiveSettings::default();
+        let lin = LinearVehicle::linearise(&s).unwrap();
+        let v = s.episode.initial_speed_kmh / 3.6;
+        let m = lin.with_road_states(v);
+        let limits = LqrLimits::new(2000.0, 0.05, 0.002).unwrap();
+        let rep = design(&m, &limits, v, s.episode.control_period_s).unwrap();
+        eprintln!(
+            "states {}, CARE residual {:.2e}, filter residual {:.2e}, slowest pole {:.3}, \
+             dropped coupling {:.2e}",
+            lin.n_states(),
+            rep.care_residual,
+            rep.filter_residual,
+            rep.slowest_regulator_pole,
+            lin.dropped_coupling
+        );
+        assert!(rep.care_residual < 1e-8, "{}", rep.care_residual);
+        assert!(rep.filter_residual < 1e-8, "{}", rep.filter_residual);
+        assert!(rep.slowest_regulator_pole < 0.0);
+        assert_eq!(rep.k.shape(), (4, m.a.nrows()));
+    }
+
+    /// Dissipativity of the clipped law: never outside [c_min, c_max], c_min whenever
+    /// F* L' >= 0, and the wanted force exactly where it lies in the range.
+    #[test]
+    fn the_clipped_law_is_dissipative_and_stays_in_the_range() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..10_000 {
+            let c_min = rng.random_range(100.0..3000.0);
+            let range = SemiActiveDamperConfig {
+                c_min_n_s_per_m: c_min,
+                c_max_n_s_per_m: c_min * rng.random_range(1.0..15.0),
+                rebound_to_compression: rng.random_range(0.5..2.0),
+                lag_time_constant_s: 0.015,
+            };
+            let f = rng.random_range(-5000.0..5000.0);
+            let rate = if rng.random_bool(0.05) {
+                0.0
+            } else {
+                rng.random_range(-1.0..1.0)
+            };
+            let c = clipped_coefficient(&range, f, rate);
+            assert!((range.c_min_n_s_per_m..=range.c_max_n_s_per_m).contains(&c));
+            if f * rate >= 0.0 {
+                assert_eq!(c, range.c_min_n_s_per_m);
+            } else if c > range.c_min_n_s_per_m && c < range.c_max_n_s_per_m {
+                assert!((-c * rate - f).abs() <= 1e-9 * f.abs());
+            }
+            let u = clipped_command(&range, f, rate);
+            assert!((0.0..=1.0).contains(&u));
+            // The valve then gives c (compression) or ratio x the commanded one (rebound).
+            let given = range.coefficient(u, rate);
+            let want = if rate > 0.0 {
+                c.clamp(
+                    range.c_min_n_s_per_m * range.rebound_to_compression,
+                    range.c_max_n_s_per_m * range.rebound_to_compression,
+                )
+            } else {
+                c
+            };
+            assert!((given - want).abs() <= 1e-9 * want, "{given} {want}");
+        }
+    }
+
+    fn short() -> SemiActiveSettings {
+        let mut s = SemiActiveSettings::default();
+        s.episode.road_length_m = 30.0;
+        s.episode.road_seed = Some(5);
+        s
+    }
+
+    #[test]
+    fn episodes_are_deterministic_and_a_reset_policy_repeats_a_fresh_one() {
+        let s = short();
+        let limits = LqrLimits::new(2000.0, 0.05, 0.002).unwrap();
+        let mut reused = ClippedLqr::new(limits);
+        let mut returns = Vec::new();
+        for _ in 0..2 {
+            let mut env = SemiActiveEnv::new(s.clone(), 5).unwrap();
+            let e = run_damping_episode(&mut env, &mut reused, None).unwrap();
+            returns.push(e.episode_return);
+        }
+        let mut env = SemiActiveEnv::new(s.clone(), 5).unwrap();
+        let mut fresh = ClippedLqr::new(limits);
+        returns.push(run_damping_episode(&mut env, &mut fresh, None).unwrap().episode_return);
+        assert!(returns[0].is_finite() && returns[0] < 0.0);
+        assert_eq!(returns[0].to_bits(), returns[1].to_bits());
+        assert_eq!(returns[0].to_bits(), returns[2].to_bits());
+    }
+
+    #[test]
+    fn bad_limits_name_the_key_value_and_range() {
+        let e = LqrLimits::new(2000.0, 0.0, 0.002).unwrap_err().to_string();
+        assert!(e.contains("travel_m") && e.contains('0') && e.contains("[0.001, 1]"), "{e}");
+        let e = LqrLimits::new(f64::NAN, 0.05, 0.002).unwrap_err().to_string();
+        assert!(e.contains("force_n") && e.contains("NaN"), "{e}");
+        let mut p = ClippedLqr::new(LqrLimits::new(2000.0, 0.05, 0.002).unwrap());
+        let e = p.act(&[0.0; 23], &mut [0.0; 4]).unwrap_err().to_string();
+        assert!(e.contains("reset"), "{e}");
+    }
+}
