@@ -75,6 +75,8 @@ const POSITION_STEP: f64 = 1e-6;
 const RATE_STEP: f64 = 1e-5;
 /// Finite-difference step on the damper forces, N.
 const FORCE_STEP_N: f64 = 10.0;
+/// Settling time of the cruise equilibrium, s (the passive body modes decay in ~1 s).
+const SETTLE_S: f64 = 4.0;
 /// Lower end of the ISO 8608 band, cycles/m: the road states' corner.
 const ISO_BAND_LOW_CYCLES_PER_M: f64 = 0.011;
 /// Comfort reference of the cost, m/s^2.
@@ -163,6 +165,9 @@ pub struct LinearVehicle {
     pub dropped_coupling: f64,
     /// Index (into the full state [z_i; z_i']) of each kept state.
     kept: Vec<usize>,
+    /// Full-state indices of the chassis yaw angle and lateral velocity, and the kept index of
+    /// the yaw rate (the sideslip form, module docs).
+    yaw: Option<(usize, usize, usize)>,
     /// The operating point [z_i; z_i'] and the model at it.
     y0: Vec<f64>,
     vehicle: VehicleModel,
@@ -176,9 +181,7 @@ impl LinearVehicle {
     /// Linearises the vehicle of `settings` at its initial speed (module docs).
     pub fn linearise(settings: &SemiActiveSettings) -> Result<Self, PolicyError> {
         let ep = &settings.episode;
-        let mut cfg = ep.vehicle_config()?;
-        cfg.front.damper_n_s_per_m = 0.0;
-        cfg.rear.damper_n_s_per_m = 0.0;
+        let passive = ep.vehicle_config()?;
         let road = Road::flat(1000.0).map_err(core)?;
         let sim_settings = SimSettings {
             physics_step_s: ep.physics_step_s,
@@ -186,9 +189,20 @@ impl LinearVehicle {
             run_in_m: 10.0,
             integrator: ep.integrator,
         };
+        // The cruise equilibrium: the start state (static at rest, set rolling) settled with
+        // the passive dampers, so that the unperturbed linear and nonlinear motions both stay
+        // at rest (a drifting operating point would leave a first-order error).
+        let mut settle = Simulation::new(&passive, &road, &sim_settings).map_err(core)?;
+        let steps = (SETTLE_S / ep.physics_step_s).round() as usize;
+        for _ in 0..steps {
+            settle.step(0.0).map_err(core)?;
+        }
+        let mut cfg = passive;
+        cfg.front.damper_n_s_per_m = 0.0;
+        cfg.rear.damper_n_s_per_m = 0.0;
         let sim = Simulation::new(&cfg, &road, &sim_settings).map_err(core)?;
         let vehicle = sim.vehicle().clone();
-        let y0 = sim.state().to_vec();
+        let y0 = settle.state().to_vec();
         let n = vehicle.dof();
         let model = vehicle.model();
         let ch = vehicle.bodies().chassis;
@@ -207,13 +221,20 @@ impl LinearVehicle {
                 states.push(format!("z[{}]", indep[i]));
             }
         }
-        for i in 0..n {
-            if Some(i) != cx && !spins.contains(&i) {
-                kept.push(n + i);
-                states.push(format!("z'[{}]", indep[i]));
-            }
+        // Every rate stays (module docs: the longitudinal ones feed the vertical motion).
+        for (i, z) in indep.iter().enumerate() {
+            kept.push(n + i);
+            states.push(format!("z'[{z}]"));
         }
+        let yaw = match (cy, cyaw) {
+            (Some(y), Some(psi)) => kept
+                .iter()
+                .position(|&k| k == n + psi)
+                .map(|rate| (psi, n + y, rate)),
+            _ => None,
+        };
         let mut lin = LinearVehicle {
+            yaw,
             states,
             a: DMatrix::zeros(0, 0),
             b: DMatrix::zeros(0, 0),
@@ -230,6 +251,18 @@ impl LinearVehicle {
         };
         lin.differentiate()?;
         Ok(lin)
+    }
+
+    /// The forward speed of the operating point, m/s.
+    pub fn speed(&self) -> f64 {
+        let n = self.y0.len() / 2;
+        self.vehicle
+            .model()
+            .independent()
+            .iter()
+            .position(|&k| k == self.vehicle.model().coord_index(self.vehicle.bodies().chassis, 0))
+            .map(|i| self.y0[n + i])
+            .unwrap_or(0.0)
     }
 
     /// Number of kept states.
@@ -311,12 +344,20 @@ impl LinearVehicle {
             Ok((ds, dout))
         };
         let kept = self.kept.clone();
+        let speed = self.speed();
         let mut a = DMatrix::zeros(ns, ns);
         let mut c = DMatrix::zeros(N_OUTPUTS, ns);
         let mut coupling: f64 = 0.0;
         for j in 0..n2 {
             let h = if j < n { POSITION_STEP } else { RATE_STEP };
-            let perturb = |y: &mut Vec<f64>, _: &mut VehicleInputs, d: f64| y[j] += d;
+            // A yaw turns the velocity with it: the rigid rotation the flat road cannot see.
+            let turn = self.yaw.filter(|&(psi, _, _)| psi == j).map(|(_, vy, _)| vy);
+            let perturb = |y: &mut Vec<f64>, _: &mut VehicleInputs, d: f64| {
+                y[j] += d;
+                if let Some(vy) = turn {
+                    y[vy] += speed * d;
+                }
+            };
             let (ds, dout) = column(self, &perturb, h)?;
             match kept.iter().position(|&k| k == j) {
                 Some(col) => {
@@ -365,6 +406,13 @@ impl LinearVehicle {
                 gv[(r, i)] = ds[k];
             }
         }
+        if let Some((_, vy, rate)) = self.yaw {
+            // The kept lateral velocity is the sideslip one, v_y - V psi: its rate loses
+            // V psi'.
+            if let Some(row) = kept.iter().position(|&k| k == vy) {
+                a[(row, rate)] -= speed;
+            }
+        }
         self.a = a;
         self.b = b;
         self.g_height = gh;
@@ -408,6 +456,7 @@ impl LinearVehicle {
             d: self.d.clone(),
         }
     }
+}
 
 /// The road-augmented linear model: `x' = A x + B F + G w`, `y = C x + D F`.
 #[derive(Debug, Clone)]
@@ -506,23 +555,29 @@ pub fn design(
         wdiag[5 + i] = 1.0 / limits.tyre_deflection_m.powi(2);
     }
     let w = DMatrix::from_diagonal(&wdiag);
+    // In the force unit F_max (u = F / F_max): B of order one, so that the rank tests of the
+    // Riccati solver compare like with like (B per newton is ~1e-4 against ||A|| ~ 1e5).
+    let f_max = limits.force_n;
+    let b = &m.b * f_max;
+    let dw = dw * f_max;
     let q = cw.transpose() * &w * &cw;
     let nq = cw.transpose() * &w * &dw;
-    let r = DMatrix::identity(4, 4) / limits.force_n.powi(2) + dw.transpose() * &w * &dw;
+    let r = DMatrix::identity(4, 4) + dw.transpose() * &w * &dw;
     let r = (&r + r.transpose()) * 0.5;
     let r_inv = r.clone().try_inverse().ok_or_else(|| PolicyError::Invalid {
         name: "force_n".into(),
         value: limits.force_n.to_string(),
         allowed: "a weight that leaves R invertible".into(),
     })?;
-    let a_t = &m.a - &m.b * &r_inv * nq.transpose();
+    let a_t = &m.a - &b * &r_inv * nq.transpose();
     let q_t = &q - &nq * &r_inv * nq.transpose();
     let q_t = (&q_t + q_t.transpose()) * 0.5;
-    let lqr = lqr_gain(&a_t, &m.b, &q_t, &r).map_err(riccati_err)?;
-    let res = care_residual(&a_t, &m.b, &q_t, &r, &lqr.p)
+    let lqr = lqr_gain(&a_t, &b, &q_t, &r).map_err(riccati_err)?;
+    let res = care_residual(&a_t, &b, &q_t, &r, &lqr.p)
         .map(|x| x.norm() / q_t.norm().max(f64::MIN_POSITIVE))
         .unwrap_or(f64::INFINITY);
-    let k = &r_inv * (m.b.transpose() * &lqr.p + nq.transpose());
+    // Back to newtons: F* = -K x.
+    let k = &r_inv * (b.transpose() * &lqr.p + nq.transpose()) * f_max;
     let slowest = lqr
         .closed_loop_eigenvalues
         .iter()
@@ -902,10 +957,10 @@ mod tests {
     /// The linear model's response to a small damper-force pulse (FL and RR, 50 ms) against
     /// the nonlinear simulator's (its state derivative integrated by the same RK4, minus the
     /// unperturbed run), over 1 s. A 200 N pulse moves the corner by millimetres, so the
-    /// geometric nonlinearity (travel / arm length) is of order 1 %; the reduction's dropped
-    /// states add what they feed back. The error must be below 2 %, and halving the pulse must
-    /// reduce it about fourfold (between 3x and 5x): the residual is the second-order term, not
-    /// a wrong first-order model.
+    /// geometric nonlinearity (travel / arm length) is below 1 %. The error must be below 2 %,
+    /// and doubling the pulse must double it (between 1.6x and 2.4x; relative to the doubled
+    /// response): the residual is the second-order term, not a wrong first-order model (which
+    /// is how dropping the longitudinal rates showed: the ratio was 1.0).
     #[test]
     fn linear_response_to_a_damper_force_pulse_matches_the_nonlinear_one() {
         let mut lin = LinearVehicle::linearise(&SemiActiveSettings::default()).unwrap();
@@ -920,8 +975,10 @@ mod tests {
             );
             eprintln!("corner {corner}: relative error {e_big:.3e} (400 N), {e_small:.3e} (200 N)");
             assert!(e_small < 0.02, "corner {corner}: {e_small}");
+            // A second-order residual doubles (relative to the doubled response) with the
+            // amplitude; a first-order one (a wrong A or B) would stay put.
             let ratio = e_big / e_small;
-            assert!((3.0..5.0).contains(&ratio), "corner {corner}: ratio {ratio}");
+            assert!((1.6..2.4).contains(&ratio), "corner {corner}: ratio {ratio}");
         }
     }
 
@@ -1025,5 +1082,21 @@ mod tests {
         let mut p = ClippedLqr::new(LqrLimits::new(2000.0, 0.05, 0.002).unwrap());
         let e = p.act(&[0.0; 23], &mut [0.0; 4]).unwrap_err().to_string();
         assert!(e.contains("reset"), "{e}");
+    }
+}
+#[cfg(test)]
+mod debug_tests {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn debug_print() {
+        let lin = LinearVehicle::linearise(&SemiActiveSettings::default()).unwrap();
+        eprintln!("states {:?}", lin.states);
+        eprintln!("dropped coupling {:e}", lin.dropped_coupling);
+        let e = lin.a.clone().complex_eigenvalues();
+        for z in e.iter() { eprintln!("eig {:.4} {:.4}", z.re, z.im); }
+        eprintln!("B {:.3e}", lin.b);
+        eprintln!("rest {:.4e}", lin.outputs_at_rest.transpose());
+        eprintln!("A {:.2e}", lin.a);
     }
 }
