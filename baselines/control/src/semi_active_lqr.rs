@@ -57,6 +57,7 @@
 //! c_min; clipped to [c_min, c_max]; in rebound with a rebound/compression ratio other than 1
 //! the compression coefficient `c / ratio` is commanded ([`clipped_coefficient`]).
 
+use nalgebra::linalg::balancing::balance_parlett_reinsch;
 use nalgebra::{DMatrix, DVector};
 use ridegym_core::env::SemiActiveSettings;
 use ridegym_core::env::semi_active::scale;
@@ -168,6 +169,9 @@ pub struct LinearVehicle {
     /// Full-state indices of the chassis yaw angle and lateral velocity, and the kept index of
     /// the yaw rate (the sideslip form, module docs).
     yaw: Option<(usize, usize, usize)>,
+    /// Full-state index of the forward speed and, per wheel, of its spin rate with the
+    /// rolling ratio spin / speed (1/m) of the operating point.
+    forward: Option<(usize, Vec<(usize, f64)>)>,
     /// The operating point [z_i; z_i'] and the model at it.
     y0: Vec<f64>,
     vehicle: VehicleModel,
@@ -221,11 +225,24 @@ impl LinearVehicle {
                 states.push(format!("z[{}]", indep[i]));
             }
         }
-        // Every rate stays (module docs: the longitudinal ones feed the vertical motion).
+        // Every rate but the forward speed's stays; the spin rates relative to rolling at the
+        // current speed (module docs).
         for (i, z) in indep.iter().enumerate() {
-            kept.push(n + i);
-            states.push(format!("z'[{z}]"));
+            if Some(i) != cx {
+                kept.push(n + i);
+                states.push(format!("z'[{z}]"));
+            }
         }
+        let rolling = match cx {
+            Some(x) => {
+                let v = y0[n + x];
+                spins
+                    .iter()
+                    .map(|&w| (n + w, if v != 0.0 { y0[n + w] / v } else { 0.0 }))
+                    .collect()
+            }
+            None => Vec::new(),
+        };
         let yaw = match (cy, cyaw) {
             (Some(y), Some(psi)) => kept
                 .iter()
@@ -234,6 +251,7 @@ impl LinearVehicle {
             _ => None,
         };
         let mut lin = LinearVehicle {
+            forward: cx.map(|x| (n + x, rolling)),
             yaw,
             states,
             a: DMatrix::zeros(0, 0),
@@ -324,6 +342,7 @@ impl LinearVehicle {
         let mut o_m = vec![0.0; N_OUTPUTS];
         let mut rest = vec![0.0; N_OUTPUTS];
         let y0 = self.y0.clone();
+        let forward = self.forward.clone();
         self.evaluate(&y0, &VehicleInputs::default(), &mut yd_p, &mut rest)?;
         self.outputs_at_rest = DVector::from_vec(rest);
         // One central-difference column: (state rows, output rows) of d/dp.
@@ -339,7 +358,13 @@ impl LinearVehicle {
             let mut u = VehicleInputs::default();
             perturb(&mut y, &mut u, -h);
             lin.evaluate(&y, &u, &mut yd_m, &mut o_m)?;
-            let ds = (0..n2).map(|r| (yd_p[r] - yd_m[r]) / (2.0 * h)).collect();
+            let mut ds: Vec<f64> = (0..n2).map(|r| (yd_p[r] - yd_m[r]) / (2.0 * h)).collect();
+            if let Some((vx, rolling)) = &forward {
+                // Spin rates relative to rolling: (w - k v)' = w' - k v'.
+                for &(w, k) in rolling {
+                    ds[w] -= k * ds[*vx];
+                }
+            }
             let dout = (0..N_OUTPUTS).map(|r| (o_p[r] - o_m[r]) / (2.0 * h)).collect();
             Ok((ds, dout))
         };
@@ -352,10 +377,18 @@ impl LinearVehicle {
             let h = if j < n { POSITION_STEP } else { RATE_STEP };
             // A yaw turns the velocity with it: the rigid rotation the flat road cannot see.
             let turn = self.yaw.filter(|&(psi, _, _)| psi == j).map(|(_, vy, _)| vy);
+            // A change of speed keeps the relative spin rates: the wheels roll with it.
+            let roll = forward
+                .as_ref()
+                .filter(|(vx, _)| *vx == j)
+                .map(|(_, r)| r.clone());
             let perturb = |y: &mut Vec<f64>, _: &mut VehicleInputs, d: f64| {
                 y[j] += d;
                 if let Some(vy) = turn {
                     y[vy] += speed * d;
+                }
+                for &(w, k) in roll.iter().flatten() {
+                    y[w] += k * d;
                 }
             };
             let (ds, dout) = column(self, &perturb, h)?;
@@ -520,19 +553,17 @@ impl LqrLimits {
 pub struct LqrDesignReport {
     /// Feedback gain K (4 x states), `F* = -K x`.
     pub k: DMatrix<f64>,
-    /// Observer gain L (states x 18).
-    pub l: DMatrix<f64>,
     /// Relative CARE residual ||res|| / ||Q|| of the regulator's Riccati equation.
     pub care_residual: f64,
-    /// Relative residual of the filter's (dual) Riccati equation.
-    pub filter_residual: f64,
+    /// The estimator.
+    pub filter: KalmanFilter,
     /// Largest real part of the closed-loop regulator's eigenvalues, 1/s.
     pub slowest_regulator_pole: f64,
 }
 
-fn riccati_err(e: crate::riccati::RiccatiError) -> PolicyError {
+fn riccati_err(which: &str, e: crate::riccati::RiccatiError) -> PolicyError {
     PolicyError::Invalid {
-        name: "lqr".into(),
+        name: format!("lqr ({which})"),
         value: e.to_string(),
         allowed: "a solvable Riccati equation".into(),
     }
@@ -571,43 +602,160 @@ pub fn design(
     })?;
     let a_t = &m.a - &b * &r_inv * nq.transpose();
     let q_t = &q - &nq * &r_inv * nq.transpose();
-    let q_t = (&q_t + q_t.transpose()) * 0.5;
-    let lqr = lqr_gain(&a_t, &b, &q_t, &r).map_err(riccati_err)?;
-    let res = care_residual(&a_t, &b, &q_t, &r, &lqr.p)
-        .map(|x| x.norm() / q_t.norm().max(f64::MIN_POSITIVE))
+    // Balanced coordinates x = D x~ (Parlett-Reinsch): the stiff tyres put 1e5 beside 1 in A,
+    // which the eigenvalue iterations of the solver do not survive.
+    let (a_b, d_mat, d_inv) = balanced(&a_t);
+    let b_b = &d_inv * &b;
+    let q_b = &d_mat * &q_t * &d_mat;
+    let q_b = (&q_b + q_b.transpose()) * 0.5;
+    let lqr = lqr_gain(&a_b, &b_b, &q_b, &r).map_err(|e| riccati_err("regulator", e))?;
+    let res = care_residual(&a_b, &b_b, &q_b, &r, &lqr.p)
+        .map(|x| x.norm() / q_b.norm().max(f64::MIN_POSITIVE))
         .unwrap_or(f64::INFINITY);
-    // Back to newtons: F* = -K x.
-    let k = &r_inv * (b.transpose() * &lqr.p + nq.transpose()) * f_max;
+    // Back to the model's coordinates and newtons: F* = -K x.
+    let k = (&lqr.k * &d_inv + &r_inv * nq.transpose()) * f_max;
     let slowest = lqr
         .closed_loop_eigenvalues
         .iter()
         .map(|z| z.re)
         .fold(f64::NEG_INFINITY, f64::max);
 
-    // Filter: the road velocity's intensity (ISO class C at v); a sensor noise of variance
-    // sigma^2 per sample of period T is a continuous intensity sigma^2 T.
-    let g0 = RoadClass::C.gd_n0_m3();
-    let intensity = 2.0 * std::f64::consts::PI.powi(2) * N0_CYCLES_PER_M.powi(2) * g0 * v.max(0.1);
-    let qn = &m.g * &m.g.transpose() * intensity;
-    let qn = (&qn + qn.transpose()) * 0.5;
-    let cm = m.c.rows(N_WEIGHTED, 18).into_owned();
-    let mut vdiag = DVector::zeros(18);
-    for i in 0..18 {
-        let group = if i < 16 { i / 4 } else { 4 };
-        vdiag[i] = SENSOR_SIGMA[group].powi(2) * period_s;
-    }
-    let vn = DMatrix::from_diagonal(&vdiag);
-    let filt = lqr_gain(&m.a.transpose(), &cm.transpose(), &qn, &vn).map_err(riccati_err)?;
-    let fres = care_residual(&m.a.transpose(), &cm.transpose(), &qn, &vn, &filt.p)
-        .map(|x| x.norm() / qn.norm().max(f64::MIN_POSITIVE))
-        .unwrap_or(f64::INFINITY);
+    let filter = kalman(m, v, period_s)?;
     Ok(LqrDesignReport {
         k,
-        l: filt.k.transpose(),
         care_residual: res,
-        filter_residual: fres,
         slowest_regulator_pole: slowest,
+        filter,
     })
+}
+
+/// The sampled model and the steady-state Kalman filter of the observation.
+#[derive(Debug, Clone)]
+pub struct KalmanFilter {
+    /// State transition over one control period, exp(A T).
+    pub a_d: DMatrix<f64>,
+    /// Force input over one period (the force held), per N.
+    pub b_d: DMatrix<f64>,
+    /// Measured outputs (18 x states) and their force feedthrough (18 x 4).
+    pub c: DMatrix<f64>,
+    /// Force feedthrough of the measured outputs.
+    pub d: DMatrix<f64>,
+    /// Steady-state gain M (states x 18): x_post = x_prior + M (y - C x_prior - D F).
+    pub gain: DMatrix<f64>,
+    /// Relative residual of the discrete Riccati equation at the fixed point.
+    pub residual: f64,
+    /// Iterations of the Riccati recursion to the fixed point.
+    pub iterations: usize,
+}
+
+/// Largest number of plain Riccati-recursion steps of [`kalman`] after the doubling (a
+/// fallback: from a bad start the slowest filtered modes, the road states at 0.9 rad/s,
+/// need ~4e4 steps of 10 ms).
+const KALMAN_MAX_ITERATIONS: usize = 50_000;
+/// Doubling steps of [`kalman`] (each doubles the horizon: 2^60 periods).
+const DOUBLING_STEPS: usize = 60;
+
+/// The steady-state Kalman filter of `m` sampled at `period_s` (s) at speed `v` (m/s): the
+/// road velocity's intensity of ISO class C, the sensor noise of the module docs; the fixed
+/// point of the Riccati recursion (the discrete dual of the CARE: plain iteration, which
+/// needs no eigenvalues of the stiff, badly scaled problem).
+pub fn kalman(m: &AugmentedModel, v: f64, period_s: f64) -> Result<KalmanFilter, PolicyError> {
+    let n = m.a.nrows();
+    let t = period_s;
+    // Van Loan: exp([[-A, G W G^T], [0, A^T]] T) gives A_d and the sampled noise Q_d.
+    let g0 = RoadClass::C.gd_n0_m3();
+    let intensity = 2.0 * std::f64::consts::PI.powi(2) * N0_CYCLES_PER_M.powi(2) * g0 * v.max(0.1);
+    let gwg = &m.g * m.g.transpose() * intensity;
+    let mut vl = DMatrix::zeros(2 * n, 2 * n);
+    vl.view_mut((0, 0), (n, n)).copy_from(&(-&m.a * t));
+    vl.view_mut((0, n), (n, n)).copy_from(&(&gwg * t));
+    vl.view_mut((n, n), (n, n)).copy_from(&(m.a.transpose() * t));
+    let e = vl.exp();
+    let a_d = e.view((n, n), (n, n)).transpose();
+    let q_d = &a_d * e.view((0, n), (n, n));
+    let q_d = (&q_d + q_d.transpose()) * 0.5;
+    // exp([[A, B], [0, 0]] T): the held force's input.
+    let mut zb = DMatrix::zeros(n + 4, n + 4);
+    zb.view_mut((0, 0), (n, n)).copy_from(&(&m.a * t));
+    zb.view_mut((0, n), (n, 4)).copy_from(&(&m.b * t));
+    let b_d = zb.exp().view((0, n), (n, 4)).into_owned();
+    let c = m.c.rows(N_WEIGHTED, 18).into_owned();
+    let d = m.d.rows(N_WEIGHTED, 18).into_owned();
+    let r = DMatrix::from_diagonal(&DVector::from_iterator(
+        18,
+        (0..18).map(|i| SENSOR_SIGMA[if i < 16 { i / 4 } else { 4 }].powi(2)),
+    ));
+    let kalman_err = |what: &str| PolicyError::Invalid {
+        name: "lqr (filter)".into(),
+        value: what.into(),
+        allowed: "a Riccati recursion that converges".into(),
+    };
+    // The a-priori covariance's fixed point P = A_d (P - P C^T S^-1 C P) A_d^T + Q_d: the
+    // structure-preserving doubling algorithm (Chu et al. 2004; quadratic, ~30 steps where the
+    // plain recursion takes ~4e4 at the road states' slow poles), then plain steps that both
+    // polish it and measure the residual.
+    let r_inv = r.map_diagonal(|x| 1.0 / x);
+    let mut a_k = a_d.transpose();
+    let mut g_k = c.transpose() * DMatrix::from_diagonal(&r_inv) * &c;
+    let mut p = q_d.clone();
+    let eye = DMatrix::<f64>::identity(n, n);
+    for _ in 0..DOUBLING_STEPS {
+        let w = (&eye + &g_k * &p)
+            .try_inverse()
+            .ok_or_else(|| kalman_err("singular doubling step"))?;
+        let aw = &a_k * &w;
+        let p_next = &p + a_k.transpose() * &p * &w * &a_k;
+        let g_next = &g_k + &aw * &g_k * a_k.transpose();
+        a_k = &aw * &a_k;
+        let change = (&p_next - &p).norm() / p_next.norm().max(f64::MIN_POSITIVE);
+        p = (&p_next + p_next.transpose()) * 0.5;
+        g_k = (&g_next + g_next.transpose()) * 0.5;
+        if change < 1e-15 {
+            break;
+        }
+    }
+    let mut gain = DMatrix::zeros(n, 18);
+    let mut iterations = 0;
+    let mut residual = f64::INFINITY;
+    while iterations < KALMAN_MAX_ITERATIONS {
+        iterations += 1;
+        let s_mat = &c * &p * c.transpose() + &r;
+        let s_inv = s_mat
+            .cholesky()
+            .ok_or_else(|| kalman_err("innovation covariance not positive definite"))?
+            .inverse();
+        gain = &p * c.transpose() * s_inv;
+        let post = &p - &gain * &c * &p;
+        let next = &a_d * post * a_d.transpose() + &q_d;
+        let next = (&next + next.transpose()) * 0.5;
+        residual = (&next - &p).norm() / next.norm().max(f64::MIN_POSITIVE);
+        p = next;
+        if residual < 1e-13 {
+            break;
+        }
+    }
+    if !(residual < 1e-10) {
+        return Err(kalman_err(&format!(
+            "residual {residual:e} after {iterations} iterations"
+        )));
+    }
+    Ok(KalmanFilter {
+        a_d,
+        b_d,
+        c,
+        d,
+        gain,
+        residual,
+        iterations,
+    })
+}
+
+/// `(D^-1 A D, D, D^-1)` with D the Parlett-Reinsch balancing of `a`.
+fn balanced(a: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+    let mut a_b = a.clone();
+    let d = balance_parlett_reinsch(&mut a_b);
+    let d_inv = d.map(|x| 1.0 / x);
+    (a_b, DMatrix::from_diagonal(&d), DMatrix::from_diagonal(&d_inv))
 }
 
 /// The clipped-optimal coefficient (N s/m) of one damper: `F* / (-L')` where `F* L' < 0`, else
@@ -648,11 +796,6 @@ struct Running {
     settings: SemiActiveSettings,
     ranges: [SemiActiveDamperConfig; 4],
     report: LqrDesignReport,
-    /// Observer transition over one control period, and the first-order-hold inputs of the
-    /// previous and the current sample ([F; y]).
-    phi: DMatrix<f64>,
-    gamma_prev: DMatrix<f64>,
-    gamma_now: DMatrix<f64>,
     /// Measured outputs at the operating point.
     y_rest: DVector<f64>,
     /// Valve lag factor exp(-T / tau) per corner.
@@ -660,8 +803,10 @@ struct Running {
     // Episode state.
     x_hat: DVector<f64>,
     x_next: DVector<f64>,
-    input_prev: DVector<f64>,
-    input_now: DVector<f64>,
+    /// The damper forces now, N.
+    force: DVector<f64>,
+    /// y - C x_prior - D F.
+    innovation: DVector<f64>,
     f_star: DVector<f64>,
     u_eff: [f64; 4],
     started: bool,
@@ -685,24 +830,6 @@ impl ClippedLqr {
         let t = settings.episode.control_period_s;
         let report = design(&m, &self.limits, v, t)?;
         let na = m.a.nrows();
-        let cm = m.c.rows(N_WEIGHTED, 18).into_owned();
-        let dm = m.d.rows(N_WEIGHTED, 18).into_owned();
-        let l = &report.l;
-        // Observer x' = (A - L C) x + [B - L D, L] [F; y]; first-order hold over T.
-        let mo = &m.a - l * &cm;
-        let mut no = DMatrix::zeros(na, 22);
-        no.view_mut((0, 0), (na, 4)).copy_from(&(&m.b - l * &dm));
-        no.view_mut((0, 4), (na, 18)).copy_from(l);
-        let big = na + 44;
-        let mut e = DMatrix::zeros(big, big);
-        e.view_mut((0, 0), (na, na)).copy_from(&(&mo * t));
-        e.view_mut((0, na), (na, 22)).copy_from(&(&no * t));
-        e.view_mut((na, na + 22), (22, 22))
-            .copy_from(&DMatrix::identity(22, 22));
-        let ex = e.exp();
-        let phi = ex.view((0, 0), (na, na)).into_owned();
-        let f12 = ex.view((0, na), (na, 22)).into_owned();
-        let f13 = ex.view((0, na + 22), (na, 22)).into_owned();
         let ranges = crate::semi_active::ranges(settings)?;
         let lag_factor = ranges.map(|r| {
             if r.lag_time_constant_s > 0.0 {
@@ -716,15 +843,12 @@ impl ClippedLqr {
             settings: settings.clone(),
             ranges,
             report,
-            phi,
-            gamma_prev: &f12 - &f13,
-            gamma_now: f13,
             y_rest,
             lag_factor,
             x_hat: DVector::zeros(na),
             x_next: DVector::zeros(na),
-            input_prev: DVector::zeros(22),
-            input_now: DVector::zeros(22),
+            force: DVector::zeros(4),
+            innovation: DVector::zeros(18),
             f_star: DVector::zeros(4),
             u_eff: [0.0; 4],
             started: false,
@@ -772,23 +896,25 @@ impl DampingPolicy for ClippedLqr {
                 u
             };
         }
-        // [F; y]: the force the dampers give now, the measured deviations.
+        // The force the dampers give now; the measured deviations.
         for i in 0..4 {
             let rate = f64::from(obs[OBS_TRAVEL_RATE + i]) * scale::TRAVEL_RATE_M_PER_S;
-            r.input_now[i] = -r.ranges[i].coefficient(r.u_eff[i], rate) * rate;
+            r.force[i] = -r.ranges[i].coefficient(r.u_eff[i], rate) * rate;
         }
+        let kf = &r.report.filter;
         for j in 0..18 {
-            r.input_now[4 + j] = f64::from(obs[j]) * MEASURED_SCALE[j] - r.y_rest[j];
+            r.innovation[j] = f64::from(obs[j]) * MEASURED_SCALE[j] - r.y_rest[j];
         }
-        if r.started {
-            r.x_next.gemv(1.0, &r.phi, &r.x_hat, 0.0);
-            r.x_next.gemv(1.0, &r.gamma_prev, &r.input_prev, 1.0);
-            r.x_next.gemv(1.0, &r.gamma_now, &r.input_now, 1.0);
-            std::mem::swap(&mut r.x_hat, &mut r.x_next);
-        }
-        r.started = true;
-        r.input_prev.copy_from(&r.input_now);
+        // Correct the prior with y_k, act on the posterior, predict the next prior with the
+        // force held.
+        r.innovation.gemv(-1.0, &kf.c, &r.x_hat, 1.0);
+        r.innovation.gemv(-1.0, &kf.d, &r.force, 1.0);
+        r.x_hat.gemv(1.0, &kf.gain, &r.innovation, 1.0);
         r.f_star.gemv(-1.0, &r.report.k, &r.x_hat, 0.0);
+        r.x_next.gemv(1.0, &kf.a_d, &r.x_hat, 0.0);
+        r.x_next.gemv(1.0, &kf.b_d, &r.force, 1.0);
+        std::mem::swap(&mut r.x_hat, &mut r.x_next);
+        r.started = true;
         let mut u = [0.0; 4];
         for i in 0..4 {
             let rate = f64::from(obs[OBS_TRAVEL_RATE + i]) * scale::TRAVEL_RATE_M_PER_S;
@@ -991,16 +1117,17 @@ mod tests {
         let limits = LqrLimits::new(2000.0, 0.05, 0.002).unwrap();
         let rep = design(&m, &limits, v, s.episode.control_period_s).unwrap();
         eprintln!(
-            "states {}, CARE residual {:.2e}, filter residual {:.2e}, slowest pole {:.3}, \
-             dropped coupling {:.2e}",
+            "states {}, CARE residual {:.2e}, filter residual {:.2e} ({} iterations), slowest \
+             pole {:.3}, dropped coupling {:.2e}",
             lin.n_states(),
             rep.care_residual,
-            rep.filter_residual,
+            rep.filter.residual,
+            rep.filter.iterations,
             rep.slowest_regulator_pole,
             lin.dropped_coupling
         );
         assert!(rep.care_residual < 1e-8, "{}", rep.care_residual);
-        assert!(rep.filter_residual < 1e-8, "{}", rep.filter_residual);
+        assert!(rep.filter.residual < 1e-10, "{}", rep.filter.residual);
         assert!(rep.slowest_regulator_pole < 0.0);
         assert_eq!(rep.k.shape(), (4, m.a.nrows()));
     }
@@ -1082,21 +1209,5 @@ mod tests {
         let mut p = ClippedLqr::new(LqrLimits::new(2000.0, 0.05, 0.002).unwrap());
         let e = p.act(&[0.0; 23], &mut [0.0; 4]).unwrap_err().to_string();
         assert!(e.contains("reset"), "{e}");
-    }
-}
-#[cfg(test)]
-mod debug_tests {
-    use super::*;
-    #[test]
-    #[ignore]
-    fn debug_print() {
-        let lin = LinearVehicle::linearise(&SemiActiveSettings::default()).unwrap();
-        eprintln!("states {:?}", lin.states);
-        eprintln!("dropped coupling {:e}", lin.dropped_coupling);
-        let e = lin.a.clone().complex_eigenvalues();
-        for z in e.iter() { eprintln!("eig {:.4} {:.4}", z.re, z.im); }
-        eprintln!("B {:.3e}", lin.b);
-        eprintln!("rest {:.4e}", lin.outputs_at_rest.transpose());
-        eprintln!("A {:.2e}", lin.a);
     }
 }
