@@ -108,7 +108,15 @@ fn episode(s: &SemiActiveSettings, spec: &Spec, road: Road, seed: u64) -> f64 {
     }
     let mut env = SemiActiveEnv::new(s.clone(), seed).expect("env");
     let mut p = spec.make(&s);
-    let e = run_damping_episode(&mut env, p.as_mut(), None).expect("episode");
+    let e = match run_damping_episode(&mut env, p.as_mut(), None) {
+        Ok(e) => e,
+        // A weight choice whose design fails is a grid point that loses, said so.
+        Err(err) if matches!(spec, Spec::Lqr(_)) => {
+            eprintln!("{spec:?}: design failed: {err}");
+            return f64::INFINITY;
+        }
+        Err(err) => panic!("episode: {err}"),
+    };
     assert!(e.summary.error.is_none(), "{:?}", e.summary.error);
     match road {
         Road::IsoC45 => e.summary.weighted_rms_m_per_s2,

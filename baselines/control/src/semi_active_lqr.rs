@@ -607,9 +607,13 @@ pub fn design(
     let (a_b, d_mat, d_inv) = balanced(&a_t);
     let b_b = &d_inv * &b;
     let q_b = &d_mat * &q_t * &d_mat;
-    let q_b = (&q_b + q_b.transpose()) * 0.5;
-    let lqr = lqr_gain(&a_b, &b_b, &q_b, &r).map_err(|e| riccati_err("regulator", e))?;
-    let res = care_residual(&a_b, &b_b, &q_b, &r, &lqr.p)
+    // Scaling Q and R by one alpha scales P and leaves K: alpha puts B R^-1 B^T and Q at one
+    // size in the Hamiltonian, whose eigenvalue iteration fails when they are far apart.
+    let alpha = ((&b_b * &r_inv * b_b.transpose()).norm() / q_b.norm().max(f64::MIN_POSITIVE)).sqrt();
+    let q_b = (&q_b + q_b.transpose()) * (0.5 * alpha);
+    let r_s = &r * alpha;
+    let lqr = lqr_gain(&a_b, &b_b, &q_b, &r_s).map_err(|e| riccati_err("regulator", e))?;
+    let res = care_residual(&a_b, &b_b, &q_b, &r_s, &lqr.p)
         .map(|x| x.norm() / q_b.norm().max(f64::MIN_POSITIVE))
         .unwrap_or(f64::INFINITY);
     // Back to the model's coordinates and newtons: F* = -K x.
