@@ -345,7 +345,9 @@ impl DampingBaseline {
             }
             "lqr" => {
                 need(3)?;
-                Box::new(ClippedLqr::new(LqrLimits::new(p[0], p[1], p[2]).map_err(err)?))
+                Box::new(ClippedLqr::new(
+                    LqrLimits::new(p[0], p[1], p[2]).map_err(err)?,
+                ))
             }
             other => {
                 return Err(CoreErrorWrapper(CoreError::invalid(

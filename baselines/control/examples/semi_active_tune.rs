@@ -248,10 +248,10 @@ fn main() {
                 &[]
             } else {
                 &[
-                (
-                    "paper initial (4400, 7400)",
-                    Spec::Passive([4400.0, 7400.0]),
-                ),
+                    (
+                        "paper initial (4400, 7400)",
+                        Spec::Passive([4400.0, 7400.0]),
+                    ),
                     ("paper NLPQL (4270, 5800)", Spec::Passive([4270.0, 5800.0])),
                 ]
             };
@@ -306,8 +306,13 @@ fn merge_into(path: &std::path::Path, record: Vec<Value>, wall_time_s: f64) {
     let mut old: Value = serde_json::from_str(&text).expect("a JSON record");
     let results = old["results"].as_array_mut().expect("results");
     for block in record {
-        let same = |b: &Value| b["road"] == block["road"] && b["lag_time_constant_s"] == block["lag_time_constant_s"];
-        let target = results.iter_mut().find(|b| same(b)).expect("the same road and lag");
+        let same = |b: &Value| {
+            b["road"] == block["road"] && b["lag_time_constant_s"] == block["lag_time_constant_s"]
+        };
+        let target = results
+            .iter_mut()
+            .find(|b| same(b))
+            .expect("the same road and lag");
         let rows = target["rows"].as_array_mut().expect("rows");
         for row in block["rows"].as_array().expect("rows") {
             rows.retain(|r| r["controller"] != row["controller"]);

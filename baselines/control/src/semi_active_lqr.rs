@@ -159,7 +159,8 @@ pub struct LinearVehicle {
     pub d: DMatrix<f64>,
     /// Outputs' road-height feedthrough.
     pub e_height: DMatrix<f64>,
-    /// The outputs at the operating point.
+    /// The outputs at the operating point (the measured travels from the start state's
+    /// damper lengths, as the observation's).
     pub outputs_at_rest: DVector<f64>,
     /// Largest |A[kept, dropped] x| over the dropped states (1/s^2 per unit): how much the
     /// dropped states would feed the kept ones (a check of the reduction).
@@ -206,12 +207,18 @@ impl LinearVehicle {
         cfg.rear.damper_n_s_per_m = 0.0;
         let sim = Simulation::new(&cfg, &road, &sim_settings).map_err(core)?;
         let vehicle = sim.vehicle().clone();
+        // The env measures the travel from the damper lengths of the start state.
+        let static_lengths = sim.vehicle().damper_lengths();
         let y0 = settle.state().to_vec();
         let n = vehicle.dof();
         let model = vehicle.model();
         let ch = vehicle.bodies().chassis;
         let coord = |k: usize| model.independent().iter().position(|&z| z == k);
-        let spins: Vec<usize> = vehicle.spin_coords().iter().filter_map(|&k| coord(k)).collect();
+        let spins: Vec<usize> = vehicle
+            .spin_coords()
+            .iter()
+            .filter_map(|&k| coord(k))
+            .collect();
         let cx = coord(model.coord_index(ch, 0));
         let cy = coord(model.coord_index(ch, 1));
         let cyaw = coord(model.coord_index(ch, 5));
@@ -268,6 +275,9 @@ impl LinearVehicle {
             vehicle,
         };
         lin.differentiate()?;
+        for (i, l) in static_lengths.iter().enumerate() {
+            lin.outputs_at_rest[N_WEIGHTED + 8 + i] -= l;
+        }
         Ok(lin)
     }
 
@@ -278,7 +288,12 @@ impl LinearVehicle {
             .model()
             .independent()
             .iter()
-            .position(|&k| k == self.vehicle.model().coord_index(self.vehicle.bodies().chassis, 0))
+            .position(|&k| {
+                k == self
+                    .vehicle
+                    .model()
+                    .coord_index(self.vehicle.bodies().chassis, 0)
+            })
             .map(|i| self.y0[n + i])
             .unwrap_or(0.0)
     }
@@ -365,7 +380,9 @@ impl LinearVehicle {
                     ds[w] -= k * ds[*vx];
                 }
             }
-            let dout = (0..N_OUTPUTS).map(|r| (o_p[r] - o_m[r]) / (2.0 * h)).collect();
+            let dout = (0..N_OUTPUTS)
+                .map(|r| (o_p[r] - o_m[r]) / (2.0 * h))
+                .collect();
             Ok((ds, dout))
         };
         let kept = self.kept.clone();
@@ -376,7 +393,10 @@ impl LinearVehicle {
         for j in 0..n2 {
             let h = if j < n { POSITION_STEP } else { RATE_STEP };
             // A yaw turns the velocity with it: the rigid rotation the flat road cannot see.
-            let turn = self.yaw.filter(|&(psi, _, _)| psi == j).map(|(_, vy, _)| vy);
+            let turn = self
+                .yaw
+                .filter(|&(psi, _, _)| psi == j)
+                .map(|(_, vy, _)| vy);
             // A change of speed keeps the relative spin rates: the wheels roll with it.
             let roll = forward
                 .as_ref()
@@ -480,7 +500,8 @@ impl LinearVehicle {
         let mut c = DMatrix::zeros(N_OUTPUTS, na);
         c.view_mut((0, 0), (N_OUTPUTS, ns)).copy_from(&self.c);
         // (The outputs' road-velocity feedthrough is left out: module docs.)
-        c.view_mut((0, ns), (N_OUTPUTS, 4)).copy_from(&self.e_height);
+        c.view_mut((0, ns), (N_OUTPUTS, 4))
+            .copy_from(&self.e_height);
         AugmentedModel {
             a,
             b,
@@ -530,7 +551,11 @@ impl LqrLimits {
         for (name, v, r) in [
             ("force_n", force_n, FORCE_RANGE_N),
             ("travel_m", travel_m, TRAVEL_RANGE_M),
-            ("tyre_deflection_m", tyre_deflection_m, TYRE_DEFLECTION_RANGE_M),
+            (
+                "tyre_deflection_m",
+                tyre_deflection_m,
+                TYRE_DEFLECTION_RANGE_M,
+            ),
         ] {
             if !(v.is_finite() && (r[0]..=r[1]).contains(&v)) {
                 return Err(PolicyError::Invalid {
@@ -595,11 +620,14 @@ pub fn design(
     let nq = cw.transpose() * &w * &dw;
     let r = DMatrix::identity(4, 4) + dw.transpose() * &w * &dw;
     let r = (&r + r.transpose()) * 0.5;
-    let r_inv = r.clone().try_inverse().ok_or_else(|| PolicyError::Invalid {
-        name: "force_n".into(),
-        value: limits.force_n.to_string(),
-        allowed: "a weight that leaves R invertible".into(),
-    })?;
+    let r_inv = r
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| PolicyError::Invalid {
+            name: "force_n".into(),
+            value: limits.force_n.to_string(),
+            allowed: "a weight that leaves R invertible".into(),
+        })?;
     let a_t = &m.a - &b * &r_inv * nq.transpose();
     let q_t = &q - &nq * &r_inv * nq.transpose();
     // Balanced coordinates x = D x~ (Parlett-Reinsch): the stiff tyres put 1e5 beside 1 in A,
@@ -609,20 +637,31 @@ pub fn design(
     let q_b = &d_mat * &q_t * &d_mat;
     // Scaling Q and R by one alpha scales P and leaves K: alpha puts B R^-1 B^T and Q at one
     // size in the Hamiltonian, whose eigenvalue iteration fails when they are far apart.
-    let alpha = ((&b_b * &r_inv * b_b.transpose()).norm() / q_b.norm().max(f64::MIN_POSITIVE)).sqrt();
+    let alpha =
+        ((&b_b * &r_inv * b_b.transpose()).norm() / q_b.norm().max(f64::MIN_POSITIVE)).sqrt();
     let q_b = (&q_b + q_b.transpose()) * (0.5 * alpha);
     let r_s = &r * alpha;
-    let lqr = lqr_gain(&a_b, &b_b, &q_b, &r_s).map_err(|e| riccati_err("regulator", e))?;
-    let res = care_residual(&a_b, &b_b, &q_b, &r_s, &lqr.p)
-        .map(|x| x.norm() / q_b.norm().max(f64::MIN_POSITIVE))
-        .unwrap_or(f64::INFINITY);
+    // nalgebra's Schur iteration stalls on some of these Hamiltonians as they come, not on the
+    // same problem with its states in reverse order (x = J x'): try both.
+    let nb = a_b.nrows();
+    let j = DMatrix::from_fn(nb, nb, |r, c| if r + c == nb - 1 { 1.0 } else { 0.0 });
+    let attempt = |order: &DMatrix<f64>| {
+        let a_o = order * &a_b * order;
+        let b_o = order * &b_b;
+        let q_o = order * &q_b * order;
+        lqr_gain(&a_o, &b_o, &q_o, &r_s).map(|l| {
+            let res = care_residual(&a_o, &b_o, &q_o, &r_s, &l.p)
+                .map(|x| x.norm() / q_o.norm().max(f64::MIN_POSITIVE))
+                .unwrap_or(f64::INFINITY);
+            (l.k * order, res, l.closed_loop_eigenvalues)
+        })
+    };
+    let (k_b, res, poles) = attempt(&DMatrix::identity(nb, nb))
+        .or_else(|_| attempt(&j))
+        .map_err(|e| riccati_err("regulator", e))?;
     // Back to the model's coordinates and newtons: F* = -K x.
-    let k = (&lqr.k * &d_inv + &r_inv * nq.transpose()) * f_max;
-    let slowest = lqr
-        .closed_loop_eigenvalues
-        .iter()
-        .map(|z| z.re)
-        .fold(f64::NEG_INFINITY, f64::max);
+    let k = (&k_b * &d_inv + &r_inv * nq.transpose()) * f_max;
+    let slowest = poles.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
 
     let filter = kalman(m, v, period_s)?;
     Ok(LqrDesignReport {
@@ -673,7 +712,8 @@ pub fn kalman(m: &AugmentedModel, v: f64, period_s: f64) -> Result<KalmanFilter,
     let mut vl = DMatrix::zeros(2 * n, 2 * n);
     vl.view_mut((0, 0), (n, n)).copy_from(&(-&m.a * t));
     vl.view_mut((0, n), (n, n)).copy_from(&(&gwg * t));
-    vl.view_mut((n, n), (n, n)).copy_from(&(m.a.transpose() * t));
+    vl.view_mut((n, n), (n, n))
+        .copy_from(&(m.a.transpose() * t));
     let e = vl.exp();
     let a_d = e.view((n, n), (n, n)).transpose();
     let q_d = &a_d * e.view((0, n), (n, n));
@@ -738,7 +778,7 @@ pub fn kalman(m: &AugmentedModel, v: f64, period_s: f64) -> Result<KalmanFilter,
             break;
         }
     }
-    if !(residual < 1e-10) {
+    if residual.is_nan() || residual >= 1e-10 {
         return Err(kalman_err(&format!(
             "residual {residual:e} after {iterations} iterations"
         )));
@@ -759,7 +799,11 @@ fn balanced(a: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     let mut a_b = a.clone();
     let d = balance_parlett_reinsch(&mut a_b);
     let d_inv = d.map(|x| 1.0 / x);
-    (a_b, DMatrix::from_diagonal(&d), DMatrix::from_diagonal(&d_inv))
+    (
+        a_b,
+        DMatrix::from_diagonal(&d),
+        DMatrix::from_diagonal(&d_inv),
+    )
 }
 
 /// The clipped-optimal coefficient (N s/m) of one damper: `F* / (-L')` where `F* L' < 0`, else
@@ -929,7 +973,6 @@ impl DampingPolicy for ClippedLqr {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -939,11 +982,14 @@ mod tests {
     use ridegym_core::env::SemiActiveEnv;
 
     /// RK4 of `f` from `y` over `steps` steps of `h` (s).
+    /// A state derivative f(t, y, y').
+    type Derivative<'a> = &'a mut dyn FnMut(f64, &[f64], &mut [f64]);
+
     fn rk4(
         y: &mut [f64],
         h: f64,
         steps: usize,
-        f: &mut dyn FnMut(f64, &[f64], &mut [f64]),
+        f: Derivative<'_>,
         record: &mut dyn FnMut(usize, &[f64]),
     ) {
         let n = y.len();
@@ -1108,7 +1154,10 @@ mod tests {
             // A second-order residual doubles (relative to the doubled response) with the
             // amplitude; a first-order one (a wrong A or B) would stay put.
             let ratio = e_big / e_small;
-            assert!((1.6..2.4).contains(&ratio), "corner {corner}: ratio {ratio}");
+            assert!(
+                (1.6..2.4).contains(&ratio),
+                "corner {corner}: ratio {ratio}"
+            );
         }
     }
 
@@ -1198,7 +1247,11 @@ mod tests {
         }
         let mut env = SemiActiveEnv::new(s.clone(), 5).unwrap();
         let mut fresh = ClippedLqr::new(limits);
-        returns.push(run_damping_episode(&mut env, &mut fresh, None).unwrap().episode_return);
+        returns.push(
+            run_damping_episode(&mut env, &mut fresh, None)
+                .unwrap()
+                .episode_return,
+        );
         assert!(returns[0].is_finite() && returns[0] < 0.0);
         assert_eq!(returns[0].to_bits(), returns[1].to_bits());
         assert_eq!(returns[0].to_bits(), returns[2].to_bits());
@@ -1207,8 +1260,13 @@ mod tests {
     #[test]
     fn bad_limits_name_the_key_value_and_range() {
         let e = LqrLimits::new(2000.0, 0.0, 0.002).unwrap_err().to_string();
-        assert!(e.contains("travel_m") && e.contains('0') && e.contains("[0.001, 1]"), "{e}");
-        let e = LqrLimits::new(f64::NAN, 0.05, 0.002).unwrap_err().to_string();
+        assert!(
+            e.contains("travel_m") && e.contains('0') && e.contains("[0.001, 1]"),
+            "{e}"
+        );
+        let e = LqrLimits::new(f64::NAN, 0.05, 0.002)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("force_n") && e.contains("NaN"), "{e}");
         let mut p = ClippedLqr::new(LqrLimits::new(2000.0, 0.05, 0.002).unwrap());
         let e = p.act(&[0.0; 23], &mut [0.0; 4]).unwrap_err().to_string();
