@@ -4,9 +4,9 @@
 //! (Butsuen 1989; Tseng & Hrovat 1990).
 //!
 //! # Linear model ([`LinearVehicle::linearise`])
-//! The vehicle of the episode's settings, passive dampers set to 0 N s/m (the dampers are the
-//! actuators), on a flat road at the episode's initial speed, in the state the simulation
-//! starts from (static equilibrium, rolling at the cruise torque). Its state
+//! The vehicle of the episode's settings on a flat road at the episode's initial speed, in the
+//! cruise equilibrium (the simulation's start state, settled for 4 s with the passive
+//! dampers), its dampers then set to 0 N s/m (they are the actuators). Its state
 //! `[z_i; z_i']` (the 16 independent coordinates and their rates) is differentiated by central
 //! differences of [`VehicleModel::evaluate_with_inputs`], the simulator's own state derivative,
 //! with the inputs `F` (the ideal force along each damper's axis, pushing its mounts apart, N)
@@ -17,13 +17,18 @@
 //! stops at |Phi| < 1e-12, a noise of 1e-12 / 1e-6 = 1e-6 relative; the forces enter linearly,
 //! so their step only has to be far above round-off.
 //!
-//! Dropped states: the chassis x, y and yaw and the four wheel-spin angles (the flat road and
-//! the forces are invariant under them: their columns are zero, and as integrators (eigenvalue
-//! 0) that no damper force reaches they would make the Riccati equation unsolvable), and the
-//! longitudinal velocities (chassis v_x and the four spin rates: the driveline holds the
-//! cruise; the damper forces, vertical, do not reach them to first order and they do not feed
-//! the vertical dynamics at constant speed). The lateral velocity and the yaw rate stay (roll
-//! couples to them through the tyres' lateral forces). What remains: 9 positions, 11 rates.
+//! Dropped: the chassis x and y and the wheel-spin angles (the flat road is invariant under
+//! them: zero columns), and two rigid motions, each replaced by a relative rate: the yaw angle
+//! (a yaw turns the velocity with it; the kept lateral velocity is the sideslip one,
+//! v_y - V psi) and the forward speed (a speed change rolls the wheels with it; the kept spin
+//! rates are relative to rolling, w - v / r). Both are integrators (eigenvalue ~0) that no
+//! damper force reaches, which would make the Riccati equations unsolvable. What is not
+//! dropped, and why (measured by the pulse test): holding the spin rates, or the speed with
+//! absolute spin rates, leaves a first-order error (the wheel centre moves fore and aft with the
+//! suspension, and a held spin turns that into slip): the linear rear travel after a front
+//! pulse was off by 94 % with spins and speed held (from the unsettled start state), 5 % with
+//! the speed held and absolute spins (settled), 0.6 % at 200 N and twice that at 400 N (second
+//! order) as done here. Kept: 9 positions and 15 rates.
 //!
 //! Road: each tyre's road height h_i is a state, `h_i' = -omega_c h_i + w_i` with w_i white:
 //! ISO 8608's `G_d(n) ~ n^-2` is a white road velocity at constant speed, and omega_c =
@@ -42,15 +47,16 @@
 //! # Estimator
 //! A steady-state Kalman filter on the 18 measured signals of the observation (body vertical
 //! velocity and acceleration at the four top mounts, damper extensions and rates, roll and
-//! pitch rates): the gain from the dual CARE, the continuous observer
-//! `x' = A x + B F + L (y - C x - D F)` integrated exactly over each control period with the
-//! measurements and the damper forces interpolated linearly between the last two samples
-//! (first-order hold), so that the estimate at t_k uses y_k. The damper force the filter is
-//! told is what the damper gives, `-c(u_eff) L'`, with u_eff the valve lag's output tracked
-//! from the commands (the same exact first-order solution as the env's). Sensor noise (one
-//! sigma per sample): 0.005 m/s, 0.05 m/s^2, 0.5 mm, 0.005 m/s, 0.002 rad/s, chosen before any
-//! run as the float32 observation's model error, not tuned. The feedthrough of the road
-//! velocity into the accelerations (tyre damping) is left out of the filter's noise model.
+//! pitch rates), on the model sampled at the control period (Van Loan's exponential for the
+//! noise), its gain the fixed point of the discrete Riccati recursion, found by doubling. (The
+//! continuous dual CARE was tried first: with the 2 MN/m tyres its Hamiltonian is too badly
+//! scaled for the solver's eigenvalue iteration.) Each step: correct the prior with y_k, act on
+//! the posterior, predict the next prior with the damper force held. The force the filter is
+//! told is what the dampers give, `-c(u_eff) L'`, u_eff the valve lag's output tracked from
+//! the commands the observation reports. Sensor noise (one sigma per sample): 0.005 m/s,
+//! 0.05 m/s^2, 0.5 mm, 0.005 m/s, 0.002 rad/s, chosen before any run as the float32
+//! observation's model error, not tuned. The feedthrough of the road velocity into the
+//! accelerations (tyre damping) is left out of the filter's noise model.
 //!
 //! # Clipping
 //! Per corner, `c = F* / (-L')` where `F* L' < 0` (the damper can give F*: dissipative), else
