@@ -19,6 +19,9 @@
 //!
 //! A rebound/compression ratio other than 1 scales the coefficient the valve gives in
 //! rebound; the laws command the compression coefficient and ignore it.
+//!
+//! The clipped-optimal LQR on the linearised vehicle, with its Kalman observer, is
+//! [`crate::semi_active_lqr::ClippedLqr`].
 
 use ridegym_core::env::semi_active::{OBSERVATION_FIELDS, scale};
 use ridegym_core::env::{EpisodeSummary, SemiActiveEnv, SemiActiveSettings};
