@@ -32,7 +32,7 @@ def test_the_python_path_reproduces_the_rust_tuning_records_held_out_figure() ->
         for row in res["rows"]
         if row["controller"] == name
     )
-    got = evaluate_policy(ridegym.DampingBaseline(law, params, **settings), seeds, settings)
+    got = evaluate_policy(lambda: ridegym.DampingBaseline(law, params, **settings), seeds, settings)
     assert got == pytest.approx(stored, rel=1e-12)
 
 

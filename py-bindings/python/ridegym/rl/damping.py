@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,10 @@ LAW_PARAMS: dict[str, tuple[str, ...]] = {
     "skyhook": ("c_sky_f", "c_sky_r"),
     "groundhook": ("c_gnd_f", "c_gnd_r"),
     "hybrid": ("gain_f", "gain_r", "alpha"),
+    "lqr": ("force_n", "travel_m", "tyre_deflection_m"),
 }
+#: The semi-active laws a learned policy is measured against ("best classical").
+CLASSICAL = ("skyhook", "groundhook", "hybrid", "lqr")
 
 
 #: The ISO road length (m) the tuning record's episodes use when the record does not say
@@ -60,11 +63,14 @@ def baselines_of_record(
     raise ValueError(f"the tuning record has no result for road {road!r} at lag {lag_s} s")
 
 
-def evaluate_policy(policy: Any, road_seeds: Sequence[int], settings: Mapping[str, Any]) -> float:
-    """Mean Wk RMS (m/s^2) of ``policy`` over one episode per road seed."""
+def evaluate_policy(
+    make_policy: Callable[[], Any], road_seeds: Sequence[int], settings: Mapping[str, Any]
+) -> float:
+    """Mean Wk RMS (m/s^2) over one episode per road seed, each driven by a fresh
+    ``make_policy()`` (the LQR's observer keeps state across steps, not across episodes)."""
     values = []
     for s in road_seeds:
-        info = run_episode(policy, SEMI_ACTIVE_ENV_ID, {**settings, "road_seed": s}, seed=s)
+        info = run_episode(make_policy(), SEMI_ACTIVE_ENV_ID, {**settings, "road_seed": s}, seed=s)
         values.append(float(info["weighted_rms_m_per_s2"]))
     return float(np.mean(values))
 
@@ -102,7 +108,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Prints the table: each method's mean Wk RMS on the held-out roads and its change
-    against the best tuned skyhook/groundhook/hybrid and the tuned passive dampers."""
+    against the best tuned semi-active law (skyhook, groundhook, hybrid, LQR) and the tuned
+    passive dampers."""
     import ridegym
 
     from .policy import load
@@ -116,17 +123,27 @@ def run(args: argparse.Namespace) -> int:
             settings[key] = value
     table: list[dict[str, Any]] = []
     for name, law, params in rows:
-        policy = ridegym.DampingBaseline(law, params, **settings)
-        table.append({"method": name, "wk_rms": evaluate_policy(policy, seeds, settings)})
-    classical = [r for r in table if r["method"] in ("skyhook", "groundhook", "hybrid")]
+
+        def make(law: str = law, params: tuple[float, ...] = params) -> Any:
+            return ridegym.DampingBaseline(law, params, **settings)
+
+        table.append({"method": name, "wk_rms": evaluate_policy(make, seeds, settings), "law": law})
+    classical = [r for r in table if r.get("law") in CLASSICAL]
     best = min(classical, key=lambda r: r["wk_rms"]) if classical else None
     passive = next((r for r in table if r["method"] == "passive (tuned)"), None)
     for d in args.runs:
         groups: dict[str, list[Path]] = {}
-        for run_dir in sorted(Path(d).glob("*-seed*")):
-            groups.setdefault(run_dir.name.rsplit("-seed", 1)[0], []).append(run_dir)
+        for found in sorted(Path(d).glob("*-seed*")):
+            groups.setdefault(found.name.rsplit("-seed", 1)[0], []).append(found)
         for algo, dirs in groups.items():
-            per_seed = [evaluate_policy(load(r, SEMI_ACTIVE_ENV_ID), seeds, settings) for r in dirs]
+            per_seed = []
+            for run_dir in dirs:
+                learned = load(run_dir, SEMI_ACTIVE_ENV_ID)
+
+                def same(p: Any = learned) -> Any:
+                    return p  # stateless: one instance serves every road
+
+                per_seed.append(evaluate_policy(same, seeds, settings))
             lo, hi = _bootstrap(per_seed)
             table.append(
                 {

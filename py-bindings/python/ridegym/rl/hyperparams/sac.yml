@@ -49,11 +49,18 @@ ridegym/SpeedBumps-v0:
 # and pitch modes (1-1.5 Hz), which is how far a damping command's effect reaches; the zoo's
 # other defaults as above. Episodes are 1600 steps, so learning_starts 2000 is about one
 # episode per env of random damping.
+# Reward scale and entropy (measured 2026-12-22, seed 0, 360 s): with the env's a_ref of
+# 1 m/s^2 a step's reward is about -0.002 and the entropy coefficient starts at SB3's 1.0, so
+# the whole run went into decaying it (0.0013 after 23k updates) and the policy stayed
+# near-random (held-out Wk RMS 0.85 m/s^2, tuned passive 0.38). Hence a_ref = 0.1 m/s^2
+# (rewards of order 0.1-1 a step; the Wk RMS it is judged on does not change) and an initial
+# entropy coefficient of 0.01.
 ridegym/SemiActive-v0:
   n_envs: 8
   n_timesteps: !!float 2e5
   policy: MlpPolicy
   normalize: false
+  env_kwargs: {comfort_scale_m_per_s2: 0.1}
   buffer_size: 300000
   learning_starts: 2000
   batch_size: 256
@@ -62,7 +69,7 @@ ridegym/SemiActive-v0:
   learning_rate: !!float 3e-4
   train_freq: 8
   gradient_steps: 8
-  ent_coef: auto
+  ent_coef: auto_0.01
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: relu
