@@ -305,8 +305,15 @@ fn check_inputs(
 }
 
 fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
-    let schur = Schur::try_new(m.clone(), f64::EPSILON, 1000 * m.nrows().max(1))?;
-    Some(schur.complex_eigenvalues().iter().copied().collect())
+    // At a tolerance of one ulp the QR iteration can stall on badly scaled matrices (the
+    // linearised vehicle: tyre rates of 2e6 beside body terms of order one), and whether it
+    // converges then depends on round-off (regression: the tuned semi-active LQR failed to
+    // design after a round-off change in the mass matrix). 16 ulps relative is far below
+    // what the stability and PBH tests resolve (AXIS_TOL).
+    let n = m.nrows().max(1);
+    Schur::try_new(m.clone(), f64::EPSILON, 1000 * n)
+        .or_else(|| Schur::try_new(m.clone(), 16.0 * f64::EPSILON, 100_000 * n))
+        .map(|schur| schur.complex_eigenvalues().iter().copied().collect())
 }
 
 /// PBH test: every eigenvalue of `A` with `Re >= -tol` must be controllable.
