@@ -66,7 +66,7 @@
 use nalgebra::linalg::balancing::balance_parlett_reinsch;
 use nalgebra::{DMatrix, DVector};
 use ridegym_core::env::SemiActiveSettings;
-use ridegym_core::env::semi_active::scale;
+use ridegym_core::env::semi_active::{OBSERVATION_FIELDS, scale};
 use ridegym_core::iso8608::{N0_CYCLES_PER_M, RoadClass};
 use ridegym_core::road::Road;
 use ridegym_core::sim::{SimSettings, Simulation};
@@ -89,27 +89,9 @@ const ISO_BAND_LOW_CYCLES_PER_M: f64 = 0.011;
 /// Comfort reference of the cost, m/s^2.
 const ACCEL_REF_M_PER_S2: f64 = 1.0;
 
-/// The 18 measured signals, in [`LinearVehicle::measured`]'s rows.
-pub const MEASURED: [&str; 18] = [
-    "body_vel_z_fl",
-    "body_vel_z_fr",
-    "body_vel_z_rl",
-    "body_vel_z_rr",
-    "body_accel_z_fl",
-    "body_accel_z_fr",
-    "body_accel_z_rl",
-    "body_accel_z_rr",
-    "travel_fl",
-    "travel_fr",
-    "travel_rl",
-    "travel_rr",
-    "travel_rate_fl",
-    "travel_rate_fr",
-    "travel_rate_rl",
-    "travel_rate_rr",
-    "roll_rate",
-    "pitch_rate",
-];
+/// The 18 measured signals, in [`LinearVehicle::measured`]'s rows: the observation's fields
+/// before `speed` (one list of names, the env's).
+pub const MEASURED: &[&str] = OBSERVATION_FIELDS.as_slice().split_at(18).0;
 /// Scales of the measured signals in the observation (its fields 0-17).
 const MEASURED_SCALE: [f64; 18] = [
     scale::BODY_VEL_M_PER_S,
