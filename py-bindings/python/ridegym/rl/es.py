@@ -440,14 +440,7 @@ class EsTrainer(Trainer):
             path = self.ckpt_dir / f"step_{env_steps}.json"
             self.save_mlp(state["es"].mean, path, env_steps, wall_s)
             self.save_es_state(state, env_steps, wall_s)
-            index = self.ckpt_dir / "index.csv"
-            new = not index.exists()
-            with index.open("a", newline="") as f:
-                w = csv.writer(f)
-                if new:
-                    w.writerow(["env_steps", "wall_s", "path"])
-                w.writerow([env_steps, f"{wall_s:.3f}", f"checkpoints/{path.name}"])
-            self.last_ckpt_steps, self.last_ckpt_wall = env_steps, wall_s
+            self.append_index(env_steps, wall_s, path.name)
 
     def _progress_rows(self, keep_until: int) -> list[dict[str, Any]]:
         path = self.cfg.run_dir / "progress.csv"
