@@ -127,6 +127,32 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
     assert again == res
 
 
+def test_oracle_speed_plan_is_feasible_and_projected_exactly_onto_the_target_time():
+    """The plan's time projection against closed forms: a flat plan projected onto T* cruises
+    the traverse (front axle at the first bump's start to the rear axle past the last bump's
+    end: 4 x 10 + 0.4 + 4.1 m on the paper's road) at exactly L / T*, whatever its knot
+    speed; any plan keeps v(0) at the initial speed and v dv/dx within the planning limits."""
+    from ridegym.rl import methods, oracle
+
+    e = next(x for x in eps.paper_episodes() if x.name == "paper-25kmh-initial")
+    layout = oracle._Layout(e.settings)
+    length = 4 * 10.0 + 0.4 + methods.PAPER_WHEELBASE_M
+    rng = np.random.default_rng(0)
+    zs = np.vstack(
+        [np.full(layout.dim, 0.3), np.full(layout.dim, 0.8), rng.random((3, layout.dim))]
+    )
+    for target in (5.5, 7.0, 9.0):
+        v, planned = layout.project(zs, target)
+        np.testing.assert_allclose(planned, target, atol=1e-5)
+        for flat in v[:2]:
+            on = (layout.grid >= 10.0 + 1e-9) & (layout.grid <= 10.0 + length - 1e-9)
+            np.testing.assert_allclose(flat[on], length / target, rtol=1e-5)
+        assert np.all(v[:, 0] == pytest.approx(25.0 / 3.6))
+        a = np.diff(v**2, axis=1) / (2.0 * oracle.PLAN_DX_M)  # v dv/dx per grid cell
+        lo, hi = methods.PLANNING_ACCEL_LIMITS
+        assert a.min() >= lo - 1e-9 and a.max() <= hi + 1e-9
+
+
 def test_oracle_refine_bounds_a_better_method_profile_at_its_own_time(tmp_path):
     """refine() takes a method's realised profile as a candidate start: when that profile is
     better than the plan solution at the same traverse time, the refined oracle is at least as
@@ -345,10 +371,10 @@ def test_oracle_cache_made_before_the_road_settings_keys_still_matches() -> None
     before = {k: v for k, v in now.items() if k not in oracle._KEYS_ADDED_SINCE_V3}
     assert before != now and oracle.same_settings(before, now)
     assert not oracle.same_settings({**before, "bump_height_m": 0.07}, now)
-    key = oracle.cache_key(e, 6.547000000001042, 100, 16, 0, 0.05, 0.05, 6.0)
+    key = oracle.cache_key(e, 6.547000000001042, 100, 16, 0, 0.05, 0.05, 6.0, version=3)
     assert key == "33506e8ff6a8021f"
     # A road that is not the default one is part of the key.
     other = e.with_settings(
         obstacles=[{"type": "pothole", "centre_x_m": 5.0, "depth_m": 0.05, "length_m": 0.5}]
     )
-    assert oracle.cache_key(other, 6.547000000001042, 100, 16, 0, 0.05, 0.05, 6.0) != key
+    assert oracle.cache_key(other, 6.547000000001042, 100, 16, 0, 0.05, 0.05, 6.0, version=3) != key

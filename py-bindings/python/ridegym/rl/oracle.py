@@ -47,8 +47,15 @@ import numpy as np
 from .._settings import resolve
 from . import episodes as episodes_mod
 from .episodes import Episode
-from .methods import PLANNING_ACCEL_LIMITS, Road, SpeedPlanPolicy, constant_speed_curves, rollout
-from .preview import PreviewParams, load_params
+from .methods import (
+    PLANNING_ACCEL_LIMITS,
+    OpenLoopPolicy,
+    Road,
+    SpeedPlanPolicy,
+    constant_speed_curves,
+    rollout,
+    wheelbase_of,
+)
 
 __all__ = ["OracleResult", "add_arguments", "refine", "run", "same_settings", "solve"]
 
@@ -58,7 +65,7 @@ TIME_PENALTY = 50.0
 #: near 25 km/h (slope ~2 m/s^2 per s), well under 1 % of the mean peak.
 TIME_TOLERANCE_S = 0.05
 #: Version of the parametrisation and objective, part of the cache key.
-ORACLE_VERSION = 3
+ORACLE_VERSION = 4
 
 
 @dataclass
@@ -86,6 +93,9 @@ class OracleResult:
     start_traverse_time: float = math.nan
     #: What :func:`refine` started from ("" for a plan solution of :func:`solve`).
     refined_from: str = ""
+    #: ``ORACLE_VERSION`` of the solve that made it (rows cached before the field: 3), so
+    #: that ``plan`` is read as a decision vector only by the parametrisation that wrote it.
+    oracle_version: int = 3
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -105,80 +115,176 @@ def same_settings(stored: dict[str, Any], resolved: dict[str, Any]) -> bool:
         return False
 
 
-class _Plan:
-    """The decoded decision vector of one problem (speeds m/s, positions m)."""
-
-    def __init__(self, road: Road, v_initial: float, z: np.ndarray) -> None:
-        n = road.starts.size
-        lo, hi = _box(n)
-        p = lo + np.clip(z, 0.0, 1.0) * (hi - lo)
-        self.front = p[:n] * v_initial
-        self.rear = p[n : 2 * n] * v_initial
-        self.cap_mid = p[2 * n : 3 * n] * v_initial
-        self.cap_after = p[3 * n : 4 * n] * v_initial
-        self.b, self.margin, self.hold = p[4 * n :]
-        self.road = road
-        self.v_initial = v_initial
-        # Impacts in front-axle coordinates, sorted (front j, rear j, front j+1, ...).
-        self.x_imp = np.concatenate([road.starts, road.rear_impacts])
-        self.v_imp = np.concatenate([self.front, self.rear])
-
-    def speed(self, x: float) -> float:
-        r = self.road
-        if x < r.starts[0]:
-            cap = self.v_initial
-        else:
-            j = int(np.searchsorted(r.starts, x, side="right") - 1)
-            cap = self.cap_mid[j] if x < r.rear_impacts[j] else self.cap_after[j]
-        ahead = x <= self.x_imp + self.hold
-        if not ahead.any():
-            return float(cap)
-        d = np.maximum(self.x_imp[ahead] - self.margin - x, 0.0)
-        return float(min(cap, np.sqrt(self.v_imp[ahead] ** 2 + 2.0 * self.b * d).min()))
+#: Spacing (m) of the grid over front-axle position on which a speed plan is made feasible
+#: and timed: an eighth of the bumps' 0.4 m width.
+PLAN_DX_M = 0.05
+#: A knot this far (m) before each axle impact, where braking into it ends at the latest: one
+#: control step at 25 km/h (0.7 m), the tracker's resolution.
+APPROACH_M = 0.7
+#: Fraction of v0's [-4, +2] m/s^2 that the plan may use, leaving the dead-beat tracker some
+#: authority for the driveline's speed-dependent drag and the bumps' own decelerations.
+PLAN_ACCEL_MARGIN = 0.95
+#: Knot speeds as multiples of the initial speed (log-scaled into the box [0, 1]).
+SPEED_RATIO_BOX = (0.2, 2.0)
 
 
-def _box(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds of the decision vector: speeds as fractions of the initial speed, then b
-    (m/s^2), margin (m), hold (m)."""
-    lo = np.concatenate([np.full(2 * n, 0.25), np.full(2 * n, 0.4), [0.3, -0.5, -0.3]])
-    hi = np.concatenate(
-        [np.full(2 * n, 1.6), np.full(2 * n, 2.5), [abs(PLANNING_ACCEL_LIMITS[0]), 2.0, 1.0]]
-    )
-    return lo, hi
+class _Layout:
+    """The speed plan of one episode: speeds at knots over the front-axle position x (m),
+    linear in between on a ``PLAN_DX_M`` grid, made feasible by the forward/backward pass of
+    time-optimal velocity planning (v dv/dx within the planning limits, v(0) the initial
+    speed), then scaled so that its traverse time is exactly the target.
+
+    Knots: two in the run-in (free of traverse time: the speed at the first impact is set up
+    there), and at each axle impact (front and rear axle at every bump) one ``APPROACH_M``
+    before it, one at it and one a bump width after it, one between consecutive impacts,
+    and one where the traverse ends (the rear axle leaves the last bump): 4 per impact, so
+    41 for the paper's five bumps. Beyond the traverse the plan accelerates (it costs nothing
+    and shortens the simulated run-out)."""
+
+    def __init__(self, settings: dict[str, Any]) -> None:
+        s = resolve(dict(settings))
+        r = Road.of(s, wheelbase_of(s))
+        self.v_initial = float(s["initial_speed_kmh"]) / 3.6
+        both = np.concatenate([r.starts, r.rear_impacts])
+        order = np.argsort(both, kind="stable")
+        imp = both[order]
+        #: Per impact in road order: its bump's index and whether it is the rear axle's.
+        self.impact_bump = order % r.starts.size
+        self.impact_rear = order >= r.starts.size
+        x_start = float(r.starts[0])
+        self.x_end = float(r.rear_impacts[-1] + r.width)
+        k = [0.3 * x_start, 0.65 * x_start]
+        for j, xe in enumerate(imp):
+            k += [xe - APPROACH_M, xe, xe + r.width]
+            if j + 1 < imp.size:
+                k.append(0.5 * (xe + r.width + imp[j + 1] - APPROACH_M))
+        if self.x_end > k[-1] + 1e-9:
+            k.append(self.x_end)
+        self.knots = np.array(k)
+        self.grid = np.arange(0.0, r.end + 2.0, PLAN_DX_M)
+        self.i_start = round(x_start / PLAN_DX_M)
+        self.i_end = round(self.x_end / PLAN_DX_M)
+        lo, hi = PLANNING_ACCEL_LIMITS
+        self.decel = abs(lo) * PLAN_ACCEL_MARGIN
+        self.accel = hi * PLAN_ACCEL_MARGIN
+
+    @property
+    def dim(self) -> int:
+        return int(self.knots.size)
+
+    def impact_knots(self, j: int) -> list[int]:
+        """Indices of the three knots around impact ``j`` (road order)."""
+        return [2 + 4 * j, 3 + 4 * j, 4 + 4 * j]
+
+    def z_of_speeds(self, v_knots: np.ndarray) -> np.ndarray:
+        """The decision vector of knot speeds ``v_knots`` (m/s)."""
+        lo, hi = np.log(SPEED_RATIO_BOX)
+        ratio = np.maximum(np.asarray(v_knots, dtype=float), 1e-3) / self.v_initial
+        return np.clip((np.log(ratio) - lo) / (hi - lo), 0.0, 1.0)
+
+    def raw(self, zs: np.ndarray) -> np.ndarray:
+        """Knot speeds of each row of ``zs`` interpolated on the grid (m/s), not yet feasible."""
+        lo, hi = np.log(SPEED_RATIO_BOX)
+        v = self.v_initial * np.exp(lo + np.clip(np.atleast_2d(zs), 0.0, 1.0) * (hi - lo))
+        return np.stack([np.interp(self.grid, self.knots, row) for row in v])
+
+    def feasible(self, v_raw: np.ndarray) -> np.ndarray:
+        """The highest speeds (m/s) under ``v_raw`` reachable from the initial speed within the
+        planning limits: backward pass (braking into every later low speed), then forward
+        pass from v(0) (accelerating no harder than allowed, and braking no harder either)."""
+        w = np.maximum(v_raw, 0.3) ** 2  # v^2, linear in x under constant acceleration
+        up, down = 2.0 * self.accel * PLAN_DX_M, 2.0 * self.decel * PLAN_DX_M
+        for i in range(w.shape[1] - 2, -1, -1):
+            np.minimum(w[:, i], w[:, i + 1] + down, out=w[:, i])
+        w[:, 0] = self.v_initial**2
+        for i in range(w.shape[1] - 1):
+            np.clip(w[:, i + 1], w[:, i] - down, w[:, i] + up, out=w[:, i + 1])
+        # Beyond the traverse: accelerate (free, and it shortens the simulated run-out).
+        w[:, self.i_end + 1 :] = w[:, self.i_end, None] + up * np.arange(1, w.shape[1] - self.i_end)
+        return np.sqrt(w)
+
+    def traverse_time(self, v: np.ndarray) -> np.ndarray:
+        """Planned traverse time (s) of each row: v^2 linear per grid cell (constant
+        acceleration) makes each cell's time exactly 2 dx / (v_a + v_b)."""
+        a, b = v[:, self.i_start : self.i_end], v[:, self.i_start + 1 : self.i_end + 1]
+        return np.asarray((2.0 * PLAN_DX_M / (a + b)).sum(axis=1))
+
+    def project(self, zs: np.ndarray, target: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Each row's plan scaled (a common factor on its knot speeds, then the feasibility
+        pass) so that its planned traverse time is ``target`` (s): bisection on the log of
+        the factor, which the traverse time decreases with; ``target`` is one time or one per
+        row. Returns the plans (m/s on the grid) and their planned times (s; above the
+        target when the limits forbid it)."""
+        v_raw = self.raw(zs)
+        target = np.broadcast_to(np.asarray(target, dtype=float), (v_raw.shape[0],))
+        lo = np.full(v_raw.shape[0], -2.5)
+        hi = np.full(v_raw.shape[0], 2.5)
+        for _ in range(24):  # 5 / 2^24: 3e-7 relative in speed
+            mid = 0.5 * (lo + hi)
+            slow = self.traverse_time(self.feasible(v_raw * np.exp(mid)[:, None])) > target
+            lo, hi = np.where(slow, mid, lo), np.where(slow, hi, mid)
+        v = self.feasible(v_raw * np.exp(hi)[:, None])
+        return v, self.traverse_time(v)
 
 
-def _z_of_preview(n: int, p: PreviewParams, scale: float) -> np.ndarray:
-    lo, hi = _box(n)
-    x = np.concatenate(
-        [
-            np.full(n, p.front_ratio * scale),
-            np.full(n, p.rear_ratio * scale),
-            np.full(2 * n, p.cap_ratio * scale),
-            [p.plan_decel_m_per_s2, p.margin_m, p.hold_m],
-        ]
-    )
-    return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+class _GridPolicy(SpeedPlanPolicy):
+    """Tracks one speed plan (m/s on its layout's grid) per sub-env."""
 
-
-class _PlanPolicy(SpeedPlanPolicy):
-    """Tracks one decoded plan per sub-env."""
-
-    def __init__(self, zs: Sequence[np.ndarray]) -> None:
-        self.zs = [np.asarray(z, dtype=float) for z in zs]
-        self.plans: list[_Plan] = []
-        super().__init__(lambda i, x: self.plans[i].speed(x))
-
-    def on_settings(self) -> None:
-        self.plans = [
-            _Plan(r, s["initial_speed_kmh"] / 3.6, z)
-            for r, s, z in zip(self.roads, self.settings, self.zs, strict=True)
-        ]
+    def __init__(self, grids: Sequence[np.ndarray], speeds: Sequence[np.ndarray]) -> None:
+        self.grids, self.speeds = list(grids), list(speeds)
+        super().__init__(lambda i, x: float(np.interp(x, self.grids[i], self.speeds[i])))
 
 
 def _evaluate(
-    zs: Sequence[np.ndarray], eps: Sequence[Episode], *, trace: bool = False, num_threads: int = 0
-) -> list[Any]:
-    return rollout(_PlanPolicy(zs), eps, method="oracle", trace=trace, num_threads=num_threads)
+    jobs: Sequence[tuple[_Layout, np.ndarray, float]],
+    eps: Sequence[Episode],
+    *,
+    trace: bool = False,
+    num_threads: int = 0,
+) -> tuple[list[Any], np.ndarray]:
+    """Simulates each job (layout, decision vector, planned traverse time s) on its episode,
+    all side by side; returns the results and the planned times (s)."""
+    plans: list[np.ndarray] = [np.empty(0)] * len(jobs)
+    planned = np.zeros(len(jobs))
+    for layout in {id(j[0]): j[0] for j in jobs}.values():
+        idx = [i for i, j in enumerate(jobs) if j[0] is layout]
+        v, t = layout.project(np.stack([jobs[i][1] for i in idx]), [jobs[i][2] for i in idx])
+        for row, i in enumerate(idx):
+            plans[i], planned[i] = v[row], t[row]
+    res = rollout(
+        _GridPolicy([j[0].grid for j in jobs], plans),
+        eps,
+        method="oracle",
+        trace=trace,
+        num_threads=num_threads,
+    )
+    return res, planned
+
+
+def _sacrifice_starts(layout: _Layout) -> list[np.ndarray]:
+    """Bang-bang warm starts: each axle impact crossed either slowly (its knots at half the
+    initial speed, before the time projection scales them) or as fast as the limits allow
+    (knots at the top of the box, cut by the feasibility pass). Per bump: front fast and
+    rear slow (the rear-axle impact is the larger peak), both slow, or both fast
+    ("sacrificed": the single-bump peak is concave in speed, so crossing some bumps fast and
+    others slowly beats crossing all at a middle speed). Every subset of up to five bumps
+    sacrificed, the others all front-fast or all both-slow (2 x 2^n starts); with more
+    bumps, none, every second or every third one sacrificed."""
+    n = int(layout.impact_bump.max()) + 1
+    slow = float(layout.z_of_speeds(np.array([0.5 * layout.v_initial]))[0])
+    if n <= 5:
+        subsets = [{b for b in range(n) if m >> b & 1} for m in range(2**n)]
+    else:
+        subsets = [set(), set(range(0, n, 2)), set(range(0, n, 3))]
+    out = []
+    for front_slow in (False, True):
+        for sacrificed in subsets:
+            z = np.ones(layout.dim)
+            for j, (b, rear) in enumerate(zip(layout.impact_bump, layout.impact_rear, strict=True)):
+                if b not in sacrificed and (rear or front_slow):
+                    z[layout.impact_knots(j)] = slow
+            out.append(z)
+    return out
 
 
 def _objective(r: Any, target: float, tol: float, penalty: float = TIME_PENALTY) -> float:
@@ -213,10 +319,13 @@ def cache_key(
     tol: float,
     sigma0: float = SIGMA0,
     time_penalty: float = TIME_PENALTY,
+    version: int = ORACLE_VERSION,
 ) -> str:
+    """The cache key of one problem and budget; ``version``: an older parametrisation's, to
+    find the solutions it stored."""
     s = _key_settings(resolve(dict(episode.settings)))
     fields: dict[str, Any] = {
-        "v": ORACLE_VERSION,
+        "v": version,
         "settings": s,
         "target": round(target, 6),
         "g": generations,
@@ -230,80 +339,6 @@ def cache_key(
         fields["time_penalty"] = time_penalty
     blob = json.dumps(fields, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def _family(n: int, kind: str, scale: float) -> np.ndarray:
-    """A warm-start plan of the given family at speed scale ``scale``: the tuned preview
-    controller, or "rear-r": crossing the front impacts at the cap and slowing only for the
-    rear-axle impact (the largest peak) to r times the cap, braking at 3.5 m/s^2."""
-    if kind == "preview":
-        return _z_of_preview(n, load_params(), scale)
-    r = float(kind.split("-")[1])
-    p = PreviewParams(
-        front_ratio=scale,
-        rear_ratio=r * scale,
-        cap_ratio=scale,
-        plan_decel_m_per_s2=3.5,
-        margin_m=0.3,
-        hold_m=0.2,
-    )
-    return _z_of_preview(n, p, 1.0)
-
-
-#: Warm-start families (see `_family`).
-FAMILIES = ("preview", "rear-0.6", "rear-0.75", "rear-0.9")
-
-
-def _warm_starts(
-    problems: Sequence[tuple[Episode, float]], todo: Sequence[int], tol: float, num_threads: int
-) -> tuple[dict[int, np.ndarray], dict[int, Any]]:
-    """For each problem, each family's speed scale that meets the target time (a sweep of
-    scales, interpolated), then the best of the families at their scale: CMA-ES's start."""
-    scales = {
-        "preview": np.linspace(0.6, 2.0, 5),
-        **{f: np.linspace(0.6, 1.6, 5) for f in FAMILIES[1:]},
-    }
-    nbs = {k: int(resolve(dict(problems[k][0].settings))["n_bumps"]) for k in todo}
-    jobs = [(k, f, s) for k in todo for f in FAMILIES for s in scales[f]]
-    res = _evaluate(
-        [_family(nbs[k], f, s) for k, f, s in jobs],
-        [problems[k][0] for k, _, _ in jobs],
-        num_threads=num_threads,
-    )
-    picks = []
-    for k in todo:
-        target = problems[k][1]
-        for f in FAMILIES:
-            pts = sorted(
-                (r.traverse_time, s)
-                for (kk, ff, s), r in zip(jobs, res, strict=True)
-                if kk == k and ff == f and r.finished
-            )
-            if len(pts) >= 2 and pts[0][0] <= target <= pts[-1][0]:
-                picks.append(
-                    (k, f, float(np.interp(target, [p[0] for p in pts], [p[1] for p in pts])))
-                )
-    res2 = _evaluate(
-        [_family(nbs[k], f, s) for k, f, s in picks],
-        [problems[k][0] for k, _, _ in picks],
-        num_threads=num_threads,
-    )
-    start: dict[int, np.ndarray] = {}
-    start_res: dict[int, Any] = {}
-    for k in todo:
-        target = problems[k][1]
-        cands = [
-            ((k2, f, s), r)
-            for (k2, f, s), r in zip(picks, res2, strict=True)
-            if k2 == k and r.finished
-        ]
-        if not cands:
-            start[k] = _family(nbs[k], "preview", 1.0)
-            continue
-        (_, f, s), r = min(cands, key=lambda c: _objective(c[1], target, tol))
-        start[k] = _family(nbs[k], f, s)
-        start_res[k] = r
-    return start, start_res
 
 
 def solve(
@@ -321,9 +356,16 @@ def solve(
 ) -> list[OracleResult]:
     """Solves every (episode, target traverse time) problem, CMA-ES instances in lockstep so
     that each generation of all problems is one parallel batch. Cached in ``cache`` (a JSON
-    file) when given."""
+    file) when given.
+
+    Every candidate is projected onto the target time before it is simulated
+    (:meth:`_Layout.project`); the tracker then lands a little off the plan's time (it
+    reaches each planned speed one control step late: about +0.06 s on the paper's road),
+    so each problem projects onto the target minus its tracker offset, re-estimated every
+    generation (the median over the generation). The penalty only catches the spread."""
     import cma  # type: ignore[import-untyped]
 
+    log = log or (lambda *_: None)
     cached: dict[str, Any] = (
         json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
     )
@@ -334,8 +376,50 @@ def solve(
     todo = [k for k, key in enumerate(keys) if key not in cached]
     t0 = time.time()
     if todo:
-        start, start_res = _warm_starts(problems, todo, tolerance, num_threads)
-        # A cached solution of the same problem (any budget) is a better start: solves refine.
+        layouts = {k: _Layout(problems[k][0].settings) for k in todo}
+        targets = {k: problems[k][1] for k in todo}
+        evals = dict.fromkeys(todo, 0)
+        # Per problem: (mean peak, decision vector, result, the time it was projected onto).
+        nobest: tuple[float, np.ndarray | None, Any, float] = (math.inf, None, None, math.nan)
+        best = dict.fromkeys(todo, nobest)
+        offset = dict.fromkeys(todo, 0.0)
+
+        def run(jobs: list[tuple[int, np.ndarray]]) -> list[tuple[Any, float]]:
+            """Simulates (problem, z) jobs at the problems' current offsets; keeps the
+            best feasible result of each problem."""
+            aims = [targets[k] - offset[k] for k, _ in jobs]
+            res, planned = _evaluate(
+                [(layouts[k], z, aim) for (k, z), aim in zip(jobs, aims, strict=True)],
+                [problems[k][0] for k, _ in jobs],
+                num_threads=num_threads,
+            )
+            for (k, z), r, aim in zip(jobs, res, aims, strict=True):
+                evals[k] += 1
+                if (
+                    r.finished
+                    and abs(r.traverse_time - targets[k]) <= tolerance
+                    and r.mean_peak < best[k][0]
+                ):
+                    best[k] = (r.mean_peak, np.asarray(z, dtype=float), r, aim)
+            return list(zip(res, planned, strict=True))
+
+        def update_offsets(jobs: list[tuple[int, np.ndarray]], out: list[Any]) -> None:
+            for k in todo:
+                d = [
+                    r.traverse_time - p
+                    for (kk, _), (r, p) in zip(jobs, out, strict=True)
+                    if kk == k and r.finished and abs(p - (targets[k] - offset[k])) < 1e-3
+                ]
+                if d:
+                    offset[k] = float(np.median(d))
+
+        # Warm starts: the bang-bang sacrifice patterns, and the best cached solution of the
+        # same problem under any budget or version (so that solves refine), as knot speeds
+        # read off its realised speed over position.
+        starts: list[tuple[int, np.ndarray]] = [
+            (k, z) for k in todo for z in _sacrifice_starts(layouts[k])
+        ]
+        priors = {}
         for k in todo:
             e, target = problems[k]
             s = resolve(dict(e.settings))
@@ -345,14 +429,42 @@ def solve(
                 if same_settings(v.get("settings", {}), s)
                 and abs(v["target_time"] - target) < 1e-6
                 and v["feasible"]
-                and v["plan"]
+                and v["accels"]
             ]
             if prior:
-                p = min(prior, key=lambda o: o.mean_peak)
-                r0 = start_res.get(k)
-                if r0 is None or p.mean_peak < _objective(r0, target, tolerance):
-                    start[k] = np.asarray(p.plan, dtype=float)
-                    start_res[k] = p
+                priors[k] = min(prior, key=lambda o: o.mean_peak)
+        if priors:
+            pk = list(priors)
+            replays = rollout(
+                OpenLoopPolicy([priors[k].accels for k in pk]),
+                [problems[k][0] for k in pk],
+                method="oracle",
+                trace=True,
+                num_threads=num_threads,
+            )
+            for k, r in zip(pk, replays, strict=True):
+                p = priors[k]
+                if p.oracle_version == ORACLE_VERSION and len(p.plan) == layouts[k].dim:
+                    starts.append((k, np.asarray(p.plan, dtype=float)))
+                if r.trace:
+                    vk = np.interp(layouts[k].knots, r.trace["x"], r.trace["v"])
+                    starts.append((k, layouts[k].z_of_speeds(vk)))
+        out0 = run(starts)
+        update_offsets(starts, out0)
+        # CMA-ES's start: the best start by mean peak (the starts land at about the same
+        # time, their offset not yet known), evaluated again at the offset in generation 0.
+        start: dict[int, np.ndarray] = {}
+        start_res: dict[int, Any] = {}
+        for k in todo:
+            mine = [
+                (r.mean_peak, z, r)
+                for (kk, z), (r, _) in zip(starts, out0, strict=True)
+                if kk == k and r.finished
+            ]
+            if mine:
+                _, start[k], start_res[k] = min(mine, key=lambda m: m[0])
+            else:
+                start[k] = np.full(layouts[k].dim, 0.5)
         ess = {
             k: cma.CMAEvolutionStrategy(
                 start[k],
@@ -361,56 +473,41 @@ def solve(
             )
             for k in todo
         }
-        nobest: tuple[float, np.ndarray | None, Any] = (math.inf, None, None)
-        best = dict.fromkeys(todo, nobest)
         history: dict[int, list[float]] = {k: [] for k in todo}
-        evals = dict.fromkeys(todo, 0)
-        # Generation 0 also evaluates the warm start itself, so the result is never worse.
         for g in range(generations):
             asks = {k: ess[k].ask() for k in todo}
             if g == 0:
                 for k in todo:
                     asks[k][0] = start[k].copy()
-            flat = [(k, i) for k in todo for i in range(popsize)]
-            res = _evaluate(
-                [np.asarray(asks[k][i]) for k, i in flat],
-                [problems[k][0] for k, _ in flat],
-                num_threads=num_threads,
-            )
-            fvals: dict[int, list[float]] = {k: [0.0] * popsize for k in todo}
-            for (k, i), r in zip(flat, res, strict=True):
-                target = problems[k][1]
-                f = _objective(r, target, tolerance, time_penalty)
-                fvals[k][i] = f
-                evals[k] += 1
-                if (
-                    r.finished
-                    and abs(r.traverse_time - target) <= tolerance
-                    and r.mean_peak < best[k][0]
-                ):
-                    best[k] = (r.mean_peak, np.asarray(asks[k][i]), r)
+            flat = [(k, np.asarray(asks[k][i])) for k in todo for i in range(popsize)]
+            out = run(flat)
             for k in todo:
-                ess[k].tell(asks[k], fvals[k])
+                fv = [
+                    _objective(r, targets[k], tolerance, time_penalty)
+                    for (kk, _), (r, _) in zip(flat, out, strict=True)
+                    if kk == k
+                ]
+                ess[k].tell(asks[k], fv)
                 history[k].append(best[k][0])
+            update_offsets(flat, out)
             log(
                 f"oracle: generation {g + 1}/{generations} ({time.time() - t0:.0f} s): "
                 + ", ".join(
-                    f"{problems[k][0].name}@{problems[k][1]:.2f}s {best[k][0]:.3f}" for k in todo
+                    f"{problems[k][0].name}@{targets[k]:.2f}s {best[k][0]:.3f}" for k in todo
                 )
             )
-        # The winners' traces: the realised accelerations (the open-loop profile).
+        # The winners' traces: the realised accelerations (the open-loop profile), from the
+        # winner simulated again as it was (same plan, same projection: the same episode).
         winners = {k: z for k in todo if (z := best[k][1]) is not None}
         win = list(winners)
-        traced = (
-            _evaluate(
-                list(winners.values()),
+        traced: list[Any] = []
+        if win:
+            traced, _ = _evaluate(
+                [(layouts[k], winners[k], best[k][3]) for k in win],
                 [problems[k][0] for k in win],
                 trace=True,
                 num_threads=num_threads,
             )
-            if win
-            else []
-        )
         by_k = dict(zip(win, traced, strict=True))
         wall = time.time() - t0
         for k in todo:
@@ -418,7 +515,7 @@ def solve(
             r = by_k.get(k)
             sr = start_res.get(k)
             feasible = r is not None and r.finished and abs(r.traverse_time - target) <= tolerance
-            out = OracleResult(
+            out_row = OracleResult(
                 episode=e.name,
                 target_time=target,
                 tolerance=tolerance,
@@ -438,8 +535,9 @@ def solve(
                 history=history[k],
                 start_mean_peak=sr.mean_peak if sr is not None else math.nan,
                 start_traverse_time=sr.traverse_time if sr is not None else math.nan,
+                oracle_version=ORACLE_VERSION,
             )
-            cached[keys[k]] = out.as_dict()
+            cached[keys[k]] = out_row.as_dict()
         if cache is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
             tmp = cache.with_suffix(".tmp")
@@ -480,8 +578,6 @@ def refine(
     the problem, the budget and the candidates). ``sigma0``: the initial step (m/s^2; 0:
     ``REFINE_SIGMA0``)."""
     import cma
-
-    from .methods import OpenLoopPolicy
 
     sigma0 = sigma0 or REFINE_SIGMA0
 
