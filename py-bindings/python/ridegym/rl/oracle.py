@@ -3,31 +3,30 @@ acceleration profile that minimises the mean peak, found by direct optimisation 
 ``cma`` package) on the real simulator, the candidates of every problem simulated side by side
 in one Rust vector env.
 
-Parametrisation (knots over road position): a speed plan over the front-axle position with
-one crossing speed per axle impact (front and rear axle at each bump: 2 n knots), one speed
-cap per stretch between impacts (2 n knots), and the planning deceleration, the braking margin
-and the hold length of the preview controller (3 globals); between knots the plan brakes on
-constant-deceleration curves into each impact (see :mod:`ridegym.rl.preview`, of which this is
-the per-bump generalisation). A dead-beat tracker turns the plan into accelerations within
-v0's [-4, +2] m/s^2: the widest authority of any method compared (v1's is [-2, +2]), so the
-oracle bounds them all. The episode is deterministic, so the realised per-step
-acceleration sequence IS an open-loop profile: it is what the oracle returns and stores, and
-replaying it open-loop (:class:`ridegym.rl.methods.OpenLoopPolicy`) reproduces the episode
-(a test pins this).
+Parametrisation (``ORACLE_VERSION`` 4, :class:`_Layout`): a speed plan over the front-axle
+position, knot speeds (4 per axle impact, 2 in the run-in: 41 for the paper's five bumps)
+linear in between, made feasible for the acceleration limits by the forward/backward pass of
+time-optimal velocity planning (v dv/dx within ``PLAN_ACCEL_MARGIN`` x v0's [-4, +2] m/s^2,
+the run-in's initial speed fixed), then scaled (one factor on the knot speeds, bisected) so
+that its traverse time, integral dx / v exactly on the grid, is T*: every candidate is simulated
+once, at the target time, with no penalty to learn. A dead-beat tracker turns the plan into
+accelerations within v0's [-4, +2] m/s^2: the widest authority of any method compared (v1's is
+[-2, +2]), so the oracle bounds them all. The tracker lands a little late (about +0.06 s on
+the paper's road); that offset is re-estimated each generation and projected out, and the
+remaining spread is caught by an exact penalty, ``P + lambda * max(0, |T - T*| - tol/2)``
+(``--time-penalty``); the result is the best candidate with ``|T - T*| <= tol`` (default
+0.05 s). The episode is deterministic, so the realised per-step acceleration sequence IS an
+open-loop profile: it is what the oracle returns and stores, and replaying it open-loop
+(:class:`ridegym.rl.methods.OpenLoopPolicy`) reproduces the episode (a test pins this).
 
-Traverse time: matched by an exact penalty, ``P + lambda * max(0, |T - T*| - tol/2)``
-(default lambda = 50 m/s^2 per s, 25x the constant-speed curve's slope near 25 km/h, so missing
-the time never pays; ``--time-penalty`` sets it: a smaller slope, still above the curve's,
-gives CMA-ES a less steep valley to follow);
-the result is the best candidate with ``|T - T*| <= tol`` (default 0.05 s).
-
-Warm start: the best cached solution of the same problem, if any (so successive solves
-refine); else the best of four plan families (the tuned preview controller, and plans that
-cross the front impacts fast and slow down only for the rear-axle impact, the largest peak),
-each scaled to meet T*. Budget: each simulation of the paper's road is 0.1-1 s of CPU, so a
-solve (popsize x
-generations simulations) takes minutes; results are cached in ``<out>/oracle.json`` keyed by
-the episode's settings, T*, the budget and the seed, and ``ridegym-rl oracle`` computes them.
+Warm start: the best of the bang-bang "sacrifice" patterns (per bump, the impacts crossed
+slowly or as fast as the limits allow, see :func:`_sacrifice_starts`) and the best cached
+solution of the same problem under any budget or parametrisation (its realised speed read at
+the knots), so successive solves refine. Budget: each simulation of the paper's road is about
+0.13 s of CPU, so a solve (popsize x generations simulations) takes minutes; results are cached
+in ``<out>/oracle.json`` keyed by the episode's settings, T*, the budget and the seed, and
+``ridegym-rl oracle`` computes them. :func:`refine` then searches the open-loop accelerations
+themselves, from the best of the solution and the compared methods' own profiles.
 """
 
 from __future__ import annotations
@@ -764,6 +763,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=REFINE_SIGMA0,
         help=f"initial step of the refinement (m/s^2, default {REFINE_SIGMA0})",
     )
+    p.add_argument(
+        "--at-preview",
+        action="store_true",
+        help="also solve at the preview controller's own traverse time on each episode (and, "
+        "with --refine, refine there from its realised profile too)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
     p.add_argument(
@@ -790,6 +795,16 @@ def run(args: argparse.Namespace) -> int:
         eps = [e for e in eps if e.name in names]
     factors = [float(f) for f in args.factors.split(",")]
     targets = default_targets(eps, factors, num_threads=args.threads)
+    preview: dict[str, Any] = {}
+    if args.at_preview:
+        from .preview import PreviewController
+
+        runs = rollout(
+            PreviewController(), eps, method="preview", trace=True, num_threads=args.threads
+        )
+        preview = {r.episode: r for r in runs if r.finished and r.trace}
+        for name, r in preview.items():
+            targets[name].append(r.traverse_time)
     problems = [(e, t) for e in eps for t in targets[e.name]]
     results = solve(
         problems,
@@ -807,7 +822,12 @@ def run(args: argparse.Namespace) -> int:
         results = refine(
             results,
             [by_name[r.episode] for r in results],
-            [[] for _ in results],
+            [
+                [("preview", preview[r.episode].trace["a"])]
+                if r.episode in preview and r.target_time == preview[r.episode].traverse_time
+                else []
+                for r in results
+            ],
             generations=args.refine,
             popsize=args.popsize,
             seed=args.seed,
