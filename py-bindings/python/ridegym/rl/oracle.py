@@ -36,7 +36,7 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -140,7 +140,7 @@ class _Layout:
     41 for the paper's five bumps. Beyond the traverse the plan accelerates (it costs nothing
     and shortens the simulated run-out)."""
 
-    def __init__(self, settings: dict[str, Any]) -> None:
+    def __init__(self, settings: Mapping[str, Any]) -> None:
         s = resolve(dict(settings))
         r = Road.of(s, wheelbase_of(s))
         self.v_initial = float(s["initial_speed_kmh"]) / 3.6
@@ -441,12 +441,12 @@ def solve(
                 trace=True,
                 num_threads=num_threads,
             )
-            for k, r in zip(pk, replays, strict=True):
+            for k, rp in zip(pk, replays, strict=True):
                 p = priors[k]
                 if p.oracle_version == ORACLE_VERSION and len(p.plan) == layouts[k].dim:
                     starts.append((k, np.asarray(p.plan, dtype=float)))
-                if r.trace:
-                    vk = np.interp(layouts[k].knots, r.trace["x"], r.trace["v"])
+                if rp.trace:
+                    vk = np.interp(layouts[k].knots, rp.trace["x"], rp.trace["v"])
                     starts.append((k, layouts[k].z_of_speeds(vk)))
         out0 = run(starts)
         update_offsets(starts, out0)
@@ -507,7 +507,7 @@ def solve(
                 trace=True,
                 num_threads=num_threads,
             )
-        by_k = dict(zip(win, traced, strict=True))
+        by_k: dict[int, Any] = dict(zip(win, traced, strict=True))
         wall = time.time() - t0
         for k in todo:
             e, target = problems[k]
