@@ -737,12 +737,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="1.0,1.2,1.4",
         help="target times as multiples of each episode's constant-speed traverse time",
     )
-    p.add_argument("--generations", type=int, default=20)
-    p.add_argument("--popsize", type=int, default=10)
+    p.add_argument(
+        "--generations",
+        type=int,
+        default=20,
+        help="CMA-ES generations (after the 2 x 2^n bang-bang warm starts)",
+    )
+    p.add_argument("--popsize", type=int, default=10, help="CMA-ES population per generation")
     p.add_argument(
         "--tolerance", type=float, default=TIME_TOLERANCE_S, help="traverse-time tolerance (s)"
     )
-    p.add_argument("--sigma0", type=float, default=SIGMA0, help="CMA-ES initial step (box [0, 1])")
+    p.add_argument(
+        "--sigma0",
+        type=float,
+        default=SIGMA0,
+        help="CMA-ES initial step in the box [0, 1] of the log knot speeds (0.2-2 x "
+        "the initial speed)",
+    )
     p.add_argument(
         "--time-penalty",
         type=float,
