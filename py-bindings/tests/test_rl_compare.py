@@ -153,6 +153,13 @@ def test_oracle_speed_plan_is_feasible_and_projected_exactly_onto_the_target_tim
         assert a.min() >= lo - 1e-9 and a.max() <= hi + 1e-9
 
 
+def test_oracle_refuses_a_road_too_dense_for_its_speed_plan_naming_the_keys():
+    from ridegym.rl import oracle
+
+    with pytest.raises(ValueError, match=r"bump_spacing_m=4\.3.*bump_width_m=0\.4"):
+        oracle._Layout({"bump_spacing_m": 4.3, "bump_width_m": 0.4})
+
+
 def test_oracle_refine_bounds_a_better_method_profile_at_its_own_time(tmp_path):
     """refine() takes a method's realised profile as a candidate start: when that profile is
     better than the plan solution at the same traverse time, the refined oracle is at least as

@@ -160,6 +160,15 @@ class _Layout:
         if self.x_end > k[-1] + 1e-9:
             k.append(self.x_end)
         self.knots = np.array(k)
+        if np.any(np.diff(self.knots) <= 0.0):
+            gap = float(np.diff(imp).min())
+            raise ValueError(
+                f"the oracle's speed plan needs consecutive axle impacts at least "
+                f"bump_width_m + {APPROACH_M} m apart, and the first one beyond "
+                f"{APPROACH_M / 0.35:.1f} m: bump_spacing_m={s['bump_spacing_m']}, "
+                f"bump_width_m={s['bump_width_m']} and first_bump_x_m={s['first_bump_x_m']} "
+                f"put them {gap:.2f} m apart (wheelbase {r.wheelbase} m)"
+            )
         self.grid = np.arange(0.0, r.end + 2.0, PLAN_DX_M)
         self.i_start = round(x_start / PLAN_DX_M)
         self.i_end = round(self.x_end / PLAN_DX_M)
@@ -241,8 +250,8 @@ def _evaluate(
     trace: bool = False,
     num_threads: int = 0,
 ) -> tuple[list[Any], np.ndarray]:
-    """Simulates each job (layout, decision vector, planned traverse time s) on its episode,
-    all side by side; returns the results and the planned times (s)."""
+    """Simulates each job (layout, decision vector, the time (s) its plan is projected onto)
+    on its episode, all side by side; returns the results and the planned times (s)."""
     plans: list[np.ndarray] = [np.empty(0)] * len(jobs)
     planned = np.zeros(len(jobs))
     for layout in {id(j[0]): j[0] for j in jobs}.values():
