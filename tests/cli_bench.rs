@@ -1,6 +1,7 @@
 //! `ridegym bench` runs headless with a tiny repeat count and writes JSON that parses with
 //! every figure present and positive (speed itself is not tested: it is what the command
-//! measures, on whatever machine).
+//! measures, on whatever machine). The study's time is skipped here (`--no-study`: it is the
+//! minute-long study of `reproduce`, whose own tests cover it).
 
 use std::process::Command;
 
@@ -19,6 +20,7 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
             "--vec-steps",
             "1",
         ])
+        .args(["--server-seconds", "0.2", "--no-study"])
         .args(["--threads", "2", "--quiet", "--json"])
         .arg(&json)
         .output()
@@ -52,6 +54,15 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
         vec_env.iter().all(|f| positive(&f["env_steps_per_s"])),
         "{v}"
     );
+    // The server against in-process at both sizes, and the 1-env round trip.
+    let server = v["server"].as_array().unwrap();
+    assert_eq!(server.len(), 2, "{v}");
+    for f in server {
+        assert!(positive(&f["in_process_env_steps_per_s"]), "{f}");
+        assert!(positive(&f["remote_env_steps_per_s"]), "{f}");
+    }
+    assert!(positive(&v["server_step_round_trip_us"]), "{v}");
+    assert!(v["study"].is_null(), "--no-study: {v}");
     // The Markdown table names every figure; --compare against the file reads it back.
     let stdout = String::from_utf8(out.stdout).unwrap();
     assert!(
@@ -68,6 +79,7 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
             "--vec-steps",
             "1",
         ])
+        .args(["--server-seconds", "0", "--no-study"])
         .args(["--threads", "1", "--quiet", "--compare"])
         .arg(&json)
         .output()
@@ -82,5 +94,55 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
             .unwrap()
             .contains("this / old")
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Regression: `--compare` must read the JSON of a run made before the server and study
+/// figures existed (their keys absent), showing `-` for what the old run lacks.
+#[test]
+fn compare_reads_a_bench_json_without_the_server_and_study_keys() {
+    let dir = std::env::temp_dir().join(format!("ridegym-bench-old-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let old = dir.join("old.json");
+    std::fs::write(
+        &old,
+        r#"{"unix_time_s": 0, "load_average_1min": null, "cpus": 2, "repeats": 1,
+            "run_25kmh_simulated_s": 10.97, "derivative_evaluation_us": 5.0,
+            "integrators": [], "vec_env_integrator": "heun", "vec_env": []}"#,
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ridegym"))
+        .args([
+            "bench",
+            "--repeats",
+            "1",
+            "--num-envs",
+            "1",
+            "--vec-steps",
+            "1",
+        ])
+        .args([
+            "--server-seconds",
+            "0.1",
+            "--no-study",
+            "--threads",
+            "1",
+            "--quiet",
+        ])
+        .arg("--compare")
+        .arg(&old)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let row = stdout
+        .lines()
+        .find(|l| l.starts_with("| server (v0) N = 1, remote |"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(row.trim_end().ends_with("| - |"), "{row}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,7 +2,7 @@
 //! over loopback at N = 1, 16, 64 against the same backend stepped in-process, in the same
 //! run, and the round trip of a 1-env step. Run: `cargo bench -p ridegym-benchmarks --bench
 //! server`. (A plain harness: throughput over alternating rounds, round trips as medians,
-//! see `ridegym_benchmarks::server`.)
+//! see `ridegym::server::bench`.)
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -15,7 +15,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(2.0);
-    let report = ridegym_benchmarks::server::bench_loopback(
+    let report = ridegym::server::bench::bench_loopback(
         Arc::new(RideGymFactory),
         SPEED_BUMPS_ENV_ID,
         &Settings::default(),

@@ -1,4 +1,2 @@
-//! Benchmarks of ridegym: the Criterion benchmarks live in `benches/`; this library holds the
-//! server benchmark's measuring code ([`server`]), shared by `benches/server.rs`.
-
-pub mod server;
+//! Benchmarks of ridegym: the Criterion benchmarks live in `benches/`. The server benchmark's
+//! measuring code is the product's own (`ridegym::server::bench`, also run by `ridegym bench`).

@@ -1,11 +1,15 @@
-//! `ridegym bench`: a short headless benchmark for small machines. Medians of `--repeats`
+//! `ridegym bench`: the product's headless benchmark for small machines. Medians of `--repeats`
 //! runs of: one derivative evaluation, one physics step with each integrator, the paper's
 //! 25 km/h run with each (wall time, real-time factor), and the vector env's env steps/s at
-//! 1 and `--threads` threads. The states and loops are `ridegym_core::bench`'s, the ones the
+//! 1 and `--threads` threads; then the server against the same backend in-process (alternating
+//! rounds, `ridegym::server::bench`) and the suspension study's wall time (once: it is the
+//! study `reproduce` runs). The states and loops are `ridegym_core::bench`'s, the ones the
 //! criterion benches time. A Markdown table on stdout; `--json` writes the figures,
-//! `--compare` prints the ratios against an earlier JSON.
+//! `--compare` prints the ratios against an earlier JSON (a figure the older run lacks shows
+//! `-`).
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use clap::Args;
@@ -17,6 +21,11 @@ use ridegym_core::bench::{
 use ridegym_core::env::{EnvVersion, EpisodeSettings};
 use ridegym_core::sim::Integrator;
 use serde::{Deserialize, Serialize};
+
+use super::optimize::{OptimizeArgs, run_with_progress, study_of};
+use ridegym::server::bench::bench_loopback;
+use ridegym::server::protocol::Settings;
+use ridegym::server::ridegym_backend::{RideGymFactory, SPEED_BUMPS_ENV_ID};
 
 /// Options of `ridegym bench`.
 #[derive(Args, Debug, Clone)]
@@ -42,6 +51,13 @@ pub struct BenchArgs {
     /// Print the ratios of this run's figures to those of an earlier `--json` file.
     #[arg(long)]
     pub compare: Option<PathBuf>,
+    /// Seconds of each server measurement (in-process and remote alternate within it); 0
+    /// skips the server.
+    #[arg(long, default_value_t = 2.0)]
+    pub server_seconds: f64,
+    /// Skip the suspension study's time (about a minute on 2 idle cores).
+    #[arg(long)]
+    pub no_study: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -71,6 +87,28 @@ pub struct VecEnvFigure {
     pub env_steps_per_s: f64,
 }
 
+/// The server against the same backend in-process, one vector size.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ServerFigure {
+    /// Sub-envs.
+    pub num_envs: usize,
+    /// Env steps per second calling the backend in-process.
+    pub in_process_env_steps_per_s: f64,
+    /// Env steps per second through `ridegym serve` over loopback TCP.
+    pub remote_env_steps_per_s: f64,
+}
+
+/// The suspension study of `reproduce` (LHS, RSM, NLPQL, the true full factorial), run once.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StudyFigure {
+    /// Wall time of the whole study, s.
+    pub wall_s: f64,
+    /// Simulations it ran.
+    pub simulations: usize,
+    /// Simulation threads.
+    pub threads: usize,
+}
+
 /// Everything `ridegym bench` measured (the `--json` file).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BenchReport {
@@ -92,6 +130,19 @@ pub struct BenchReport {
     pub vec_env_integrator: String,
     /// The vector env, each size at 1 and at `threads` threads.
     pub vec_env: Vec<VecEnvFigure>,
+    /// The server (SpeedBumps-v0's defaults) against in-process, per size (empty if skipped;
+    /// `default` so that JSON files of older runs still load for `--compare`).
+    #[serde(default)]
+    pub server: Vec<ServerFigure>,
+    /// Median round trip of a 1-env step through the server, us.
+    #[serde(default)]
+    pub server_step_round_trip_us: Option<f64>,
+    /// Median in-process 1-env step (the physics of that round trip), us.
+    #[serde(default)]
+    pub server_step_in_process_us: Option<f64>,
+    /// The study's time (`None` if skipped).
+    #[serde(default)]
+    pub study: Option<StudyFigure>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -149,6 +200,12 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
     if args.threads == Some(0) {
         return Err("--threads: 0 (allowed: at least 1, or unset for one per CPU)".into());
     }
+    if !(args.server_seconds.is_finite() && (0.0..=600.0).contains(&args.server_seconds)) {
+        return Err(format!(
+            "--server-seconds: {} (allowed: 0 to skip, up to 600)",
+            args.server_seconds
+        ));
+    }
     let cpus = std::thread::available_parallelism().map_or(1, usize::from);
     let threads = args.threads.unwrap_or(cpus);
     let mut thread_counts = vec![1];
@@ -161,10 +218,12 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
     let load_average_1min = load_average();
     let integrators = [Integrator::Rk4, Integrator::Heun2];
     let measurements = 1 + 2 * integrators.len() + args.num_envs.len() * thread_counts.len();
+    // The server and the study are measured once each, not per repeat.
+    let once = usize::from(args.server_seconds > 0.0) + usize::from(!args.no_study);
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        let b = ProgressBar::new((measurements * args.repeats) as u64);
+        let b = ProgressBar::new((measurements * args.repeats + once) as u64);
         b.set_style(
             ProgressStyle::with_template("{spinner} bench {msg} [{bar:40}] {pos}/{len}")
                 .map_err(|e| e.to_string())?
@@ -227,6 +286,49 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
             });
         }
     }
+    let (mut server, mut server_step_round_trip_us, mut server_step_in_process_us) =
+        (Vec::new(), None, None);
+    if args.server_seconds > 0.0 {
+        bar.set_message("server against in-process");
+        let r = bench_loopback(
+            Arc::new(RideGymFactory),
+            SPEED_BUMPS_ENV_ID,
+            &Settings::default(),
+            &args.num_envs,
+            Duration::from_secs_f64(args.server_seconds),
+        )?;
+        server = r
+            .rows
+            .iter()
+            .map(|row| ServerFigure {
+                num_envs: row.num_envs,
+                in_process_env_steps_per_s: row.in_process_steps_per_s,
+                remote_env_steps_per_s: row.remote_steps_per_s,
+            })
+            .collect();
+        server_step_round_trip_us = Some(r.step_rtt_us);
+        server_step_in_process_us = Some(r.step_in_process_us);
+        bar.inc(1);
+    }
+
+    let study = if args.no_study {
+        None
+    } else {
+        bar.set_message("suspension study (once)");
+        let opt = OptimizeArgs {
+            threads: Some(threads),
+            quiet: true,
+            ..OptimizeArgs::default()
+        };
+        let t0 = Instant::now();
+        let result = run_with_progress(&study_of(&opt)?, true)?;
+        bar.inc(1);
+        Some(StudyFigure {
+            wall_s: t0.elapsed().as_secs_f64(),
+            simulations: result.timings.simulations,
+            threads,
+        })
+    };
     bar.finish_and_clear();
     Ok(BenchReport {
         unix_time_s,
@@ -238,6 +340,10 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
         integrators: figures,
         vec_env_integrator: args.integrator.setting_name().unwrap_or("?").to_owned(),
         vec_env,
+        server,
+        server_step_round_trip_us,
+        server_step_in_process_us,
+        study,
     })
 }
 
@@ -266,6 +372,38 @@ fn figures(r: &BenchReport) -> Vec<(String, f64, &'static str)> {
             ),
             v.env_steps_per_s,
             "env steps/s",
+        ));
+    }
+    for v in &r.server {
+        let n = v.num_envs;
+        out.push((
+            format!("server (v0) N = {n}, in-process"),
+            v.in_process_env_steps_per_s,
+            "env steps/s",
+        ));
+        out.push((
+            format!("server (v0) N = {n}, remote"),
+            v.remote_env_steps_per_s,
+            "env steps/s",
+        ));
+        out.push((
+            format!("server (v0) N = {n}, remote / in-process"),
+            v.remote_env_steps_per_s / v.in_process_env_steps_per_s,
+            "",
+        ));
+    }
+    if let (Some(rtt), Some(local)) = (r.server_step_round_trip_us, r.server_step_in_process_us) {
+        out.push(("server 1-env step round trip".to_owned(), rtt, "us"));
+        out.push(("of which the step in-process".to_owned(), local, "us"));
+    }
+    if let Some(st) = &r.study {
+        out.push((
+            format!(
+                "suspension study ({} simulations, {} thread(s))",
+                st.simulations, st.threads
+            ),
+            st.wall_s,
+            "s",
         ));
     }
     out

@@ -9,6 +9,7 @@
 
 pub mod auth;
 pub mod backend;
+pub mod bench;
 pub mod client;
 pub mod event_loop;
 mod jobs;

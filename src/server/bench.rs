@@ -1,14 +1,14 @@
-//! Server throughput and latency against the in-process backend, in the same run
-//! (`cargo bench -p ridegym-benchmarks --bench server` prints them).
+//! Server throughput and latency against the in-process backend, in the same run: the
+//! measuring code of `ridegym bench` and of `cargo bench -p ridegym-benchmarks --bench server`.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use ridegym::server::client::RemoteClient;
-use ridegym::server::protocol::{
+use super::client::RemoteClient;
+use super::protocol::{
     HelloRequest, MakeRequest, NdArray, Reply, Request, ResetRequest, Settings, StepRequest,
 };
-use ridegym::server::{BackendFactory, Limits, ServeOptions, StepBuffers, spawn};
+use super::{BackendFactory, Limits, ServeOptions, StepBuffers, spawn};
 
 /// One vector size's throughput.
 #[derive(Debug, Clone, PartialEq)]
