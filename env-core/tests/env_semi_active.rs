@@ -2,7 +2,7 @@
 //! leave the env usable, the reward's definition against the Wk RMS of the summary, the passive
 //! special case against SpeedBumps-v1, and the vector env against single envs.
 
-use ridegym_core::env::semi_active::{OBS_BOUND, OBSERVATION_FIELDS};
+use ridegym_core::env::semi_active::{CommandMap, OBS_BOUND, OBSERVATION_FIELDS};
 use ridegym_core::env::{Env, SemiActiveEnv, SemiActiveSettings, SemiActiveVecEnv};
 use serde_json::{Map, Value, json};
 
@@ -90,6 +90,7 @@ fn bad_settings_name_their_key() {
         ("preview_points", json!(21)),
         ("preview_spacing_m", json!(0.0)),
         ("speed_action", json!(1)),
+        ("damper_command_map", json!("cubic")),
         ("initial_speed_kmh", json!(500.0)),
         (
             "vehicle",
@@ -190,4 +191,83 @@ fn vec_env_rows_equal_single_envs_whatever_the_thread_count() {
         let start = k * per_step + d;
         assert_eq!(&outs[0][start..start + d], &row[..], "step {k}");
     }
+}
+
+/// The log command map against its definition, computed apart: the coefficient the damper
+/// model reaches (`SemiActiveDamperConfig::coefficient`, linear in the command) equals
+/// c_min (c_max / c_min)^s, s = (a + 1) / 2, and `action` inverts `command`. Bound 1e-12
+/// relative: one pow, one log and a few roundings of order 1e-16 each.
+#[test]
+fn log_command_map_reaches_the_geometric_coefficient_and_inverts() {
+    let range = ridegym_core::vehicle::VehicleConfig::paper_default()
+        .front
+        .semi_active_damper
+        .expect("the paper vehicle has semi-active dampers");
+    let (lo, hi) = (range.c_min_n_s_per_m, range.c_max_n_s_per_m);
+    let ratio = hi / lo;
+    for k in 0..=40 {
+        let a = -1.0 + 2.0 * f64::from(k) / 40.0;
+        let s = (a + 1.0) / 2.0;
+        let u = CommandMap::Log.command(a, ratio);
+        let c = range.coefficient(u, -0.1);
+        let want = lo * ratio.powf(s);
+        assert!((c - want).abs() <= 1e-12 * want, "a {a}: {c} vs {want}");
+        let back = CommandMap::Log.action(u, ratio);
+        assert!((back - a).abs() <= 1e-12, "a {a}: inverse {back}");
+        // The linear map is the identity on s.
+        assert!((CommandMap::Linear.command(a, ratio) - s).abs() <= 1e-15);
+    }
+    // The middle of the action range is the geometric mean of the coefficient range.
+    let mid = range.coefficient(CommandMap::Log.command(0.0, ratio), -0.1);
+    assert!((mid - (lo * hi).sqrt()).abs() <= 1e-9 * mid, "{mid}");
+    // A passive damper (ratio 1): both maps agree.
+    assert_eq!(
+        CommandMap::Log.command(0.3, 1.0),
+        CommandMap::Linear.command(0.3, 1.0)
+    );
+}
+
+/// The env applies the map: under `"log"`, action 0 commands the geometric mean (observed as
+/// the normalised command, last observation fields), under `"linear"` one half.
+#[test]
+fn the_env_commands_through_the_chosen_map() {
+    let v = ridegym_core::vehicle::VehicleConfig::paper_default();
+    let f = v.front.semi_active_damper.unwrap();
+    let r = v.rear.semi_active_damper.unwrap();
+    let u_geo = |d: ridegym_core::vehicle::SemiActiveDamperConfig| {
+        let c = (d.c_min_n_s_per_m * d.c_max_n_s_per_m).sqrt();
+        d.command_of(c)
+    };
+    for (map, want) in [
+        ("linear", [0.5, 0.5, 0.5, 0.5]),
+        ("log", [u_geo(f), u_geo(f), u_geo(r), u_geo(r)]),
+    ] {
+        let mut env = SemiActiveEnv::new(settings(json!({"damper_command_map": map})), 0).unwrap();
+        env.reset(Some(0), None).unwrap();
+        env.step(&[0.0; 4]).unwrap();
+        let obs = env.observation();
+        let n = OBSERVATION_FIELDS.len();
+        for i in 0..4 {
+            let got = f64::from(obs[n - 4 + i]);
+            assert!(
+                (got - want[i]).abs() < 1e-6,
+                "{map} corner {i}: {got} vs {}",
+                want[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn log_command_map_refuses_a_damper_that_opens_to_zero() {
+    let m: Map<String, Value> = serde_json::from_value(json!({
+        "damper_command_map": "log",
+        "vehicle": {"front.semi_active_damper.c_min_n_s_per_m": 0.0},
+    }))
+    .unwrap();
+    let e = SemiActiveSettings::from_map(&m).unwrap_err().to_string();
+    assert!(
+        e.contains("damper_command_map") && e.contains("c_min_n_s_per_m > 0"),
+        "{e}"
+    );
 }

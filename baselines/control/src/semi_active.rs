@@ -23,7 +23,7 @@
 //! The clipped-optimal LQR on the linearised vehicle, with its Kalman observer, is
 //! [`crate::semi_active_lqr::ClippedLqr`].
 
-use ridegym_core::env::semi_active::{OBSERVATION_FIELDS, scale};
+use ridegym_core::env::semi_active::{OBSERVATION_FIELDS, command_ratios, damper_ranges, scale};
 use ridegym_core::env::{EpisodeSummary, SemiActiveEnv, SemiActiveSettings};
 use ridegym_core::vehicle::SemiActiveDamperConfig;
 use serde::{Deserialize, Serialize};
@@ -91,32 +91,31 @@ pub(crate) fn ranges(
     settings: &SemiActiveSettings,
 ) -> Result<[SemiActiveDamperConfig; 4], PolicyError> {
     let v = settings.episode.vehicle_config()?;
-    let missing = |axle: &str| {
-        invalid(
-            &format!("{axle}.semi_active_damper"),
-            "absent",
-            "a table of the vehicle file",
-        )
-    };
-    let f = v.front.semi_active_damper.ok_or_else(|| missing("front"))?;
-    let r = v.rear.semi_active_damper.ok_or_else(|| missing("rear"))?;
-    Ok([f, f, r, r])
+    Ok(damper_ranges(&v)?)
 }
 
-/// Writes the normalised commands `u` (FL, FR, RL, RR, in [0, 1]) as the action: per axle, the
-/// mean of the two corners.
-pub(crate) fn write_action(settings: &SemiActiveSettings, u: [f64; 4], action: &mut [f32]) {
-    let a = |u: f64| (2.0 * u - 1.0).clamp(-1.0, 1.0) as f32;
+/// Writes the normalised commands `u` (FL, FR, RL, RR, in [0, 1]) as the action through the
+/// settings' `damper_command_map` (its inverse, with each corner's c_max / c_min from
+/// `ranges`): per axle, the mean of the two corners' commands.
+pub(crate) fn write_action(
+    settings: &SemiActiveSettings,
+    ranges: &[SemiActiveDamperConfig; 4],
+    u: [f64; 4],
+    action: &mut [f32],
+) {
+    let map = settings.damper_command_map;
+    let ratio = command_ratios(ranges);
+    let a = |u: f64, corner: usize| map.action(u, ratio[corner]) as f32;
     action.fill(0.0);
     match settings.damper_components() {
         4 => {
             for i in 0..4 {
-                action[i] = a(u[i]);
+                action[i] = a(u[i], i);
             }
         }
         _ => {
-            action[0] = a(0.5 * (u[0] + u[1]));
-            action[1] = a(0.5 * (u[2] + u[3]));
+            action[0] = a(0.5 * (u[0] + u[1]), 0);
+            action[1] = a(0.5 * (u[2] + u[3]), 2);
         }
     }
 }
@@ -127,14 +126,14 @@ fn command(range: &SemiActiveDamperConfig, c: f64) -> f64 {
 }
 
 /// A constant normalised command per axle (front, rear) in [0, 1].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Passive {
     /// Front command in [0, 1].
     pub front: f64,
     /// Rear command in [0, 1].
     pub rear: f64,
     #[serde(skip)]
-    settings_components: usize,
+    state: LawState,
 }
 
 impl Passive {
@@ -148,7 +147,7 @@ impl Passive {
         Ok(Passive {
             front,
             rear,
-            settings_components: 4,
+            state: LawState::default(),
         })
     }
 
@@ -169,24 +168,12 @@ impl DampingPolicy for Passive {
         format!("passive({:.3},{:.3})", self.front, self.rear)
     }
     fn reset(&mut self, settings: &SemiActiveSettings) -> Result<(), PolicyError> {
-        self.settings_components = settings.damper_components();
-        Ok(())
+        self.state.reset(settings)
     }
     fn act(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), PolicyError> {
-        corners(obs)?;
-        let a = |u: f64| (2.0 * u - 1.0) as f32;
-        action.fill(0.0);
-        if self.settings_components == 4 {
-            action[..4].copy_from_slice(&[
-                a(self.front),
-                a(self.front),
-                a(self.rear),
-                a(self.rear),
-            ]);
-        } else {
-            action[..2].copy_from_slice(&[a(self.front), a(self.rear)]);
-        }
-        Ok(())
+        let (f, r) = (self.front, self.rear);
+        self.state
+            .act(obs, action, |i, _, _| if i < 2 { f } else { r })
     }
 }
 
@@ -229,7 +216,7 @@ impl LawState {
         };
         let c = corners(obs)?;
         let u = [0, 1, 2, 3].map(|i| law(i, c[i], &r[i]));
-        write_action(s, u, action);
+        write_action(s, r, u, action);
         Ok(())
     }
 }
@@ -432,4 +419,54 @@ pub fn run_damping_episode(
         }
     }
     Err(PolicyError::NotEnded(budget))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ridegym_core::env::semi_active::CommandMap;
+
+    /// `write_action` inverts the env's map: decoding its action as the env does
+    /// (`CommandMap::command`) gives back the law's command, up to the f32 action (bound 1e-6:
+    /// a few f32 ulps of a, times du/da <= ln(c_max / c_min) ~ 2.6).
+    #[test]
+    fn write_action_is_decoded_by_the_env_into_the_laws_command() {
+        for map in ["linear", "log"] {
+            for action in ["corner", "axle"] {
+                let m: serde_json::Map<String, serde_json::Value> = serde_json::from_value(
+                    serde_json::json!({"damper_command_map": map, "damper_action": action}),
+                )
+                .unwrap();
+                let s = SemiActiveSettings::from_map(&m).unwrap();
+                let r = ranges(&s).unwrap();
+                let ratio = command_ratios(&r);
+                let u = [0.0, 0.013, 0.5, 1.0];
+                let mut a = vec![0.0f32; s.action_dim()];
+                write_action(&s, &r, u, &mut a);
+                let decode = |k: usize, corner: usize| {
+                    s.damper_command_map.command(f64::from(a[k]), ratio[corner])
+                };
+                let got = if s.damper_components() == 4 {
+                    [decode(0, 0), decode(1, 1), decode(2, 2), decode(3, 3)]
+                } else {
+                    [decode(0, 0), decode(0, 1), decode(1, 2), decode(1, 3)]
+                };
+                let want = if s.damper_components() == 4 {
+                    u
+                } else {
+                    let (f, b) = (0.5 * (u[0] + u[1]), 0.5 * (u[2] + u[3]));
+                    [f, f, b, b]
+                };
+                for i in 0..4 {
+                    assert!(
+                        (got[i] - want[i]).abs() <= 1e-6,
+                        "{map} {action} corner {i}: {} vs {}",
+                        got[i],
+                        want[i]
+                    );
+                }
+                assert_eq!(s.damper_command_map == CommandMap::Log, map == "log");
+            }
+        }
+    }
 }

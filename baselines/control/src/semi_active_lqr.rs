@@ -956,7 +956,7 @@ impl DampingPolicy for ClippedLqr {
             let rate = f64::from(obs[OBS_TRAVEL_RATE + i]) * scale::TRAVEL_RATE_M_PER_S;
             u[i] = clipped_command(&r.ranges[i], r.f_star[i], rate);
         }
-        crate::semi_active::write_action(&r.settings, u, action);
+        crate::semi_active::write_action(&r.settings, &r.ranges, u, action);
         Ok(())
     }
 }

@@ -3,8 +3,11 @@
 //!
 //! - Action: float32 in [-1, 1] (clipped), one per corner (FL, FR, RL, RR) or, with
 //!   `damper_action = "axle"`, one per axle (front, rear); a component a asks for the
-//!   normalised command u = (a + 1) / 2, i.e. the coefficient c_min + u (c_max - c_min) of the
-//!   vehicle file's `semi_active_damper` tables, reached through their lag. With
+//!   normalised command u = s = (a + 1) / 2, i.e. the coefficient c_min + u (c_max - c_min) of
+//!   the vehicle file's `semi_active_damper` tables, reached through their lag. With
+//!   `damper_command_map = "log"` it asks for the coefficient c_min (c_max / c_min)^s instead
+//!   (geometric in the coefficient: a learner's resolution near c_min, where comfort optima
+//!   sit, is as fine as near c_max; see [`CommandMap`]). With
 //!   `speed_action = true` a last component is SpeedBumps-v1's acceleration command; otherwise
 //!   the driveline holds the cruise (a_cmd = 0). A non-finite component is refused naming it
 //!   (`action[2]`), and nothing changes.
@@ -30,7 +33,7 @@ use super::settings::setting_refusal;
 use super::{Env, EnvVersion, EpisodeSettings, EpisodeSummary, StepResult};
 use crate::CoreError;
 use crate::road::Side;
-use crate::vehicle::VehicleConfig;
+use crate::vehicle::{SemiActiveDamperConfig, VehicleConfig};
 
 /// The gymnasium id.
 pub const ENV_ID: &str = "ridegym/SemiActive-v0";
@@ -98,6 +101,63 @@ pub enum DamperAction {
     Axle,
 }
 
+/// How an action component maps onto a damper's normalised command (`damper_command_map`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CommandMap {
+    /// u = s = (a + 1) / 2: linear in the coefficient (`"linear"`, the default).
+    #[default]
+    Linear,
+    /// c = c_min (c_max / c_min)^s: geometric in the coefficient (`"log"`; every c_min must be
+    /// positive).
+    Log,
+}
+
+impl CommandMap {
+    /// The setting's spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandMap::Linear => "linear",
+            CommandMap::Log => "log",
+        }
+    }
+
+    /// The normalised command in [0, 1] of action component `a` (clipped to [-1, 1]) for a
+    /// damper whose c_max / c_min is `ratio` (>= 1; a ratio of 1 is a passive damper, where
+    /// both maps agree).
+    pub fn command(self, a: f64, ratio: f64) -> f64 {
+        let s = (a.clamp(-1.0, 1.0) + 1.0) / 2.0;
+        match self {
+            CommandMap::Log if ratio > 1.0 => {
+                ((ratio.powf(s) - 1.0) / (ratio - 1.0)).clamp(0.0, 1.0)
+            }
+            _ => s,
+        }
+    }
+
+    /// The action component in [-1, 1] whose command is `u` (clipped to [0, 1]): the inverse of
+    /// [`CommandMap::command`], for controllers that compute a command.
+    pub fn action(self, u: f64, ratio: f64) -> f64 {
+        let u = u.clamp(0.0, 1.0);
+        let s = match self {
+            CommandMap::Log if ratio > 1.0 => (1.0 + u * (ratio - 1.0)).ln() / ratio.ln(),
+            _ => u,
+        };
+        (2.0 * s - 1.0).clamp(-1.0, 1.0)
+    }
+}
+
+/// c_max / c_min of each corner's damper (FL, FR, RL, RR): the [`CommandMap`]'s parameter.
+/// 1 where c_min = c_max; infinite where c_min = 0 < c_max (refused with the log map).
+pub fn command_ratios(ranges: &[SemiActiveDamperConfig; 4]) -> [f64; 4] {
+    ranges.map(|r| {
+        if r.c_max_n_s_per_m > r.c_min_n_s_per_m {
+            r.c_max_n_s_per_m / r.c_min_n_s_per_m
+        } else {
+            1.0
+        }
+    })
+}
+
 /// The settings of a SemiActive-v0 env: SpeedBumps' [`EpisodeSettings`] (v1) and its own keys.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SemiActiveSettings {
@@ -107,6 +167,8 @@ pub struct SemiActiveSettings {
     pub damper_action: DamperAction,
     /// `speed_action`: a last action component commands the longitudinal acceleration.
     pub speed_action: bool,
+    /// `damper_command_map`: `"linear"` or `"log"` in the coefficient.
+    pub damper_command_map: CommandMap,
     /// `preview_points`: road heights observed ahead of each front wheel, in [0, 20].
     pub preview_points: usize,
     /// `preview_spacing_m`: distance between preview points (the first at one spacing), m, in
@@ -116,9 +178,10 @@ pub struct SemiActiveSettings {
 
 /// The keys of SemiActive-v0 beside SpeedBumps' (`comfort_scale_m_per_s2` is SpeedBumps-v1's
 /// key, with a default of 1 m/s^2 here).
-pub const OWN_KEYS: [&str; 4] = [
+pub const OWN_KEYS: [&str; 5] = [
     "damper_action",
     "speed_action",
+    "damper_command_map",
     "preview_points",
     "preview_spacing_m",
 ];
@@ -135,6 +198,7 @@ impl Default for SemiActiveSettings {
             episode,
             damper_action: DamperAction::Corner,
             speed_action: false,
+            damper_command_map: CommandMap::Linear,
             preview_points: 0,
             preview_spacing_m: 0.5,
         }
@@ -160,6 +224,13 @@ impl SemiActiveSettings {
                     out.speed_action = value
                         .as_bool()
                         .ok_or_else(|| CoreError::invalid(key, value, "true or false"))?;
+                }
+                "damper_command_map" => {
+                    out.damper_command_map = match value.as_str() {
+                        Some("linear") => CommandMap::Linear,
+                        Some("log") => CommandMap::Log,
+                        _ => return Err(CoreError::invalid(key, value, "\"linear\" or \"log\"")),
+                    }
                 }
                 "preview_points" => {
                     let r = PREVIEW_POINTS_RANGE;
@@ -200,6 +271,20 @@ impl SemiActiveSettings {
             }
         }
         out.episode = self.episode.with_overrides(&rest)?;
+        if out.damper_command_map == CommandMap::Log {
+            // The geometric map needs c_min > 0 wherever the damper is variable.
+            let v = out.episode.vehicle_config()?;
+            let open = damper_ranges(&v)?
+                .iter()
+                .any(|r| r.c_min_n_s_per_m <= 0.0 && r.c_max_n_s_per_m > 0.0);
+            if open {
+                return Err(CoreError::invalid(
+                    "damper_command_map",
+                    "\"log\"",
+                    "\"linear\", or \"log\" with every semi_active_damper.c_min_n_s_per_m > 0",
+                ));
+            }
+        }
         Ok(out)
     }
 
@@ -218,6 +303,10 @@ impl SemiActiveSettings {
             };
             m.insert("damper_action".into(), action.into());
             m.insert("speed_action".into(), self.speed_action.into());
+            m.insert(
+                "damper_command_map".into(),
+                self.damper_command_map.name().into(),
+            );
             m.insert("preview_points".into(), self.preview_points.into());
             m.insert("preview_spacing_m".into(), self.preview_spacing_m.into());
         }
@@ -257,6 +346,15 @@ impl SemiActiveSettings {
 /// The normalised commands (FL, FR, RL, RR) whose coefficients are the vehicle's passive
 /// `damper_n_s_per_m`, clamped into the semi-active range: where an episode starts.
 pub fn passive_commands(vehicle: &VehicleConfig) -> Result<[f64; 4], CoreError> {
+    let r = damper_ranges(vehicle)?;
+    let uf = r[0].command_of(vehicle.front.damper_n_s_per_m);
+    let ur = r[2].command_of(vehicle.rear.damper_n_s_per_m);
+    Ok([uf, uf, ur, ur])
+}
+
+/// The semi-active damper table of each corner (FL, FR, RL, RR); a vehicle without them is
+/// refused naming the missing table.
+pub fn damper_ranges(vehicle: &VehicleConfig) -> Result<[SemiActiveDamperConfig; 4], CoreError> {
     let missing = |axle: &str| {
         CoreError::invalid(
             format!("{axle}.semi_active_damper"),
@@ -272,9 +370,7 @@ pub fn passive_commands(vehicle: &VehicleConfig) -> Result<[f64; 4], CoreError> 
         .rear
         .semi_active_damper
         .ok_or_else(|| missing("rear"))?;
-    let uf = f.command_of(vehicle.front.damper_n_s_per_m);
-    let ur = r.command_of(vehicle.rear.damper_n_s_per_m);
-    Ok([uf, uf, ur, ur])
+    Ok([f, f, r, r])
 }
 
 /// One SemiActive-v0 episode at a time (see the module docs).
@@ -286,6 +382,8 @@ pub struct SemiActiveEnv {
     obs: Vec<f32>,
     /// The last normalised command per corner.
     command: [f64; 4],
+    /// c_max / c_min per corner, for the command map.
+    ratios: [f64; 4],
     /// The integral of a_w^2 up to the last step, (m/s^2)^2 s.
     wk_energy_prev: f64,
     /// Sum of this env's rewards over the running episode.
@@ -302,6 +400,7 @@ impl SemiActiveEnv {
             base: settings,
             inner,
             command: [0.0; 4],
+            ratios: [1.0; 4],
             wk_energy_prev: 0.0,
             episode_return: 0.0,
         };
@@ -310,12 +409,11 @@ impl SemiActiveEnv {
     }
 
     fn start_episode(&mut self) {
-        self.command = self
-            .inner
-            .simulation()
-            .vehicle()
-            .damper_effective_commands()
-            .unwrap_or([0.0; 4]);
+        let vehicle = self.inner.simulation().vehicle();
+        self.command = vehicle.damper_effective_commands().unwrap_or([0.0; 4]);
+        self.ratios = vehicle
+            .semi_active_config()
+            .map_or([1.0; 4], |r| command_ratios(&r));
         self.wk_energy_prev = 0.0;
         self.episode_return = 0.0;
         self.obs.resize(self.episode.obs_dim(), 0.0);
@@ -363,10 +461,11 @@ impl SemiActiveEnv {
         if self.inner.is_ended() {
             return Err(CoreError::EpisodeEnded);
         }
-        let u = |a: f32| (f64::from(a.clamp(-1.0, 1.0)) + 1.0) / 2.0;
+        let map = self.episode.damper_command_map;
+        let u = |k: usize, corner: usize| map.command(f64::from(action[k]), self.ratios[corner]);
         self.command = match self.episode.damper_action {
-            DamperAction::Corner => [u(action[0]), u(action[1]), u(action[2]), u(action[3])],
-            DamperAction::Axle => [u(action[0]), u(action[0]), u(action[1]), u(action[1])],
+            DamperAction::Corner => [u(0, 0), u(1, 1), u(2, 2), u(3, 3)],
+            DamperAction::Axle => [u(0, 0), u(0, 1), u(1, 2), u(1, 3)],
         };
         let speed = if self.episode.speed_action {
             action[dim - 1]
