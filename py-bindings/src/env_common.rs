@@ -1,6 +1,7 @@
 //! What the SpeedBumps and SemiActive classes share: JSON settings of a [`SubEnv`], and the
 //! reset / step / autoreset / settings methods of one env and of a [`VecEnvOf`], written once
-//! and called by each `#[pymethods]` (pyo3 classes cannot be generic).
+//! and called by each `#[pymethods]` (pyo3 classes cannot be generic); the vector classes'
+//! shared Python methods themselves are generated once by [`vec_env_pymethods`].
 
 use numpy::{PyReadwriteArray1, PyReadwriteArray2};
 use pyo3::exceptions::PyValueError;
@@ -240,4 +241,190 @@ pub(crate) fn update_env_settings<E: JsonEnv>(
     let n = v.num_envs();
     let e = v.env_mut(index).ok_or_else(|| index_err(index, n))?;
     update_settings(e, overrides_json)
+}
+
+/// The `#[pymethods]` block of a vector-env class whose `inner` is a [`VecEnvOf`]: the class's
+/// own methods (`$own`: its constructor, ...), then the methods both vector classes have,
+/// written once here (pyo3 takes one `#[pymethods]` block per class and no generic classes).
+/// `$actions` is the numpy array type of `step`'s actions (`PyReadonlyArray1` for one
+/// component per sub-env, `PyReadonlyArray2` for several).
+macro_rules! vec_env_pymethods {
+    ($ty:ident, $actions:ident { $($own:tt)* }) => {
+        #[::pyo3::pymethods]
+        impl $ty {
+            $($own)*
+
+            /// Steps all sub-envs (NEXT_STEP autoreset) with `actions` (float32, shape (N,)
+            /// with one component, (N, action_dim) with more), writing into the given arrays.
+            fn step(
+                &mut self,
+                py: ::pyo3::Python<'_>,
+                actions: ::numpy::$actions<'_, f32>,
+                mut obs_out: ::numpy::PyReadwriteArray2<'_, f32>,
+                mut reward_out: ::numpy::PyReadwriteArray1<'_, f32>,
+                mut terminated_out: ::numpy::PyReadwriteArray1<'_, bool>,
+                mut truncated_out: ::numpy::PyReadwriteArray1<'_, bool>,
+            ) -> ::pyo3::PyResult<()> {
+                let actions = actions.as_slice().map_err(|_| {
+                    ::pyo3::exceptions::PyValueError::new_err("`actions` must be C-contiguous")
+                })?;
+                $crate::env_common::step_vec(
+                    py,
+                    &mut self.inner,
+                    actions,
+                    &mut obs_out,
+                    &mut reward_out,
+                    &mut terminated_out,
+                    &mut truncated_out,
+                )
+            }
+
+            /// Number of sub-envs.
+            #[getter]
+            fn num_envs(&self) -> usize {
+                self.inner.num_envs()
+            }
+
+            /// Number of observation fields of each sub-env.
+            #[getter]
+            fn obs_dim(&self) -> usize {
+                self.inner.obs_dim()
+            }
+
+            /// Resets all sub-envs into `obs_out` (float32, shape (N, obs_dim)); `options_json`
+            /// (one JSON object for all, or a JSON list of N objects/nulls) overrides each
+            /// sub-env's settings for this episode.
+            #[pyo3(signature = (obs_out, seed=None, options_json=None))]
+            fn reset(
+                &mut self,
+                py: ::pyo3::Python<'_>,
+                mut obs_out: ::numpy::PyReadwriteArray2<'_, f32>,
+                seed: Option<u64>,
+                options_json: Option<&str>,
+            ) -> ::pyo3::PyResult<()> {
+                $crate::env_common::reset_vec(py, &mut self.inner, &mut obs_out, seed, options_json)
+            }
+
+            /// Resets now the sub-envs whose episode just ended (stable-baselines3's
+            /// convention), writing their rows of `obs_out`; returns how many.
+            fn reset_ended(
+                &mut self,
+                py: ::pyo3::Python<'_>,
+                mut obs_out: ::numpy::PyReadwriteArray2<'_, f32>,
+            ) -> ::pyo3::PyResult<usize> {
+                $crate::env_common::reset_ended_vec(py, &mut self.inner, &mut obs_out)
+            }
+
+            /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
+            fn episode_infos<'py>(
+                &self,
+                py: ::pyo3::Python<'py>,
+            ) -> ::pyo3::PyResult<Vec<(usize, ::pyo3::Bound<'py, ::pyo3::types::PyDict>)>> {
+                $crate::env_common::episode_infos_vec(py, &self.inner)
+            }
+
+            /// Sub-env `index`'s own settings as JSON.
+            fn env_settings_json(&self, index: usize) -> ::pyo3::PyResult<String> {
+                $crate::env_common::env_settings_json(&self.inner, index, false)
+            }
+
+            /// Sub-env `index`'s running-episode settings as JSON.
+            fn env_episode_settings_json(&self, index: usize) -> ::pyo3::PyResult<String> {
+                $crate::env_common::env_settings_json(&self.inner, index, true)
+            }
+
+            /// Replaces fields of sub-env `index`'s own settings (from its next reset).
+            fn update_env_settings_json(
+                &mut self,
+                index: usize,
+                overrides_json: &str,
+            ) -> ::pyo3::PyResult<()> {
+                $crate::env_common::update_env_settings(&mut self.inner, index, overrides_json)
+            }
+
+            /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
+            fn set_num_threads(&mut self, num_threads: usize) -> ::pyo3::PyResult<()> {
+                self.inner
+                    .set_num_threads(num_threads)
+                    .map_err($crate::CoreErrorWrapper)?;
+                Ok(())
+            }
+        }
+    };
+}
+pub(crate) use vec_env_pymethods;
+
+/// The `#[pymethods]` block of a single-env class whose `inner` is a [`JsonEnv`]: the class's
+/// own methods (`$own`), then the methods both single-env classes have, written once here.
+macro_rules! env_pymethods {
+    ($ty:ident { $($own:tt)* }) => {
+        #[::pyo3::pymethods]
+        impl $ty {
+            $($own)*
+
+            /// Resets (reseeded if `seed`; `options_json` overrides the settings for this
+            /// episode) and writes the first observation into `obs_out` (float32, length
+            /// obs_dim).
+            #[pyo3(signature = (obs_out, seed=None, options_json=None))]
+            fn reset(
+                &mut self,
+                py: ::pyo3::Python<'_>,
+                mut obs_out: ::numpy::PyReadwriteArray1<'_, f32>,
+                seed: Option<u64>,
+                options_json: Option<&str>,
+            ) -> ::pyo3::PyResult<()> {
+                $crate::env_common::reset_one(py, &mut self.inner, &mut obs_out, seed, options_json)
+            }
+
+            /// Number of observation fields.
+            #[getter]
+            fn obs_dim(&self) -> usize {
+                self.inner.obs_dim()
+            }
+
+            /// The finished episode's summary as a dict, or None while it runs.
+            fn episode_info<'py>(
+                &self,
+                py: ::pyo3::Python<'py>,
+            ) -> ::pyo3::PyResult<Option<::pyo3::Bound<'py, ::pyo3::types::PyDict>>> {
+                $crate::env_common::JsonEnv::info_dict(&self.inner, py)
+            }
+
+            /// The env's own settings as JSON.
+            fn settings_json(&self) -> String {
+                $crate::env_common::own_settings_json(&self.inner)
+            }
+
+            /// The running episode's settings as JSON.
+            fn episode_settings_json(&self) -> String {
+                $crate::env_common::running_settings_json(&self.inner)
+            }
+
+            /// Replaces fields of the env's own settings (from the next reset).
+            fn update_settings_json(&mut self, overrides_json: &str) -> ::pyo3::PyResult<()> {
+                $crate::env_common::update_settings(&mut self.inner, overrides_json)
+            }
+
+            /// Records the last `window_s` seconds of speed and CG vertical acceleration for
+            /// `render`'s strip chart (None stops); the trajectory is unchanged.
+            #[pyo3(signature = (window_s=None))]
+            fn record_scene_history(&mut self, window_s: Option<f64>) -> ::pyo3::PyResult<()> {
+                self.inner
+                    .record_scene_history(window_s)
+                    .map_err($crate::CoreErrorWrapper)?;
+                Ok(())
+            }
+        }
+    };
+}
+pub(crate) use env_pymethods;
+
+/// The env's own settings as JSON.
+pub(crate) fn own_settings_json<E: JsonEnv>(env: &E) -> String {
+    E::to_json(env.own_settings())
+}
+
+/// The running episode's settings as JSON.
+pub(crate) fn running_settings_json<E: JsonEnv>(env: &E) -> String {
+    E::to_json(env.running_settings())
 }

@@ -15,7 +15,7 @@ mod render;
 mod robust;
 mod semi_active;
 
-use numpy::{PyArray1, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3};
+use numpy::{PyArray1, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3};
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -211,8 +211,7 @@ pub struct PyEnv {
     scene: ridegym_render::Scene,
 }
 
-#[pymethods]
-impl PyEnv {
+crate::env_common::env_pymethods!(PyEnv {
     /// A new env from JSON settings, seeded with `seed`.
     #[new]
     fn new(settings_json: &str, seed: u64) -> PyResult<Self> {
@@ -221,19 +220,6 @@ impl PyEnv {
             inner: Env::new(settings, seed).map_err(CoreErrorWrapper)?,
             scene: ridegym_render::Scene::default(),
         })
-    }
-
-    /// Resets (reseeded if `seed`; `options_json` overrides the settings for this episode) and
-    /// writes the first observation into `obs_out` (float32, length OBS_DIM).
-    #[pyo3(signature = (obs_out, seed=None, options_json=None))]
-    fn reset(
-        &mut self,
-        py: Python<'_>,
-        mut obs_out: PyReadwriteArray1<'_, f32>,
-        seed: Option<u64>,
-        options_json: Option<&str>,
-    ) -> PyResult<()> {
-        env_common::reset_one(py, &mut self.inner, &mut obs_out, seed, options_json)
     }
 
     /// One control step: writes the observation into `obs_out`, returns
@@ -258,48 +244,12 @@ impl PyEnv {
         road_dict(py, &self.inner)
     }
 
-    /// Records the last `window_s` seconds of speed and CG vertical acceleration for
-    /// `render`'s strip chart (None stops); the trajectory is unchanged.
-    #[pyo3(signature = (window_s=None))]
-    fn record_scene_history(&mut self, window_s: Option<f64>) -> PyResult<()> {
-        self.inner
-            .record_scene_history(window_s)
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
-    }
-
     /// Draws the current state into `out` (uint8, C-contiguous, shape (H, W, 3)), the GIL
     /// released.
     fn render(&mut self, py: Python<'_>, mut out: PyReadwriteArray3<'_, u8>) -> PyResult<()> {
         render::render_into(py, &self.inner, &mut self.scene, &mut out)
     }
-
-    /// Number of observation fields.
-    #[getter]
-    fn obs_dim(&self) -> usize {
-        self.inner.obs_dim()
-    }
-
-    /// The finished episode's summary as a dict, or None while it runs.
-    fn episode_info<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        env_common::JsonEnv::info_dict(&self.inner, py)
-    }
-
-    /// The env's own settings as JSON.
-    fn settings_json(&self) -> String {
-        settings_to_json(self.inner.settings())
-    }
-
-    /// The running episode's settings as JSON.
-    fn episode_settings_json(&self) -> String {
-        settings_to_json(self.inner.episode_settings())
-    }
-
-    /// Replaces fields of the env's own settings (from the next reset).
-    fn update_settings_json(&mut self, overrides_json: &str) -> PyResult<()> {
-        env_common::update_settings(&mut self.inner, overrides_json)
-    }
-}
+});
 
 /// N environments stepped in Rust (see `ridegym.SpeedBumpsVectorEnv`).
 #[pyclass(module = "ridegym._ridegym", name = "VecEnv")]
@@ -309,8 +259,7 @@ pub struct PyVecEnv {
     scene: ridegym_render::Scene,
 }
 
-#[pymethods]
-impl PyVecEnv {
+crate::env_common::vec_env_pymethods!(PyVecEnv, PyReadonlyArray1 {
     /// One sub-env per JSON settings string, sub-env `i` seeded `seed + i`; `num_threads` 0
     /// steps on rayon's global pool, else on a local pool of that many threads.
     #[new]
@@ -320,18 +269,6 @@ impl PyVecEnv {
             inner: env_common::new_vec(&settings_json, seed, num_threads)?,
             scene: ridegym_render::Scene::default(),
         })
-    }
-
-    /// Number of sub-envs.
-    #[getter]
-    fn num_envs(&self) -> usize {
-        self.inner.num_envs()
-    }
-
-    /// Number of observation fields of each sub-env.
-    #[getter]
-    fn obs_dim(&self) -> usize {
-        self.inner.obs_dim()
     }
 
     /// Writes every sub-env's raw physical state (`STEP_INFO_FIELDS`) into `out` (float64,
@@ -370,84 +307,7 @@ impl PyVecEnv {
     fn road<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         road_dict(py, env_common::sub_env(&self.inner, index)?)
     }
-
-    /// Resets all sub-envs into `obs_out` (float32, shape (N, OBS_DIM)); `options_json` (one
-    /// JSON object for all, or a JSON list of N objects/nulls) overrides each sub-env's settings
-    /// for this episode.
-    #[pyo3(signature = (obs_out, seed=None, options_json=None))]
-    fn reset(
-        &mut self,
-        py: Python<'_>,
-        mut obs_out: PyReadwriteArray2<'_, f32>,
-        seed: Option<u64>,
-        options_json: Option<&str>,
-    ) -> PyResult<()> {
-        env_common::reset_vec(py, &mut self.inner, &mut obs_out, seed, options_json)
-    }
-
-    /// Steps all sub-envs (NEXT_STEP autoreset) with `actions` (float32, shape (N,)), writing
-    /// into the given arrays.
-    fn step(
-        &mut self,
-        py: Python<'_>,
-        actions: PyReadonlyArray1<'_, f32>,
-        mut obs_out: PyReadwriteArray2<'_, f32>,
-        mut reward_out: PyReadwriteArray1<'_, f32>,
-        mut terminated_out: PyReadwriteArray1<'_, bool>,
-        mut truncated_out: PyReadwriteArray1<'_, bool>,
-    ) -> PyResult<()> {
-        let actions = actions
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("`actions` must be C-contiguous"))?;
-        env_common::step_vec(
-            py,
-            &mut self.inner,
-            actions,
-            &mut obs_out,
-            &mut reward_out,
-            &mut terminated_out,
-            &mut truncated_out,
-        )
-    }
-
-    /// Resets now the sub-envs whose episode just ended (stable-baselines3's convention),
-    /// writing their rows of `obs_out`; returns how many.
-    fn reset_ended(
-        &mut self,
-        py: Python<'_>,
-        mut obs_out: PyReadwriteArray2<'_, f32>,
-    ) -> PyResult<usize> {
-        env_common::reset_ended_vec(py, &mut self.inner, &mut obs_out)
-    }
-
-    /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
-    fn episode_infos<'py>(&self, py: Python<'py>) -> PyResult<Vec<(usize, Bound<'py, PyDict>)>> {
-        env_common::episode_infos_vec(py, &self.inner)
-    }
-
-    /// Sub-env `index`'s own settings as JSON.
-    fn env_settings_json(&self, index: usize) -> PyResult<String> {
-        env_common::env_settings_json(&self.inner, index, false)
-    }
-
-    /// Sub-env `index`'s running-episode settings as JSON.
-    fn env_episode_settings_json(&self, index: usize) -> PyResult<String> {
-        env_common::env_settings_json(&self.inner, index, true)
-    }
-
-    /// Replaces fields of sub-env `index`'s own settings (from its next reset).
-    fn update_env_settings_json(&mut self, index: usize, overrides_json: &str) -> PyResult<()> {
-        env_common::update_env_settings(&mut self.inner, index, overrides_json)
-    }
-
-    /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
-    fn set_num_threads(&mut self, num_threads: usize) -> PyResult<()> {
-        self.inner
-            .set_num_threads(num_threads)
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
-    }
-}
+});
 
 /// The default settings of `env_version` ("v0" or "v1"; v0 if None) as JSON.
 #[pyfunction]

@@ -46,8 +46,7 @@ pub struct PySemiActiveEnv {
     scene: ridegym_render::Scene,
 }
 
-#[pymethods]
-impl PySemiActiveEnv {
+crate::env_common::env_pymethods!(PySemiActiveEnv {
     /// A new env from JSON settings, seeded with `seed`.
     #[new]
     fn new(settings_json: &str, seed: u64) -> PyResult<Self> {
@@ -56,19 +55,6 @@ impl PySemiActiveEnv {
             inner: SemiActiveEnv::new(s, seed).map_err(CoreErrorWrapper)?,
             scene: ridegym_render::Scene::default(),
         })
-    }
-
-    /// Resets into `obs_out` (reseeded if `seed`; `options_json` overrides the settings for
-    /// this episode).
-    #[pyo3(signature = (obs_out, seed=None, options_json=None))]
-    fn reset(
-        &mut self,
-        py: Python<'_>,
-        mut obs_out: PyReadwriteArray1<'_, f32>,
-        seed: Option<u64>,
-        options_json: Option<&str>,
-    ) -> PyResult<()> {
-        env_common::reset_one(py, &mut self.inner, &mut obs_out, seed, options_json)
     }
 
     /// One control step with `action` (float32, length `action_dim`), the observation into
@@ -85,21 +71,10 @@ impl PySemiActiveEnv {
         env_common::step_one(py, &mut self.inner, action, &mut obs_out)
     }
 
-    /// Observation length.
-    #[getter]
-    fn obs_dim(&self) -> usize {
-        self.inner.obs_dim()
-    }
-
     /// Action length.
     #[getter]
     fn action_dim(&self) -> usize {
         self.inner.action_dim()
-    }
-
-    /// The finished episode's summary (SpeedBumps' keys, `episode_return` this env's), or None.
-    fn episode_info<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.inner.info_dict(py)
     }
 
     /// The raw state after the last step (`STEP_INFO_FIELDS`).
@@ -107,37 +82,12 @@ impl PySemiActiveEnv {
         self.inner.speed_bumps().step_info().to_vec()
     }
 
-    /// Records the last `window_s` seconds of speed and CG vertical acceleration for `render`
-    /// (None stops); the trajectory is unchanged.
-    #[pyo3(signature = (window_s=None))]
-    fn record_scene_history(&mut self, window_s: Option<f64>) -> PyResult<()> {
-        self.inner
-            .record_scene_history(window_s)
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
-    }
-
     /// Draws the current state into `out` (uint8, C-contiguous, shape (H, W, 3)), the GIL
     /// released: SpeedBumps' side view of the same vehicle and road.
     fn render(&mut self, py: Python<'_>, mut out: PyReadwriteArray3<'_, u8>) -> PyResult<()> {
         crate::render::render_into(py, self.inner.speed_bumps(), &mut self.scene, &mut out)
     }
-
-    /// The env's own settings as JSON.
-    fn settings_json(&self) -> String {
-        to_json(self.inner.settings())
-    }
-
-    /// The running episode's settings as JSON.
-    fn episode_settings_json(&self) -> String {
-        to_json(self.inner.episode_settings())
-    }
-
-    /// Replaces fields of the env's own settings (from the next reset).
-    fn update_settings_json(&mut self, overrides_json: &str) -> PyResult<()> {
-        env_common::update_settings(&mut self.inner, overrides_json)
-    }
-}
+});
 
 impl JsonEnv for SemiActiveEnv {
     fn settings_from_json(json: &str) -> CoreResult<SemiActiveSettings> {
@@ -176,8 +126,7 @@ pub struct PySemiActiveVecEnv {
     inner: SemiActiveVecEnv,
 }
 
-#[pymethods]
-impl PySemiActiveVecEnv {
+crate::env_common::vec_env_pymethods!(PySemiActiveVecEnv, PyReadonlyArray2 {
     /// One sub-env per JSON settings string, sub-env `i` seeded `seed + i`.
     #[new]
     #[pyo3(signature = (settings_json, seed, num_threads=0))]
@@ -187,98 +136,12 @@ impl PySemiActiveVecEnv {
         })
     }
 
-    /// Number of sub-envs.
-    #[getter]
-    fn num_envs(&self) -> usize {
-        self.inner.num_envs()
-    }
-
-    /// Observation length.
-    #[getter]
-    fn obs_dim(&self) -> usize {
-        self.inner.obs_dim()
-    }
-
     /// Action length.
     #[getter]
     fn action_dim(&self) -> usize {
         self.inner.action_dim()
     }
-
-    /// Resets all sub-envs into `obs_out` (N, obs_dim); `options_json` (one JSON object for
-    /// all, or a list of N objects/nulls) overrides each sub-env's settings for this episode.
-    #[pyo3(signature = (obs_out, seed=None, options_json=None))]
-    fn reset(
-        &mut self,
-        py: Python<'_>,
-        mut obs_out: PyReadwriteArray2<'_, f32>,
-        seed: Option<u64>,
-        options_json: Option<&str>,
-    ) -> PyResult<()> {
-        env_common::reset_vec(py, &mut self.inner, &mut obs_out, seed, options_json)
-    }
-
-    /// Steps all sub-envs (NEXT_STEP autoreset) with `actions` (N, action_dim).
-    fn step(
-        &mut self,
-        py: Python<'_>,
-        actions: PyReadonlyArray2<'_, f32>,
-        mut obs_out: PyReadwriteArray2<'_, f32>,
-        mut reward_out: PyReadwriteArray1<'_, f32>,
-        mut terminated_out: PyReadwriteArray1<'_, bool>,
-        mut truncated_out: PyReadwriteArray1<'_, bool>,
-    ) -> PyResult<()> {
-        let actions = actions
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("`actions` must be C-contiguous"))?;
-        env_common::step_vec(
-            py,
-            &mut self.inner,
-            actions,
-            &mut obs_out,
-            &mut reward_out,
-            &mut terminated_out,
-            &mut truncated_out,
-        )
-    }
-
-    /// Resets now the sub-envs whose episode just ended (SB3's convention); returns how many.
-    fn reset_ended(
-        &mut self,
-        py: Python<'_>,
-        mut obs_out: PyReadwriteArray2<'_, f32>,
-    ) -> PyResult<usize> {
-        env_common::reset_ended_vec(py, &mut self.inner, &mut obs_out)
-    }
-
-    /// `[(index, summary dict)]` of the sub-envs whose episode ended on the last step.
-    fn episode_infos<'py>(&self, py: Python<'py>) -> PyResult<Vec<(usize, Bound<'py, PyDict>)>> {
-        env_common::episode_infos_vec(py, &self.inner)
-    }
-
-    /// Sub-env `index`'s own settings as JSON.
-    fn env_settings_json(&self, index: usize) -> PyResult<String> {
-        env_common::env_settings_json(&self.inner, index, false)
-    }
-
-    /// Sub-env `index`'s running-episode settings as JSON.
-    fn env_episode_settings_json(&self, index: usize) -> PyResult<String> {
-        env_common::env_settings_json(&self.inner, index, true)
-    }
-
-    /// Replaces fields of sub-env `index`'s own settings (from its next reset).
-    fn update_env_settings_json(&mut self, index: usize, overrides_json: &str) -> PyResult<()> {
-        env_common::update_env_settings(&mut self.inner, index, overrides_json)
-    }
-
-    /// Rebuilds the stepping pool with `num_threads` threads (0: rayon's global pool).
-    fn set_num_threads(&mut self, num_threads: usize) -> PyResult<()> {
-        self.inner
-            .set_num_threads(num_threads)
-            .map_err(CoreErrorWrapper)?;
-        Ok(())
-    }
-}
+});
 
 /// The default settings of SemiActive-v0 as JSON.
 #[pyfunction]
