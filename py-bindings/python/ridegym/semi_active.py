@@ -2,7 +2,9 @@
 
 The action is one normalised damping command in [-1, 1] per corner (FL, FR, RL, RR), or per
 axle with ``damper_action="axle"``, plus the acceleration command if ``speed_action=True``;
--1 asks for the vehicle file's c_min, +1 for its c_max, reached through the valve's lag. The
+-1 asks for the vehicle file's c_min, +1 for its c_max, reached through the valve's lag; in
+between the coefficient is linear in the action, or geometric with ``damper_command_map="log"``
+(finer steps near c_min, where the comfort optima sit). The
 observation is what a production controller measures (``observation_fields``): body vertical
 velocity and acceleration above each corner, suspension travel and its rate, roll and pitch
 rates, speed, the last commands, and optionally a road preview (``preview_points``). The reward
