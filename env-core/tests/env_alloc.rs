@@ -31,12 +31,18 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn main() {
-    env_and_serial_vec_env_steps_do_not_allocate();
-    println!("env_and_serial_vec_env_steps_do_not_allocate ... ok");
+    env_steps_do_not_allocate();
+    println!("env_steps_do_not_allocate ... ok");
     random_road_with_obstacles_steps_do_not_allocate();
     println!("random_road_with_obstacles_steps_do_not_allocate ... ok");
     semi_active_steps_do_not_allocate();
     println!("semi_active_steps_do_not_allocate ... ok");
+    // Last: the vector env starts a rayon pool whose worker threads outlive it (a dropped
+    // pool's threads wind down on their own), and a worker's teardown allocating inside a
+    // later test's counted window was the one-off failure of
+    // random_road_with_obstacles_steps_do_not_allocate (1 allocation, under load, 2026-12-22).
+    serial_vec_env_steps_do_not_allocate_per_sub_env();
+    println!("serial_vec_env_steps_do_not_allocate_per_sub_env ... ok");
 }
 
 /// SemiActive-v0 with a road preview: the damper lags, the corner measurements and the preview
@@ -98,7 +104,7 @@ fn random_road_with_obstacles_steps_do_not_allocate() {
     );
 }
 
-fn env_and_serial_vec_env_steps_do_not_allocate() {
+fn env_steps_do_not_allocate() {
     let mut env = Env::new(EpisodeSettings::default(), 0).expect("valid");
     env.step(0.3).expect("warm-up");
     let before = ALLOCS.load(Ordering::Relaxed);
@@ -110,7 +116,9 @@ fn env_and_serial_vec_env_steps_do_not_allocate() {
         0,
         "Env::step allocated"
     );
+}
 
+fn serial_vec_env_steps_do_not_allocate_per_sub_env() {
     let n = 4;
     let mut v = VecEnv::uniform(EpisodeSettings::default(), n, 0).expect("valid");
     // One thread on a local pool: rayon's job queue may allocate on the multi-thread path.
