@@ -493,14 +493,24 @@ impl Model {
     pub(super) fn factor_phizd(&mut self) -> (f64, f64) {
         let (mut mn, mut mx) = (f64::INFINITY, 0.0_f64);
         let part = &mut self.part;
-        for &(o, k) in &part.blocks {
-            for a in o..o + k {
-                let r = part.active_rows[a];
-                for b in o..o + k {
-                    part.lu[(a, b)] = self.ws.phiz[(r, part.dep[b])];
+        for (bi, &(o, k)) in part.blocks.iter().enumerate() {
+            let (rows, deps) = (&part.active_rows[o..o + k], &part.dep[o..o + k]);
+            let (bmn, bmx) = if k == super::LOOP_BLOCK {
+                let a = &mut part.lu3[bi];
+                for (col, &kd) in a.iter_mut().zip(deps) {
+                    for (x, &r) in col.iter_mut().zip(rows) {
+                        *x = self.ws.phiz[(r, kd)];
+                    }
                 }
-            }
-            let (bmn, bmx) = linalg::lu_factor(&mut part.lu, o, k, &mut part.piv[o..o + k]);
+                linalg::lu_factor_fixed(a, &mut part.piv3[bi])
+            } else {
+                for (a, &r) in (o..).zip(rows) {
+                    for (b, &kd) in (o..).zip(deps) {
+                        part.lu[(a, b)] = self.ws.phiz[(r, kd)];
+                    }
+                }
+                linalg::lu_factor(&mut part.lu, o, k, &mut part.piv[o..o + k])
+            };
             mx = mx.max(bmx);
             if bmn == 0.0 {
                 return (0.0, mx);
@@ -568,19 +578,17 @@ impl Model {
         let part = &mut self.part;
         for c in 0..part.cset.len() {
             let k = part.indep[part.cset[c]];
-            for &(o, nb) in &part.blocks {
+            for (bi, &(o, nb)) in part.blocks.iter().enumerate() {
                 let x = &mut self.ws.tmp_m[o..o + nb];
                 if part.rdc_nz[o + c * m] {
                     for (xa, &r) in x.iter_mut().zip(&part.active_rows[o..o + nb]) {
                         *xa = -self.ws.phiz[(r, k)];
                     }
-                    linalg::lu_solve(&part.lu, o, nb, &part.piv[o..o + nb], x);
+                    part.block_solve(bi, x);
                 } else {
                     x.fill(0.0);
                 }
-                for (a, &xa) in x.iter().enumerate() {
-                    part.rdc[(o + a, c)] = xa;
-                }
+                part.rdc.column_mut(c).as_mut_slice()[o..o + nb].copy_from_slice(x);
             }
         }
     }

@@ -95,6 +95,88 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, o: usize, n: usize, piv: &[usize], b: &
     }
 }
 
+/// [`lu_factor`] of an `N x N` block held in a stack array (`a[j][i]`: column j, row i), with
+/// the same operations in the same order, so the factors are the same bits; the sizes are
+/// constants, so the loops unroll and the indices need no checks. For one front corner's loop
+/// block (`N` = 3: three rods, three knuckle angles) this is a fraction of the slice version's
+/// cost, which is mostly bounds checks, slicing and loop control at such a size.
+pub(crate) fn lu_factor_fixed<const N: usize>(
+    a: &mut [[f64; N]; N],
+    piv: &mut [usize; N],
+) -> (f64, f64) {
+    let mut min_p = f64::INFINITY;
+    let mut max_p = 0.0_f64;
+    if N == 0 {
+        return (0.0, 0.0);
+    }
+    for k in 0..N {
+        let mut p = k;
+        let mut best = a[k][k].abs();
+        for i in k + 1..N {
+            if a[k][i].abs() > best {
+                best = a[k][i].abs();
+                p = i;
+            }
+        }
+        piv[k] = p;
+        if !best.is_finite() || best == 0.0 {
+            return (0.0, max_p);
+        }
+        min_p = min_p.min(best);
+        max_p = max_p.max(best);
+        if p != k {
+            for col in a.iter_mut() {
+                col.swap(k, p);
+            }
+        }
+        let inv = 1.0 / a[k][k];
+        for i in k + 1..N {
+            a[k][i] *= inv;
+        }
+        let lk = a[k];
+        for col in a.iter_mut().skip(k + 1) {
+            let ukj = col[k];
+            if ukj != 0.0 {
+                for i in k + 1..N {
+                    col[i] -= lk[i] * ukj;
+                }
+            }
+        }
+    }
+    (min_p, max_p)
+}
+
+/// [`lu_solve`] with the factors of [`lu_factor_fixed`] (same operations, same bits).
+pub(crate) fn lu_solve_fixed<const N: usize>(
+    a: &[[f64; N]; N],
+    piv: &[usize; N],
+    b: &mut [f64; N],
+) {
+    for k in 0..N {
+        let p = piv[k];
+        if p != k {
+            b.swap(k, p);
+        }
+    }
+    for j in 0..N {
+        let bj = b[j];
+        if bj != 0.0 {
+            for i in j + 1..N {
+                b[i] -= a[j][i] * bj;
+            }
+        }
+    }
+    for j in (0..N).rev() {
+        b[j] /= a[j][j];
+        let bj = b[j];
+        if bj != 0.0 {
+            for i in 0..j {
+                b[i] -= a[j][i] * bj;
+            }
+        }
+    }
+}
+
 /// Envelope (profile) Cholesky `A = U^T U` of the leading `n x n` block of the symmetric `a`,
 /// in place, by columns of U: column `i` is read and written from row `first[i]` to `i` only
 /// (`first[i] <= i`; entries above are structural zeros of A and stay zeros of U, since an
@@ -348,6 +430,56 @@ mod tests {
             for i in 0..3 {
                 assert!((y[i] - x[i]).abs() < 1e-14);
             }
+        }
+    }
+
+    /// The fixed-size LU gives the same bits as the slice version (factors, pivots, pivot
+    /// range and solution) on random 3x3 blocks, some with a zero or tiny leading entry to
+    /// force pivoting, or a zero column (singular): both run the same IEEE operations in the
+    /// same order (Rust does not contract or reorder them), so any difference, even one ulp,
+    /// would mean the two had diverged, and exact equality is the right test.
+    #[test]
+    fn fixed_lu_equals_slice_lu_bit_for_bit() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..500 {
+            let mut fixed = [[0.0; 3]; 3];
+            for col in fixed.iter_mut() {
+                for x in col.iter_mut() {
+                    *x = rnd();
+                }
+            }
+            match case % 5 {
+                1 => fixed[0][0] = 0.0,
+                2 => fixed[0][0] = 1e-300,
+                3 => fixed[1] = [0.0, fixed[1][1], 0.0],
+                4 => fixed[0] = [0.0; 3],
+                _ => {}
+            }
+            let mut dense = DMatrix::from_fn(3, 3, |i, j| fixed[j][i]);
+            let (mut pf, mut pd) = ([0; 3], [0; 3]);
+            let rf = lu_factor_fixed(&mut fixed, &mut pf);
+            let rd = lu_factor(&mut dense, 0, 3, &mut pd);
+            assert_eq!(rf, rd);
+            assert_eq!(pf, pd);
+            for i in 0..3 {
+                for j in 0..3 {
+                    assert_eq!(fixed[j][i].to_bits(), dense[(i, j)].to_bits());
+                }
+            }
+            if rf.0 == 0.0 {
+                continue;
+            }
+            let b = [rnd(), rnd(), 0.0];
+            let (mut xf, mut xd) = (b, b.to_vec());
+            lu_solve_fixed(&fixed, &pf, &mut xf);
+            lu_solve(&dense, 0, 3, &pd, &mut xd);
+            assert!(xf.iter().zip(&xd).all(|(u, v)| u.to_bits() == v.to_bits()));
         }
     }
 

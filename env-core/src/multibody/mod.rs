@@ -159,6 +159,11 @@ impl State {
     }
 }
 
+/// Size of the loop blocks of Phi_zd factored by the fixed-size kernel: one front corner of
+/// the vehicle (three rods closing the loop, three knuckle angles). Other sizes take the
+/// slice kernel.
+const LOOP_BLOCK: usize = 3;
+
 /// The coordinate partition (dependent / independent) and the second velocity transformation
 /// it gives: the LU of Phi_zd, the coupled block of R_z and the dependent part of S_c.
 #[derive(Clone, Debug)]
@@ -177,6 +182,10 @@ struct Partition {
     generation: u64,
     lu: DMatrix<f64>,
     piv: Vec<usize>,
+    /// Factors of the blocks of size [`LOOP_BLOCK`], one entry per block index (in place of
+    /// their part of `lu` and `piv`), for [`linalg::lu_factor_fixed`].
+    lu3: Vec<[[f64; LOOP_BLOCK]; LOOP_BLOCK]>,
+    piv3: Vec<[usize; LOOP_BLOCK]>,
     /// `lu` holds the factors of Phi_zd at the last converged configuration (chord NR).
     lu_valid: bool,
     /// Dependent rows of R_z restricted to the columns `cset` (m x |cset|).
@@ -219,6 +228,9 @@ impl Partition {
             generation: 0,
             lu: DMatrix::zeros(0, 0),
             piv: Vec::new(),
+            // at most one block per constraint equation
+            lu3: vec![[[0.0; LOOP_BLOCK]; LOOP_BLOCK]; m_all.max(1)],
+            piv3: vec![[0; LOOP_BLOCK]; m_all.max(1)],
             lu_valid: false,
             rdc: DMatrix::zeros(0, 0),
             s: Vec::new(),
@@ -235,8 +247,18 @@ impl Partition {
     /// Solves `Phi_zd x = b` in place with the block factors in `lu` (`b` in the active-row
     /// order, `x` in the dependent order).
     fn phizd_solve(&self, b: &mut [f64]) {
-        for &(o, k) in &self.blocks {
-            linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], &mut b[o..o + k]);
+        for (bi, &(o, k)) in self.blocks.iter().enumerate() {
+            self.block_solve(bi, &mut b[o..o + k]);
+        }
+    }
+
+    /// Solves block `bi` of Phi_zd in place (`x` of the block's size).
+    #[inline]
+    fn block_solve(&self, bi: usize, x: &mut [f64]) {
+        let (o, k) = self.blocks[bi];
+        match <&mut [f64; LOOP_BLOCK]>::try_from(&mut *x) {
+            Ok(x3) => linalg::lu_solve_fixed(&self.lu3[bi], &self.piv3[bi], x3),
+            Err(_) => linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], x),
         }
     }
 }
