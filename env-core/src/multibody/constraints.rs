@@ -502,7 +502,7 @@ impl Model {
                         *x = self.ws.phiz[(r, kd)];
                     }
                 }
-                linalg::lu_factor_fixed(a, &mut part.piv3[bi])
+                linalg::lu_factor3(a, &mut part.piv3[bi])
             } else {
                 for (a, &r) in (o..).zip(rows) {
                     for (b, &kd) in (o..).zip(deps) {

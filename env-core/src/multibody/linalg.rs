@@ -95,84 +95,104 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, o: usize, n: usize, piv: &[usize], b: &
     }
 }
 
-/// [`lu_factor`] of an `N x N` block held in a stack array (`a[j][i]`: column j, row i), with
-/// the same operations in the same order, so the factors are the same bits; the sizes are
-/// constants, so the loops unroll and the indices need no checks. For one front corner's loop
-/// block (`N` = 3: three rods, three knuckle angles) this is a fraction of the slice version's
-/// cost, which is mostly bounds checks, slicing and loop control at such a size.
-pub(crate) fn lu_factor_fixed<const N: usize>(
-    a: &mut [[f64; N]; N],
-    piv: &mut [usize; N],
-) -> (f64, f64) {
-    let mut min_p = f64::INFINITY;
-    let mut max_p = 0.0_f64;
-    if N == 0 {
-        return (0.0, 0.0);
+/// [`lu_factor`] of a 3x3 block held in a stack array (`a[j][i]`: column j, row i), with the
+/// same operations in the same order, so the factors are the same bits. One front corner's
+/// loop block is 3x3 (three rods, three knuckle angles); at that size the slice version's
+/// cost is mostly bounds checks, slicing and loop control. The steps are written out with
+/// constant `k`, so every loop has a constant trip count and unrolls (a loop over `k` does
+/// not: its inner trip counts vary).
+pub(crate) fn lu_factor3(a: &mut [[f64; 3]; 3], piv: &mut [usize; 3]) -> (f64, f64) {
+    let mut range = (f64::INFINITY, 0.0_f64);
+    if lu_step(a, piv, 0, &mut range)
+        && lu_step(a, piv, 1, &mut range)
+        && lu_step(a, piv, 2, &mut range)
+    {
+        range
+    } else {
+        (0.0, range.1)
     }
-    for k in 0..N {
-        let mut p = k;
-        let mut best = a[k][k].abs();
-        for i in k + 1..N {
-            if a[k][i].abs() > best {
-                best = a[k][i].abs();
-                p = i;
-            }
-        }
-        piv[k] = p;
-        if !best.is_finite() || best == 0.0 {
-            return (0.0, max_p);
-        }
-        min_p = min_p.min(best);
-        max_p = max_p.max(best);
-        if p != k {
-            for col in a.iter_mut() {
-                col.swap(k, p);
-            }
-        }
-        let inv = 1.0 / a[k][k];
-        for i in k + 1..N {
-            a[k][i] *= inv;
-        }
-        let lk = a[k];
-        for col in a.iter_mut().skip(k + 1) {
-            let ukj = col[k];
-            if ukj != 0.0 {
-                for i in k + 1..N {
-                    col[i] -= lk[i] * ukj;
-                }
-            }
-        }
-    }
-    (min_p, max_p)
 }
 
-/// [`lu_solve`] with the factors of [`lu_factor_fixed`] (same operations, same bits).
-pub(crate) fn lu_solve_fixed<const N: usize>(
-    a: &[[f64; N]; N],
-    piv: &[usize; N],
-    b: &mut [f64; N],
-) {
-    for k in 0..N {
+/// Step `k` of [`lu_factor`] on a fixed-size block; `false` on a zero or non-finite pivot.
+/// `range` accumulates `(min, max)` of the pivot magnitudes.
+#[inline(always)]
+fn lu_step<const N: usize>(
+    a: &mut [[f64; N]; N],
+    piv: &mut [usize; N],
+    k: usize,
+    range: &mut (f64, f64),
+) -> bool {
+    let mut p = k;
+    let mut best = a[k][k].abs();
+    for i in k + 1..N {
+        if a[k][i].abs() > best {
+            best = a[k][i].abs();
+            p = i;
+        }
+    }
+    piv[k] = p;
+    if !best.is_finite() || best == 0.0 {
+        return false;
+    }
+    range.0 = range.0.min(best);
+    range.1 = range.1.max(best);
+    if p != k {
+        for col in a.iter_mut() {
+            col.swap(k, p);
+        }
+    }
+    let inv = 1.0 / a[k][k];
+    for i in k + 1..N {
+        a[k][i] *= inv;
+    }
+    let lk = a[k];
+    for col in a.iter_mut().skip(k + 1) {
+        let ukj = col[k];
+        if ukj != 0.0 {
+            for i in k + 1..N {
+                col[i] -= lk[i] * ukj;
+            }
+        }
+    }
+    true
+}
+
+/// [`lu_solve`] with the factors of [`lu_factor3`] (same operations, same bits; written out
+/// by step for the same reason).
+#[inline(always)]
+pub(crate) fn lu_solve3(a: &[[f64; 3]; 3], piv: &[usize; 3], b: &mut [f64; 3]) {
+    for k in 0..3 {
         let p = piv[k];
         if p != k {
             b.swap(k, p);
         }
     }
-    for j in 0..N {
-        let bj = b[j];
-        if bj != 0.0 {
-            for i in j + 1..N {
-                b[i] -= a[j][i] * bj;
-            }
+    forward_step(a, b, 0);
+    forward_step(a, b, 1);
+    backward_step(a, b, 2);
+    backward_step(a, b, 1);
+    backward_step(a, b, 0);
+}
+
+/// Column `j` of the unit lower forward substitution.
+#[inline(always)]
+fn forward_step<const N: usize>(a: &[[f64; N]; N], b: &mut [f64; N], j: usize) {
+    let bj = b[j];
+    if bj != 0.0 {
+        for i in j + 1..N {
+            b[i] -= a[j][i] * bj;
         }
     }
-    for j in (0..N).rev() {
-        b[j] /= a[j][j];
-        let bj = b[j];
-        if bj != 0.0 {
-            for i in 0..j {
-                b[i] -= a[j][i] * bj;
-            }
+}
+
+/// Column `j` of the upper back substitution.
+#[inline(always)]
+fn backward_step<const N: usize>(a: &[[f64; N]; N], b: &mut [f64; N], j: usize) {
+    b[j] /= a[j][j];
+    let bj = b[j];
+    if bj != 0.0 {
+        for i in 0..j {
+            b[i] -= a[j][i] * bj;
         }
     }
 }
@@ -463,7 +483,7 @@ mod tests {
             }
             let mut dense = DMatrix::from_fn(3, 3, |i, j| fixed[j][i]);
             let (mut pf, mut pd) = ([0; 3], [0; 3]);
-            let rf = lu_factor_fixed(&mut fixed, &mut pf);
+            let rf = lu_factor3(&mut fixed, &mut pf);
             let rd = lu_factor(&mut dense, 0, 3, &mut pd);
             assert_eq!(rf, rd);
             assert_eq!(pf, pd);
@@ -477,7 +497,7 @@ mod tests {
             }
             let b = [rnd(), rnd(), 0.0];
             let (mut xf, mut xd) = (b, b.to_vec());
-            lu_solve_fixed(&fixed, &pf, &mut xf);
+            lu_solve3(&fixed, &pf, &mut xf);
             lu_solve(&dense, 0, 3, &pd, &mut xd);
             assert!(xf.iter().zip(&xd).all(|(u, v)| u.to_bits() == v.to_bits()));
         }

@@ -183,7 +183,7 @@ struct Partition {
     lu: DMatrix<f64>,
     piv: Vec<usize>,
     /// Factors of the blocks of size [`LOOP_BLOCK`], one entry per block index (in place of
-    /// their part of `lu` and `piv`), for [`linalg::lu_factor_fixed`].
+    /// their part of `lu` and `piv`), for [`linalg::lu_factor3`].
     lu3: Vec<[[f64; LOOP_BLOCK]; LOOP_BLOCK]>,
     piv3: Vec<[usize; LOOP_BLOCK]>,
     /// `lu` holds the factors of Phi_zd at the last converged configuration (chord NR).
@@ -257,7 +257,7 @@ impl Partition {
     fn block_solve(&self, bi: usize, x: &mut [f64]) {
         let (o, k) = self.blocks[bi];
         match <&mut [f64; LOOP_BLOCK]>::try_from(&mut *x) {
-            Ok(x3) => linalg::lu_solve_fixed(&self.lu3[bi], &self.piv3[bi], x3),
+            Ok(x3) => linalg::lu_solve3(&self.lu3[bi], &self.piv3[bi], x3),
             Err(_) => linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], x),
         }
     }
