@@ -47,24 +47,31 @@ impl Model {
     }
 
     /// Analytic Phi_z on the structural entries (velocity of each point per unit coordinate
-    /// rate: b^s + b^w x p).
+    /// rate: b^s + b^w x p). The column's sign (+1 toward B, -1 toward A) is applied to the
+    /// finished entry: negation is exact, so this equals scaling the velocity first.
     pub(super) fn eval_phiz(&mut self) {
-        for ci in 0..self.topo.constraints.len() {
-            let c = &self.topo.constraints[ci];
-            let p_a = self.point_pos(c.a, &c.pa);
-            let p_b = self.point_pos(c.b, &c.pb);
-            let d = p_b - p_a;
+        let (state, phiz) = (&self.state, &mut self.ws.phiz);
+        for c in &self.topo.constraints {
+            let p_a = state.point_pos(c.a, &c.pa);
+            let p_b = state.point_pos(c.b, &c.pb);
             let row = c.row;
-            for &(k, sign) in &c.cols {
-                let b = &self.state.bcol[k];
-                let p = if sign > 0.0 { &p_b } else { &p_a };
-                let v = (top(b) + bot(b).cross(p)) * sign;
-                match c.kind {
-                    ConKind::Distance(_) => self.ws.phiz[(row, k)] = 2.0 * d.dot(&v),
-                    ConKind::Point => {
-                        self.ws.phiz[(row, k)] = v.x;
-                        self.ws.phiz[(row + 1, k)] = v.y;
-                        self.ws.phiz[(row + 2, k)] = v.z;
+            let vel = |k: usize, sign: f64| {
+                let b = &state.bcol[k];
+                top(b) + bot(b).cross(if sign > 0.0 { &p_b } else { &p_a })
+            };
+            match c.kind {
+                ConKind::Distance(_) => {
+                    let d = p_b - p_a;
+                    for &(k, sign) in &c.cols {
+                        let e = 2.0 * d.dot(&vel(k, sign));
+                        phiz[(row, k)] = if sign > 0.0 { e } else { -e };
+                    }
+                }
+                ConKind::Point => {
+                    for &(k, sign) in &c.cols {
+                        let v = vel(k, sign);
+                        let v = if sign > 0.0 { v } else { -v };
+                        phiz.fixed_view_mut::<3, 1>(row, k).copy_from(&v);
                     }
                 }
             }

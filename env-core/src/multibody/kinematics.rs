@@ -6,6 +6,17 @@ use super::spatial::{bot, six, top};
 use super::{Mat3, Model, Vec3, Vec6};
 use crate::CoreError;
 
+impl super::State {
+    /// Global position of the point `local` (body coordinates) of body `b` (`None`: ground).
+    #[inline]
+    pub(super) fn point_pos(&self, b: Option<usize>, local: &Vec3) -> Vec3 {
+        match b {
+            Some(i) => self.pos[i] + self.rot[i] * local,
+            None => *local,
+        }
+    }
+}
+
 impl Model {
     /// Positions, orientations and joint columns b of body i from its parent's.
     #[inline]
@@ -163,10 +174,7 @@ impl Model {
 
     #[inline]
     pub(super) fn point_pos(&self, b: Option<usize>, local: &Vec3) -> Vec3 {
-        match b {
-            Some(i) => self.state.pos[i] + self.state.rot[i] * local,
-            None => *local,
-        }
+        self.state.point_pos(b, local)
     }
 
     /// Velocity and acceleration at z'' = 0 of a global point p of body b.
