@@ -246,14 +246,11 @@ impl Model {
         self.ws.z_save.copy_from_slice(&self.state.z);
         if predict && self.part.m > 0 {
             // z_d += R_dC (z_C,new - z_C,old): leaves an O(dz^2) residual for NR.
-            for a in 0..self.part.m {
-                let mut dz = 0.0;
-                for c in 0..self.part.cset.len() {
-                    let j = self.part.cset[c];
-                    dz += self.part.rdc[(a, c)] * (zi[j] - self.state.z[self.part.indep[j]]);
-                }
-                self.state.z[self.part.dep[a]] += dz;
+            let dzc = &mut self.ws.tmp_c[..self.part.cset.len()];
+            for (x, &j) in dzc.iter_mut().zip(&self.part.cset) {
+                *x = zi[j] - self.state.z[self.part.indep[j]];
             }
+            self.part.rdc_apply(dzc, &mut self.state.z, true);
         }
         for (j, &k) in self.part.indep.iter().enumerate() {
             self.state.z[k] = zi[j];
@@ -285,13 +282,11 @@ impl Model {
             }
             self.part.lu_valid = true;
             self.compute_rdc();
-            for a in 0..self.part.m {
-                let mut v = 0.0;
-                for c in 0..self.part.cset.len() {
-                    v += self.part.rdc[(a, c)] * self.state.zd[self.part.indep[self.part.cset[c]]];
-                }
-                self.state.zd[self.part.dep[a]] = v;
+            let zdc = &mut self.ws.tmp_c[..self.part.cset.len()];
+            for (x, &j) in zdc.iter_mut().zip(&self.part.cset) {
+                *x = self.state.zd[self.part.indep[j]];
             }
+            self.part.rdc_apply(zdc, &mut self.state.zd, false);
             if mn < 1e-6 * mx {
                 // Degenerating partition: the full z, z' are consistent; choose anew here.
                 self.choose_partition(false)?;

@@ -252,6 +252,20 @@ impl Partition {
         }
     }
 
+    /// `x[dep[a]] = (R_dC y)_a`, or `+=` with `add`, for every dependent `a` (`y` in the
+    /// `cset` order), each sum taken over the coupled columns in order.
+    fn rdc_apply(&self, y: &[f64], x: &mut [f64], add: bool) {
+        let m = self.m;
+        let rdc = self.rdc.as_slice();
+        for (a, &k) in self.dep.iter().enumerate() {
+            let mut s = 0.0;
+            for (c, &yc) in y.iter().enumerate() {
+                s += rdc[a + c * m] * yc;
+            }
+            x[k] = if add { x[k] + s } else { s };
+        }
+    }
+
     /// Solves block `bi` of Phi_zd in place (`x` of the block's size).
     #[inline]
     fn block_solve(&self, bi: usize, x: &mut [f64]) {

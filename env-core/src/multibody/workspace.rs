@@ -23,6 +23,8 @@ pub(super) struct Workspace {
     pub(super) row_used: Vec<bool>,
     pub(super) col_used: Vec<bool>,
     pub(super) tmp_m: Vec<f64>,
+    /// One entry per coupled coordinate (`Partition::cset`, at most n).
+    pub(super) tmp_c: Vec<f64>,
     /// Loop group label per constraint (partition time).
     pub(super) con_group: Vec<usize>,
     /// Twist accelerations of `z''_d = S_c` per body (zero outside the loop bodies).
@@ -55,6 +57,7 @@ impl Workspace {
             row_used: vec![false; m_all],
             col_used: vec![false; n],
             tmp_m: Vec::new(),
+            tmp_c: vec![0.0; n],
             con_group: vec![0; m_all],
             sacc: vec![Vec6::zeros(); nb],
             rhs: vec![0.0; n],
