@@ -1,6 +1,7 @@
 //! Loop-closure constraints: `Phi`, `Phi_z`, `Phi'_z z'`, the coordinate partition, the
 //! Newton-Raphson position solve and `R_z`.
 
+use super::kinematics::FkList;
 use super::spatial::{bot, top};
 use super::{Model, Vec3, Vec6, linalg};
 use crate::CoreError;
@@ -238,6 +239,34 @@ impl Model {
             self.ws.body_flag[i] = f;
             if f {
                 self.part.nr_bodies.push(i);
+            }
+        }
+        // The Newton-Raphson iterations re-run only the loop bodies some constraint point
+        // depends on (the knuckles); the others below a dependent coordinate (the wheels)
+        // are run once, after convergence.
+        let nb = self.topo.bodies.len();
+        self.ws.body_need[..nb].fill(false);
+        for c in &self.topo.constraints {
+            for i in [c.a, c.b].into_iter().flatten() {
+                self.ws.body_need[i] = true;
+            }
+        }
+        for i in (0..nb).rev() {
+            if let (true, Some(p)) = (self.ws.body_need[i], self.topo.bodies[i].parent) {
+                self.ws.body_need[p] = true;
+            }
+        }
+        self.part.nr_con.clear();
+        self.part.nr_rest.clear();
+        self.part.fk_first.clear();
+        for i in 0..nb {
+            match (self.ws.body_flag[i], self.ws.body_need[i]) {
+                (true, true) => self.part.nr_con.push(i),
+                (true, false) => self.part.nr_rest.push(i),
+                _ => {}
+            }
+            if !(self.ws.body_flag[i] && !self.ws.body_need[i]) {
+                self.part.fk_first.push(i);
             }
         }
         self.part.generation += 1;
@@ -535,10 +564,23 @@ impl Model {
     /// configuration (its error is O(step), so it contracts by about that factor per
     /// iteration); a fresh Jacobian is taken as soon as the residual stops falling fast.
     pub(super) fn solve_positions(&mut self, chord: bool) -> Result<usize, CoreError> {
-        self.fk_all();
-        if self.topo.m_all == 0 {
-            return Ok(0);
+        if self.topo.m_all == 0 || self.part.nr_rest.is_empty() {
+            // (also before the first partition, when the body lists are empty)
+            self.fk_all();
+            if self.topo.m_all == 0 {
+                return Ok(0);
+            }
+        } else {
+            self.fk_list(FkList::First);
         }
+        let r = self.newton_raphson(chord);
+        self.fk_list(FkList::Rest);
+        r
+    }
+
+    /// The iterations of [`Self::solve_positions`], after the forward kinematics of all
+    /// bodies but `part.nr_rest`.
+    fn newton_raphson(&mut self, chord: bool) -> Result<usize, CoreError> {
         let mut use_chord = chord && self.part.lu_valid;
         let mut prev = f64::INFINITY;
         let mut res = f64::INFINITY;
@@ -570,7 +612,7 @@ impl Model {
             for (a, &k) in self.part.dep.iter().enumerate() {
                 self.state.z[k] -= self.ws.tmp_m[a];
             }
-            self.fk_nr();
+            self.fk_list(FkList::Constrained);
         }
         Err(CoreError::ConstraintsNotConverged {
             residual: res,

@@ -6,6 +6,17 @@ use super::spatial::{bot, six, top};
 use super::{Mat3, Model, Vec3, Vec6};
 use crate::CoreError;
 
+/// The body lists of the position solve (`Partition::fk_first`, `nr_con`, `nr_rest`).
+#[derive(Clone, Copy, Debug)]
+pub(super) enum FkList {
+    /// All bodies but the rest: run once before the Newton-Raphson iterations.
+    First,
+    /// The loop bodies some constraint point depends on: run at every iteration.
+    Constrained,
+    /// The other bodies below a dependent coordinate: run once after convergence.
+    Rest,
+}
+
 impl super::State {
     /// Global position of the point `local` (body coordinates) of body `b` (`None`: ground).
     #[inline]
@@ -100,9 +111,19 @@ impl Model {
         }
     }
 
-    pub(super) fn fk_nr(&mut self) {
-        for j in 0..self.part.nr_bodies.len() {
-            let i = self.part.nr_bodies[j];
+    /// [`Self::fk_body`] over one of the partition's body lists, in tree order.
+    pub(super) fn fk_list(&mut self, list: FkList) {
+        let n = match list {
+            FkList::First => self.part.fk_first.len(),
+            FkList::Constrained => self.part.nr_con.len(),
+            FkList::Rest => self.part.nr_rest.len(),
+        };
+        for j in 0..n {
+            let i = match list {
+                FkList::First => self.part.fk_first[j],
+                FkList::Constrained => self.part.nr_con[j],
+                FkList::Rest => self.part.nr_rest[j],
+            };
             self.fk_body(i);
         }
     }

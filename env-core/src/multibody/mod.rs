@@ -179,6 +179,12 @@ struct Partition {
     cset: Vec<usize>,
     /// Bodies whose position depends on a dependent coordinate (re-run in NR iterations).
     nr_bodies: Vec<usize>,
+    /// Those of `nr_bodies` some constraint point depends on (re-run at every NR iteration).
+    nr_con: Vec<usize>,
+    /// The other `nr_bodies` (run once, after the NR iterations).
+    nr_rest: Vec<usize>,
+    /// All bodies but `nr_rest` (run before the NR iterations).
+    fk_first: Vec<usize>,
     generation: u64,
     lu: DMatrix<f64>,
     piv: Vec<usize>,
@@ -225,6 +231,9 @@ impl Partition {
             indep_pos: vec![usize::MAX; n],
             cset: Vec::with_capacity(n),
             nr_bodies: Vec::with_capacity(nb),
+            nr_con: Vec::with_capacity(nb),
+            nr_rest: Vec::with_capacity(nb),
+            fk_first: Vec::with_capacity(nb),
             generation: 0,
             lu: DMatrix::zeros(0, 0),
             piv: Vec::new(),

@@ -19,6 +19,8 @@ pub(super) struct Workspace {
     /// Phi'_z z'.
     pub(super) cvec: Vec<f64>,
     pub(super) body_flag: Vec<bool>,
+    /// Bodies some constraint point depends on (partition time).
+    pub(super) body_need: Vec<bool>,
     pub(super) part_work: DMatrix<f64>,
     pub(super) row_used: Vec<bool>,
     pub(super) col_used: Vec<bool>,
@@ -53,6 +55,7 @@ impl Workspace {
             phiz: DMatrix::zeros(m_all, n),
             cvec: vec![0.0; m_all],
             body_flag: vec![false; nb],
+            body_need: vec![false; nb],
             part_work: DMatrix::zeros(m_all, n),
             row_used: vec![false; m_all],
             col_used: vec![false; n],
