@@ -1,7 +1,7 @@
 //! Loop-closure constraints: `Phi`, `Phi_z`, `Phi'_z z'`, the coordinate partition, the
 //! Newton-Raphson position solve and `R_z`.
 
-use super::kinematics::FkList;
+use super::kinematics::{FkList, point_at};
 use super::spatial::{bot, top};
 use super::{Model, Vec3, Vec6, linalg};
 use crate::CoreError;
@@ -31,17 +31,29 @@ pub(super) struct Constraint {
 impl Model {
     // ------------------------------------------------------------------ constraints
 
+    /// Phi at the current positions. Stores each constraint's two points (global) in
+    /// `ws.con_ends`, which [`Self::eval_phiz`] and [`Self::eval_cvec`] read: they are called
+    /// only at the configuration of the last `eval_phi` (after convergence, or inside an
+    /// iteration before the step).
     pub(super) fn eval_phi(&mut self) {
-        for ci in 0..self.topo.constraints.len() {
-            let c = &self.topo.constraints[ci];
-            let d = self.point_pos(c.b, &c.pb) - self.point_pos(c.a, &c.pa);
+        let (pos, rot, phi) = (&self.state.pos, &self.state.rot, &mut self.state.phi);
+        for (c, e) in self
+            .topo
+            .constraints
+            .iter()
+            .zip(self.ws.con_ends.iter_mut())
+        {
+            let p_a = point_at(pos, rot, c.a, &c.pa);
+            let p_b = point_at(pos, rot, c.b, &c.pb);
+            *e = (p_a, p_b);
+            let d = p_b - p_a;
             let row = c.row;
             match c.kind {
-                ConKind::Distance(l2) => self.state.phi[row] = d.norm_squared() - l2,
+                ConKind::Distance(l2) => phi[row] = d.norm_squared() - l2,
                 ConKind::Point => {
-                    self.state.phi[row] = d.x;
-                    self.state.phi[row + 1] = d.y;
-                    self.state.phi[row + 2] = d.z;
+                    phi[row] = d.x;
+                    phi[row + 1] = d.y;
+                    phi[row + 2] = d.z;
                 }
             }
         }
@@ -52,9 +64,7 @@ impl Model {
     /// finished entry: negation is exact, so this equals scaling the velocity first.
     pub(super) fn eval_phiz(&mut self) {
         let (state, phiz) = (&self.state, &mut self.ws.phiz);
-        for c in &self.topo.constraints {
-            let p_a = state.point_pos(c.a, &c.pa);
-            let p_b = state.point_pos(c.b, &c.pb);
+        for (c, &(p_a, p_b)) in self.topo.constraints.iter().zip(&self.ws.con_ends) {
             let row = c.row;
             let vel = |k: usize, sign: f64| {
                 let b = &state.bcol[k];
@@ -83,8 +93,7 @@ impl Model {
     pub(super) fn eval_cvec(&mut self) {
         for ci in 0..self.topo.constraints.len() {
             let c = &self.topo.constraints[ci];
-            let p_a = self.point_pos(c.a, &c.pa);
-            let p_b = self.point_pos(c.b, &c.pb);
+            let (p_a, p_b) = self.ws.con_ends[ci];
             let (va, aa) = self.point_vel_acc0(c.a, &p_a);
             let (vb, ab) = self.point_vel_acc0(c.b, &p_b);
             let row = c.row;

@@ -21,10 +21,17 @@ impl super::State {
     /// Global position of the point `local` (body coordinates) of body `b` (`None`: ground).
     #[inline]
     pub(super) fn point_pos(&self, b: Option<usize>, local: &Vec3) -> Vec3 {
-        match b {
-            Some(i) => self.pos[i] + self.rot[i] * local,
-            None => *local,
-        }
+        point_at(&self.pos, &self.rot, b, local)
+    }
+}
+
+/// [`super::State::point_pos`] from the body positions and orientations alone (for callers
+/// that write other parts of the state meanwhile).
+#[inline]
+pub(super) fn point_at(pos: &[Vec3], rot: &[Mat3], b: Option<usize>, local: &Vec3) -> Vec3 {
+    match b {
+        Some(i) => pos[i] + rot[i] * local,
+        None => *local,
     }
 }
 

@@ -1,8 +1,8 @@
 //! Preallocated scratch space of a [`Model`] (kept apart from its state, as rapier keeps its
 //! multibody workspace): sized at build so that update and accelerations do not allocate.
 
-use super::Vec6;
 use super::spatial::Inertia6;
+use super::{Vec3, Vec6};
 use nalgebra::DMatrix;
 
 /// Scratch arrays of the position solve, the partition and the dynamics.
@@ -16,6 +16,8 @@ pub(super) struct Workspace {
     pub(super) qs: Vec<Vec6>,
     /// Phi_z (all rows x all coordinates; structural entries written).
     pub(super) phiz: DMatrix<f64>,
+    /// The two points (global) of each constraint at the last `eval_phi`.
+    pub(super) con_ends: Vec<(Vec3, Vec3)>,
     /// Phi'_z z'.
     pub(super) cvec: Vec<f64>,
     pub(super) body_flag: Vec<bool>,
@@ -53,6 +55,8 @@ impl Workspace {
             ms: vec![Inertia6::zero(); nb],
             qs: vec![Vec6::zeros(); nb],
             phiz: DMatrix::zeros(m_all, n),
+            // (each constraint has at least one equation)
+            con_ends: vec![(Vec3::zeros(), Vec3::zeros()); m_all],
             cvec: vec![0.0; m_all],
             body_flag: vec![false; nb],
             body_need: vec![false; nb],
