@@ -91,22 +91,21 @@ impl Model {
 
     /// Phi'_z z' analytically from the point velocities and accelerations at z'' = 0.
     pub(super) fn eval_cvec(&mut self) {
-        for ci in 0..self.topo.constraints.len() {
-            let c = &self.topo.constraints[ci];
-            let (p_a, p_b) = self.ws.con_ends[ci];
-            let (va, aa) = self.point_vel_acc0(c.a, &p_a);
-            let (vb, ab) = self.point_vel_acc0(c.b, &p_b);
+        let (state, cvec) = (&self.state, &mut self.ws.cvec);
+        for (c, &(p_a, p_b)) in self.topo.constraints.iter().zip(&self.ws.con_ends) {
+            let (va, aa) = state.point_vel_acc0(c.a, &p_a);
+            let (vb, ab) = state.point_vel_acc0(c.b, &p_b);
             let row = c.row;
             match c.kind {
                 ConKind::Distance(_) => {
                     let dv = vb - va;
-                    self.ws.cvec[row] = 2.0 * dv.norm_squared() + 2.0 * (p_b - p_a).dot(&(ab - aa));
+                    cvec[row] = 2.0 * dv.norm_squared() + 2.0 * (p_b - p_a).dot(&(ab - aa));
                 }
                 ConKind::Point => {
                     let da = ab - aa;
-                    self.ws.cvec[row] = da.x;
-                    self.ws.cvec[row + 1] = da.y;
-                    self.ws.cvec[row + 2] = da.z;
+                    cvec[row] = da.x;
+                    cvec[row + 1] = da.y;
+                    cvec[row + 2] = da.z;
                 }
             }
         }

@@ -23,6 +23,22 @@ impl super::State {
     pub(super) fn point_pos(&self, b: Option<usize>, local: &Vec3) -> Vec3 {
         point_at(&self.pos, &self.rot, b, local)
     }
+
+    /// Velocity and acceleration at z'' = 0 of a global point p of body b (`None`: ground).
+    #[inline(always)]
+    pub(super) fn point_vel_acc0(&self, b: Option<usize>, p: &Vec3) -> (Vec3, Vec3) {
+        match b {
+            Some(i) => {
+                let z = &self.vel[i];
+                let w = bot(z);
+                let v = top(z) + w.cross(p);
+                let pa = &self.pacc[i];
+                let a = top(pa) + bot(pa).cross(p) + w.cross(&v);
+                (v, a)
+            }
+            None => (Vec3::zeros(), Vec3::zeros()),
+        }
+    }
 }
 
 /// [`super::State::point_pos`] from the body positions and orientations alone (for callers
@@ -208,17 +224,7 @@ impl Model {
     /// Velocity and acceleration at z'' = 0 of a global point p of body b.
     #[inline]
     pub(super) fn point_vel_acc0(&self, b: Option<usize>, p: &Vec3) -> (Vec3, Vec3) {
-        match b {
-            Some(i) => {
-                let z = &self.state.vel[i];
-                let w = bot(z);
-                let v = top(z) + w.cross(p);
-                let pa = &self.state.pacc[i];
-                let a = top(pa) + bot(pa).cross(p) + w.cross(&v);
-                (v, a)
-            }
-            None => (Vec3::zeros(), Vec3::zeros()),
-        }
+        self.state.point_vel_acc0(b, p)
     }
 
     /// Sets the full state: independent coordinates and rates taken from `z` and `z_dot`, the
