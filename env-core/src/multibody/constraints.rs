@@ -633,19 +633,31 @@ impl Model {
     pub(super) fn compute_rdc(&mut self) {
         let m = self.part.m;
         let part = &mut self.part;
+        let phiz = &self.ws.phiz;
         for c in 0..part.cset.len() {
             let k = part.indep[part.cset[c]];
             for (bi, &(o, nb)) in part.blocks.iter().enumerate() {
-                let x = &mut self.ws.tmp_m[o..o + nb];
-                if part.rdc_nz[o + c * m] {
-                    for (xa, &r) in x.iter_mut().zip(&part.active_rows[o..o + nb]) {
-                        *xa = -self.ws.phiz[(r, k)];
+                let nz = part.rdc_nz[o + c * m];
+                let rows = &part.active_rows[o..o + nb];
+                let out = &mut part.rdc.as_mut_slice()[o + c * m..o + c * m + nb];
+                if nb == super::LOOP_BLOCK {
+                    // a corner's block on the stack: no slices for the kernel
+                    let mut x = [0.0; super::LOOP_BLOCK];
+                    if nz {
+                        for (xa, &r) in x.iter_mut().zip(rows) {
+                            *xa = -phiz[(r, k)];
+                        }
+                        linalg::lu_solve3(&part.lu3[bi], &part.piv3[bi], &mut x);
                     }
-                    part.block_solve(bi, x);
+                    out.copy_from_slice(&x);
+                } else if nz {
+                    for (xa, &r) in out.iter_mut().zip(rows) {
+                        *xa = -phiz[(r, k)];
+                    }
+                    linalg::lu_solve(&part.lu, o, nb, &part.piv[o..o + nb], out);
                 } else {
-                    x.fill(0.0);
+                    out.fill(0.0);
                 }
-                part.rdc.column_mut(c).as_mut_slice()[o..o + nb].copy_from_slice(x);
             }
         }
     }
