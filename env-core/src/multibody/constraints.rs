@@ -269,12 +269,12 @@ impl Model {
         self.part.fk_first.clear();
         for i in 0..nb {
             match (self.ws.body_flag[i], self.ws.body_need[i]) {
-                (true, true) => self.part.nr_con.push(i),
                 (true, false) => self.part.nr_rest.push(i),
-                _ => {}
-            }
-            if !(self.ws.body_flag[i] && !self.ws.body_need[i]) {
-                self.part.fk_first.push(i);
+                (true, true) => {
+                    self.part.nr_con.push(i);
+                    self.part.fk_first.push(i);
+                }
+                (false, _) => self.part.fk_first.push(i),
             }
         }
         self.part.generation += 1;
