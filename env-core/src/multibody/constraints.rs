@@ -694,3 +694,68 @@ impl Model {
         self.update_inner(&zi, &zid, false)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::LOOP_BLOCK;
+    use super::linalg;
+    use crate::road::Road;
+    use crate::sim::{SimSettings, Simulation};
+    use crate::vehicle::VehicleConfig;
+    use nalgebra::DMatrix;
+
+    /// On the paper vehicle over the first bump (its states, not random matrices), the 3x3
+    /// kernels give what the slice LU gives on the same blocks of Phi_zd: the factors and R_dC
+    /// bit for bit. Both run the same operations in the same order, so exact equality is the
+    /// tolerance. Also checks that the vehicle takes the fixed path at all (two 3x3 blocks).
+    #[test]
+    fn vehicle_loop_blocks_match_the_slice_lu_bit_for_bit() {
+        let s = SimSettings {
+            initial_speed_m_per_s: 25.0 / 3.6,
+            ..SimSettings::default()
+        };
+        let cfg = VehicleConfig::paper_default();
+        let mut sim = Simulation::new(&cfg, &Road::paper_default(), &s).expect("vehicle");
+        let mut checked = 0;
+        for i in 0..2200 {
+            sim.step(0.0).unwrap();
+            if i < 1400 || i % 50 != 0 {
+                continue;
+            }
+            let m = sim.vehicle().model();
+            let p = &m.part;
+            assert_eq!(p.blocks.len(), 2);
+            for (bi, &(o, k)) in p.blocks.iter().enumerate() {
+                assert_eq!(k, LOOP_BLOCK);
+                let mut a =
+                    DMatrix::from_fn(k, k, |r, c| m.ws.phiz[(p.active_rows[o + r], p.dep[o + c])]);
+                let mut piv = [0; LOOP_BLOCK];
+                let (mn, _) = linalg::lu_factor(&mut a, 0, k, &mut piv);
+                assert!(mn > 0.0);
+                assert_eq!(piv, p.piv3[bi]);
+                for r in 0..k {
+                    for c in 0..k {
+                        assert_eq!(a[(r, c)].to_bits(), p.lu3[bi][c][r].to_bits());
+                    }
+                }
+                for c in 0..p.cset.len() {
+                    let kc = p.indep[p.cset[c]];
+                    let mut x: Vec<f64> = (0..k)
+                        .map(|r| -m.ws.phiz[(p.active_rows[o + r], kc)])
+                        .collect();
+                    linalg::lu_solve(&a, 0, k, &piv, &mut x);
+                    for (r, xr) in x.iter().enumerate() {
+                        let got = p.rdc[(o + r, c)];
+                        if p.rdc_nz[o + c * p.m] {
+                            assert_eq!(xr.to_bits(), got.to_bits());
+                        } else {
+                            assert_eq!(got, 0.0);
+                        }
+                    }
+                }
+            }
+            checked += 1;
+        }
+        assert_eq!(checked, 16);
+    }
+}
