@@ -177,7 +177,8 @@ struct Partition {
     indep_pos: Vec<usize>,
     /// Positions in `indep` of the independent coordinates some constraint depends on.
     cset: Vec<usize>,
-    /// Bodies whose position depends on a dependent coordinate (re-run in NR iterations).
+    /// Bodies whose position depends on a dependent coordinate (those S_c accelerates; the
+    /// position solve uses its split into `nr_con` and `nr_rest`).
     nr_bodies: Vec<usize>,
     /// Those of `nr_bodies` some constraint point depends on (re-run at every NR iteration).
     nr_con: Vec<usize>,
@@ -253,8 +254,8 @@ impl Partition {
 }
 
 impl Partition {
-    /// Solves `Phi_zd x = b` in place with the block factors in `lu` (`b` in the active-row
-    /// order, `x` in the dependent order).
+    /// Solves `Phi_zd x = b` in place with the block factors in `lu` / `lu3` (`b` in the
+    /// active-row order, `x` in the dependent order).
     fn phizd_solve(&self, b: &mut [f64]) {
         for (bi, &(o, k)) in self.blocks.iter().enumerate() {
             self.block_solve(bi, &mut b[o..o + k]);
