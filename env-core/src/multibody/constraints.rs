@@ -1,6 +1,7 @@
 //! Loop-closure constraints: `Phi`, `Phi_z`, `Phi'_z z'`, the coordinate partition, the
 //! Newton-Raphson position solve and `R_z`.
 
+use super::kinematics::{FkList, point_at};
 use super::spatial::{bot, top};
 use super::{Model, Vec3, Vec6, linalg};
 use crate::CoreError;
@@ -30,41 +31,58 @@ pub(super) struct Constraint {
 impl Model {
     // ------------------------------------------------------------------ constraints
 
+    /// Phi at the current positions. Stores each constraint's two points (global) in
+    /// `ws.con_ends`, which [`Self::eval_phiz`] and [`Self::eval_cvec`] read: they are called
+    /// only at the configuration of the last `eval_phi` (after convergence, or inside an
+    /// iteration before the step).
     pub(super) fn eval_phi(&mut self) {
-        for ci in 0..self.topo.constraints.len() {
-            let c = &self.topo.constraints[ci];
-            let d = self.point_pos(c.b, &c.pb) - self.point_pos(c.a, &c.pa);
+        let (pos, rot, phi) = (&self.state.pos, &self.state.rot, &mut self.state.phi);
+        for (c, e) in self
+            .topo
+            .constraints
+            .iter()
+            .zip(self.ws.con_ends.iter_mut())
+        {
+            let p_a = point_at(pos, rot, c.a, &c.pa);
+            let p_b = point_at(pos, rot, c.b, &c.pb);
+            *e = (p_a, p_b);
+            let d = p_b - p_a;
             let row = c.row;
             match c.kind {
-                ConKind::Distance(l2) => self.state.phi[row] = d.norm_squared() - l2,
+                ConKind::Distance(l2) => phi[row] = d.norm_squared() - l2,
                 ConKind::Point => {
-                    self.state.phi[row] = d.x;
-                    self.state.phi[row + 1] = d.y;
-                    self.state.phi[row + 2] = d.z;
+                    phi[row] = d.x;
+                    phi[row + 1] = d.y;
+                    phi[row + 2] = d.z;
                 }
             }
         }
     }
 
     /// Analytic Phi_z on the structural entries (velocity of each point per unit coordinate
-    /// rate: b^s + b^w x p).
+    /// rate: b^s + b^w x p). The column's sign (+1 toward B, -1 toward A) is applied to the
+    /// finished entry: negation is exact, so this equals scaling the velocity first.
     pub(super) fn eval_phiz(&mut self) {
-        for ci in 0..self.topo.constraints.len() {
-            let c = &self.topo.constraints[ci];
-            let p_a = self.point_pos(c.a, &c.pa);
-            let p_b = self.point_pos(c.b, &c.pb);
-            let d = p_b - p_a;
+        let (state, phiz) = (&self.state, &mut self.ws.phiz);
+        for (c, &(p_a, p_b)) in self.topo.constraints.iter().zip(&self.ws.con_ends) {
             let row = c.row;
-            for &(k, sign) in &c.cols {
-                let b = &self.state.bcol[k];
-                let p = if sign > 0.0 { &p_b } else { &p_a };
-                let v = (top(b) + bot(b).cross(p)) * sign;
-                match c.kind {
-                    ConKind::Distance(_) => self.ws.phiz[(row, k)] = 2.0 * d.dot(&v),
-                    ConKind::Point => {
-                        self.ws.phiz[(row, k)] = v.x;
-                        self.ws.phiz[(row + 1, k)] = v.y;
-                        self.ws.phiz[(row + 2, k)] = v.z;
+            let vel = |k: usize, sign: f64| {
+                let b = &state.bcol[k];
+                top(b) + bot(b).cross(if sign > 0.0 { &p_b } else { &p_a })
+            };
+            match c.kind {
+                ConKind::Distance(_) => {
+                    let d = p_b - p_a;
+                    for &(k, sign) in &c.cols {
+                        let e = 2.0 * d.dot(&vel(k, sign));
+                        phiz[(row, k)] = if sign > 0.0 { e } else { -e };
+                    }
+                }
+                ConKind::Point => {
+                    for &(k, sign) in &c.cols {
+                        let v = vel(k, sign);
+                        let v = if sign > 0.0 { v } else { -v };
+                        phiz.fixed_view_mut::<3, 1>(row, k).copy_from(&v);
                     }
                 }
             }
@@ -73,23 +91,21 @@ impl Model {
 
     /// Phi'_z z' analytically from the point velocities and accelerations at z'' = 0.
     pub(super) fn eval_cvec(&mut self) {
-        for ci in 0..self.topo.constraints.len() {
-            let c = &self.topo.constraints[ci];
-            let p_a = self.point_pos(c.a, &c.pa);
-            let p_b = self.point_pos(c.b, &c.pb);
-            let (va, aa) = self.point_vel_acc0(c.a, &p_a);
-            let (vb, ab) = self.point_vel_acc0(c.b, &p_b);
+        let (state, cvec) = (&self.state, &mut self.ws.cvec);
+        for (c, &(p_a, p_b)) in self.topo.constraints.iter().zip(&self.ws.con_ends) {
+            let (va, aa) = state.point_vel_acc0(c.a, &p_a);
+            let (vb, ab) = state.point_vel_acc0(c.b, &p_b);
             let row = c.row;
             match c.kind {
                 ConKind::Distance(_) => {
                     let dv = vb - va;
-                    self.ws.cvec[row] = 2.0 * dv.norm_squared() + 2.0 * (p_b - p_a).dot(&(ab - aa));
+                    cvec[row] = 2.0 * dv.norm_squared() + 2.0 * (p_b - p_a).dot(&(ab - aa));
                 }
                 ConKind::Point => {
                     let da = ab - aa;
-                    self.ws.cvec[row] = da.x;
-                    self.ws.cvec[row + 1] = da.y;
-                    self.ws.cvec[row + 2] = da.z;
+                    cvec[row] = da.x;
+                    cvec[row + 1] = da.y;
+                    cvec[row + 2] = da.z;
                 }
             }
         }
@@ -231,6 +247,34 @@ impl Model {
             self.ws.body_flag[i] = f;
             if f {
                 self.part.nr_bodies.push(i);
+            }
+        }
+        // The Newton-Raphson iterations re-run only the loop bodies some constraint point
+        // depends on (the knuckles); the others below a dependent coordinate (the wheels)
+        // are run once, after convergence.
+        let nb = self.topo.bodies.len();
+        self.ws.body_need[..nb].fill(false);
+        for c in &self.topo.constraints {
+            for i in [c.a, c.b].into_iter().flatten() {
+                self.ws.body_need[i] = true;
+            }
+        }
+        for i in (0..nb).rev() {
+            if let (true, Some(p)) = (self.ws.body_need[i], self.topo.bodies[i].parent) {
+                self.ws.body_need[p] = true;
+            }
+        }
+        self.part.nr_con.clear();
+        self.part.nr_rest.clear();
+        self.part.fk_first.clear();
+        for i in 0..nb {
+            match (self.ws.body_flag[i], self.ws.body_need[i]) {
+                (true, false) => self.part.nr_rest.push(i),
+                (true, true) => {
+                    self.part.nr_con.push(i);
+                    self.part.fk_first.push(i);
+                }
+                (false, _) => self.part.fk_first.push(i),
             }
         }
         self.part.generation += 1;
@@ -493,14 +537,24 @@ impl Model {
     pub(super) fn factor_phizd(&mut self) -> (f64, f64) {
         let (mut mn, mut mx) = (f64::INFINITY, 0.0_f64);
         let part = &mut self.part;
-        for &(o, k) in &part.blocks {
-            for a in o..o + k {
-                let r = part.active_rows[a];
-                for b in o..o + k {
-                    part.lu[(a, b)] = self.ws.phiz[(r, part.dep[b])];
+        for (bi, &(o, k)) in part.blocks.iter().enumerate() {
+            let (rows, deps) = (&part.active_rows[o..o + k], &part.dep[o..o + k]);
+            let (bmn, bmx) = if k == super::LOOP_BLOCK {
+                let a = &mut part.lu3[bi];
+                for (col, &kd) in a.iter_mut().zip(deps) {
+                    for (x, &r) in col.iter_mut().zip(rows) {
+                        *x = self.ws.phiz[(r, kd)];
+                    }
                 }
-            }
-            let (bmn, bmx) = linalg::lu_factor(&mut part.lu, o, k, &mut part.piv[o..o + k]);
+                linalg::lu_factor3(a, &mut part.piv3[bi])
+            } else {
+                for (a, &r) in (o..).zip(rows) {
+                    for (b, &kd) in (o..).zip(deps) {
+                        part.lu[(a, b)] = self.ws.phiz[(r, kd)];
+                    }
+                }
+                linalg::lu_factor(&mut part.lu, o, k, &mut part.piv[o..o + k])
+            };
             mx = mx.max(bmx);
             if bmn == 0.0 {
                 return (0.0, mx);
@@ -518,10 +572,23 @@ impl Model {
     /// configuration (its error is O(step), so it contracts by about that factor per
     /// iteration); a fresh Jacobian is taken as soon as the residual stops falling fast.
     pub(super) fn solve_positions(&mut self, chord: bool) -> Result<usize, CoreError> {
-        self.fk_all();
-        if self.topo.m_all == 0 {
-            return Ok(0);
+        if self.topo.m_all == 0 || self.part.nr_rest.is_empty() {
+            // (also before the first partition, when the body lists are empty)
+            self.fk_all();
+            if self.topo.m_all == 0 {
+                return Ok(0);
+            }
+        } else {
+            self.fk_list(FkList::First);
         }
+        let r = self.newton_raphson(chord);
+        self.fk_list(FkList::Rest);
+        r
+    }
+
+    /// The iterations of [`Self::solve_positions`], after the forward kinematics of all
+    /// bodies but `part.nr_rest`.
+    fn newton_raphson(&mut self, chord: bool) -> Result<usize, CoreError> {
         let mut use_chord = chord && self.part.lu_valid;
         let mut prev = f64::INFINITY;
         let mut res = f64::INFINITY;
@@ -553,7 +620,7 @@ impl Model {
             for (a, &k) in self.part.dep.iter().enumerate() {
                 self.state.z[k] -= self.ws.tmp_m[a];
             }
-            self.fk_nr();
+            self.fk_list(FkList::Constrained);
         }
         Err(CoreError::ConstraintsNotConverged {
             residual: res,
@@ -566,20 +633,30 @@ impl Model {
     pub(super) fn compute_rdc(&mut self) {
         let m = self.part.m;
         let part = &mut self.part;
+        let phiz = &self.ws.phiz;
         for c in 0..part.cset.len() {
             let k = part.indep[part.cset[c]];
-            for &(o, nb) in &part.blocks {
-                let x = &mut self.ws.tmp_m[o..o + nb];
-                if part.rdc_nz[o + c * m] {
-                    for (xa, &r) in x.iter_mut().zip(&part.active_rows[o..o + nb]) {
-                        *xa = -self.ws.phiz[(r, k)];
+            for (bi, &(o, nb)) in part.blocks.iter().enumerate() {
+                let nz = part.rdc_nz[o + c * m];
+                let rows = &part.active_rows[o..o + nb];
+                let out = &mut part.rdc.as_mut_slice()[o + c * m..o + c * m + nb];
+                if nb == super::LOOP_BLOCK {
+                    // a corner's block on the stack: no slices for the kernel
+                    let mut x = [0.0; super::LOOP_BLOCK];
+                    if nz {
+                        for (xa, &r) in x.iter_mut().zip(rows) {
+                            *xa = -phiz[(r, k)];
+                        }
+                        linalg::lu_solve3(&part.lu3[bi], &part.piv3[bi], &mut x);
                     }
-                    linalg::lu_solve(&part.lu, o, nb, &part.piv[o..o + nb], x);
+                    out.copy_from_slice(&x);
+                } else if nz {
+                    for (xa, &r) in out.iter_mut().zip(rows) {
+                        *xa = -phiz[(r, k)];
+                    }
+                    linalg::lu_solve(&part.lu, o, nb, &part.piv[o..o + nb], out);
                 } else {
-                    x.fill(0.0);
-                }
-                for (a, &xa) in x.iter().enumerate() {
-                    part.rdc[(o + a, c)] = xa;
+                    out.fill(0.0);
                 }
             }
         }
@@ -615,5 +692,70 @@ impl Model {
         let zi: Vec<f64> = self.part.indep.iter().map(|&k| self.state.z[k]).collect();
         let zid: Vec<f64> = self.part.indep.iter().map(|&k| self.state.zd[k]).collect();
         self.update_inner(&zi, &zid, false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::LOOP_BLOCK;
+    use super::linalg;
+    use crate::road::Road;
+    use crate::sim::{SimSettings, Simulation};
+    use crate::vehicle::VehicleConfig;
+    use nalgebra::DMatrix;
+
+    /// On the paper vehicle over the first bump (its states, not random matrices), the 3x3
+    /// kernels give what the slice LU gives on the same blocks of Phi_zd: the factors and R_dC
+    /// bit for bit. Both run the same operations in the same order, so exact equality is the
+    /// tolerance. Also checks that the vehicle takes the fixed path at all (two 3x3 blocks).
+    #[test]
+    fn vehicle_loop_blocks_match_the_slice_lu_bit_for_bit() {
+        let s = SimSettings {
+            initial_speed_m_per_s: 25.0 / 3.6,
+            ..SimSettings::default()
+        };
+        let cfg = VehicleConfig::paper_default();
+        let mut sim = Simulation::new(&cfg, &Road::paper_default(), &s).expect("vehicle");
+        let mut checked = 0;
+        for i in 0..2200 {
+            sim.step(0.0).unwrap();
+            if i < 1400 || i % 50 != 0 {
+                continue;
+            }
+            let m = sim.vehicle().model();
+            let p = &m.part;
+            assert_eq!(p.blocks.len(), 2);
+            for (bi, &(o, k)) in p.blocks.iter().enumerate() {
+                assert_eq!(k, LOOP_BLOCK);
+                let mut a =
+                    DMatrix::from_fn(k, k, |r, c| m.ws.phiz[(p.active_rows[o + r], p.dep[o + c])]);
+                let mut piv = [0; LOOP_BLOCK];
+                let (mn, _) = linalg::lu_factor(&mut a, 0, k, &mut piv);
+                assert!(mn > 0.0);
+                assert_eq!(piv, p.piv3[bi]);
+                for r in 0..k {
+                    for c in 0..k {
+                        assert_eq!(a[(r, c)].to_bits(), p.lu3[bi][c][r].to_bits());
+                    }
+                }
+                for c in 0..p.cset.len() {
+                    let kc = p.indep[p.cset[c]];
+                    let mut x: Vec<f64> = (0..k)
+                        .map(|r| -m.ws.phiz[(p.active_rows[o + r], kc)])
+                        .collect();
+                    linalg::lu_solve(&a, 0, k, &piv, &mut x);
+                    for (r, xr) in x.iter().enumerate() {
+                        let got = p.rdc[(o + r, c)];
+                        if p.rdc_nz[o + c * p.m] {
+                            assert_eq!(xr.to_bits(), got.to_bits());
+                        } else {
+                            assert_eq!(got, 0.0);
+                        }
+                    }
+                }
+            }
+            checked += 1;
+        }
+        assert_eq!(checked, 16);
     }
 }

@@ -6,6 +6,51 @@ use super::spatial::{bot, six, top};
 use super::{Mat3, Model, Vec3, Vec6};
 use crate::CoreError;
 
+/// The body lists of the position solve (`Partition::fk_first`, `nr_con`, `nr_rest`).
+#[derive(Clone, Copy, Debug)]
+pub(super) enum FkList {
+    /// All bodies but the rest: run once before the Newton-Raphson iterations.
+    First,
+    /// The loop bodies some constraint point depends on: run at every iteration.
+    Constrained,
+    /// The other bodies below a dependent coordinate: run once after convergence.
+    Rest,
+}
+
+impl super::State {
+    /// Global position of the point `local` (body coordinates) of body `b` (`None`: ground).
+    #[inline]
+    pub(super) fn point_pos(&self, b: Option<usize>, local: &Vec3) -> Vec3 {
+        point_at(&self.pos, &self.rot, b, local)
+    }
+
+    /// Velocity and acceleration at z'' = 0 of a global point p of body b (`None`: ground).
+    #[inline(always)]
+    pub(super) fn point_vel_acc0(&self, b: Option<usize>, p: &Vec3) -> (Vec3, Vec3) {
+        match b {
+            Some(i) => {
+                let z = &self.vel[i];
+                let w = bot(z);
+                let v = top(z) + w.cross(p);
+                let pa = &self.pacc[i];
+                let a = top(pa) + bot(pa).cross(p) + w.cross(&v);
+                (v, a)
+            }
+            None => (Vec3::zeros(), Vec3::zeros()),
+        }
+    }
+}
+
+/// [`super::State::point_pos`] from the body positions and orientations alone (for callers
+/// that write other parts of the state meanwhile).
+#[inline]
+pub(super) fn point_at(pos: &[Vec3], rot: &[Mat3], b: Option<usize>, local: &Vec3) -> Vec3 {
+    match b {
+        Some(i) => pos[i] + rot[i] * local,
+        None => *local,
+    }
+}
+
 impl Model {
     /// Positions, orientations and joint columns b of body i from its parent's.
     #[inline]
@@ -89,9 +134,19 @@ impl Model {
         }
     }
 
-    pub(super) fn fk_nr(&mut self) {
-        for j in 0..self.part.nr_bodies.len() {
-            let i = self.part.nr_bodies[j];
+    /// [`Self::fk_body`] over one of the partition's body lists, in tree order.
+    pub(super) fn fk_list(&mut self, list: FkList) {
+        let n = match list {
+            FkList::First => self.part.fk_first.len(),
+            FkList::Constrained => self.part.nr_con.len(),
+            FkList::Rest => self.part.nr_rest.len(),
+        };
+        for j in 0..n {
+            let i = match list {
+                FkList::First => self.part.fk_first[j],
+                FkList::Constrained => self.part.nr_con[j],
+                FkList::Rest => self.part.nr_rest[j],
+            };
             self.fk_body(i);
         }
     }
@@ -163,26 +218,13 @@ impl Model {
 
     #[inline]
     pub(super) fn point_pos(&self, b: Option<usize>, local: &Vec3) -> Vec3 {
-        match b {
-            Some(i) => self.state.pos[i] + self.state.rot[i] * local,
-            None => *local,
-        }
+        self.state.point_pos(b, local)
     }
 
     /// Velocity and acceleration at z'' = 0 of a global point p of body b.
     #[inline]
     pub(super) fn point_vel_acc0(&self, b: Option<usize>, p: &Vec3) -> (Vec3, Vec3) {
-        match b {
-            Some(i) => {
-                let z = &self.state.vel[i];
-                let w = bot(z);
-                let v = top(z) + w.cross(p);
-                let pa = &self.state.pacc[i];
-                let a = top(pa) + bot(pa).cross(p) + w.cross(&v);
-                (v, a)
-            }
-            None => (Vec3::zeros(), Vec3::zeros()),
-        }
+        self.state.point_vel_acc0(b, p)
     }
 
     /// Sets the full state: independent coordinates and rates taken from `z` and `z_dot`, the
@@ -238,14 +280,11 @@ impl Model {
         self.ws.z_save.copy_from_slice(&self.state.z);
         if predict && self.part.m > 0 {
             // z_d += R_dC (z_C,new - z_C,old): leaves an O(dz^2) residual for NR.
-            for a in 0..self.part.m {
-                let mut dz = 0.0;
-                for c in 0..self.part.cset.len() {
-                    let j = self.part.cset[c];
-                    dz += self.part.rdc[(a, c)] * (zi[j] - self.state.z[self.part.indep[j]]);
-                }
-                self.state.z[self.part.dep[a]] += dz;
+            let dzc = &mut self.ws.tmp_c[..self.part.cset.len()];
+            for (x, &j) in dzc.iter_mut().zip(&self.part.cset) {
+                *x = zi[j] - self.state.z[self.part.indep[j]];
             }
+            self.part.rdc_apply(dzc, &mut self.state.z, true);
         }
         for (j, &k) in self.part.indep.iter().enumerate() {
             self.state.z[k] = zi[j];
@@ -277,13 +316,11 @@ impl Model {
             }
             self.part.lu_valid = true;
             self.compute_rdc();
-            for a in 0..self.part.m {
-                let mut v = 0.0;
-                for c in 0..self.part.cset.len() {
-                    v += self.part.rdc[(a, c)] * self.state.zd[self.part.indep[self.part.cset[c]]];
-                }
-                self.state.zd[self.part.dep[a]] = v;
+            let zdc = &mut self.ws.tmp_c[..self.part.cset.len()];
+            for (x, &j) in zdc.iter_mut().zip(&self.part.cset) {
+                *x = self.state.zd[self.part.indep[j]];
             }
+            self.part.rdc_apply(zdc, &mut self.state.zd, false);
             if mn < 1e-6 * mx {
                 // Degenerating partition: the full z, z' are consistent; choose anew here.
                 self.choose_partition(false)?;

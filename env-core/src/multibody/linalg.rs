@@ -95,6 +95,108 @@ pub(crate) fn lu_solve(a: &DMatrix<f64>, o: usize, n: usize, piv: &[usize], b: &
     }
 }
 
+/// [`lu_factor`] of a 3x3 block held in a stack array (`a[j][i]`: column j, row i), with the
+/// same operations in the same order, so the factors are the same bits. One front corner's
+/// loop block is 3x3 (three rods, three knuckle angles); at that size the slice version's
+/// cost is mostly bounds checks, slicing and loop control. The steps are written out with
+/// constant `k`, so every loop has a constant trip count and unrolls (a loop over `k` does
+/// not: its inner trip counts vary).
+pub(crate) fn lu_factor3(a: &mut [[f64; 3]; 3], piv: &mut [usize; 3]) -> (f64, f64) {
+    let mut range = (f64::INFINITY, 0.0_f64);
+    if lu_step(a, piv, 0, &mut range)
+        && lu_step(a, piv, 1, &mut range)
+        && lu_step(a, piv, 2, &mut range)
+    {
+        range
+    } else {
+        (0.0, range.1)
+    }
+}
+
+/// Step `k` of [`lu_factor`] on a fixed-size block; `false` on a zero or non-finite pivot.
+/// `range` accumulates `(min, max)` of the pivot magnitudes.
+#[inline(always)]
+fn lu_step<const N: usize>(
+    a: &mut [[f64; N]; N],
+    piv: &mut [usize; N],
+    k: usize,
+    range: &mut (f64, f64),
+) -> bool {
+    let mut p = k;
+    let mut best = a[k][k].abs();
+    for i in k + 1..N {
+        if a[k][i].abs() > best {
+            best = a[k][i].abs();
+            p = i;
+        }
+    }
+    piv[k] = p;
+    if !best.is_finite() || best == 0.0 {
+        return false;
+    }
+    range.0 = range.0.min(best);
+    range.1 = range.1.max(best);
+    if p != k {
+        for col in a.iter_mut() {
+            col.swap(k, p);
+        }
+    }
+    let inv = 1.0 / a[k][k];
+    for i in k + 1..N {
+        a[k][i] *= inv;
+    }
+    let lk = a[k];
+    for col in a.iter_mut().skip(k + 1) {
+        let ukj = col[k];
+        if ukj != 0.0 {
+            for i in k + 1..N {
+                col[i] -= lk[i] * ukj;
+            }
+        }
+    }
+    true
+}
+
+/// [`lu_solve`] with the factors of [`lu_factor3`] (same operations, same bits; written out
+/// by step for the same reason).
+#[inline(always)]
+pub(crate) fn lu_solve3(a: &[[f64; 3]; 3], piv: &[usize; 3], b: &mut [f64; 3]) {
+    for k in 0..3 {
+        let p = piv[k];
+        if p != k {
+            b.swap(k, p);
+        }
+    }
+    forward_step(a, b, 0);
+    forward_step(a, b, 1);
+    backward_step(a, b, 2);
+    backward_step(a, b, 1);
+    backward_step(a, b, 0);
+}
+
+/// Column `j` of the unit lower forward substitution.
+#[inline(always)]
+fn forward_step<const N: usize>(a: &[[f64; N]; N], b: &mut [f64; N], j: usize) {
+    let bj = b[j];
+    if bj != 0.0 {
+        for i in j + 1..N {
+            b[i] -= a[j][i] * bj;
+        }
+    }
+}
+
+/// Column `j` of the upper back substitution.
+#[inline(always)]
+fn backward_step<const N: usize>(a: &[[f64; N]; N], b: &mut [f64; N], j: usize) {
+    b[j] /= a[j][j];
+    let bj = b[j];
+    if bj != 0.0 {
+        for i in 0..j {
+            b[i] -= a[j][i] * bj;
+        }
+    }
+}
+
 /// Envelope (profile) Cholesky `A = U^T U` of the leading `n x n` block of the symmetric `a`,
 /// in place, by columns of U: column `i` is read and written from row `first[i]` to `i` only
 /// (`first[i] <= i`; entries above are structural zeros of A and stay zeros of U, since an
@@ -348,6 +450,56 @@ mod tests {
             for i in 0..3 {
                 assert!((y[i] - x[i]).abs() < 1e-14);
             }
+        }
+    }
+
+    /// The fixed-size LU gives the same bits as the slice version (factors, pivots, pivot
+    /// range and solution) on random 3x3 blocks, some with a zero or tiny leading entry to
+    /// force pivoting, or a zero column (singular): both run the same IEEE operations in the
+    /// same order (Rust does not contract or reorder them), so any difference, even one ulp,
+    /// would mean the two had diverged, and exact equality is the right test.
+    #[test]
+    fn fixed_lu_equals_slice_lu_bit_for_bit() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..500 {
+            let mut fixed = [[0.0; 3]; 3];
+            for col in fixed.iter_mut() {
+                for x in col.iter_mut() {
+                    *x = rnd();
+                }
+            }
+            match case % 5 {
+                1 => fixed[0][0] = 0.0,
+                2 => fixed[0][0] = 1e-300,
+                3 => fixed[1] = [0.0, fixed[1][1], 0.0],
+                4 => fixed[0] = [0.0; 3],
+                _ => {}
+            }
+            let mut dense = DMatrix::from_fn(3, 3, |i, j| fixed[j][i]);
+            let (mut pf, mut pd) = ([0; 3], [0; 3]);
+            let rf = lu_factor3(&mut fixed, &mut pf);
+            let rd = lu_factor(&mut dense, 0, 3, &mut pd);
+            assert_eq!(rf, rd);
+            assert_eq!(pf, pd);
+            for i in 0..3 {
+                for j in 0..3 {
+                    assert_eq!(fixed[j][i].to_bits(), dense[(i, j)].to_bits());
+                }
+            }
+            if rf.0 == 0.0 {
+                continue;
+            }
+            let b = [rnd(), rnd(), 0.0];
+            let (mut xf, mut xd) = (b, b.to_vec());
+            lu_solve3(&fixed, &pf, &mut xf);
+            lu_solve(&dense, 0, 3, &pd, &mut xd);
+            assert!(xf.iter().zip(&xd).all(|(u, v)| u.to_bits() == v.to_bits()));
         }
     }
 

@@ -159,6 +159,11 @@ impl State {
     }
 }
 
+/// Size of the loop blocks of Phi_zd factored by the fixed-size kernel: one front corner of
+/// the vehicle (three rods closing the loop, three knuckle angles). Other sizes take the
+/// slice kernel.
+const LOOP_BLOCK: usize = 3;
+
 /// The coordinate partition (dependent / independent) and the second velocity transformation
 /// it gives: the LU of Phi_zd, the coupled block of R_z and the dependent part of S_c.
 #[derive(Clone, Debug)]
@@ -172,11 +177,22 @@ struct Partition {
     indep_pos: Vec<usize>,
     /// Positions in `indep` of the independent coordinates some constraint depends on.
     cset: Vec<usize>,
-    /// Bodies whose position depends on a dependent coordinate (re-run in NR iterations).
+    /// Bodies whose position depends on a dependent coordinate (those S_c accelerates; the
+    /// position solve uses its split into `nr_con` and `nr_rest`).
     nr_bodies: Vec<usize>,
+    /// Those of `nr_bodies` some constraint point depends on (re-run at every NR iteration).
+    nr_con: Vec<usize>,
+    /// The other `nr_bodies` (run once, after the NR iterations).
+    nr_rest: Vec<usize>,
+    /// All bodies but `nr_rest` (run before the NR iterations).
+    fk_first: Vec<usize>,
     generation: u64,
     lu: DMatrix<f64>,
     piv: Vec<usize>,
+    /// Factors of the blocks of size [`LOOP_BLOCK`], one entry per block index (in place of
+    /// their part of `lu` and `piv`), for [`linalg::lu_factor3`].
+    lu3: Vec<[[f64; LOOP_BLOCK]; LOOP_BLOCK]>,
+    piv3: Vec<[usize; LOOP_BLOCK]>,
     /// `lu` holds the factors of Phi_zd at the last converged configuration (chord NR).
     lu_valid: bool,
     /// Dependent rows of R_z restricted to the columns `cset` (m x |cset|).
@@ -216,9 +232,15 @@ impl Partition {
             indep_pos: vec![usize::MAX; n],
             cset: Vec::with_capacity(n),
             nr_bodies: Vec::with_capacity(nb),
+            nr_con: Vec::with_capacity(nb),
+            nr_rest: Vec::with_capacity(nb),
+            fk_first: Vec::with_capacity(nb),
             generation: 0,
             lu: DMatrix::zeros(0, 0),
             piv: Vec::new(),
+            // at most one block per constraint equation
+            lu3: vec![[[0.0; LOOP_BLOCK]; LOOP_BLOCK]; m_all.max(1)],
+            piv3: vec![[0; LOOP_BLOCK]; m_all.max(1)],
             lu_valid: false,
             rdc: DMatrix::zeros(0, 0),
             s: Vec::new(),
@@ -232,11 +254,35 @@ impl Partition {
 }
 
 impl Partition {
-    /// Solves `Phi_zd x = b` in place with the block factors in `lu` (`b` in the active-row
-    /// order, `x` in the dependent order).
+    /// Solves `Phi_zd x = b` in place with the block factors in `lu` / `lu3` (`b` in the
+    /// active-row order, `x` in the dependent order).
     fn phizd_solve(&self, b: &mut [f64]) {
-        for &(o, k) in &self.blocks {
-            linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], &mut b[o..o + k]);
+        for (bi, &(o, k)) in self.blocks.iter().enumerate() {
+            self.block_solve(bi, &mut b[o..o + k]);
+        }
+    }
+
+    /// `x[dep[a]] = (R_dC y)_a`, or `+=` with `add`, for every dependent `a` (`y` in the
+    /// `cset` order), each sum taken over the coupled columns in order.
+    fn rdc_apply(&self, y: &[f64], x: &mut [f64], add: bool) {
+        let m = self.m;
+        let rdc = self.rdc.as_slice();
+        for (a, &k) in self.dep.iter().enumerate() {
+            let mut s = 0.0;
+            for (c, &yc) in y.iter().enumerate() {
+                s += rdc[a + c * m] * yc;
+            }
+            x[k] = if add { x[k] + s } else { s };
+        }
+    }
+
+    /// Solves block `bi` of Phi_zd in place (`x` of the block's size).
+    #[inline]
+    fn block_solve(&self, bi: usize, x: &mut [f64]) {
+        let (o, k) = self.blocks[bi];
+        match <&mut [f64; LOOP_BLOCK]>::try_from(&mut *x) {
+            Ok(x3) => linalg::lu_solve3(&self.lu3[bi], &self.piv3[bi], x3),
+            Err(_) => linalg::lu_solve(&self.lu, o, k, &self.piv[o..o + k], x),
         }
     }
 }

@@ -1,8 +1,8 @@
 //! Preallocated scratch space of a [`Model`] (kept apart from its state, as rapier keeps its
 //! multibody workspace): sized at build so that update and accelerations do not allocate.
 
-use super::Vec6;
 use super::spatial::Inertia6;
+use super::{Vec3, Vec6};
 use nalgebra::DMatrix;
 
 /// Scratch arrays of the position solve, the partition and the dynamics.
@@ -16,13 +16,19 @@ pub(super) struct Workspace {
     pub(super) qs: Vec<Vec6>,
     /// Phi_z (all rows x all coordinates; structural entries written).
     pub(super) phiz: DMatrix<f64>,
+    /// The two points (global) of each constraint at the last `eval_phi`.
+    pub(super) con_ends: Vec<(Vec3, Vec3)>,
     /// Phi'_z z'.
     pub(super) cvec: Vec<f64>,
     pub(super) body_flag: Vec<bool>,
+    /// Bodies some constraint point depends on (partition time).
+    pub(super) body_need: Vec<bool>,
     pub(super) part_work: DMatrix<f64>,
     pub(super) row_used: Vec<bool>,
     pub(super) col_used: Vec<bool>,
     pub(super) tmp_m: Vec<f64>,
+    /// One entry per coupled coordinate (`Partition::cset`, at most n).
+    pub(super) tmp_c: Vec<f64>,
     /// Loop group label per constraint (partition time).
     pub(super) con_group: Vec<usize>,
     /// Twist accelerations of `z''_d = S_c` per body (zero outside the loop bodies).
@@ -49,12 +55,16 @@ impl Workspace {
             ms: vec![Inertia6::zero(); nb],
             qs: vec![Vec6::zeros(); nb],
             phiz: DMatrix::zeros(m_all, n),
+            // (each constraint has at least one equation)
+            con_ends: vec![(Vec3::zeros(), Vec3::zeros()); m_all],
             cvec: vec![0.0; m_all],
             body_flag: vec![false; nb],
+            body_need: vec![false; nb],
             part_work: DMatrix::zeros(m_all, n),
             row_used: vec![false; m_all],
             col_used: vec![false; n],
             tmp_m: Vec::new(),
+            tmp_c: vec![0.0; n],
             con_group: vec![0; m_all],
             sacc: vec![Vec6::zeros(); nb],
             rhs: vec![0.0; n],
