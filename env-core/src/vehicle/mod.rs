@@ -489,6 +489,9 @@ impl VehicleModel {
 
     /// Evaluates the equations of motion: given the independent positions `zi` and velocities
     /// `zi_dot`, writes the independent accelerations. No heap allocation.
+    // Never inlined: its callgrind call count and inclusive cost are the per-evaluation
+    // figures of docs/performance.md (one call costs a few instructions of ~49k).
+    #[inline(never)]
     pub fn evaluate(
         &mut self,
         zi: &[f64],
