@@ -171,6 +171,7 @@ impl ModelBuilder {
             pl_identity: rp == Mat3::identity(),
             axis_kind,
             inert: def.mass == 0.0 && j == Mat3::zeros(),
+            inertia_diagonal: j == Mat3::from_diagonal(&j.diagonal()),
             parent,
             kind,
             axis,

@@ -235,15 +235,31 @@ impl Model {
 
     // ------------------------------------------------------------------ dynamics
 
-    /// Per-body spatial inertia about the origin and its accumulation (M^S) into `ms`.
+    /// Body `i`'s spatial inertia about the origin (M-bar), its CG (global, m) and its inertia
+    /// about the CG in global axes J_G (kg m^2). Inlined into the body loop of
+    /// [`Model::accelerations`], so the 25 numbers stay in registers instead of a returned copy.
+    #[inline(always)]
     pub(super) fn body_inertia(&self, i: usize) -> (Inertia6, Vec3, Mat3) {
         let bk = &self.topo.bodies[i];
         let a = &self.state.rot[i];
         let g = self.state.pos[i] + a * bk.com;
         let m = bk.mass;
         // J_G = A J A^T and J_O = J_G + m (|g|^2 I - g g^T), both symmetric: the 6 entries of
-        // the upper triangle, each in the operation order of the dense products.
-        let aj = a * bk.inertia;
+        // the upper triangle, each in the operation order of the dense products. With principal
+        // body axes A J scales A's columns: the dense product's values (its other terms are
+        // zeros) for 9 multiplications instead of 27 and 18 additions.
+        let aj = if bk.inertia_diagonal {
+            let mut aj = *a;
+            for c in 0..3 {
+                let d = bk.inertia[(c, c)];
+                for r in 0..3 {
+                    aj[(r, c)] *= d;
+                }
+            }
+            aj
+        } else {
+            a * bk.inertia
+        };
         let g2 = g.norm_squared();
         let mut jg = Mat3::zeros();
         let mut jo = Mat3::zeros();

@@ -106,6 +106,8 @@ pub(super) struct BodyKin {
     pub(super) axis_kind: u8,
     /// No mass and no inertia: contributes nothing to M and Q.
     pub(super) inert: bool,
+    /// `inertia` is diagonal (body axes are principal axes): `A J` is a column scaling.
+    pub(super) inertia_diagonal: bool,
 }
 
 /// Rotation by `t` about the unit axis `n`: `c I + s n~ + (1 - c) n n^T`.
