@@ -277,6 +277,18 @@ impl Model {
         (Inertia6 { m, h: g * m, j: jo }, g, jg)
     }
 
+    /// Velocity (m/s) of the global point `p` of body `b` (the ground: zero).
+    #[inline]
+    pub(super) fn point_vel(&self, b: Option<usize>, p: &Vec3) -> Vec3 {
+        match b {
+            Some(i) => {
+                let z = &self.state.vel[i];
+                top(z) + bot(z).cross(p)
+            }
+            None => Vec3::zeros(),
+        }
+    }
+
     pub(super) fn element_kinematics(&self, e: &ForceElement) -> (f64, f64, Vec3, Vec3, Vec3) {
         match *e {
             ForceElement::Joint { coord, .. } => (
@@ -289,8 +301,8 @@ impl Model {
             ForceElement::Point { a, pa, b, pb, .. } => {
                 let p_a = self.point_pos(a, &pa);
                 let p_b = self.point_pos(b, &pb);
-                let (va, _) = self.point_vel_acc0(a, &p_a);
-                let (vb, _) = self.point_vel_acc0(b, &p_b);
+                let va = self.point_vel(a, &p_a);
+                let vb = self.point_vel(b, &p_b);
                 let d = p_b - p_a;
                 let l = d.norm();
                 // Coincident endpoints: no direction, no force (documented).
@@ -355,8 +367,7 @@ impl Model {
             self.ws.ms[i] = i6;
         }
         // Point force elements act on the bodies' Q.
-        for ei in 0..self.topo.elements.len() {
-            let el = self.topo.elements[ei];
+        for el in &self.topo.elements {
             if let ForceElement::Point {
                 a,
                 b,
@@ -365,9 +376,9 @@ impl Model {
                 l0,
                 preload,
                 ..
-            } = el
+            } = *el
             {
-                let (l, ld, u, p_a, p_b) = self.element_kinematics(&el);
+                let (l, ld, u, p_a, p_b) = self.element_kinematics(el);
                 let tension = k * (l - l0) + c * ld - preload;
                 let fb = -u * tension;
                 if let Some(ib) = b {

@@ -59,7 +59,7 @@ pub use joint::{BodyDef, Joint};
 use constraints::Constraint;
 use dynamics::{ForceElement, MassPattern};
 use joint::BodyKin;
-use spatial::{bot, top};
+use spatial::bot;
 use workspace::Workspace;
 
 /// A 3-vector (m, m/s, N, ... as documented where used).
@@ -330,9 +330,7 @@ impl Model {
     }
     /// Global velocity of a point given in body coordinates, m/s.
     pub fn point_velocity(&self, b: BodyId, local: Vec3) -> Vec3 {
-        let p = self.point_position(b, local);
-        let z = &self.state.vel[b.0];
-        top(z) + bot(z).cross(&p)
+        self.point_vel(Some(b.0), &self.point_position(b, local))
     }
     /// Angular velocity of a body, global axes, rad/s.
     pub fn angular_velocity(&self, b: BodyId) -> Vec3 {
