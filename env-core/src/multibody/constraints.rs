@@ -216,6 +216,8 @@ impl Model {
         self.rdc_pattern();
         self.phizd_blocks();
         self.reduced_program();
+        let ni = self.part.indep.len();
+        self.part.prog.split_root(&self.topo.bodies, ni);
         for a in self.ws.sacc.iter_mut() {
             *a = Vec6::zeros();
         }

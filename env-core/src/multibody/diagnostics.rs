@@ -135,7 +135,9 @@ impl Model {
         prog.columns(&self.state.bcol, self.part.rdc.as_slice(), &mut cols);
         let ni = self.topo.n - self.part.m;
         let mut rev = vec![0.0; ni * ni];
-        prog.accumulate(&ms, &cols, &mut rev);
+        let mut root_b = vec![[0.0; super::linalg::ROOT]; ni];
+        prog.accumulate(&ms, &cols, &mut rev, &mut root_b);
+        prog.root_into(&root_b, &mut rev, ni);
         // column i, row j <= i of the reversed order: independent positions ni-1-i, ni-1-j
         let mut out = DMatrix::zeros(ni, ni);
         for i in 0..ni {

@@ -119,6 +119,13 @@ pub(super) struct ReducedProgram {
     /// transpose land on the same diagonal entry, else 1.
     pub(super) entry_start: Vec<usize>,
     pub(super) entries: Vec<(usize, usize, f64)>,
+    /// The dense root block ([`Self::split_root`]): whether it is split off, the root's
+    /// columns' places in the column buffer in the arrow factor's trailing order, and for
+    /// each equivalent column the leading row of the factor's coupling rows `W` its products
+    /// with them go to (`usize::MAX`: a root column, or not below the root).
+    pub(super) root_split: bool,
+    pub(super) root_src: [usize; linalg::ROOT],
+    pub(super) root_row: Vec<usize>,
 }
 
 impl ReducedProgram {
@@ -152,6 +159,99 @@ impl ReducedProgram {
         self.mixed.reserve(ne);
         self.entry_start.reserve(ne + 1);
         self.entries.reserve(nn);
+        self.root_row.reserve(ne);
+    }
+
+    /// Splits the products with a floating root's columns off the entries (after the build,
+    /// `ni` independent coordinates): every column below the root has exactly [`linalg::ROOT`]
+    /// of them, and they fill the arrow factor's coupling block `B` row by row, so
+    /// [`Self::accumulate`] forms them as one fixed 6 x 6 product per column into the rows
+    /// of `W` instead of six indexed scatters, and the factor reads `B` without a gather. Same
+    /// products added in the same order: the same bits. Left unsplit (the plain entries)
+    /// unless body 0 is a root whose 6 columns are its own independent coordinates 0..6 (the
+    /// factor's trailing block) and no other column lands in that block.
+    pub(super) fn split_root(&mut self, bodies: &[BodyKin], ni: usize) {
+        const R: usize = linalg::ROOT;
+        self.root_split = false;
+        self.root_row.clear();
+        let ne = self.col_j.len();
+        let nl = ni.wrapping_sub(R);
+        let ok = ni > R
+            && bodies.first().is_some_and(|b| b.parent.is_none())
+            && self.first.get(1) == Some(&R)
+            && (0..R).all(|e| self.col_j[e] == e && self.col_src[e] < self.n)
+            && self.col_j[R..].iter().all(|&j| j >= R);
+        if !ok {
+            return;
+        }
+        // reversed trailing column nl + c is independent position R - 1 - c
+        for c in 0..R {
+            self.root_src[c] = self.col_src[R - 1 - c];
+        }
+        let is_root_entry = |t: usize| t / ni >= nl && t % ni < nl;
+        for (l, b) in bodies.iter().enumerate() {
+            let mut below = false;
+            let mut p = b.parent;
+            while let Some(k) = p {
+                below |= k == 0;
+                p = bodies[k].parent;
+            }
+            for e in self.first[l]..self.first[l + 1] {
+                self.root_row
+                    .push(if below { ni - 1 - self.col_j[e] } else { usize::MAX });
+            }
+        }
+        // every column below the root: its root entries are the 6 products, unit weight
+        for e in 0..ne {
+            let es = &self.entries[self.entry_start[e]..self.entry_start[e + 1]];
+            let r = self.root_row[e];
+            let mut count = 0;
+            for &(src, t, w) in es {
+                if is_root_entry(t) {
+                    let c = t / ni - nl;
+                    if r == usize::MAX || t % ni != r || src != self.root_src[c] || w != 1.0 {
+                        self.root_row.clear();
+                        return;
+                    }
+                    count += 1;
+                }
+            }
+            if r != usize::MAX && count != R {
+                self.root_row.clear();
+                return;
+            }
+        }
+        // drop them from the entries, in place (the write index never passes the read one)
+        let mut wr = 0;
+        let mut start = self.entry_start[0];
+        for e in 0..ne {
+            let end = self.entry_start[e + 1];
+            self.entry_start[e] = wr;
+            for i in start..end {
+                let en = self.entries[i];
+                if !is_root_entry(en.1) {
+                    self.entries[wr] = en;
+                    wr += 1;
+                }
+            }
+            start = end;
+        }
+        self.entry_start[ne] = wr;
+        self.entries.truncate(wr);
+        self.root_split = true;
+    }
+
+    /// Writes the coupling rows of [`Self::accumulate`] into the reversed upper triangle `mr`
+    /// (leading dimension `ni`), where the unsplit entries would have put them.
+    pub(super) fn root_into(&self, root_b: &[[f64; linalg::ROOT]], mr: &mut [f64], ni: usize) {
+        if self.root_split {
+            let nl = ni - linalg::ROOT;
+            for (p, row) in root_b[..nl].iter().enumerate() {
+                for (c, &v) in row.iter().enumerate() {
+                    mr[p + (nl + c) * ni] += v;
+                }
+            }
+        }
     }
 
     /// Length of the column buffer of [`Self::columns`].
@@ -182,13 +282,31 @@ impl ReducedProgram {
     }
 
     /// Adds `R_z^T M R_z` (upper triangle, reversed order, leading dimension as `mr`'s
-    /// entries were indexed at build) into `mr` from M^S per body and the equivalent columns.
-    pub(super) fn accumulate(&self, ms: &[Inertia6], cols: &[Vec6], mr: &mut [f64]) {
+    /// entries were indexed at build) into `mr` from M^S per body and the equivalent columns;
+    /// with the root split ([`Self::split_root`]), its coupling block `B` into the rows of
+    /// `root_b` instead (to be zeroed by the caller).
+    pub(super) fn accumulate(
+        &self,
+        ms: &[Inertia6],
+        cols: &[Vec6],
+        mr: &mut [f64],
+        root_b: &mut [[f64; linalg::ROOT]],
+    ) {
+        let rc = if self.root_split {
+            self.root_src.map(|k| cols[k])
+        } else {
+            [Vec6::zeros(); linalg::ROOT]
+        };
         for (l, msl) in ms.iter().enumerate() {
             for e in self.first[l]..self.first[l + 1] {
                 let x = msl.mul(&cols[self.col_src[e]]);
                 for &(e2, t, w) in &self.entries[self.entry_start[e]..self.entry_start[e + 1]] {
                     mr[t] += w * dot6(&cols[e2], &x);
+                }
+                if let Some(row) = self.root_row.get(e).and_then(|&r| root_b.get_mut(r)) {
+                    for (b, c) in row.iter_mut().zip(&rc) {
+                        *b += dot6(c, &x);
+                    }
                 }
             }
         }
@@ -434,12 +552,17 @@ impl Model {
             .columns(&self.state.bcol, rdc, &mut self.ws.ecol);
         let mr = self.ws.mr.as_mut_slice();
         mr.fill(0.0);
-        self.part.prog.accumulate(&self.ws.ms, &self.ws.ecol, mr);
+        let prog = &self.part.prog;
+        if prog.root_split {
+            self.ws.root_w.fill([0.0; linalg::ROOT]);
+        }
+        prog.accumulate(&self.ws.ms, &self.ws.ecol, mr, &mut self.ws.root_w);
         if !linalg::arrow_cholesky_factor(
             &mut self.ws.mr,
             ni,
             &self.part.env_first,
             &mut self.ws.root_w,
+            prog.root_split,
         ) {
             return Err(CoreError::Singular(
                 "reduced mass matrix is not positive definite (a massless leaf body?)".into(),

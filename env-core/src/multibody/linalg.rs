@@ -179,13 +179,15 @@ pub(crate) const ROOT: usize = 6;
 /// leading row, so each update is a fixed-width vector operation), and
 /// `U_c^T U_c = C - W^T W` (the Schur complement) written over `C`. Exact for any pattern of
 /// `B` and `C` (entries above `first` are taken as zeros); `n < ROOT` falls back to the
-/// envelope form. Returns `false` if `A` is not
-/// positive definite.
+/// envelope form. With `b_in_w`, `B` is read from the rows of `w` (filled by the caller, as
+/// [`super::dynamics::ReducedProgram::accumulate`] does) and its place in `a` is not read.
+/// Returns `false` if `A` is not positive definite.
 pub(crate) fn arrow_cholesky_factor(
     a: &mut DMatrix<f64>,
     n: usize,
     first: &[usize],
     w: &mut [[f64; ROOT]],
+    b_in_w: bool,
 ) -> bool {
     if n < ROOT {
         return envelope_cholesky_factor(a, n, first);
@@ -200,10 +202,14 @@ pub(crate) fn arrow_cholesky_factor(
     // W = U_l^-T B, row by row (forward substitution with U_l's columns)
     for j in 0..nl {
         let mut x = [0.0; ROOT];
-        for (c, xc) in x.iter_mut().enumerate() {
-            // above the envelope: a structural zero, not necessarily stored
-            if j >= first[nl + c] {
-                *xc = s[j + (nl + c) * ld];
+        if b_in_w {
+            x = w[j];
+        } else {
+            for (c, xc) in x.iter_mut().enumerate() {
+                // above the envelope: a structural zero, not necessarily stored
+                if j >= first[nl + c] {
+                    *xc = s[j + (nl + c) * ld];
+                }
             }
         }
         let f = first[j];
@@ -427,12 +433,29 @@ mod tests {
         }
         // the arrow form: the same leaves, the last six columns as the dense block
         let mut w = vec![[0.0; ROOT]; n];
-        assert!(arrow_cholesky_factor(&mut g, n, &first, &mut w));
+        let mut g_in_w = g.clone();
+        assert!(arrow_cholesky_factor(&mut g, n, &first, &mut w, false));
         let mut y = b.clone();
         arrow_cholesky_solve(&g, n, &first, &w, &mut y);
         for i in 0..n {
             assert!((y[i] - reference[i]).abs() < 1e-12 * reference.amax());
         }
+        // B handed over in the rows of w (its place in the matrix not read): the same
+        // operations in the same order, so the same bits
+        let nl = n - ROOT;
+        let mut w2 = vec![[0.0; ROOT]; n];
+        for j in 0..nl {
+            for c in 0..ROOT {
+                if j >= first[nl + c] {
+                    w2[j][c] = g_in_w[(j, nl + c)];
+                }
+                g_in_w[(j, nl + c)] = f64::NAN;
+            }
+        }
+        assert!(arrow_cholesky_factor(&mut g_in_w, n, &first, &mut w2, true));
+        let mut y2 = b.clone();
+        arrow_cholesky_solve(&g_in_w, n, &first, &w2, &mut y2);
+        assert_eq!(y, y2);
         let mut bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
         assert!(!envelope_cholesky_factor(&mut bad, 2, &[0, 0]));
     }
@@ -461,7 +484,7 @@ mod tests {
             let mut f = a.clone();
             let first = vec![0; n];
             let mut w = vec![[0.0; ROOT]; n];
-            assert!(arrow_cholesky_factor(&mut f, n, &first, &mut w));
+            assert!(arrow_cholesky_factor(&mut f, n, &first, &mut w, false));
             let mut x = b.clone();
             arrow_cholesky_solve(&f, n, &first, &w, &mut x);
             for i in 0..n {
