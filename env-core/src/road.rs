@@ -1185,7 +1185,8 @@ impl Road {
             // Arc: the closest point of the circle lies on the ray from its centre.
             let az = b.arc_centre_z();
             let (dx, dz) = (centre_x - b.centre_x, centre_z - az);
-            let dist = dx.hypot(dz);
+            // (lengths of metres: no overflow, so a plain root instead of hypot's scaling)
+            let dist = (dx * dx + dz * dz).sqrt();
             if dist > 0.0 {
                 let (nx, nz) = (dx / dist, dz / dist);
                 let pz = az + b.radius * nz;
@@ -1198,7 +1199,7 @@ impl Road {
             // ends and for centres below the surface).
             for ex in [b.start_x(), b.end_x()] {
                 let (dx, dz) = (centre_x - ex, centre_z);
-                let dist = dx.hypot(dz);
+                let dist = (dx * dx + dz * dz).sqrt();
                 if dist > 0.0 {
                     consider(dist, ex, 0.0, dx / dist, dz / dist);
                 }

@@ -283,9 +283,11 @@ pub fn tyre_force(p: &TyreParams, road: &Road, input: &TyreInput) -> TyreForce {
     };
     let mut f_x = curve(p.longitudinal_slip_stiffness, kappa);
     let mut f_y = curve(p.lateral_slip_stiffness, lateral_slip);
-    let magnitude = f_x.hypot(f_y);
-    if magnitude > d {
-        let scale = d / magnitude;
+    // Compared squared, the root only when the friction circle clips (forces of N to MN: no
+    // overflow, so hypot's scaling buys nothing here and costs ~60 instructions a call).
+    let magnitude2 = f_x * f_x + f_y * f_y;
+    if magnitude2 > d * d {
+        let scale = d / magnitude2.sqrt();
         f_x *= scale;
         f_y *= scale;
     }
