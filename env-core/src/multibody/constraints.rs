@@ -217,7 +217,7 @@ impl Model {
         self.phizd_blocks();
         self.reduced_program();
         let ni = self.part.indep.len();
-        self.part.prog.split_root(&self.topo.bodies, ni);
+        self.part.prog.finish(&self.topo.bodies, ni);
         for a in self.ws.sacc.iter_mut() {
             *a = Vec6::zeros();
         }

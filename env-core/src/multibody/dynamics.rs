@@ -126,6 +126,20 @@ pub(super) struct ReducedProgram {
     pub(super) root_split: bool,
     pub(super) root_src: [usize; linalg::ROOT],
     pub(super) root_row: Vec<usize>,
+    /// What [`Self::accumulate`] reads per equivalent column, in one record (built by
+    /// [`Self::finish`]).
+    pub(super) ops: Vec<ColumnOp>,
+}
+
+/// One equivalent column's step of [`ReducedProgram::accumulate`]: its place in the column
+/// buffer, its range of entries and its row of the arrow factor's `W` (`usize::MAX`: none),
+/// read as one record instead of four indexed lookups.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ColumnOp {
+    src: usize,
+    start: usize,
+    end: usize,
+    root_row: usize,
 }
 
 impl ReducedProgram {
@@ -160,6 +174,22 @@ impl ReducedProgram {
         self.entry_start.reserve(ne + 1);
         self.entries.reserve(nn);
         self.root_row.reserve(ne);
+        self.ops.reserve(ne);
+    }
+
+    /// Completes the program after its entries are built (`ni` independent coordinates):
+    /// [`Self::split_root`], then the per-column records.
+    pub(super) fn finish(&mut self, bodies: &[BodyKin], ni: usize) {
+        self.split_root(bodies, ni);
+        self.ops.clear();
+        for e in 0..self.col_j.len() {
+            self.ops.push(ColumnOp {
+                src: self.col_src[e],
+                start: self.entry_start[e],
+                end: self.entry_start[e + 1],
+                root_row: self.root_row.get(e).copied().unwrap_or(usize::MAX),
+            });
+        }
     }
 
     /// Splits the products with a floating root's columns off the entries (after the build,
@@ -170,7 +200,7 @@ impl ReducedProgram {
     /// products added in the same order: the same bits. Left unsplit (the plain entries)
     /// unless body 0 is a root whose 6 columns are its own independent coordinates 0..6 (the
     /// factor's trailing block) and no other column lands in that block.
-    pub(super) fn split_root(&mut self, bodies: &[BodyKin], ni: usize) {
+    fn split_root(&mut self, bodies: &[BodyKin], ni: usize) {
         const R: usize = linalg::ROOT;
         self.root_split = false;
         self.root_row.clear();
@@ -298,12 +328,12 @@ impl ReducedProgram {
             [Vec6::zeros(); linalg::ROOT]
         };
         for (l, msl) in ms.iter().enumerate() {
-            for e in self.first[l]..self.first[l + 1] {
-                let x = msl.mul(&cols[self.col_src[e]]);
-                for &(e2, t, w) in &self.entries[self.entry_start[e]..self.entry_start[e + 1]] {
+            for op in &self.ops[self.first[l]..self.first[l + 1]] {
+                let x = msl.mul(&cols[op.src]);
+                for &(e2, t, w) in &self.entries[op.start..op.end] {
                     mr[t] += w * dot6(&cols[e2], &x);
                 }
-                if let Some(row) = self.root_row.get(e).and_then(|&r| root_b.get_mut(r)) {
+                if let Some(row) = root_b.get_mut(op.root_row) {
                     for (b, c) in row.iter_mut().zip(&rc) {
                         *b += dot6(c, &x);
                     }
