@@ -460,6 +460,39 @@ impl Model {
         }
     }
 
+    /// Body inertias and velocity-dependent forces, Q-bar - M-bar (P + S_c's part), into
+    /// `ws.ms` and `ws.qs`. Kept out of line, as the arrow factor and solve are: inlined into
+    /// [`Model::accelerations`] the phases cost 0.2k instructions more per evaluation
+    /// (register pressure), and apart callgrind counts each phase.
+    #[inline(never)]
+    fn body_terms(&mut self) {
+        let grav = self.topo.gravity;
+        for i in 0..self.topo.bodies.len() {
+            if self.topo.bodies[i].inert {
+                self.ws.qs[i] = Vec6::zeros();
+                self.ws.ms[i] = Inertia6::zero();
+                continue;
+            }
+            let (i6, g, jg) = self.body_inertia(i);
+            let z = self.state.vel[i];
+            let s = top(&z);
+            let w = bot(&z);
+            let vg = s + w.cross(&g);
+            let mass = i6.m;
+            let fg = grav * mass;
+            let e = self.state.ext[i];
+            let f = fg + top(&e);
+            let n_o = g.cross(&fg) + bot(&e);
+            let wv = w.cross(&vg);
+            let q = six(
+                f - wv * mass,
+                n_o - g.cross(&wv) * mass - w.cross(&(jg * w)),
+            );
+            self.ws.qs[i] = q - i6.mul(&(self.state.pacc[i] + self.ws.sacc[i]));
+            self.ws.ms[i] = i6;
+        }
+    }
+
     /// Gravity + force elements + applied forces; backward pass; reduced equations; Cholesky.
     /// Writes `z''_i` (ordered as [`Model::independent`]). No heap allocation.
     pub fn accelerations(&mut self, zi_ddot: &mut [f64]) -> Result<(), CoreError> {
@@ -488,32 +521,7 @@ impl Model {
             }
             self.ws.sacc[i] = a;
         }
-        // Body inertias and velocity-dependent forces, Q-bar - M-bar (P + S_c's part).
-        let grav = self.topo.gravity;
-        for i in 0..self.topo.bodies.len() {
-            if self.topo.bodies[i].inert {
-                self.ws.qs[i] = Vec6::zeros();
-                self.ws.ms[i] = Inertia6::zero();
-                continue;
-            }
-            let (i6, g, jg) = self.body_inertia(i);
-            let z = self.state.vel[i];
-            let s = top(&z);
-            let w = bot(&z);
-            let vg = s + w.cross(&g);
-            let mass = i6.m;
-            let fg = grav * mass;
-            let e = self.state.ext[i];
-            let f = fg + top(&e);
-            let n_o = g.cross(&fg) + bot(&e);
-            let wv = w.cross(&vg);
-            let q = six(
-                f - wv * mass,
-                n_o - g.cross(&wv) * mass - w.cross(&(jg * w)),
-            );
-            self.ws.qs[i] = q - i6.mul(&(self.state.pacc[i] + self.ws.sacc[i]));
-            self.ws.ms[i] = i6;
-        }
+        self.body_terms();
         // Point force elements act on the bodies' Q.
         for el in &self.topo.elements {
             if let ForceElement::Point {

@@ -182,6 +182,8 @@ pub(crate) const ROOT: usize = 6;
 /// envelope form. With `b_in_w`, `B` is read from the rows of `w` (filled by the caller, as
 /// [`super::dynamics::ReducedProgram::accumulate`] does) and its place in `a` is not read.
 /// Returns `false` if `A` is not positive definite.
+// (out of line: see `Model::body_terms`)
+#[inline(never)]
 pub(crate) fn arrow_cholesky_factor(
     a: &mut DMatrix<f64>,
     n: usize,
@@ -270,6 +272,7 @@ pub(crate) fn arrow_cholesky_factor(
 
 /// Solves `U^T U x = b` in place with the factor of [`arrow_cholesky_factor`] (same `first`
 /// and `w`).
+#[inline(never)]
 pub(crate) fn arrow_cholesky_solve(
     a: &DMatrix<f64>,
     n: usize,
