@@ -474,21 +474,24 @@ impl Model {
                 continue;
             }
             let (i6, g, jg) = self.body_inertia(i);
-            let z = self.state.vel[i];
-            let s = top(&z);
-            let w = bot(&z);
-            let vg = s + w.cross(&g);
-            let mass = i6.m;
-            let fg = grav * mass;
-            let e = self.state.ext[i];
-            let f = fg + top(&e);
-            let n_o = g.cross(&fg) + bot(&e);
-            let wv = w.cross(&vg);
-            let q = six(
-                f - wv * mass,
-                n_o - g.cross(&wv) * mass - w.cross(&(jg * w)),
+            let z = &self.state.vel[i];
+            let w = bot(z);
+            let p = self.state.pacc[i] + self.ws.sacc[i];
+            let pw = bot(&p);
+            // Q-bar - M-bar P of SEMIRECURSIVE.md regrouped about the CG: with
+            // a = w x v_g + P_s + P_w x g (the CG's acceleration at z'' = 0), the force is
+            // F = m (gravity - a) + f_ext and the moment about the origin
+            // g x m (gravity - a) + n_ext - J_G P_w - w x (J_G w) (M-bar P = [m (P_s + P_w x g);
+            // m g x (P_s + P_w x g) + J_G P_w]): 5 cross products instead of 8.
+            let vg = top(z) + w.cross(&g);
+            let a = w.cross(&vg) + top(&p) + pw.cross(&g);
+            let e = &self.state.ext[i];
+            let fm = (grav - a) * i6.m;
+            let jw = jg * w;
+            self.ws.qs[i] = six(
+                fm + top(e),
+                g.cross(&fm) + bot(e) - jg * pw - w.cross(&jw),
             );
-            self.ws.qs[i] = q - i6.mul(&(self.state.pacc[i] + self.ws.sacc[i]));
             self.ws.ms[i] = i6;
         }
     }
