@@ -437,6 +437,10 @@ impl Model {
         }
     }
 
+    /// Length (m or rad), its rate, the unit direction a -> b and the two global endpoints of
+    /// force element `e`. Inlined: its 5-value result is otherwise returned through memory
+    /// (0.14k instructions per evaluation for the vehicle's 4 dampers).
+    #[inline(always)]
     pub(super) fn element_kinematics(&self, e: &ForceElement) -> (f64, f64, Vec3, Vec3, Vec3) {
         match *e {
             ForceElement::Joint { coord, .. } => (
