@@ -227,8 +227,11 @@ impl ReducedProgram {
                 p = bodies[k].parent;
             }
             for e in self.first[l]..self.first[l + 1] {
-                self.root_row
-                    .push(if below { ni - 1 - self.col_j[e] } else { usize::MAX });
+                self.root_row.push(if below {
+                    ni - 1 - self.col_j[e]
+                } else {
+                    usize::MAX
+                });
             }
         }
         // every column below the root: its root entries are the 6 products, unit weight
@@ -492,10 +495,7 @@ impl Model {
             let e = &self.state.ext[i];
             let fm = (grav - a) * i6.m;
             let jw = jg * w;
-            self.ws.qs[i] = six(
-                fm + top(e),
-                g.cross(&fm) + bot(e) - jg * pw - w.cross(&jw),
-            );
+            self.ws.qs[i] = six(fm + top(e), g.cross(&fm) + bot(e) - jg * pw - w.cross(&jw));
             self.ws.ms[i] = i6;
         }
     }
