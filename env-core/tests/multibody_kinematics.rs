@@ -24,6 +24,58 @@ fn spd(d: [f64; 3], off: [f64; 3]) -> Mat3 {
     )
 }
 
+/// The rod of [`closed_loop`]: its endpoints on bodies 0 and 5 (body frames, m).
+fn closed_loop_rod() -> (Vec3, Vec3) {
+    (Vec3::new(0.0, 0.3, 0.0), Vec3::new(0.2, 0.0, 0.0))
+}
+
+/// The tree of `defs` closed by a rod from body 0 to body 5 and a cut ball joint from body 4
+/// to body 6, built at z = 0.1.
+fn closed_loop(defs: Vec<BodyDef>) -> Model {
+    let mut b = ModelBuilder::new(Vec3::new(0.0, 0.0, -9.81));
+    for d in defs {
+        b.add_body(d).unwrap();
+    }
+    let (pa, pb) = closed_loop_rod();
+    b.add_distance_constraint(Some(BodyId(0)), pa, Some(BodyId(5)), pb, None)
+        .unwrap();
+    b.add_point_constraint(
+        Some(BodyId(4)),
+        Vec3::new(0.0, 0.0, 0.2),
+        Some(BodyId(6)),
+        Vec3::zeros(),
+    )
+    .unwrap();
+    let n = b.n_coords();
+    b.build(&vec![0.1; n]).unwrap()
+}
+
+/// With a floating base the dynamics form the reduced mass matrix's root block apart (fixed
+/// 6x6 products), with a spherical base (3 root coordinates) by the plain indexed entries;
+/// either way the tree's `R_z^T M R_z` equals the brute-force product to round-off (the bound
+/// as in tests/vehicle.rs).
+#[test]
+fn reduced_mass_matrix_by_tree_with_and_without_the_split_root_block() {
+    for (base, split) in [(Joint::Floating, true), (Joint::Spherical, false)] {
+        let mut defs = tree_defs();
+        defs[0].joint = base;
+        let mut m = closed_loop(defs);
+        assert_eq!(m.reduced_mass_root_split(), split);
+        let ni = m.n_independent();
+        let mut rng = Rng(21);
+        let zi: Vec<f64> = m
+            .independent()
+            .iter()
+            .map(|&k| m.coordinates()[k] + rng.uniform(-0.05, 0.05))
+            .collect();
+        let vi: Vec<f64> = (0..ni).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        m.update(&zi, &vi).unwrap();
+        let (tree, brute) = (m.reduced_mass_matrix_by_tree(), m.reduced_mass_matrix());
+        let rel = (&tree - &brute).norm() / brute.norm();
+        assert!(rel < 1e-12, "{base:?}: {rel:e}");
+    }
+}
+
 /// The body definitions, kept to compute reference quantities independently of the engine.
 fn tree_defs() -> Vec<BodyDef> {
     let rot = |ax: Vec3, a: f64| Rot3::from_axis_angle(&Unit::new_normalize(ax), a);
@@ -455,24 +507,9 @@ fn free_floating_tree_momentum_rates_vanish() {
 /// vanish), and 1/2 z'_i^T (R_z^T M R_z) z'_i equals the kinetic energy.
 #[test]
 fn closed_loop_velocity_transform_is_consistent() {
-    let defs = tree_defs();
-    let mut b = ModelBuilder::new(Vec3::new(0.0, 0.0, -9.81));
-    for d in &defs {
-        b.add_body(d.clone()).unwrap();
-    }
-    let pa = Vec3::new(0.0, 0.3, 0.0);
-    let pb = Vec3::new(0.2, 0.0, 0.0);
-    b.add_distance_constraint(Some(BodyId(0)), pa, Some(BodyId(5)), pb, None)
-        .unwrap();
-    b.add_point_constraint(
-        Some(BodyId(4)),
-        Vec3::new(0.0, 0.0, 0.2),
-        Some(BodyId(6)),
-        Vec3::zeros(),
-    )
-    .unwrap();
-    let n = b.n_coords();
-    let mut m = b.build(&vec![0.1; n]).unwrap();
+    let (pa, pb) = closed_loop_rod();
+    let mut m = closed_loop(tree_defs());
+    let n = m.n_coords();
     assert_eq!(m.n_independent(), n - 4);
     let ni = m.n_independent();
     let mut rng = Rng(8);

@@ -397,6 +397,8 @@ fn reduced_mass_matrix_by_the_tree_equals_the_brute_force_product() {
         &Road::paper_default(),
         1e-3,
     );
+    // the chassis' block is formed apart (fixed 6x6 products): that path is the one checked
+    assert!(sim.vehicle().model().reduced_mass_root_split());
     // over the first bump: the front axle reaches it after the 10 m run-in (1.44 s), the
     // rear one 0.59 s later
     let mut worst = 0.0_f64;

@@ -166,6 +166,13 @@ impl Model {
         worst
     }
 
+    /// Whether the dynamics form the reduced mass matrix's floating-root block apart (fixed 6x6
+    /// products into the arrow factor's coupling rows) rather than by the program's indexed
+    /// entries (diagnostic: body 0 floating on the ground, its coordinates independent).
+    pub fn reduced_mass_root_split(&self) -> bool {
+        self.part.prog.root_split
+    }
+
     /// The first row of each column of the reduced mass matrix's envelope, in the
     /// leaves-first order (the independent coordinates reversed) it is factored in.
     pub fn reduced_mass_envelope(&self) -> &[usize] {
