@@ -50,6 +50,22 @@ fn closed_loop(defs: Vec<BodyDef>) -> Model {
     b.build(&vec![0.1; n]).unwrap()
 }
 
+/// Updates `m` to its independent coordinates moved by up to 0.05 and rates in [-1, 1]
+/// (random, from `seed`); returns them.
+fn perturbed_update(m: &mut Model, seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut rng = Rng(seed);
+    let zi: Vec<f64> = m
+        .independent()
+        .iter()
+        .map(|&k| m.coordinates()[k] + rng.uniform(-0.05, 0.05))
+        .collect();
+    let vi: Vec<f64> = (0..m.n_independent())
+        .map(|_| rng.uniform(-1.0, 1.0))
+        .collect();
+    m.update(&zi, &vi).unwrap();
+    (zi, vi)
+}
+
 /// With a floating base the dynamics form the reduced mass matrix's root block apart (fixed
 /// 6x6 products), with a spherical base (3 root coordinates) by the plain indexed entries;
 /// either way the tree's `R_z^T M R_z` equals the brute-force product to round-off (the bound
@@ -61,15 +77,7 @@ fn reduced_mass_matrix_by_tree_with_and_without_the_split_root_block() {
         defs[0].joint = base;
         let mut m = closed_loop(defs);
         assert_eq!(m.reduced_mass_root_split(), split);
-        let ni = m.n_independent();
-        let mut rng = Rng(21);
-        let zi: Vec<f64> = m
-            .independent()
-            .iter()
-            .map(|&k| m.coordinates()[k] + rng.uniform(-0.05, 0.05))
-            .collect();
-        let vi: Vec<f64> = (0..ni).map(|_| rng.uniform(-1.0, 1.0)).collect();
-        m.update(&zi, &vi).unwrap();
+        perturbed_update(&mut m, 21);
         let (tree, brute) = (m.reduced_mass_matrix_by_tree(), m.reduced_mass_matrix());
         let rel = (&tree - &brute).norm() / brute.norm();
         assert!(rel < 1e-12, "{base:?}: {rel:e}");
@@ -512,14 +520,7 @@ fn closed_loop_velocity_transform_is_consistent() {
     let n = m.n_coords();
     assert_eq!(m.n_independent(), n - 4);
     let ni = m.n_independent();
-    let mut rng = Rng(8);
-    let zi: Vec<f64> = m
-        .independent()
-        .iter()
-        .map(|&k| m.coordinates()[k] + rng.uniform(-0.05, 0.05))
-        .collect();
-    let vi: Vec<f64> = (0..ni).map(|_| rng.uniform(-1.0, 1.0)).collect();
-    m.update(&zi, &vi).unwrap();
+    let (zi, vi) = perturbed_update(&mut m, 8);
     assert!(m.constraint_residual() < 1e-10);
     let z = m.coordinates().to_vec();
     let v = m.velocities().to_vec();
