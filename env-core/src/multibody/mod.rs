@@ -330,7 +330,12 @@ impl Model {
     }
     /// Global velocity of a point given in body coordinates, m/s.
     pub fn point_velocity(&self, b: BodyId, local: Vec3) -> Vec3 {
-        self.point_vel(Some(b.0), &self.point_position(b, local))
+        self.global_point_velocity(b, self.point_position(b, local))
+    }
+    /// Global velocity (m/s) of the point of body `b` now at the global position `p` (m).
+    #[inline]
+    pub fn global_point_velocity(&self, b: BodyId, p: Vec3) -> Vec3 {
+        self.point_vel(Some(b.0), &p)
     }
     /// Angular velocity of a body, global axes, rad/s.
     pub fn angular_velocity(&self, b: BodyId) -> Vec3 {

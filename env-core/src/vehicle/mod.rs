@@ -665,8 +665,11 @@ impl VehicleModel {
     fn apply_forces_lifted(&mut self, inputs: &VehicleInputs) {
         let bd = self.bodies;
         for (i, &w) in bd.wheel.iter().enumerate() {
+            // The wheel frame's origin is its centre: its position and velocity at it, and the
+            // spin axis as the rotation's y column (the values of transforming the local zero
+            // and e_y, without the products).
             let mut centre = self.model.body_position(w);
-            let mut centre_velocity = self.model.point_velocity(w, Vec3::zeros());
+            let mut centre_velocity = self.model.global_point_velocity(w, centre);
             let (lift, lift_rate) = (inputs.road_lift_m[i], inputs.road_lift_rate_m_per_s[i]);
             // Skipped at zero so that the plain evaluation stays bit for bit.
             if lift != 0.0 || lift_rate != 0.0 {
@@ -677,7 +680,7 @@ impl VehicleModel {
             let input = TyreInput {
                 centre,
                 centre_velocity,
-                spin_axis: rot * Vec3::y(),
+                spin_axis: rot.matrix().column(1).into_owned(),
                 angular_velocity: self.model.angular_velocity(w),
                 slip_floor_per_newton: self.slip_floor_per_newton,
             };
