@@ -119,6 +119,27 @@ pub(super) struct ReducedProgram {
     /// transpose land on the same diagonal entry, else 1.
     pub(super) entry_start: Vec<usize>,
     pub(super) entries: Vec<(usize, usize, f64)>,
+    /// The dense root block ([`Self::split_root`]): whether it is split off, the root's
+    /// columns' places in the column buffer in the arrow factor's trailing order, and for
+    /// each equivalent column the leading row of the factor's coupling rows `W` its products
+    /// with them go to (`usize::MAX`: a root column, or not below the root).
+    pub(super) root_split: bool,
+    pub(super) root_src: [usize; linalg::ROOT],
+    pub(super) root_row: Vec<usize>,
+    /// What [`Self::accumulate`] reads per equivalent column, in one record (built by
+    /// [`Self::finish`]).
+    pub(super) ops: Vec<ColumnOp>,
+}
+
+/// One equivalent column's step of [`ReducedProgram::accumulate`]: its place in the column
+/// buffer, its range of entries and its row of the arrow factor's `W` (`usize::MAX`: none),
+/// read as one record instead of four indexed lookups.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ColumnOp {
+    src: usize,
+    start: usize,
+    end: usize,
+    root_row: usize,
 }
 
 impl ReducedProgram {
@@ -152,6 +173,118 @@ impl ReducedProgram {
         self.mixed.reserve(ne);
         self.entry_start.reserve(ne + 1);
         self.entries.reserve(nn);
+        self.root_row.reserve(ne);
+        self.ops.reserve(ne);
+    }
+
+    /// Completes the program after its entries are built (`ni` independent coordinates):
+    /// [`Self::split_root`], then the per-column records.
+    pub(super) fn finish(&mut self, bodies: &[BodyKin], ni: usize) {
+        self.split_root(bodies, ni);
+        self.ops.clear();
+        for e in 0..self.col_j.len() {
+            self.ops.push(ColumnOp {
+                src: self.col_src[e],
+                start: self.entry_start[e],
+                end: self.entry_start[e + 1],
+                root_row: self.root_row.get(e).copied().unwrap_or(usize::MAX),
+            });
+        }
+    }
+
+    /// Splits the products with a floating root's columns off the entries (after the build,
+    /// `ni` independent coordinates): every column below the root has exactly [`linalg::ROOT`]
+    /// of them, and they fill the arrow factor's coupling block `B` row by row, so
+    /// [`Self::accumulate`] forms them as one fixed 6 x 6 product per column into the rows
+    /// of `W` instead of six indexed scatters, and the factor reads `B` without a gather. Same
+    /// products added in the same order: the same bits. Left unsplit (the plain entries)
+    /// unless body 0 is a root whose 6 columns are its own independent coordinates 0..6 (the
+    /// factor's trailing block) and no other column lands in that block.
+    fn split_root(&mut self, bodies: &[BodyKin], ni: usize) {
+        const R: usize = linalg::ROOT;
+        self.root_split = false;
+        self.root_row.clear();
+        let ne = self.col_j.len();
+        let nl = ni.wrapping_sub(R);
+        let ok = ni > R
+            && bodies.first().is_some_and(|b| b.parent.is_none())
+            && self.first.get(1) == Some(&R)
+            && (0..R).all(|e| self.col_j[e] == e && self.col_src[e] < self.n)
+            && self.col_j[R..].iter().all(|&j| j >= R);
+        if !ok {
+            return;
+        }
+        // reversed trailing column nl + c is independent position R - 1 - c
+        for c in 0..R {
+            self.root_src[c] = self.col_src[R - 1 - c];
+        }
+        let is_root_entry = |t: usize| t / ni >= nl && t % ni < nl;
+        for (l, b) in bodies.iter().enumerate() {
+            let mut below = false;
+            let mut p = b.parent;
+            while let Some(k) = p {
+                below |= k == 0;
+                p = bodies[k].parent;
+            }
+            for e in self.first[l]..self.first[l + 1] {
+                self.root_row.push(if below {
+                    ni - 1 - self.col_j[e]
+                } else {
+                    usize::MAX
+                });
+            }
+        }
+        // every column below the root: its root entries are the 6 products, unit weight
+        for e in 0..ne {
+            let es = &self.entries[self.entry_start[e]..self.entry_start[e + 1]];
+            let r = self.root_row[e];
+            let mut count = 0;
+            for &(src, t, w) in es {
+                if is_root_entry(t) {
+                    let c = t / ni - nl;
+                    if r == usize::MAX || t % ni != r || src != self.root_src[c] || w != 1.0 {
+                        self.root_row.clear();
+                        return;
+                    }
+                    count += 1;
+                }
+            }
+            if r != usize::MAX && count != R {
+                self.root_row.clear();
+                return;
+            }
+        }
+        // drop them from the entries, in place (the write index never passes the read one)
+        let mut wr = 0;
+        let mut start = self.entry_start[0];
+        for e in 0..ne {
+            let end = self.entry_start[e + 1];
+            self.entry_start[e] = wr;
+            for i in start..end {
+                let en = self.entries[i];
+                if !is_root_entry(en.1) {
+                    self.entries[wr] = en;
+                    wr += 1;
+                }
+            }
+            start = end;
+        }
+        self.entry_start[ne] = wr;
+        self.entries.truncate(wr);
+        self.root_split = true;
+    }
+
+    /// Writes the coupling rows of [`Self::accumulate`] into the reversed upper triangle `mr`
+    /// (leading dimension `ni`), where the unsplit entries would have put them.
+    pub(super) fn root_into(&self, root_b: &[[f64; linalg::ROOT]], mr: &mut [f64], ni: usize) {
+        if self.root_split {
+            let nl = ni - linalg::ROOT;
+            for (p, row) in root_b[..nl].iter().enumerate() {
+                for (c, &v) in row.iter().enumerate() {
+                    mr[p + (nl + c) * ni] += v;
+                }
+            }
+        }
     }
 
     /// Length of the column buffer of [`Self::columns`].
@@ -182,13 +315,31 @@ impl ReducedProgram {
     }
 
     /// Adds `R_z^T M R_z` (upper triangle, reversed order, leading dimension as `mr`'s
-    /// entries were indexed at build) into `mr` from M^S per body and the equivalent columns.
-    pub(super) fn accumulate(&self, ms: &[Inertia6], cols: &[Vec6], mr: &mut [f64]) {
+    /// entries were indexed at build) into `mr` from M^S per body and the equivalent columns;
+    /// with the root split ([`Self::split_root`]), its coupling block `B` into the rows of
+    /// `root_b` instead (to be zeroed by the caller).
+    pub(super) fn accumulate(
+        &self,
+        ms: &[Inertia6],
+        cols: &[Vec6],
+        mr: &mut [f64],
+        root_b: &mut [[f64; linalg::ROOT]],
+    ) {
+        let rc = if self.root_split {
+            self.root_src.map(|k| cols[k])
+        } else {
+            [Vec6::zeros(); linalg::ROOT]
+        };
         for (l, msl) in ms.iter().enumerate() {
-            for e in self.first[l]..self.first[l + 1] {
-                let x = msl.mul(&cols[self.col_src[e]]);
-                for &(e2, t, w) in &self.entries[self.entry_start[e]..self.entry_start[e + 1]] {
+            for op in &self.ops[self.first[l]..self.first[l + 1]] {
+                let x = msl.mul(&cols[op.src]);
+                for &(e2, t, w) in &self.entries[op.start..op.end] {
                     mr[t] += w * dot6(&cols[e2], &x);
+                }
+                if let Some(row) = root_b.get_mut(op.root_row) {
+                    for (b, c) in row.iter_mut().zip(&rc) {
+                        *b += dot6(c, &x);
+                    }
                 }
             }
         }
@@ -235,15 +386,31 @@ impl Model {
 
     // ------------------------------------------------------------------ dynamics
 
-    /// Per-body spatial inertia about the origin and its accumulation (M^S) into `ms`.
+    /// Body `i`'s spatial inertia about the origin (M-bar), its CG (global, m) and its inertia
+    /// about the CG in global axes J_G (kg m^2). Inlined into the body loop of
+    /// [`Model::accelerations`], so the 25 numbers stay in registers instead of a returned copy.
+    #[inline(always)]
     pub(super) fn body_inertia(&self, i: usize) -> (Inertia6, Vec3, Mat3) {
         let bk = &self.topo.bodies[i];
         let a = &self.state.rot[i];
         let g = self.state.pos[i] + a * bk.com;
         let m = bk.mass;
         // J_G = A J A^T and J_O = J_G + m (|g|^2 I - g g^T), both symmetric: the 6 entries of
-        // the upper triangle, each in the operation order of the dense products.
-        let aj = a * bk.inertia;
+        // the upper triangle, each in the operation order of the dense products. With principal
+        // body axes A J scales A's columns: the dense product's values (its other terms are
+        // zeros) for 9 multiplications instead of 27 and 18 additions.
+        let aj = if bk.inertia_diagonal {
+            let mut aj = *a;
+            for c in 0..3 {
+                let d = bk.inertia[(c, c)];
+                for r in 0..3 {
+                    aj[(r, c)] *= d;
+                }
+            }
+            aj
+        } else {
+            a * bk.inertia
+        };
         let g2 = g.norm_squared();
         let mut jg = Mat3::zeros();
         let mut jo = Mat3::zeros();
@@ -261,6 +428,22 @@ impl Model {
         (Inertia6 { m, h: g * m, j: jo }, g, jg)
     }
 
+    /// Velocity (m/s) of the global point `p` of body `b` (the ground: zero).
+    #[inline]
+    pub(super) fn point_vel(&self, b: Option<usize>, p: &Vec3) -> Vec3 {
+        match b {
+            Some(i) => {
+                let z = &self.state.vel[i];
+                top(z) + bot(z).cross(p)
+            }
+            None => Vec3::zeros(),
+        }
+    }
+
+    /// Length (m or rad), its rate, the unit direction a -> b and the two global endpoints of
+    /// force element `e`. Inlined: its 5-value result is otherwise returned through memory
+    /// (0.14k instructions per evaluation for the vehicle's 4 dampers).
+    #[inline(always)]
     pub(super) fn element_kinematics(&self, e: &ForceElement) -> (f64, f64, Vec3, Vec3, Vec3) {
         match *e {
             ForceElement::Joint { coord, .. } => (
@@ -273,14 +456,47 @@ impl Model {
             ForceElement::Point { a, pa, b, pb, .. } => {
                 let p_a = self.point_pos(a, &pa);
                 let p_b = self.point_pos(b, &pb);
-                let (va, _) = self.point_vel_acc0(a, &p_a);
-                let (vb, _) = self.point_vel_acc0(b, &p_b);
+                let va = self.point_vel(a, &p_a);
+                let vb = self.point_vel(b, &p_b);
                 let d = p_b - p_a;
                 let l = d.norm();
                 // Coincident endpoints: no direction, no force (documented).
                 let u = if l > 1e-12 { d / l } else { Vec3::zeros() };
                 (l, u.dot(&(vb - va)), u, p_a, p_b)
             }
+        }
+    }
+
+    /// Body inertias and velocity-dependent forces, Q-bar - M-bar (P + S_c's part), into
+    /// `ws.ms` and `ws.qs`. Kept out of line, as the arrow factor and solve are: inlined into
+    /// [`Model::accelerations`] the phases cost 0.2k instructions more per evaluation
+    /// (register pressure), and apart callgrind counts each phase.
+    #[inline(never)]
+    fn body_terms(&mut self) {
+        let grav = self.topo.gravity;
+        for i in 0..self.topo.bodies.len() {
+            if self.topo.bodies[i].inert {
+                self.ws.qs[i] = Vec6::zeros();
+                self.ws.ms[i] = Inertia6::zero();
+                continue;
+            }
+            let (i6, g, jg) = self.body_inertia(i);
+            let z = &self.state.vel[i];
+            let w = bot(z);
+            let p = self.state.pacc[i] + self.ws.sacc[i];
+            let pw = bot(&p);
+            // Q-bar - M-bar P of SEMIRECURSIVE.md regrouped about the CG: with
+            // a = w x v_g + P_s + P_w x g (the CG's acceleration at z'' = 0), the force is
+            // F = m (gravity - a) + f_ext and the moment about the origin
+            // g x m (gravity - a) + n_ext - J_G P_w - w x (J_G w) (M-bar P = [m (P_s + P_w x g);
+            // m g x (P_s + P_w x g) + J_G P_w]): 5 cross products instead of 8.
+            let vg = top(z) + w.cross(&g);
+            let a = w.cross(&vg) + top(&p) + pw.cross(&g);
+            let e = &self.state.ext[i];
+            let fm = (grav - a) * i6.m;
+            let jw = jg * w;
+            self.ws.qs[i] = six(fm + top(e), g.cross(&fm) + bot(e) - jg * pw - w.cross(&jw));
+            self.ws.ms[i] = i6;
         }
     }
 
@@ -312,35 +528,9 @@ impl Model {
             }
             self.ws.sacc[i] = a;
         }
-        // Body inertias and velocity-dependent forces, Q-bar - M-bar (P + S_c's part).
-        let grav = self.topo.gravity;
-        for i in 0..self.topo.bodies.len() {
-            if self.topo.bodies[i].inert {
-                self.ws.qs[i] = Vec6::zeros();
-                self.ws.ms[i] = Inertia6::zero();
-                continue;
-            }
-            let (i6, g, jg) = self.body_inertia(i);
-            let z = self.state.vel[i];
-            let s = top(&z);
-            let w = bot(&z);
-            let vg = s + w.cross(&g);
-            let mass = i6.m;
-            let fg = grav * mass;
-            let e = self.state.ext[i];
-            let f = fg + top(&e);
-            let n_o = g.cross(&fg) + bot(&e);
-            let wv = w.cross(&vg);
-            let q = six(
-                f - wv * mass,
-                n_o - g.cross(&wv) * mass - w.cross(&(jg * w)),
-            );
-            self.ws.qs[i] = q - i6.mul(&(self.state.pacc[i] + self.ws.sacc[i]));
-            self.ws.ms[i] = i6;
-        }
+        self.body_terms();
         // Point force elements act on the bodies' Q.
-        for ei in 0..self.topo.elements.len() {
-            let el = self.topo.elements[ei];
+        for el in &self.topo.elements {
             if let ForceElement::Point {
                 a,
                 b,
@@ -349,9 +539,9 @@ impl Model {
                 l0,
                 preload,
                 ..
-            } = el
+            } = *el
             {
-                let (l, ld, u, p_a, p_b) = self.element_kinematics(&el);
+                let (l, ld, u, p_a, p_b) = self.element_kinematics(el);
                 let tension = k * (l - l0) + c * ld - preload;
                 let fb = -u * tension;
                 if let Some(ib) = b {
@@ -407,12 +597,17 @@ impl Model {
             .columns(&self.state.bcol, rdc, &mut self.ws.ecol);
         let mr = self.ws.mr.as_mut_slice();
         mr.fill(0.0);
-        self.part.prog.accumulate(&self.ws.ms, &self.ws.ecol, mr);
+        let prog = &self.part.prog;
+        if prog.root_split {
+            self.ws.root_w.fill([0.0; linalg::ROOT]);
+        }
+        prog.accumulate(&self.ws.ms, &self.ws.ecol, mr, &mut self.ws.root_w);
         if !linalg::arrow_cholesky_factor(
             &mut self.ws.mr,
             ni,
             &self.part.env_first,
             &mut self.ws.root_w,
+            prog.root_split,
         ) {
             return Err(CoreError::Singular(
                 "reduced mass matrix is not positive definite (a massless leaf body?)".into(),

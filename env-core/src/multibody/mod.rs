@@ -59,7 +59,7 @@ pub use joint::{BodyDef, Joint};
 use constraints::Constraint;
 use dynamics::{ForceElement, MassPattern};
 use joint::BodyKin;
-use spatial::{bot, top};
+use spatial::bot;
 use workspace::Workspace;
 
 /// A 3-vector (m, m/s, N, ... as documented where used).
@@ -376,9 +376,12 @@ impl Model {
     }
     /// Global velocity of a point given in body coordinates, m/s.
     pub fn point_velocity(&self, b: BodyId, local: Vec3) -> Vec3 {
-        let p = self.point_position(b, local);
-        let z = &self.state.vel[b.0];
-        top(z) + bot(z).cross(&p)
+        self.global_point_velocity(b, self.point_position(b, local))
+    }
+    /// Global velocity (m/s) of the point of body `b` now at the global position `p` (m).
+    #[inline]
+    pub fn global_point_velocity(&self, b: BodyId, p: Vec3) -> Vec3 {
+        self.point_vel(Some(b.0), &p)
     }
     /// Angular velocity of a body, global axes, rad/s.
     pub fn angular_velocity(&self, b: BodyId) -> Vec3 {
