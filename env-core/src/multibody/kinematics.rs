@@ -221,12 +221,6 @@ impl Model {
         self.state.point_pos(b, local)
     }
 
-    /// Velocity and acceleration at z'' = 0 of a global point p of body b.
-    #[inline]
-    pub(super) fn point_vel_acc0(&self, b: Option<usize>, p: &Vec3) -> (Vec3, Vec3) {
-        self.state.point_vel_acc0(b, p)
-    }
-
     /// Sets the full state: independent coordinates and rates taken from `z` and `z_dot`, the
     /// dependent entries of `z` used as the Newton-Raphson initial guess (their rates are
     /// recomputed). Same effects as [`Model::update`].
