@@ -3,28 +3,36 @@
 //! measures, on whatever machine). The study's time is skipped here (`--no-study`: it is the
 //! minute-long study of `reproduce`, whose own tests cover it).
 
-use std::process::Command;
+use std::process::{Command, Output};
+
+/// `ridegym bench` with one repeat of one control step, quiet, and `extra` arguments.
+fn bench(extra: &[&str], file: Option<(&str, &std::path::Path)>) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ridegym"));
+    c.args(["bench", "--repeats", "1", "--vec-steps", "1", "--quiet"])
+        .args(extra);
+    if let Some((flag, path)) = file {
+        c.arg(flag).arg(path);
+    }
+    c.output().unwrap()
+}
 
 #[test]
 fn bench_runs_with_one_repeat_and_its_json_parses() {
     let dir = std::env::temp_dir().join(format!("ridegym-bench-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("bench.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_ridegym"))
-        .args([
-            "bench",
-            "--repeats",
-            "1",
+    let out = bench(
+        &[
             "--num-envs",
             "1,2",
-            "--vec-steps",
-            "1",
-        ])
-        .args(["--server-seconds", "0.2", "--no-study"])
-        .args(["--threads", "2", "--quiet", "--json"])
-        .arg(&json)
-        .output()
-        .unwrap();
+            "--server-seconds",
+            "0.2",
+            "--no-study",
+            "--threads",
+            "2",
+        ],
+        Some(("--json", &json)),
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -69,21 +77,18 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
         stdout.contains("| heun 25 km/h real-time factor |"),
         "{stdout}"
     );
-    let cmp = Command::new(env!("CARGO_BIN_EXE_ridegym"))
-        .args([
-            "bench",
-            "--repeats",
-            "1",
+    let cmp = bench(
+        &[
             "--num-envs",
             "1",
-            "--vec-steps",
+            "--server-seconds",
+            "0",
+            "--no-study",
+            "--threads",
             "1",
-        ])
-        .args(["--server-seconds", "0", "--no-study"])
-        .args(["--threads", "1", "--quiet", "--compare"])
-        .arg(&json)
-        .output()
-        .unwrap();
+        ],
+        Some(("--compare", &json)),
+    );
     assert!(
         cmp.status.success(),
         "{}",
@@ -111,28 +116,18 @@ fn compare_reads_a_bench_json_without_the_server_and_study_keys() {
             "integrators": [], "vec_env_integrator": "heun", "vec_env": []}"#,
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_ridegym"))
-        .args([
-            "bench",
-            "--repeats",
-            "1",
+    let out = bench(
+        &[
             "--num-envs",
             "1",
-            "--vec-steps",
-            "1",
-        ])
-        .args([
             "--server-seconds",
             "0.1",
             "--no-study",
             "--threads",
             "1",
-            "--quiet",
-        ])
-        .arg("--compare")
-        .arg(&old)
-        .output()
-        .unwrap();
+        ],
+        Some(("--compare", &old)),
+    );
     assert!(
         out.status.success(),
         "{}",
