@@ -194,6 +194,11 @@ def test_oracle_refine_bounds_a_better_method_profile_at_its_own_time(tmp_path):
     assert ref.feasible and abs(ref.traverse_time - pv.traverse_time) <= ref.tolerance
     assert ref.mean_peak <= min(plan.mean_peak, pv.mean_peak) + 1e-9
     assert ref.refined_from in ("oracle", "preview")
+    # Regression: the refined row's start is the start it refined from, both figures (the
+    # traverse time used to stay the plan solution's).
+    start = pv if ref.refined_from == "preview" else plan
+    assert ref.start_mean_peak == pytest.approx(start.mean_peak, abs=1e-9)
+    assert ref.start_traverse_time == pytest.approx(start.traverse_time, abs=1e-9)
     # Its profile replays to its own result (open loop).
     (replay,) = methods.rollout(methods.OpenLoopPolicy([ref.accels]), [episode], method="r")
     assert replay.mean_peak == pytest.approx(ref.mean_peak, abs=1e-9)

@@ -685,6 +685,7 @@ def refine(
             out.append(row)
             continue
         mp, prof, r = best[k]
+        start = start_result(res0, jobs, k, base_name[k])
         refined = OracleResult(
             **{
                 **row.as_dict(),
@@ -696,7 +697,8 @@ def refine(
                 "wall_s": row.wall_s + time.time() - t0,
                 "key": keys[k],
                 "history": history.get(k, []),
-                "start_mean_peak": float(best_start(res0, jobs, k, base_name[k])),
+                "start_mean_peak": math.nan if start is None else float(start.mean_peak),
+                "start_traverse_time": math.nan if start is None else float(start.traverse_time),
                 "refined_from": base_name[k],
             }
         )
@@ -709,14 +711,15 @@ def refine(
     return out
 
 
-def best_start(
+def start_result(
     res0: Sequence[Any], jobs: Sequence[tuple[int, str, Any]], k: int, name: str
-) -> float:
-    """Mean peak of problem ``k``'s start ``name`` in stage 0 of :func:`refine`."""
+) -> Any:
+    """Problem ``k``'s start ``name`` as simulated in stage 0 of :func:`refine` (None if it
+    was not among the starts)."""
     for (kk, n, _), r in zip(jobs, res0, strict=True):
         if kk == k and n == name:
-            return float(r.mean_peak)
-    return math.nan
+            return r
+    return None
 
 
 def default_targets(
