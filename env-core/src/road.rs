@@ -592,6 +592,9 @@ struct Track {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Road {
     obstacles: Vec<Obstacle>,
+    /// `obstacle_end_max[i]`: the largest end x of obstacles 0..=i (m), for
+    /// [`Road::is_flat_between`].
+    obstacle_end_max: Vec<f64>,
     arcs: Vec<ArcBump>,
     tracks: [Track; 2],
     track_width: f64,
@@ -888,8 +891,16 @@ impl Road {
                 _ => None,
             })
             .collect();
+        let obstacle_end_max = obstacles
+            .iter()
+            .scan(f64::NEG_INFINITY, |m, o| {
+                *m = m.max(o.end_x());
+                Some(*m)
+            })
+            .collect();
         Ok(Road {
             enveloped: None,
+            obstacle_end_max,
             obstacles,
             arcs,
             tracks,
@@ -1031,6 +1042,21 @@ impl Road {
     pub fn bumps_ahead(&self, x: f64) -> &[Obstacle] {
         let first = self.obstacles.partition_point(|b| b.end_x() <= x);
         &self.obstacles[first..]
+    }
+
+    /// Whether both tracks are flat ground (z = 0) over the whole of [`x0`, `x1`] (m): no
+    /// obstacle reaches into the interval (an obstacle only touching an end of it is outside),
+    /// and the road has no random profile (an ISO 8608 road is rough everywhere, so it is
+    /// never flat). O(log n), no allocation. The obstacle physics schedule
+    /// (`crate::sim::PhysicsSchedule::Obstacle`) asks it where the tyres can reach.
+    pub fn is_flat_between(&self, x0: f64, x1: f64) -> bool {
+        if self.iso8608.is_some() || !(x0.is_finite() && x1.is_finite()) {
+            return false;
+        }
+        // Obstacles are sorted by start x: those starting before x1 are a prefix, and the
+        // interval is clear of them all when the furthest of their ends is at or before x0.
+        let k = self.obstacles.partition_point(|o| o.start_x() < x1);
+        k == 0 || self.obstacle_end_max[k - 1] <= x0
     }
 
     /// End of the road section (m). The profile stays flat beyond it (a random profile holds

@@ -26,6 +26,8 @@ pub struct SimSettings {
     pub run_in_m: f64,
     /// The integration method (default RK4).
     pub integrator: Integrator,
+    /// Where the integrator may take a double step (default fixed steps everywhere).
+    pub physics_schedule: PhysicsSchedule,
 }
 
 impl Default for SimSettings {
@@ -35,6 +37,7 @@ impl Default for SimSettings {
             initial_speed_m_per_s: 25.0 / 3.6,
             run_in_m: 10.0,
             integrator: Integrator::Rk4,
+            physics_schedule: PhysicsSchedule::Fixed,
         }
     }
 }
@@ -50,6 +53,75 @@ impl SimSettings {
             40.0,
         )?;
         check_range("run_in_m", self.run_in_m, 1.0, 1000.0)?;
+        self.physics_schedule.check_with(self.integrator)?;
+        Ok(())
+    }
+}
+
+/// Where the integrator takes its steps, chosen by the episode setting `physics_schedule`
+/// (`"fixed"` or `"obstacle"`).
+///
+/// Every schedule keeps the output grid of `physics_step_s` (h): the comfort filters, the peak
+/// tracker, the env's per-step sums and the traces see one [`Outputs`] per h either way.
+/// [`PhysicsSchedule::Obstacle`] takes one Heun step of 2h where no tyre can reach an obstacle
+/// during it, and the output of the grid point in its middle is the linear interpolation of
+/// the outputs at its ends (the signal between two samples taken as a straight line, which is
+/// what `crate::comfort::WkFilter`'s oversampling already assumes). The integration error is
+/// made across the impacts (where a tyre first touches an obstacle the contact force's slope
+/// jumps), so they keep the fine step; see env-core/docs/performance.md, "The obstacle
+/// schedule". The rule depends only on the state and the road, so a run is deterministic and
+/// bit-identical at any thread count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PhysicsSchedule {
+    /// A step of h everywhere (the default, bit for bit the schedule before it existed).
+    /// Setting `"fixed"`.
+    #[default]
+    Fixed,
+    /// Heun at h while a tyre's reach is within [`OBSTACLE_MARGIN_AHEAD_M`] before or
+    /// [`OBSTACLE_MARGIN_BEHIND_M`] after an obstacle, one Heun step of 2h elsewhere (never
+    /// across a control-period boundary, nor on a rough ISO 8608 road, which has no flat
+    /// ground). Only with `integrator = "heun"`, the method whose accuracy was measured with
+    /// it; RK4 is refused. Setting `"obstacle"`.
+    Obstacle,
+}
+
+/// How far before an obstacle's start a tyre's reach must stay during a double step of the
+/// obstacle schedule, m: the first contact is always integrated at the fine step.
+pub const OBSTACLE_MARGIN_AHEAD_M: f64 = 0.05;
+
+/// How far past an obstacle's end a tyre's reach must be before the obstacle schedule takes
+/// a double step, m: the wheel-hop ringing and the chassis response right after an impact stay
+/// at the fine step. 1 m measured with the accuracy contract (0.3 m moves the peaks by the
+/// double steps' interpolation, 1 m and 2 m do not; see env-core/docs/performance.md).
+pub const OBSTACLE_MARGIN_BEHIND_M: f64 = 1.0;
+
+impl PhysicsSchedule {
+    /// The values of the episode setting `physics_schedule`, as the user writes them.
+    pub const SETTING_VALUES: [&'static str; 2] = ["fixed", "obstacle"];
+
+    /// The setting's value of this schedule.
+    pub fn setting_name(self) -> &'static str {
+        match self {
+            PhysicsSchedule::Fixed => "fixed",
+            PhysicsSchedule::Obstacle => "obstacle",
+        }
+    }
+
+    /// Refuses the obstacle schedule with another integrator than Heun, naming
+    /// `physics_schedule`.
+    pub fn check_with(self, integrator: Integrator) -> Result<(), CoreError> {
+        if self == PhysicsSchedule::Obstacle && integrator != Integrator::Heun2 {
+            return Err(CoreError::invalid(
+                "physics_schedule",
+                format!(
+                    "\"obstacle\" with integrator = \"{}\"",
+                    integrator.setting_name().unwrap_or(integrator.name())
+                ),
+                "\"fixed\", or \"obstacle\" with integrator = \"heun\" (the method whose \
+                 accuracy was measured with it)",
+            ));
+        }
         Ok(())
     }
 }
@@ -155,6 +227,33 @@ pub struct Outputs {
     pub a_cmd: f64,
 }
 
+impl Outputs {
+    /// The outputs halfway between `a` and `b` by linear interpolation (every field; the time
+    /// is `time`, the grid's own), for the grid point inside a double step.
+    fn midpoint(a: &Outputs, b: &Outputs, time: f64) -> Outputs {
+        let m = |x: f64, y: f64| 0.5 * (x + y);
+        let m4 = |x: [f64; 4], y: [f64; 4]| [0, 1, 2, 3].map(|i| m(x[i], y[i]));
+        Outputs {
+            time,
+            x: m(a.x, b.x),
+            speed: m(a.speed, b.speed),
+            accel_x: m(a.accel_x, b.accel_x),
+            cg_accel_z: m(a.cg_accel_z, b.cg_accel_z),
+            cg_disp_z: m(a.cg_disp_z, b.cg_disp_z),
+            cg_vel_z: m(a.cg_vel_z, b.cg_vel_z),
+            pitch: m(a.pitch, b.pitch),
+            pitch_rate: m(a.pitch_rate, b.pitch_rate),
+            seat_accel_z: m(a.seat_accel_z, b.seat_accel_z),
+            front_axle_x: m(a.front_axle_x, b.front_axle_x),
+            rear_axle_x: m(a.rear_axle_x, b.rear_axle_x),
+            suspension_travel: m4(a.suspension_travel, b.suspension_travel),
+            tyre_load: m4(a.tyre_load, b.tyre_load),
+            constraint_residual: m(a.constraint_residual, b.constraint_residual),
+            a_cmd: b.a_cmd,
+        }
+    }
+}
+
 /// One vehicle on one road, integrated with a fixed-step explicit [`Integrator`] (RK4 unless
 /// [`Simulation::set_integrator`] chooses another).
 #[derive(Debug, Clone)]
@@ -173,6 +272,17 @@ pub struct Simulation {
     y_stage: Vec<f64>,
     /// Command for which k[0] holds f(y); NaN when k[0] is stale.
     k0_cmd: f64,
+    /// The step (s) whose slip floor the vehicle uses, and k[0] was evaluated with (see
+    /// [`VehicleModel::set_slip_floor_step`]): `physics_step_s`, or twice it in a double step.
+    floor_step: f64,
+    /// How far from a wheel centre along x its tyre can touch the road, m: the radius, or the
+    /// tandem cams' reach of an enveloping tyre.
+    tyre_reach_m: f64,
+    /// The grid outputs of the last [`Simulation::advance`] (1 or 2, in time order).
+    grid: [Outputs; 2],
+    grid_len: usize,
+    /// Derivative evaluations since `new` or the last reset.
+    evaluations: u64,
     time: f64,
     static_cg_z: f64,
     static_damper: [f64; 4],
@@ -233,6 +343,11 @@ impl Simulation {
         let mut acc = vec![0.0; n];
         vm.evaluate(&y0[..n], &y0[n..], &mut acc)?;
         let static_damper = vm.damper_lengths();
+        let tyre_reach_m = cfg
+            .tyre
+            .enveloping
+            .as_ref()
+            .map_or(r, |c| r.max(0.5 * c.cam_spacing_m + c.cam_half_length_m));
         let initial_vehicle = vm.clone();
         let mut sim = Simulation {
             settings: *settings,
@@ -250,6 +365,11 @@ impl Simulation {
             ],
             y_stage: vec![0.0; 2 * n],
             k0_cmd: f64::NAN,
+            floor_step: settings.physics_step_s,
+            tyre_reach_m,
+            grid: [Outputs::default(); 2],
+            grid_len: 0,
+            evaluations: 0,
             time: 0.0,
             static_cg_z,
             static_damper,
@@ -257,6 +377,7 @@ impl Simulation {
             initial_outputs: Outputs::default(),
         };
         sim.refresh(0.0)?;
+        sim.evaluations = 0;
         sim.initial_outputs = sim.outputs;
         Ok(sim)
     }
@@ -268,6 +389,10 @@ impl Simulation {
         self.time = 0.0;
         self.outputs = self.initial_outputs;
         self.k0_cmd = f64::NAN;
+        // The initial vehicle's slip floor is that of physics_step_s.
+        self.floor_step = self.settings.physics_step_s;
+        self.grid_len = 0;
+        self.evaluations = 0;
     }
 
     /// Makes the dampers continuously variable (see [`crate::vehicle::damper`]), settled at the
@@ -340,6 +465,7 @@ impl Simulation {
         self.vehicle.set_time(self.time);
         let (vel, acc) = self.k[0].split_at_mut(n);
         vel.copy_from_slice(&self.y[n..]);
+        self.evaluations += 1;
         self.vehicle.evaluate(&self.y[..n], &self.y[n..], acc)?;
         self.k0_cmd = a_cmd;
         self.measure(a_cmd);
@@ -383,12 +509,26 @@ impl Simulation {
     /// `a_cmd_m_per_s2` held. On a non-finite state the step is refused with
     /// [`CoreError::NonFinite`] and the state is left at its last finite value.
     pub fn step(&mut self, a_cmd_m_per_s2: f64) -> Result<(), CoreError> {
+        self.step_grid(a_cmd_m_per_s2, 1)
+    }
+
+    /// One step of `grid_steps` (1 or 2) times `physics_step_s`; see [`Simulation::step`].
+    fn step_grid(&mut self, a_cmd_m_per_s2: f64, grid_steps: usize) -> Result<(), CoreError> {
         if !a_cmd_m_per_s2.is_finite() {
             return Err(CoreError::invalid("a_cmd", a_cmd_m_per_s2, "finite"));
         }
         let n2 = 2 * self.n;
         let n = self.n;
-        let h = self.settings.physics_step_s;
+        let base = self.settings.physics_step_s;
+        let h = if grid_steps == 2 { 2.0 * base } else { base };
+        let t0 = self.time;
+        if self.floor_step.to_bits() != h.to_bits() {
+            // Every evaluation of a step uses the slip floor of that step (the wheel-spin mode
+            // is bounded by 1.5 / h, inside Heun's region at 2h only with the floor of 2h).
+            self.vehicle.set_slip_floor_step(h);
+            self.floor_step = h;
+            self.k0_cmd = f64::NAN;
+        }
         if self.k0_cmd.to_bits() != a_cmd_m_per_s2.to_bits() {
             self.refresh(a_cmd_m_per_s2)?;
         }
@@ -409,6 +549,7 @@ impl Simulation {
             // The stage's time, for the damper lags (crate::vehicle::damper).
             self.vehicle
                 .set_time(self.time + h * row.iter().sum::<f64>());
+            self.evaluations += 1;
             self.vehicle
                 .evaluate(&self.y_stage[..n], &self.y_stage[n..], acc)
                 .map_err(|e| self.non_finite_or(e))?;
@@ -436,11 +577,14 @@ impl Simulation {
             });
         }
         std::mem::swap(&mut self.y, &mut self.y_stage);
-        self.time += h;
+        // Grid step by grid step, so that the times are the fixed schedule's to the bit.
+        for _ in 0..grid_steps {
+            self.time += base;
+        }
         if let Err(e) = self.refresh(a_cmd_m_per_s2) {
             // Roll back so the simulation stays at its last good state.
             std::mem::swap(&mut self.y, &mut self.y_stage);
-            self.time -= h;
+            self.time = t0;
             self.k0_cmd = f64::NAN;
             return Err(self.non_finite_or(e));
         }
@@ -452,6 +596,91 @@ impl Simulation {
             });
         }
         Ok(())
+    }
+
+    /// Advances `max_grid_steps.min(2)` grid steps of `physics_step_s` with the command
+    /// `a_cmd_m_per_s2` held, or one where the schedule asks for the fine step, and returns how
+    /// many it took; [`Simulation::grid_outputs`] then holds the outputs of each grid point.
+    /// With [`PhysicsSchedule::Fixed`] this is [`Simulation::step`]. The caller passes 1 where
+    /// the command may change after the next grid step (a control-period boundary, a command
+    /// that depends on the state) or the run may stop there, so that a double step never
+    /// spans either. On an error nothing is taken (see [`Simulation::step`]).
+    pub fn advance(
+        &mut self,
+        a_cmd_m_per_s2: f64,
+        max_grid_steps: usize,
+    ) -> Result<usize, CoreError> {
+        let k = if max_grid_steps >= 2 && self.double_step_allowed() {
+            2
+        } else {
+            1
+        };
+        let before = self.outputs;
+        self.grid_len = 0;
+        self.step_grid(a_cmd_m_per_s2, k)?;
+        if k == 2 {
+            let t_mid = before.time + self.settings.physics_step_s;
+            self.grid[0] = Outputs::midpoint(&before, &self.outputs, t_mid);
+            self.grid[1] = self.outputs;
+        } else {
+            self.grid[0] = self.outputs;
+        }
+        self.grid_len = k;
+        Ok(k)
+    }
+
+    /// The outputs of the grid points of the last [`Simulation::advance`], in time order (the
+    /// last is [`Simulation::outputs`]; a double step's first is interpolated).
+    pub fn grid_outputs(&self) -> &[Outputs] {
+        &self.grid[..self.grid_len]
+    }
+
+    /// [`Simulation::grid_outputs`] by value (the buffer and its length), for a caller that
+    /// updates its own state while reading them.
+    pub fn grid_outputs_copy(&self) -> ([Outputs; 2], usize) {
+        (self.grid, self.grid_len)
+    }
+
+    /// Derivative evaluations of the vehicle since [`Simulation::new`] or the last
+    /// [`Simulation::reset`] (the work of the steps, counted; the static set-up excluded).
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+
+    /// The schedule (see [`PhysicsSchedule`]).
+    pub fn physics_schedule(&self) -> PhysicsSchedule {
+        self.settings.physics_schedule
+    }
+
+    /// Whether the next step may be a double one: the obstacle schedule with Heun, and both
+    /// tracks flat wherever any tyre can reach during it (its reach, the margins, the travel).
+    fn double_step_allowed(&self) -> bool {
+        if self.settings.physics_schedule != PhysicsSchedule::Obstacle
+            || self.integrator != Integrator::Heun2
+        {
+            return false;
+        }
+        let road = self.vehicle.road();
+        let travel = self.outputs.speed.abs() * 2.0 * self.settings.physics_step_s;
+        let model = self.vehicle.model();
+        self.vehicle.bodies().wheel.iter().all(|&w| {
+            // The positions are those of the last evaluation, at the current state.
+            let x = model.body_position(w).x;
+            road.is_flat_between(
+                x - self.tyre_reach_m - OBSTACLE_MARGIN_BEHIND_M - travel,
+                x + self.tyre_reach_m + OBSTACLE_MARGIN_AHEAD_M + travel,
+            )
+        })
+    }
+
+    /// A copy set up as if its physics step were the obstacle schedule's double step (slip
+    /// floor included), for the stability check of that step (`crate::stability`).
+    pub(crate) fn with_double_step(&self) -> Simulation {
+        let mut s = self.clone();
+        s.settings.physics_step_s *= 2.0;
+        s.vehicle.set_slip_floor_step(s.settings.physics_step_s);
+        s.floor_step = s.settings.physics_step_s;
+        s
     }
 
     fn non_finite_or(&self, e: CoreError) -> CoreError {
@@ -503,26 +732,36 @@ impl Simulation {
         if trace_every > 0 {
             record(&self.outputs, &mut trace);
         }
+        let end_x = self.road().end_x();
         while !self.past_road_end() && self.time < time_limit_s {
             if step.is_multiple_of(steps_per_control) {
                 a_cmd = driver(&self.outputs);
             }
-            self.step(a_cmd)?;
-            step += 1;
-            let o = self.outputs;
-            peaks.record(o.front_axle_x, o.cg_accel_z, o.cg_disp_z);
-            comfort.push(o.cg_accel_z);
-            seat.push(o.seat_accel_z);
-            max_residual = max_residual.max(o.constraint_residual);
-            min_load = o.tyre_load.iter().fold(min_load, |m, &l| m.min(l));
-            if t_enter.is_none() && o.front_axle_x >= first_start {
-                t_enter = Some(o.time);
-            }
-            if t_leave.is_none() && o.rear_axle_x >= last_end {
-                t_leave = Some(o.time);
-            }
-            if trace_every > 0 && step.is_multiple_of(trace_every) {
-                record(&o, &mut trace);
+            // A double step must not span a command change, nor the end of the loop (the
+            // time limit, the rear axle passing the road's end after its first grid step).
+            let to_boundary = steps_per_control - step % steps_per_control;
+            let o = &self.outputs;
+            let may_end = self.time + h >= time_limit_s
+                || o.rear_axle_x + 2.0 * h * o.speed.abs() + 0.01 > end_x;
+            let max_steps = if may_end { 1 } else { to_boundary };
+            self.advance(a_cmd, max_steps)?;
+            let grid = self.grid;
+            for o in &grid[..self.grid_len] {
+                step += 1;
+                peaks.record(o.front_axle_x, o.cg_accel_z, o.cg_disp_z);
+                comfort.push(o.cg_accel_z);
+                seat.push(o.seat_accel_z);
+                max_residual = max_residual.max(o.constraint_residual);
+                min_load = o.tyre_load.iter().fold(min_load, |m, &l| m.min(l));
+                if t_enter.is_none() && o.front_axle_x >= first_start {
+                    t_enter = Some(o.time);
+                }
+                if t_leave.is_none() && o.rear_axle_x >= last_end {
+                    t_leave = Some(o.time);
+                }
+                if trace_every > 0 && step.is_multiple_of(trace_every) {
+                    record(o, &mut trace);
+                }
             }
         }
         let p = peaks.peaks();

@@ -16,7 +16,7 @@
 use nalgebra::{Complex, DMatrix, DVector, Schur};
 
 use crate::error::CoreError;
-use crate::sim::{Integrator, Simulation};
+use crate::sim::{Integrator, PhysicsSchedule, Simulation};
 
 /// Fraction of the linearised stability limit that a physics step may use. The limit is exact
 /// for the two linearisations (in contact and airborne); over a bump the modes move with the
@@ -395,6 +395,42 @@ pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
             } else {
                 ", or choose integrator = \"rk4\" (a larger stability region)"
             },
+        ),
+    ))
+}
+
+/// Refuses the obstacle schedule (`crate::sim::PhysicsSchedule::Obstacle`) where its double
+/// step, twice `physics_step_s` with the slip floor of that step, is above
+/// [`StepLimit::allowed_step_s`] for Heun: a [`CoreError::InvalidValue`] naming
+/// `physics_schedule`, with the largest `physics_step_s` at which it would be accepted. The
+/// fixed schedule passes unchecked ([`check_physics_step`] checks its step).
+pub fn check_physics_schedule(sim: &Simulation) -> Result<(), CoreError> {
+    if sim.physics_schedule() != PhysicsSchedule::Obstacle {
+        return Ok(());
+    }
+    let double = sim.with_double_step();
+    let h2 = double.settings().physics_step_s;
+    let limit = step_limit(&double)?;
+    let allowed = limit.allowed_step_s();
+    if h2 <= allowed {
+        return Ok(());
+    }
+    Err(CoreError::invalid(
+        "physics_schedule",
+        "\"obstacle\"",
+        format!(
+            "\"fixed\" for these settings: the obstacle schedule's double step of {h2} s is above \
+             {allowed} s, {STABLE_STEP_FRACTION} of explicit {}'s stability limit {:.3e} s (the {}{}); \
+             \"obstacle\" needs physics_step_s at most {} s here",
+            limit.integrator.name(),
+            limit.max_stable_step_s,
+            limit.limiting_mode.describe(),
+            if limit.airborne {
+                " with the wheels off the ground"
+            } else {
+                " with the tyres in contact"
+            },
+            floor_sig3(0.5 * allowed),
         ),
     ))
 }

@@ -4,8 +4,33 @@
 //! than RK4 at 1 ms and serves as the exact solution here).
 
 use ridegym_core::road::Road;
-use ridegym_core::sim::{Integrator, SimSettings, Simulation};
+use ridegym_core::sim::{Integrator, PhysicsSchedule, SimSettings, Simulation};
 use ridegym_core::vehicle::VehicleConfig;
+
+/// The five bump peaks of a run, and the derivative evaluations it took.
+fn run(
+    cfg: &VehicleConfig,
+    kmh: f64,
+    step: Option<f64>,
+    integrator: Option<Integrator>,
+    schedule: PhysicsSchedule,
+) -> (Vec<f64>, u64) {
+    let mut s = SimSettings {
+        initial_speed_m_per_s: kmh / 3.6,
+        physics_schedule: schedule,
+        ..SimSettings::default()
+    };
+    if let Some(h) = step {
+        s.physics_step_s = h;
+    }
+    if let Some(i) = integrator {
+        s.integrator = i;
+    }
+    let mut sim = Simulation::new(cfg, &Road::paper_default(), &s).expect("vehicle assembles");
+    let r = sim.run(|_| 0.0, 0.1, 60.0, 0).expect("run completes");
+    assert!(r.summary.completed);
+    (r.summary.accel_peaks, sim.evaluations())
+}
 
 fn peaks(
     cfg: &VehicleConfig,
@@ -13,20 +38,7 @@ fn peaks(
     step: Option<f64>,
     integrator: Option<Integrator>,
 ) -> Vec<f64> {
-    let mut s = SimSettings {
-        initial_speed_m_per_s: kmh / 3.6,
-        ..SimSettings::default()
-    };
-    if let Some(h) = step {
-        s.physics_step_s = h;
-    }
-    let mut sim = Simulation::new(cfg, &Road::paper_default(), &s).expect("vehicle assembles");
-    if let Some(i) = integrator {
-        sim.set_integrator(i);
-    }
-    let r = sim.run(|_| 0.0, 0.1, 60.0, 0).expect("run completes");
-    assert!(r.summary.completed);
-    r.summary.accel_peaks
+    run(cfg, kmh, step, integrator, PhysicsSchedule::Fixed).0
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -36,8 +48,10 @@ fn mean(v: &[f64]) -> f64 {
 /// The contract of issue 13: with the default settings (default step and integrator), the mean
 /// of the five bump peaks is within 0.5% and every single peak within 1% of the reference, at
 /// 25 and 45 km/h, for the stiff and the realistic tyre. Heun's method at the default step is
-/// held to the same contract (it is the cheaper candidate default). The errors of every method
-/// are printed (with --nocapture).
+/// held to the same contract (it is the cheaper candidate default), and so is Heun with the
+/// obstacle schedule (double steps away from the bumps, `PhysicsSchedule::Obstacle`), which
+/// must also take fewer evaluations than the fixed schedule (else it would not be tested). The
+/// errors of every method are printed (with --nocapture).
 #[test]
 fn accuracy_contract_against_rk4_eighth_ms() {
     let cases = [
@@ -63,15 +77,36 @@ fn accuracy_contract_against_rk4_eighth_ms() {
                 let (m, w) = errors(&peaks(cfg, kmh, None, Some(i)));
                 eprintln!("{name} {kmh} km/h {i:?}: mean peak error {m:.2e}, worst peak {w:.2e}");
             }
-            for (label, integrator) in [("default", None), ("Heun2", Some(Integrator::Heun2))] {
-                let (m, w) = errors(&peaks(cfg, kmh, None, integrator));
-                eprintln!("{name} {kmh} km/h {label}: mean peak error {m:.2e}, worst peak {w:.2e}");
+            let heun = Some(Integrator::Heun2);
+            let mut evaluations = [0; 3];
+            for (c, (label, integrator, schedule)) in [
+                ("default", None, PhysicsSchedule::Fixed),
+                ("Heun2", heun, PhysicsSchedule::Fixed),
+                ("Heun2 obstacle schedule", heun, PhysicsSchedule::Obstacle),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let (p, e) = run(cfg, kmh, None, integrator, schedule);
+                evaluations[c] = e;
+                let (m, w) = errors(&p);
+                eprintln!(
+                    "{name} {kmh} km/h {label}: mean peak error {m:.2e}, worst peak {w:.2e}, \
+                     {e} evaluations"
+                );
                 if !(m < 0.005 && w < 0.01) {
                     failures.push(format!(
                         "{name} {kmh} km/h {label}: mean {m:.2e}, worst {w:.2e}"
                     ));
                 }
             }
+            // Heun takes 2 evaluations per step either way: fewer steps is the whole gain.
+            assert!(
+                evaluations[2] < evaluations[1],
+                "{name} {kmh} km/h: the obstacle schedule took {} evaluations, fixed {}",
+                evaluations[2],
+                evaluations[1]
+            );
         }
     }
     assert!(failures.is_empty(), "{failures:?}");

@@ -181,6 +181,8 @@ impl LinearVehicle {
             initial_speed_m_per_s: ep.initial_speed_kmh / 3.6,
             run_in_m: 10.0,
             integrator: ep.integrator,
+            // The linearisation needs the fixed step (its discrete model is of one step).
+            physics_schedule: Default::default(),
         };
         // The cruise equilibrium: the start state (static at rest, set rolling) settled with
         // the passive dampers, so that the unperturbed linear and nonlinear motions both stay

@@ -258,12 +258,14 @@ impl Env {
             for u in [1.0, 0.0] {
                 sim.enable_semi_active_dampers([u; 4])?;
                 crate::stability::check_physics_step(&sim)?;
+                crate::stability::check_physics_schedule(&sim)?;
             }
             sim.enable_semi_active_dampers(semi_active::passive_commands(&vehicle)?)?;
         } else {
             // Once per build (resets with the same build key reuse the simulation): refuse a
             // physics step at which the chosen integrator would blow up for this vehicle.
             crate::stability::check_physics_step(&sim)?;
+            crate::stability::check_physics_schedule(&sim)?;
         }
         Ok(sim)
     }
@@ -447,64 +449,83 @@ impl Env {
         let mut samples = 0usize;
         let mut error = None;
         let mut reached_end = false;
-        for _ in 0..self.steps_per_control {
-            let applied = self.episode.floored_accel(a_cmd, self.sim.outputs().speed);
-            if let Err(e) = self.sim.step(applied) {
-                error = Some(e.to_string());
-                break;
+        let mut done = 0;
+        'physics: while done < self.steps_per_control {
+            let now = *self.sim.outputs();
+            let applied = self.episode.floored_accel(a_cmd, now.speed);
+            // The obstacle schedule may take two grid steps at once: only with the command
+            // held over both (the same control period, the speed floor not acting) and where
+            // the episode cannot end after the first (the rear axle well before the road's
+            // end). With the fixed schedule `advance` takes one, as `step` did.
+            let hold = self.episode.floor_inactive_near(a_cmd, now.speed)
+                && now.rear_axle_x + 2.0 * dt * now.speed.abs() + 0.01 <= self.road_end;
+            let max_steps = if hold {
+                self.steps_per_control - done
+            } else {
+                1
+            };
+            match self.sim.advance(applied, max_steps) {
+                Ok(k) => done += k,
+                Err(e) => {
+                    error = Some(e.to_string());
+                    break;
+                }
             }
-            let o = self.sim.outputs();
-            if !outputs_finite(o) {
-                error = Some(
-                    CoreError::NonFinite {
-                        time: o.time,
-                        what: "simulation outputs".into(),
-                    }
-                    .to_string(),
-                );
-                break;
-            }
-            if let Some(h) = &mut self.scene_history {
-                h.push(o);
-            }
-            let az = o.cg_accel_z;
-            samples += 1;
-            sum_abs += az.abs();
-            sum_sq += az * az;
-            if !v1 && measure_kind == RewardMeasure::WkRms {
-                let w = self.wk.filter(az);
-                sum_wsq += w * w;
-            }
-            self.comfort.push(az);
-            self.peaks.record(o.front_axle_x, az, o.cg_disp_z);
-            if v1 && let Some(k) = self.peaks.window_of(o.front_axle_x) {
-                // The same window and value as the tracker's, so P_t ends at the summary's mean.
-                self.peak_running[k] = self.peak_running[k].max(az.abs());
-            }
-            if self.first_bump_time.is_none()
-                && self
-                    .bump_start
-                    .first()
-                    .is_some_and(|s| o.front_axle_x >= *s)
-            {
-                self.first_bump_time = Some(o.time);
-            }
-            if self.last_bump_time.is_none() && o.rear_axle_x >= self.last_bump_end {
-                self.last_bump_time = Some(o.time);
-            }
-            while self.next_bump < self.bump_start.len()
-                && o.front_axle_x >= self.bump_end(self.next_bump)
-            {
-                self.next_bump += 1;
-            }
-            while self.next_bump_rear < self.bump_start.len()
-                && o.rear_axle_x >= self.bump_end(self.next_bump_rear)
-            {
-                self.next_bump_rear += 1;
-            }
-            if o.rear_axle_x > self.road_end {
-                reached_end = true;
-                break;
+            // A copy (two `Outputs`, on the stack): the loop below updates the env's sums.
+            let (grid, len) = self.sim.grid_outputs_copy();
+            for o in &grid[..len] {
+                if !outputs_finite(o) {
+                    error = Some(
+                        CoreError::NonFinite {
+                            time: o.time,
+                            what: "simulation outputs".into(),
+                        }
+                        .to_string(),
+                    );
+                    break 'physics;
+                }
+                if let Some(h) = &mut self.scene_history {
+                    h.push(o);
+                }
+                let az = o.cg_accel_z;
+                samples += 1;
+                sum_abs += az.abs();
+                sum_sq += az * az;
+                if !v1 && measure_kind == RewardMeasure::WkRms {
+                    let w = self.wk.filter(az);
+                    sum_wsq += w * w;
+                }
+                self.comfort.push(az);
+                self.peaks.record(o.front_axle_x, az, o.cg_disp_z);
+                if v1 && let Some(k) = self.peaks.window_of(o.front_axle_x) {
+                    // The same window and value as the tracker's, so P_t ends at the summary's mean.
+                    self.peak_running[k] = self.peak_running[k].max(az.abs());
+                }
+                if self.first_bump_time.is_none()
+                    && self
+                        .bump_start
+                        .first()
+                        .is_some_and(|s| o.front_axle_x >= *s)
+                {
+                    self.first_bump_time = Some(o.time);
+                }
+                if self.last_bump_time.is_none() && o.rear_axle_x >= self.last_bump_end {
+                    self.last_bump_time = Some(o.time);
+                }
+                while self.next_bump < self.bump_start.len()
+                    && o.front_axle_x >= self.bump_end(self.next_bump)
+                {
+                    self.next_bump += 1;
+                }
+                while self.next_bump_rear < self.bump_start.len()
+                    && o.rear_axle_x >= self.bump_end(self.next_bump_rear)
+                {
+                    self.next_bump_rear += 1;
+                }
+                if o.rear_axle_x > self.road_end {
+                    reached_end = true;
+                    break 'physics;
+                }
             }
         }
         self.control_steps += 1;

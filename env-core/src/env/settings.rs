@@ -11,7 +11,7 @@ use crate::CoreError;
 use crate::error::check_range;
 use crate::iso8608::{self, Iso8608Spec, RoadClass};
 use crate::road::{BumpSeries, ObstacleSpec, Road, RoadConfig};
-use crate::sim::{Integrator, SimSettings};
+use crate::sim::{Integrator, PhysicsSchedule, SimSettings};
 use crate::vehicle::VehicleConfig;
 
 /// Dotted vehicle path of the front torsion-bar stiffness, the paper's k_f (N m/rad).
@@ -215,6 +215,12 @@ pub struct EpisodeSettings {
     /// `heun` (v1's default: the accuracy contract at half the evaluations). `physics_step_s`
     /// is checked against this method's stability region at reset.
     pub integrator: Integrator,
+    /// Where the integrator takes its steps: `fixed` (the default: `physics_step_s`
+    /// everywhere, bit for bit as before) or `obstacle` (one step of twice `physics_step_s`
+    /// where no tyre is near an obstacle, on the same output grid; only with `integrator =
+    /// "heun"`, and its double step is checked against Heun's stability region at reset). See
+    /// [`PhysicsSchedule`].
+    pub physics_schedule: PhysicsSchedule,
 }
 
 impl Default for EpisodeSettings {
@@ -248,6 +254,7 @@ impl Default for EpisodeSettings {
             comfort_scale_m_per_s2: 10.0,
             time_weight_per_s: 0.14,
             integrator: Integrator::Rk4,
+            physics_schedule: PhysicsSchedule::Fixed,
             road: ROAD_BUMPS.into(),
             road_seed: None,
             road_length_m: DEFAULT_ROAD_LENGTH_M,
@@ -448,6 +455,7 @@ impl EpisodeSettings {
                 format!("{:?}", self.integrator),
             ));
         }
+        self.physics_schedule.check_with(self.integrator)?;
         self.vehicle_config()?;
         Ok(())
     }
@@ -545,6 +553,16 @@ impl EpisodeSettings {
         a_cmd_m_per_s2 * above_floor_kmh.clamp(0.0, 1.0)
     }
 
+    /// Whether [`Self::floored_accel`] returns `a_cmd_m_per_s2` unchanged at `speed_m_per_s`
+    /// and at any speed within 0.5 km/h below it (a double physics step of the obstacle
+    /// schedule changes the speed by far less: 2 ms at 10 m/s^2 is 0.07 km/h), so the command
+    /// may be held over two grid steps.
+    pub(crate) fn floor_inactive_near(&self, a_cmd_m_per_s2: f64, speed_m_per_s: f64) -> bool {
+        a_cmd_m_per_s2 >= 0.0
+            || self.min_speed_kmh <= 0.0
+            || speed_m_per_s * 3.6 - self.min_speed_kmh >= 1.5
+    }
+
     /// The normalised action that commands `a_cmd` (m/s^2), clipped to [-1, 1]; the inverse of
     /// [`Self::accel_of_action`] (0 for a_cmd = 0).
     pub fn action_of_accel(&self, a_cmd_m_per_s2: f64) -> f32 {
@@ -606,6 +624,7 @@ impl EpisodeSettings {
                 self.road_toml.clone(),
             ),
             integrator: self.integrator,
+            physics_schedule: self.physics_schedule,
         }
     }
 
@@ -634,6 +653,7 @@ impl EpisodeSettings {
             run_in_m: self.first_bump_x_m,
             // (`run_in_for` corrects it for the roads of the `road` settings.)
             integrator: self.integrator,
+            physics_schedule: self.physics_schedule,
         }
     }
 }
@@ -699,6 +719,12 @@ pub fn setting_allowed(key: &str) -> Option<String> {
         "integrator" => format!(
             "one of {}",
             Integrator::SETTING_VALUES
+                .map(|v| format!("\"{v}\""))
+                .join(", ")
+        ),
+        "physics_schedule" => format!(
+            "one of {} (\"obstacle\" only with integrator = \"heun\")",
+            PhysicsSchedule::SETTING_VALUES
                 .map(|v| format!("\"{v}\""))
                 .join(", ")
         ),
@@ -843,6 +869,7 @@ pub(crate) struct BuildKey {
     /// `road`, the drawn road seed, `road_length_m`, `obstacles`, `road_toml`.
     roads: (String, u64, f64, Vec<ObstacleSpec>, Option<String>),
     integrator: Integrator,
+    physics_schedule: PhysicsSchedule,
 }
 
 // ---- Roads (issue 11): the `road`, `road_seed`, `road_length_m`, `obstacles` and `road_toml`

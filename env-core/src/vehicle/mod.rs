@@ -481,6 +481,13 @@ impl VehicleModel {
         self.slip_floor_per_newton * fz.max(0.0)
     }
 
+    /// Sets the integration step that bounds the wheel-spin mode (see
+    /// [`Self::slip_reference_floor`]) to `step_s` (s), for a schedule whose step changes
+    /// during a run (`crate::sim::PhysicsSchedule::Obstacle`).
+    pub fn set_slip_floor_step(&mut self, step_s: f64) {
+        self.slip_floor_per_newton = Self::slip_floor_per_newton(self.config(), step_s);
+    }
+
     fn slip_floor_per_newton(cfg: &VehicleConfig, step_s: f64) -> f64 {
         let t = &cfg.tyre;
         t.longitudinal_slip_stiffness * t.radius_m * t.radius_m * step_s
