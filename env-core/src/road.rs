@@ -1044,7 +1044,8 @@ impl Road {
         &self.obstacles[first..]
     }
 
-    /// Whether both tracks are flat ground (z = 0) over the whole of [`x0`, `x1`] (m): no
+    /// Whether both tracks are flat ground (z = 0, to the rounding of a sampled arc's ends)
+    /// over the whole of [`x0`, `x1`] (m): no
     /// obstacle reaches into the interval (an obstacle only touching an end of it is outside),
     /// and the road has no random profile (an ISO 8608 road is rough everywhere, so it is
     /// never flat). O(log n), no allocation. The obstacle physics schedule

@@ -33,6 +33,8 @@ static GLOBAL: Counting = Counting;
 fn main() {
     env_steps_do_not_allocate();
     println!("env_steps_do_not_allocate ... ok");
+    obstacle_schedule_steps_do_not_allocate();
+    println!("obstacle_schedule_steps_do_not_allocate ... ok");
     random_road_with_obstacles_steps_do_not_allocate();
     println!("random_road_with_obstacles_steps_do_not_allocate ... ok");
     semi_active_steps_do_not_allocate();
@@ -115,6 +117,31 @@ fn env_steps_do_not_allocate() {
         ALLOCS.load(Ordering::Relaxed) - before,
         0,
         "Env::step allocated"
+    );
+}
+
+/// The obstacle schedule's double steps and interpolated grid outputs live in the simulation's
+/// buffers: steps over the run-in (double steps) and onto the first bump (fine ones).
+fn obstacle_schedule_steps_do_not_allocate() {
+    let settings = EpisodeSettings {
+        integrator: ridegym_core::sim::Integrator::Heun2,
+        physics_schedule: ridegym_core::sim::PhysicsSchedule::Obstacle,
+        ..EpisodeSettings::default()
+    };
+    let mut env = Env::new(settings, 0).expect("valid");
+    env.step(0.3).expect("warm-up");
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..20 {
+        env.step(0.3).expect("step");
+    }
+    assert_eq!(
+        ALLOCS.load(Ordering::Relaxed) - before,
+        0,
+        "Env::step on the obstacle schedule allocated"
+    );
+    assert!(
+        env.step_info()[1] > 10.5,
+        "the steps reached the first bump"
     );
 }
 

@@ -398,3 +398,60 @@ fn anti_roll_bars_resist_one_sided_travel_and_leave_heave_alone() {
         other => panic!("{other:?}"),
     }
 }
+
+/// `Road::is_flat_between` (the obstacle physics schedule's question) against the profiles
+/// themselves: wherever it says flat, both tracks' heights are 0 on a fine grid of the interval
+/// (to 1e-12 m: a sampled arc's end vertex carries its closed form's rounding, 2.8e-15 m here,
+/// which the flat ground beyond it continues); and it says not flat for intervals that reach into an obstacle (overlapping ones
+/// too, whose ends are not in start order), and always on a random road.
+#[test]
+fn flat_between_agrees_with_the_profiles() {
+    // A long hump on the left overlapping a short pothole's start on the right: the second
+    // obstacle ends before the first does.
+    let r = road(
+        "end_x_m = 60.0\n[[obstacle]]\ntype = \"hump\"\ncentre_x_m = 20.0\nheight_m = 0.05\n\
+         ramp_length_m = 2.0\ntop_length_m = 6.0\ntracks = \"left\"\n\
+         [[obstacle]]\ntype = \"pothole\"\ncentre_x_m = 17.0\ndepth_m = 0.03\nlength_m = 0.4\n\
+         tracks = \"right\"\n[[obstacle]]\ntype = \"arc\"\ncentre_x_m = 40.0\nheight_m = 0.06\n\
+         width_m = 0.4\n",
+    );
+    // The hump spans [15, 25], the pothole [16.8, 17.2], the arc [39.8, 40.2].
+    let profile_flat = |x0: f64, x1: f64| {
+        (0..=2000).all(|i| {
+            let x = x0 + (x1 - x0) * i as f64 / 2000.0;
+            r.height_on(Side::Left, x).abs() < 1e-12 && r.height_on(Side::Right, x).abs() < 1e-12
+        })
+    };
+    for (x0, x1, flat) in [
+        (0.0, 14.9, true),
+        (0.0, 15.1, false),
+        (17.1, 18.0, false),
+        (24.9, 30.0, false),
+        (25.1, 39.7, true),
+        (39.7, 39.9, false),
+        (40.3, 70.0, true),
+        (-5.0, 100.0, false),
+    ] {
+        assert_eq!(r.is_flat_between(x0, x1), flat, "[{x0}, {x1}]");
+        if flat {
+            let worst = (0..=2000)
+                .map(|i| x0 + (x1 - x0) * i as f64 / 2000.0)
+                .map(|x| (x, r.height_on(Side::Left, x), r.height_on(Side::Right, x)))
+                .find(|p| p.1.abs() >= 1e-12 || p.2.abs() >= 1e-12);
+            assert!(
+                profile_flat(x0, x1),
+                "[{x0}, {x1}] is not flat ground: {worst:?}"
+            );
+        }
+    }
+    let iso = road("[iso8608]\nclass = \"A\"\nseed = 1\nlength_m = 60.0\n");
+    assert!(
+        !iso.is_flat_between(1.0, 2.0),
+        "a random road is rough everywhere"
+    );
+    assert!(
+        Road::flat(100.0)
+            .expect("valid")
+            .is_flat_between(-10.0, 200.0)
+    );
+}
