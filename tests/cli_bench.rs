@@ -30,6 +30,8 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
             "--no-study",
             "--threads",
             "2",
+            "--physics-schedule",
+            "obstacle",
         ],
         Some(("--json", &json)),
     );
@@ -55,6 +57,17 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
         })
         .collect();
     assert_eq!(integrators, ["rk4", "heun"]);
+    // Heun's run on the obstacle schedule: its figures, and fewer evaluations (counts).
+    let o = &v["heun_obstacle_schedule"];
+    for key in ["run_25kmh_wall_s", "run_25kmh_real_time_factor"] {
+        assert!(positive(&o[key]), "{key}: {o}");
+    }
+    let (obst, fixed) = (
+        o["evaluations"].as_u64().unwrap(),
+        o["fixed_schedule_evaluations"].as_u64().unwrap(),
+    );
+    assert!(0 < obst && obst < fixed, "{o}");
+    assert_eq!(v["vec_env_physics_schedule"], "obstacle", "{v}");
     let vec_env = v["vec_env"].as_array().unwrap();
     // Two sizes at 1 and 2 threads.
     assert_eq!(vec_env.len(), 4, "{v}");
@@ -74,7 +87,8 @@ fn bench_runs_with_one_repeat_and_its_json_parses() {
     // The Markdown table names every figure; --compare against the file reads it back.
     let stdout = String::from_utf8(out.stdout).unwrap();
     assert!(
-        stdout.contains("| heun 25 km/h real-time factor |"),
+        stdout.contains("| heun 25 km/h real-time factor |")
+            && stdout.contains("| vector env (heun, obstacle schedule) N = 2, 2 thread(s) |"),
         "{stdout}"
     );
     let cmp = bench(
@@ -140,4 +154,39 @@ fn compare_reads_a_bench_json_without_the_server_and_study_keys() {
         .unwrap_or_else(|| panic!("{stdout}"));
     assert!(row.trim_end().ends_with("| - |"), "{row}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A bad `--physics-schedule` gets the setting's refusal (key, value, allowed values), and the
+/// obstacle schedule with RK4 the settings' own (before anything is measured).
+#[test]
+fn bad_physics_schedule_flags_are_refused_by_name() {
+    let out = bench(&["--physics-schedule", "multirate"], None);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("physics_schedule")
+            && err.contains("multirate")
+            && err.contains("\"obstacle\""),
+        "{err}"
+    );
+    let out = bench(
+        &[
+            "--physics-schedule",
+            "obstacle",
+            "--integrator",
+            "rk4",
+            "--num-envs",
+            "1",
+            "--server-seconds",
+            "0",
+            "--no-study",
+        ],
+        None,
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("physics_schedule") && err.contains("integrator = \"heun\""),
+        "{err}"
+    );
 }

@@ -7,17 +7,27 @@ use std::time::Instant;
 use crate::CoreError;
 use crate::env::{EpisodeSettings, VecEnv};
 use crate::road::Road;
-use crate::sim::{Integrator, SimSettings, Simulation};
+use crate::sim::{Integrator, PhysicsSchedule, SimSettings, Simulation};
 use crate::vehicle::{VehicleConfig, VehicleModel};
 
 /// The paper's vehicle on the paper's road at 25 km/h and 1 ms with `integrator`, at rest at
 /// the start of the run.
 pub fn paper_run_simulation(integrator: Integrator) -> Result<Simulation, CoreError> {
+    paper_run_simulation_scheduled(integrator, PhysicsSchedule::Fixed)
+}
+
+/// [`paper_run_simulation`] on the physics schedule `schedule` (the obstacle schedule only
+/// with Heun).
+pub fn paper_run_simulation_scheduled(
+    integrator: Integrator,
+    schedule: PhysicsSchedule,
+) -> Result<Simulation, CoreError> {
     Simulation::new(
         &VehicleConfig::paper_default(),
         &Road::paper_default(),
         &SimSettings {
             integrator,
+            physics_schedule: schedule,
             ..SimSettings::default()
         },
     )

@@ -1,6 +1,8 @@
 //! `ridegym bench`: the product's headless benchmark for small machines. Medians of `--repeats`
 //! runs of: one derivative evaluation, one physics step with each integrator, the paper's
-//! 25 km/h run with each (wall time, real-time factor), and the vector env's env steps/s at
+//! 25 km/h run with each (wall time, real-time factor) and with Heun on the obstacle physics
+//! schedule (its wall time and its evaluations against the fixed schedule's), and the vector
+//! env's env steps/s at
 //! 1 and `--threads` threads; then the server against the same backend in-process (alternating
 //! rounds, `ridegym::server::bench`) and the suspension study's wall time (once: it is the
 //! study `reproduce` runs). The states and loops are `ridegym_core::bench`'s, the ones the
@@ -15,11 +17,11 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use ridegym_core::bench::{
-    EvaluationFixture, paper_run_simulation, run_paper_road, simulation_on_first_bump,
-    vec_env_loop_s,
+    EvaluationFixture, paper_run_simulation, paper_run_simulation_scheduled, run_paper_road,
+    simulation_on_first_bump, vec_env_loop_s,
 };
 use ridegym_core::env::{EnvVersion, EpisodeSettings};
-use ridegym_core::sim::Integrator;
+use ridegym_core::sim::{Integrator, PhysicsSchedule};
 use serde::{Deserialize, Serialize};
 
 use super::optimize::{OptimizeArgs, run_with_progress, study_of};
@@ -45,6 +47,10 @@ pub struct BenchArgs {
     /// The vector env's integrator: rk4 or heun (SpeedBumps-v1's default settings otherwise).
     #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
     pub integrator: Integrator,
+    /// The vector env's physics schedule: fixed or obstacle (the setting `physics_schedule`;
+    /// obstacle only with --integrator heun).
+    #[arg(long, default_value = "fixed", value_parser = super::parse_physics_schedule)]
+    pub physics_schedule: PhysicsSchedule,
     /// Write the figures as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -74,6 +80,19 @@ pub struct IntegratorFigures {
     pub run_25kmh_wall_s: f64,
     /// Its real-time factor: simulated s / wall s.
     pub run_25kmh_real_time_factor: f64,
+}
+
+/// The 25 km/h run with Heun on the obstacle physics schedule.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ObstacleScheduleFigure {
+    /// Wall time of the run, s.
+    pub run_25kmh_wall_s: f64,
+    /// Its real-time factor: simulated s / wall s.
+    pub run_25kmh_real_time_factor: f64,
+    /// Derivative evaluations of the run (a count: the same on every machine).
+    pub evaluations: u64,
+    /// Those of the same run on the fixed schedule.
+    pub fixed_schedule_evaluations: u64,
 }
 
 /// One vector-env measurement.
@@ -126,8 +145,14 @@ pub struct BenchReport {
     pub derivative_evaluation_us: f64,
     /// Per integrator: RK4, then Heun.
     pub integrators: Vec<IntegratorFigures>,
+    /// Heun's 25 km/h run on the obstacle schedule (`None` in files of older runs).
+    #[serde(default)]
+    pub heun_obstacle_schedule: Option<ObstacleScheduleFigure>,
     /// The vector env's integrator.
     pub vec_env_integrator: String,
+    /// The vector env's physics schedule (`fixed` in files of older runs).
+    #[serde(default = "fixed_schedule")]
+    pub vec_env_physics_schedule: String,
     /// The vector env, each size at 1 and at `threads` threads.
     pub vec_env: Vec<VecEnvFigure>,
     /// The server (SpeedBumps-v0's defaults) against in-process, per size (empty if skipped;
@@ -143,6 +168,10 @@ pub struct BenchReport {
     /// The study's time (`None` if skipped).
     #[serde(default)]
     pub study: Option<StudyFigure>,
+}
+
+fn fixed_schedule() -> String {
+    PhysicsSchedule::Fixed.setting_name().to_owned()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -200,6 +229,10 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
     if args.threads == Some(0) {
         return Err("--threads: 0 (allowed: at least 1, or unset for one per CPU)".into());
     }
+    // Before anything is measured: the obstacle schedule needs Heun.
+    args.physics_schedule
+        .check_with(args.integrator)
+        .map_err(|e| e.to_string())?;
     if !(args.server_seconds.is_finite() && (0.0..=600.0).contains(&args.server_seconds)) {
         return Err(format!(
             "--server-seconds: {} (allowed: 0 to skip, up to 600)",
@@ -217,7 +250,7 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
         .map_or(0, |d| d.as_secs());
     let load_average_1min = load_average();
     let integrators = [Integrator::Rk4, Integrator::Heun2];
-    let measurements = 1 + 2 * integrators.len() + args.num_envs.len() * thread_counts.len();
+    let measurements = 2 + 2 * integrators.len() + args.num_envs.len() * thread_counts.len();
     // The server and the study are measured once each, not per repeat.
     let once = usize::from(args.server_seconds > 0.0) + usize::from(!args.no_study);
     let bar = if args.quiet {
@@ -266,9 +299,29 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
             run_25kmh_real_time_factor: simulated / wall,
         });
     }
+    bar.set_message("heun 25 km/h run, obstacle schedule");
+    let fixed_schedule_evaluations = {
+        let mut sim = paper_run_simulation(Integrator::Heun2).map_err(core)?;
+        run_paper_road(&mut sim).map_err(core)?;
+        sim.evaluations()
+    };
+    let mut sim = paper_run_simulation_scheduled(Integrator::Heun2, PhysicsSchedule::Obstacle)
+        .map_err(core)?;
+    let wall = median_of(args.repeats, &bar, || {
+        let t0 = Instant::now();
+        run_paper_road(&mut sim).map_err(core)?;
+        Ok(t0.elapsed().as_secs_f64())
+    })?;
+    let heun_obstacle_schedule = Some(ObstacleScheduleFigure {
+        run_25kmh_wall_s: wall,
+        run_25kmh_real_time_factor: sim.outputs().time / wall,
+        evaluations: sim.evaluations(),
+        fixed_schedule_evaluations,
+    });
 
     let settings = EpisodeSettings {
         integrator: args.integrator,
+        physics_schedule: args.physics_schedule,
         ..EpisodeSettings::defaults_for(EnvVersion::V1)
     };
     let mut vec_env = Vec::new();
@@ -338,7 +391,9 @@ pub fn measure(args: &BenchArgs) -> Result<BenchReport, String> {
         run_25kmh_simulated_s: simulated,
         derivative_evaluation_us,
         integrators: figures,
+        heun_obstacle_schedule,
         vec_env_integrator: args.integrator.setting_name().unwrap_or("?").to_owned(),
+        vec_env_physics_schedule: args.physics_schedule.setting_name().to_owned(),
         vec_env,
         server,
         server_step_round_trip_us,
@@ -364,10 +419,34 @@ fn figures(r: &BenchReport) -> Vec<(String, f64, &'static str)> {
             "x",
         ));
     }
+    if let Some(o) = &r.heun_obstacle_schedule {
+        out.push((
+            "heun obstacle schedule 25 km/h run".to_owned(),
+            o.run_25kmh_wall_s * 1e3,
+            "ms",
+        ));
+        out.push((
+            "heun obstacle schedule 25 km/h real-time factor".to_owned(),
+            o.run_25kmh_real_time_factor,
+            "x",
+        ));
+        out.push((
+            "heun fixed / obstacle schedule evaluations".to_owned(),
+            o.fixed_schedule_evaluations as f64 / o.evaluations.max(1) as f64,
+            "",
+        ));
+    }
+    // The schedule is named only when it is not the fixed one, so that older runs' labels
+    // still match for --compare.
+    let schedule = if r.vec_env_physics_schedule == fixed_schedule() {
+        String::new()
+    } else {
+        format!(", {} schedule", r.vec_env_physics_schedule)
+    };
     for v in &r.vec_env {
         out.push((
             format!(
-                "vector env ({}) N = {}, {} thread(s)",
+                "vector env ({}{schedule}) N = {}, {} thread(s)",
                 r.vec_env_integrator, v.num_envs, v.threads
             ),
             v.env_steps_per_s,

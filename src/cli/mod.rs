@@ -23,6 +23,13 @@ pub const DEFAULT_INTEGRATOR: &str = "heun";
 /// value gets the setting's own refusal (its allowed values).
 pub use ridegym_study::robust_file::parse_integrator;
 
+/// `--physics-schedule`: `fixed` or `obstacle`, spelt as the episode setting
+/// `physics_schedule`; a bad value gets the setting's own refusal (its allowed values).
+pub fn parse_physics_schedule(value: &str) -> Result<ridegym_core::sim::PhysicsSchedule, String> {
+    serde_json::from_value(serde_json::Value::String(value.into()))
+        .map_err(|_| ridegym_core::env::setting_refusal("physics_schedule", value).to_string())
+}
+
 /// `--vehicle`: a built-in name (paper, paper-realistic-tyre) or a TOML vehicle file.
 pub use ridegym_study::robust_file::load_vehicle;
 
