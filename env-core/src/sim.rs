@@ -92,8 +92,9 @@ pub const OBSTACLE_MARGIN_AHEAD_M: f64 = 0.05;
 
 /// How far past an obstacle's end a tyre's reach must be before the obstacle schedule takes
 /// a double step, m: the wheel-hop ringing and the chassis response right after an impact stay
-/// at the fine step. 1 m measured with the accuracy contract (0.3 m moves the peaks by the
-/// double steps' interpolation, 1 m and 2 m do not; see env-core/docs/performance.md).
+/// at the fine step. Chosen by the accuracy contract: 0.5, 1 and 2 m all meet it with the same
+/// headroom (env-core/docs/performance.md, "Cheaper integration"); 1 m keeps the metre after
+/// an impact, where the wheel hop rings, fine at 1.55x fewer evaluations on the paper's road.
 pub const OBSTACLE_MARGIN_BEHIND_M: f64 = 1.0;
 
 impl PhysicsSchedule {
@@ -507,7 +508,9 @@ impl Simulation {
 
     /// One step of `physics_step_s` with the chosen [`Integrator`] and the command
     /// `a_cmd_m_per_s2` held. On a non-finite state the step is refused with
-    /// [`CoreError::NonFinite`] and the state is left at its last finite value.
+    /// [`CoreError::NonFinite`] and the state is left at its last finite value. Always one
+    /// step of `physics_step_s`, whatever the [`PhysicsSchedule`] ([`Simulation::advance`]
+    /// follows it).
     pub fn step(&mut self, a_cmd_m_per_s2: f64) -> Result<(), CoreError> {
         self.step_grid(a_cmd_m_per_s2, 1)
     }
@@ -615,10 +618,11 @@ impl Simulation {
         } else {
             1
         };
-        let before = self.outputs;
+        // Kept only for a double step (the fixed schedule copies nothing more than before).
+        let before = (k == 2).then_some(self.outputs);
         self.grid_len = 0;
         self.step_grid(a_cmd_m_per_s2, k)?;
-        if k == 2 {
+        if let Some(before) = before {
             let t_mid = before.time + self.settings.physics_step_s;
             self.grid[0] = Outputs::midpoint(&before, &self.outputs, t_mid);
             self.grid[1] = self.outputs;
