@@ -1047,3 +1047,51 @@ impl EpisodeSettings {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Where `floor_inactive_near` lets the obstacle schedule hold a command over two grid
+    /// steps, `floored_accel` must return that command unchanged at every speed down to
+    /// 0.5 km/h below (a double step of 2 ms changes the speed by under 0.07 km/h): checked on
+    /// a grid of commands and speeds around v1's 5 km/h floor, and the rule must not be vacuous
+    /// (it refuses inside the fade, accepts well above it and for driving commands).
+    #[test]
+    fn floor_inactive_near_implies_the_same_command_half_a_kmh_below() {
+        let s = EpisodeSettings::defaults_for(EnvVersion::V1);
+        assert_eq!(s.min_speed_kmh, 5.0);
+        let (mut held, mut refused) = (0, 0);
+        for ia in -20..=20 {
+            let a = 0.1 * f64::from(ia);
+            for iv in 0..=400 {
+                let v_kmh = 0.025 * f64::from(iv);
+                let v = v_kmh / 3.6;
+                if !s.floor_inactive_near(a, v) {
+                    refused += 1;
+                    continue;
+                }
+                held += 1;
+                for k in 0..=10 {
+                    let below = v - 0.05 * f64::from(k) / 3.6;
+                    assert_eq!(
+                        s.floored_accel(a, below).to_bits(),
+                        a.to_bits(),
+                        "a_cmd {a} at {v_kmh} km/h, then {} km/h",
+                        below * 3.6
+                    );
+                }
+            }
+        }
+        assert!(held > 0 && refused > 0, "held {held}, refused {refused}");
+        assert!(!s.floor_inactive_near(-1.0, 5.5 / 3.6), "inside the fade");
+        assert!(
+            s.floor_inactive_near(-1.0, 7.0 / 3.6),
+            "1.5 km/h above the fade"
+        );
+        assert!(
+            s.floor_inactive_near(0.5, 0.0),
+            "a driving command is never floored"
+        );
+    }
+}
