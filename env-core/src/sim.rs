@@ -749,8 +749,7 @@ impl Simulation {
                 || o.rear_axle_x + 2.0 * h * o.speed.abs() + 0.01 > end_x;
             let max_steps = if may_end { 1 } else { to_boundary };
             self.advance(a_cmd, max_steps)?;
-            let grid = self.grid;
-            for o in &grid[..self.grid_len] {
+            for o in &self.grid[..self.grid_len] {
                 step += 1;
                 peaks.record(o.front_axle_x, o.cg_accel_z, o.cg_disp_z);
                 comfort.push(o.cg_accel_z);
