@@ -41,8 +41,11 @@ pub struct BenchArgs {
     /// Vector-env sizes (sub-envs), comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = vec![1, 16, 64])]
     pub num_envs: Vec<usize>,
-    /// Control steps (0.1 s each) per vector-env measurement.
-    #[arg(long, default_value_t = 10)]
+    /// Control steps (0.1 s each) per vector-env measurement. The default covers a whole
+    /// default SpeedBumps-v1 episode (73 steps at the constant action, then auto-reset): a
+    /// window from the reset alone would time only the run-in, which is cheaper than the
+    /// bumps (fewer Newton-Raphson iterations, and all double steps under `obstacle`).
+    #[arg(long, default_value_t = 80)]
     pub vec_steps: usize,
     /// The vector env's integrator: rk4 or heun (SpeedBumps-v1's default settings otherwise).
     #[arg(long, default_value = super::DEFAULT_INTEGRATOR, value_parser = super::parse_integrator)]
