@@ -7,7 +7,9 @@ summary's ``weighted_rms_m_per_s2``), averaged over the roads. The baselines are
 the tuning record that ``cargo run --release -p ridegym-control --example semi_active_tune``
 writes (``baselines/control/tuning/semi_active.json``), run here through
 :class:`ridegym.DampingBaseline`; a learned method is every ``<algo>-seed<N>`` run of a
-directory, reported as the mean over its seeds with a 95 % bootstrap interval over seeds.
+directory, reported as the mean over its seeds with a 95 % bootstrap interval over seeds, each
+driven with its own training values of the settings that define its actions and observations
+(:data:`INTERFACE_KEYS`: the command map, per-axle actions, the preview).
 """
 
 from __future__ import annotations
@@ -23,7 +25,13 @@ import numpy as np
 from . import SEMI_ACTIVE_ENV_ID
 from .evaluate import run_episode
 
-__all__ = ["add_arguments", "baselines_of_record", "evaluate_policy", "run"]
+__all__ = [
+    "add_arguments",
+    "baselines_of_record",
+    "evaluate_policy",
+    "interface_settings",
+    "run",
+]
 
 #: The tuning record's laws and the order of their parameters (``DampingBaseline``'s).
 LAW_PARAMS: dict[str, tuple[str, ...]] = {
@@ -36,6 +44,18 @@ LAW_PARAMS: dict[str, tuple[str, ...]] = {
 }
 #: The semi-active laws a learned policy is measured against ("best classical").
 CLASSICAL = ("skyhook", "groundhook", "hybrid", "lqr")
+#: The settings that say what a learned policy's actions and observations mean: a run's own
+#: values of these apply to its held-out episodes (a policy trained under the log command map
+#: or per axle, driven under the record's default linear map or per corner, would be judged on
+#: dampers it never commanded). Roads, speed and the reward's scale stay the record's.
+INTERFACE_KEYS = (
+    "damper_action",
+    "damper_command_map",
+    "speed_action",
+    "preview_points",
+    "preview_spacing_m",
+    "control_period_s",
+)
 
 
 #: The ISO road length (m) the tuning record's episodes use when the record does not say
@@ -73,6 +93,12 @@ def evaluate_policy(
         info = run_episode(make_policy(), SEMI_ACTIVE_ENV_ID, {**settings, "road_seed": s}, seed=s)
         values.append(float(info["weighted_rms_m_per_s2"]))
     return float(np.mean(values))
+
+
+def interface_settings(meta: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`INTERFACE_KEYS` among a run's training settings (``meta.json``'s)."""
+    trained = meta.get("settings") or {}
+    return {k: trained[k] for k in INTERFACE_KEYS if k in trained}
 
 
 def _bootstrap(
@@ -143,7 +169,8 @@ def run(args: argparse.Namespace) -> int:
                 def same(p: Any = learned) -> Any:
                     return p  # stateless: one instance serves every road
 
-                per_seed.append(evaluate_policy(same, seeds, settings))
+                own = {**settings, **interface_settings(getattr(learned, "meta", {}))}
+                per_seed.append(evaluate_policy(same, seeds, own))
             lo, hi = _bootstrap(per_seed)
             table.append(
                 {
