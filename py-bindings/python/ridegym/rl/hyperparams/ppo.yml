@@ -71,18 +71,37 @@ ridegym/SpeedBumps-v0:
     log_std_init: -1.5
 
 # SemiActive-v0 (issue 11): scaled observations, so no normalisation of them; the reward is a
-# per-step Wk-weighted mean square (dense, ~0.01 per step), normalised by its running scale;
-# gamma 0.99 / GAE 0.95: a 1 s horizon at 10 ms control, the body modes' period; 2048 steps
-# per update (8 x 256) is about 1.3 episodes of 1600 steps.
+# per-step Wk-weighted mean square (dense, ~0.01 per step), normalised by its running scale.
+# Measured 2026-12-25 (env-core/docs/semi-active.md, "PPO that stays soft"), one seed, held-out
+# roads: the comfort optimum is the softest rear damper (c_min; the log map's a = -1: a rear
+# at a = -0.83 costs 10 % of Wk RMS) and a front near a = -0.67, from a start at a = 0 (Wk RMS
+# 1.1 m/s^2, three times the optimum), so what limits the learner is how fast its mean walks
+# to the bound. Hence:
+# - damper_action = "axle" (2 components: the vehicle is symmetric, so its best constant
+#   damping is the same left and right, and half the dimension halves the search) and
+#   damper_command_map = "log"
+#   (the front optimum at a = -0.67 instead of the linear map's -0.91, off the bound);
+# - n_steps 64 (512 samples per update, 4 x the updates per env step of 8 x 256: the mean
+#   moves a bounded step per update, and 8 x 256 had the rear only at a = -0.55 after 61k
+#   steps), n_epochs 5 (the learner's share stays ~0.4 of the wall time);
+# - log_std_init -1.5 (std 0.22): the Gaussian's actions are clipped to [-1, 1], so with a
+#   wide std (-0.5: 0.6) the noisy optimum of the mean lies far past the bound (clipped
+#   samples all cost the same, samples inside cost more) and both axles went to c_min
+#   (0.390); std 0.22 keeps the front interior for a while;
+# - gamma 0.98 / GAE 0.95: a 0.5 s horizon, half a body-mode period; gamma 0.9 (0.1 s)
+#   learned as fast and ended the same (0.388 at 77k steps).
+# The front's optimum is weak (c_min front costs 1.2 % of Wk RMS on the training roads), and
+# after ~100k steps the front drifts to c_min too; the budget is 150k steps (4-5 min a seed).
 ridegym/SemiActive-v0:
   n_envs: 8
-  n_timesteps: !!float 2e5
+  n_timesteps: !!float 1.5e5
   policy: MlpPolicy
   normalize: {norm_obs: false, norm_reward: true}
-  n_steps: 256
+  env_kwargs: {damper_action: axle, damper_command_map: log}
+  n_steps: 64
   batch_size: 256
-  n_epochs: 10
-  gamma: 0.99
+  n_epochs: 5
+  gamma: 0.98
   gae_lambda: 0.95
   learning_rate: !!float 3e-4
   clip_range: 0.2
@@ -92,4 +111,4 @@ ridegym/SemiActive-v0:
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: tanh
-    log_std_init: -1.0
+    log_std_init: -1.5
