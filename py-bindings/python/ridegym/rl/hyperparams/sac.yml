@@ -55,6 +55,10 @@ ridegym/SpeedBumps-v0:
 # near-random (held-out Wk RMS 0.85 m/s^2, tuned passive 0.38). Hence a_ref = 0.1 m/s^2
 # (rewards of order 0.1-1 a step; the Wk RMS it is judged on does not change) and an initial
 # entropy coefficient of 0.01.
+# This entry does not beat the tuned damping laws (held-out 0.58-0.59 against groundhook's
+# 0.395); ppo.yml's does (0.389, 5 seeds). Why SAC falls short here (2026-12-25, 30k steps: a
+# critic far from its fixed point and a policy that switches hard across states) is in
+# env-core/docs/semi-active.md, "PPO that stays soft".
 ridegym/SemiActive-v0:
   n_envs: 8
   n_timesteps: !!float 2e5
