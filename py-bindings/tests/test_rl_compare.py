@@ -111,8 +111,15 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
     # Feasible profile: every command within the planning limits (v0's [-4, 2] m/s^2).
     lo, hi = methods.PLANNING_ACCEL_LIMITS
     assert res.accels and all(lo - 1e-6 <= a <= hi + 1e-6 for a in res.accels)
-    # The profile is open-loop: replayed step by step, it reproduces the episode exactly.
-    (replay,) = methods.rollout(methods.OpenLoopPolicy([res.accels]), [episode], method="replay")
+    # The profile is open-loop: replayed step by step (held over the oracle's control period),
+    # it reproduces the episode exactly.
+    assert res.control_period_s == pytest.approx(oracle.CONTROL_PERIOD_S)
+    (replay,) = methods.rollout(
+        methods.OpenLoopPolicy([res.accels]),
+        [episode],
+        method="replay",
+        settings_overrides=[res.replay_overrides()],
+    )
     assert replay.finished
     assert replay.traverse_time == pytest.approx(res.traverse_time, abs=1e-9)
     assert replay.mean_peak == pytest.approx(res.mean_peak, abs=1e-9)
@@ -151,6 +158,36 @@ def test_oracle_speed_plan_is_feasible_and_projected_exactly_onto_the_target_tim
         a = np.diff(v**2, axis=1) / (2.0 * oracle.PLAN_DX_M)  # v dv/dx per grid cell
         lo, hi = methods.PLANNING_ACCEL_LIMITS
         assert a.min() >= lo - 1e-9 and a.max() <= hi + 1e-9
+
+
+def test_oracle_fine_control_period_contains_every_coarse_profile_bit_for_bit():
+    """ORACLE_VERSION 5 simulates at a 10 ms control period: a 0.1 s policy's open-loop profile,
+    each command held ten 10 ms steps (resample_profile), drives the very same physics steps, so
+    the episode summary is bit-identical and the oracle's set of profiles contains every 0.1 s
+    policy's (it stays their lower bound). The period is a whole multiple of the physics step,
+    and 0 keeps the episode's own."""
+    from ridegym.rl import methods, oracle
+
+    episode = eps.Episode(
+        "short", {"initial_speed_kmh": 25.0, **SHORT_ROAD}, eps.HELD_OUT_SEED_BASE
+    )
+    assert oracle.control_period_of(episode.settings, 0.01) == pytest.approx(0.01)
+    assert oracle.control_period_of(episode.settings, 0.0104) == pytest.approx(0.01)
+    assert oracle.control_period_of(episode.settings, None) == pytest.approx(0.1)
+    rng = np.random.default_rng(1)
+    coarse = list(rng.uniform(-1.0, 1.0, 40))  # 4 s of 0.1 s commands, then cruise (0)
+    fine = oracle.resample_profile(coarse, 0.1, 0.01)
+    assert fine.size == 400 and np.all(fine[:10] == coarse[0])
+    a, b = methods.rollout(
+        methods.OpenLoopPolicy([coarse, fine]),
+        [episode, episode],
+        method="replay",
+        settings_overrides=[{}, {"control_period_s": 0.01}],
+    )
+    assert a.finished and b.finished
+    assert (a.traverse_time, a.mean_peak, a.peaks) == (b.traverse_time, b.mean_peak, b.peaks)
+    with pytest.raises(ValueError, match=r"from_s=0\.1 s is not a whole multiple of to_s=0\.03 s"):
+        oracle.resample_profile(coarse, 0.1, 0.03)
 
 
 def test_oracle_refuses_a_road_too_dense_for_its_speed_plan_naming_the_keys():
@@ -199,8 +236,13 @@ def test_oracle_refine_bounds_a_better_method_profile_at_its_own_time(tmp_path):
     start = pv if ref.refined_from == "preview" else plan
     assert ref.start_mean_peak == pytest.approx(start.mean_peak, abs=1e-9)
     assert ref.start_traverse_time == pytest.approx(start.traverse_time, abs=1e-9)
-    # Its profile replays to its own result (open loop).
-    (replay,) = methods.rollout(methods.OpenLoopPolicy([ref.accels]), [episode], method="r")
+    # Its profile replays to its own result (open loop, at the oracle's control period).
+    (replay,) = methods.rollout(
+        methods.OpenLoopPolicy([ref.accels]),
+        [episode],
+        method="r",
+        settings_overrides=[ref.replay_overrides()],
+    )
     assert replay.mean_peak == pytest.approx(ref.mean_peak, abs=1e-9)
     # Stored beside the plan solution: a second call reads it back.
     (again,) = oracle.refine(

@@ -454,6 +454,7 @@ def compare(
                 OpenLoopPolicy([o.accels for o in first.values()]),
                 [by_name[n] for n in first],
                 method="oracle",
+                settings_overrides=[o.replay_overrides() for o in first.values()],
                 trace=True,
                 num_threads=num_threads,
             )

@@ -64,7 +64,13 @@ TIME_PENALTY = 50.0
 #: near 25 km/h (slope ~2 m/s^2 per s), well under 1 % of the mean peak.
 TIME_TOLERANCE_S = 0.05
 #: Version of the parametrisation and objective, part of the cache key.
-ORACLE_VERSION = 4
+ORACLE_VERSION = 5
+#: The oracle's control period (s), ``ORACLE_VERSION`` 5: the episode is simulated with this
+#: ``control_period_s`` (the physics, its 1 ms step and every other setting unchanged), so the
+#: tracker follows the plan ten times as often as a 0.1 s policy acts and the open-loop profile
+#: is held over 10 ms steps. Any 0.1 s policy's profile is one of these (each value held ten
+#: steps: the same physics steps, bit for bit), so the oracle stays a lower bound for it.
+CONTROL_PERIOD_S = 0.01
 
 
 @dataclass
@@ -95,9 +101,42 @@ class OracleResult:
     #: ``ORACLE_VERSION`` of the solve that made it (rows cached before the field: 3), so
     #: that ``plan`` is read as a decision vector only by the parametrisation that wrote it.
     oracle_version: int = 3
+    #: Control period (s) that ``accels`` are held over (0: the episode's own, every row
+    #: before ``ORACLE_VERSION`` 5); replay with :meth:`replay_overrides`.
+    control_period_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def replay_overrides(self) -> dict[str, Any]:
+        """The settings overrides (for :func:`ridegym.rl.methods.rollout`) under which
+        ``accels``, replayed open-loop, reproduce this result: the oracle's control period."""
+        return {"control_period_s": self.control_period_s} if self.control_period_s > 0 else {}
+
+
+def control_period_of(settings: Mapping[str, Any], period: float | None) -> float:
+    """The control period (s) the oracle simulates episode ``settings`` at for a requested
+    ``period`` (None or 0: the episode's own): the nearest whole multiple of its
+    ``physics_step_s``, so the env accepts it and the physics steps are the episode's own."""
+    s = resolve(dict(settings))
+    if not period:
+        return float(s["control_period_s"])
+    h = float(s["physics_step_s"])
+    return max(1, round(float(period) / h)) * h
+
+
+def resample_profile(accels: Sequence[float], from_s: float, to_s: float) -> np.ndarray:
+    """An open-loop profile held over ``from_s`` steps, as the same commands held over the
+    finer ``to_s`` steps (each value repeated ``from_s / to_s`` times, which must be whole):
+    with the physics step unchanged it drives the same episode."""
+    a = np.asarray(accels, dtype=float)
+    ratio = from_s / to_s
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-6 * ratio:
+        raise ValueError(
+            f"resample_profile: from_s={from_s} s is not a whole multiple of to_s={to_s} s"
+        )
+    return np.repeat(a, n)
 
 
 def same_settings(stored: dict[str, Any], resolved: dict[str, Any]) -> bool:
@@ -249,9 +288,11 @@ def _evaluate(
     *,
     trace: bool = False,
     num_threads: int = 0,
+    periods: Sequence[float] | None = None,
 ) -> tuple[list[Any], np.ndarray]:
     """Simulates each job (layout, decision vector, the time (s) its plan is projected onto)
-    on its episode, all side by side; returns the results and the planned times (s)."""
+    on its episode, all side by side, at control periods ``periods`` (s; None: the
+    episodes' own); returns the results and the planned times (s)."""
     plans: list[np.ndarray] = [np.empty(0)] * len(jobs)
     planned = np.zeros(len(jobs))
     for layout in {id(j[0]): j[0] for j in jobs}.values():
@@ -263,6 +304,7 @@ def _evaluate(
         _GridPolicy([j[0].grid for j in jobs], plans),
         eps,
         method="oracle",
+        settings_overrides=None if periods is None else [{"control_period_s": p} for p in periods],
         trace=trace,
         num_threads=num_threads,
     )
@@ -328,9 +370,11 @@ def cache_key(
     sigma0: float = SIGMA0,
     time_penalty: float = TIME_PENALTY,
     version: int = ORACLE_VERSION,
+    control_period_s: float = 0.0,
 ) -> str:
     """The cache key of one problem and budget; ``version``: an older parametrisation's, to
-    find the solutions it stored."""
+    find the solutions it stored; ``control_period_s``: the oracle's (0: the episode's own,
+    left out of the key as before version 5)."""
     s = _key_settings(resolve(dict(episode.settings)))
     fields: dict[str, Any] = {
         "v": version,
@@ -345,6 +389,8 @@ def cache_key(
         fields["sigma0"] = sigma0
     if time_penalty != TIME_PENALTY:
         fields["time_penalty"] = time_penalty
+    if control_period_s > 0:
+        fields["control_period_s"] = round(control_period_s, 9)
     blob = json.dumps(fields, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -361,6 +407,7 @@ def solve(
     cache: Path | None = None,
     num_threads: int = 0,
     log: Any = print,
+    control_period_s: float | None = CONTROL_PERIOD_S,
 ) -> list[OracleResult]:
     """Solves every (episode, target traverse time) problem, CMA-ES instances in lockstep so
     that each generation of all problems is one parallel batch. Cached in ``cache`` (a JSON
@@ -370,16 +417,38 @@ def solve(
     (:meth:`_Layout.project`); the tracker then lands a little off the plan's time (it
     reaches each planned speed one control step late: about +0.06 s on the paper's road),
     so each problem projects onto the target minus its tracker offset, re-estimated every
-    generation (the median over the generation). The penalty only catches the spread."""
+    generation (the median over the generation). The penalty only catches the spread.
+
+    ``control_period_s``: the control period (s) the candidates are simulated at (see
+    :data:`CONTROL_PERIOD_S`; None: each episode's own, as before version 5)."""
     import cma  # type: ignore[import-untyped]
 
     log = log or (lambda *_: None)
     cached: dict[str, Any] = (
         json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
     )
+    periods = [
+        control_period_of(e.settings, control_period_s) if control_period_s else 0.0
+        for e, _ in problems
+    ]
     keys = [
-        cache_key(e, t, generations, popsize, seed, tolerance, sigma0, time_penalty)
-        for e, t in problems
+        cache_key(
+            e,
+            t,
+            generations,
+            popsize,
+            seed,
+            tolerance,
+            sigma0,
+            time_penalty,
+            control_period_s=p,
+        )
+        for (e, t), p in zip(problems, periods, strict=True)
+    ]
+    # The period each problem is simulated at (s; the episode's own when not set).
+    period = [
+        p or control_period_of(e.settings, None)
+        for (e, _), p in zip(problems, periods, strict=True)
     ]
     todo = [k for k, key in enumerate(keys) if key not in cached]
     t0 = time.time()
@@ -400,6 +469,7 @@ def solve(
                 [(layouts[k], z, aim) for (k, z), aim in zip(jobs, aims, strict=True)],
                 [problems[k][0] for k, _ in jobs],
                 num_threads=num_threads,
+                periods=[period[k] for k, _ in jobs],
             )
             for (k, z), r, aim in zip(jobs, res, aims, strict=True):
                 evals[k] += 1
@@ -447,12 +517,13 @@ def solve(
                 OpenLoopPolicy([priors[k].accels for k in pk]),
                 [problems[k][0] for k in pk],
                 method="oracle",
+                settings_overrides=[priors[k].replay_overrides() for k in pk],
                 trace=True,
                 num_threads=num_threads,
             )
             for k, rp in zip(pk, replays, strict=True):
                 p = priors[k]
-                if p.oracle_version == ORACLE_VERSION and len(p.plan) == layouts[k].dim:
+                if p.oracle_version >= 4 and len(p.plan) == layouts[k].dim:
                     starts.append((k, np.asarray(p.plan, dtype=float)))
                 if rp.trace:
                     vk = np.interp(layouts[k].knots, rp.trace["x"], rp.trace["v"])
@@ -515,6 +586,7 @@ def solve(
                 [problems[k][0] for k in win],
                 trace=True,
                 num_threads=num_threads,
+                periods=[period[k] for k in win],
             )
         by_k: dict[int, Any] = dict(zip(win, traced, strict=True))
         wall = time.time() - t0
@@ -544,6 +616,7 @@ def solve(
                 start_mean_peak=sr.mean_peak if sr is not None else math.nan,
                 start_traverse_time=sr.traverse_time if sr is not None else math.nan,
                 oracle_version=ORACLE_VERSION,
+                control_period_s=periods[k],
             )
             cached[keys[k]] = out_row.as_dict()
         if cache is not None:
@@ -584,7 +657,9 @@ def refine(
     traverse time, so the oracle bounds it there by construction; the search then improves
     on the best. Refined results are stored in ``cache`` beside the plan solutions (keyed by
     the problem, the budget and the candidates). ``sigma0``: the initial step (m/s^2; 0:
-    ``REFINE_SIGMA0``)."""
+    ``REFINE_SIGMA0``). Each problem is searched at its row's control period
+    (``rows[k].control_period_s``); the candidates, held over the episode's own period, are
+    resampled onto it (:func:`resample_profile`: the same episodes)."""
     import cma
 
     sigma0 = sigma0 or REFINE_SIGMA0
@@ -594,17 +669,24 @@ def refine(
         json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
     )
     t0 = time.time()
+    own = [control_period_of(e.settings, None) for e in episodes]
+    dt = [row.control_period_s or own[k] for k, row in enumerate(rows)]
+    over = [{"control_period_s": dt[k]} for k in range(len(rows))]
     # Stage 0: the starts.
     jobs = [
         (k, name, np.asarray(prof, dtype=float))
         for k, row in enumerate(rows)
-        for name, prof in [("oracle", row.accels), *candidates[k]]
+        for name, prof in [
+            ("oracle", row.accels),
+            *((n, resample_profile(c, own[k], dt[k]) if len(c) else c) for n, c in candidates[k]),
+        ]
         if len(prof) > 0
     ]
     res0 = rollout(
         OpenLoopPolicy([j[2] for j in jobs]),
         [episodes[j[0]] for j in jobs],
         method="oracle",
+        settings_overrides=[over[j[0]] for j in jobs],
         num_threads=num_threads,
     )
     keys, base, base_name, best = [], {}, {}, {}
@@ -632,7 +714,6 @@ def refine(
             mp, name, prof, r = min(feas, key=lambda f: f[0])
             base[k], base_name[k], best[k] = prof, name, (mp, prof, r)
     todo = [k for k in base if keys[k] not in cached]
-    dt = {k: float(resolve(dict(episodes[k].settings))["control_period_s"]) for k in todo}
     knots = {k: np.arange(0.0, base[k].size * dt[k] + REFINE_KNOT_S, REFINE_KNOT_S) for k in todo}
     steps_t = {k: np.arange(base[k].size) * dt[k] for k in todo}
     ess = {
@@ -655,6 +736,7 @@ def refine(
             OpenLoopPolicy([profile(k, np.asarray(asks[k][i])) for k, i in flat]),
             [episodes[k] for k, _ in flat],
             method="oracle",
+            settings_overrides=[over[k] for k, _ in flat],
             num_threads=num_threads,
         )
         fvals: dict[int, list[float]] = {k: [0.0] * popsize for k in todo}
@@ -792,6 +874,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also solve at the preview controller's own traverse time on each episode (and, "
         "with --refine, refine there from its realised profile too)",
     )
+    p.add_argument(
+        "--control-period",
+        type=float,
+        default=CONTROL_PERIOD_S,
+        help=f"control period (s) the oracle simulates and holds its profile over (default "
+        f"{CONTROL_PERIOD_S}; a 0.1 s policy's profile is one of its profiles; 0: the "
+        "episode's own)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="Rust threads (0: rayon's default)")
     p.add_argument(
@@ -839,6 +929,7 @@ def run(args: argparse.Namespace) -> int:
         tolerance=args.tolerance,
         cache=Path(args.out) / "oracle.json",
         num_threads=args.threads,
+        control_period_s=args.control_period or None,
     )
     if args.refine > 0:
         by_name = {e.name: e for e in eps}
