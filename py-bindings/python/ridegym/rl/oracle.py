@@ -67,10 +67,13 @@ TIME_TOLERANCE_S = 0.05
 ORACLE_VERSION = 5
 #: The oracle's control period (s), ``ORACLE_VERSION`` 5: the episode is simulated with this
 #: ``control_period_s`` (the physics, its 1 ms step and every other setting unchanged), so the
-#: tracker follows the plan ten times as often as a 0.1 s policy acts and the open-loop profile
-#: is held over 10 ms steps. Any 0.1 s policy's profile is one of these (each value held ten
-#: steps: the same physics steps, bit for bit), so the oracle stays a lower bound for it.
-CONTROL_PERIOD_S = 0.01
+#: tracker follows the plan five times as often as a 0.1 s policy acts and the open-loop
+#: profile is held over 20 ms steps. Any 0.1 s policy's profile is one of these (each value
+#: held five steps: the same physics steps, bit for bit), so the oracle stays a lower bound
+#: for it. 20 ms, not 10: the same search from the same start went further at 20 ms (14.34
+#: against 14.60 after 60-76 generations on the paper's road at 25 km/h; the 10 ms dead-beat
+#: tracker answers every bump's own deceleration at the limits, which roughens the objective).
+CONTROL_PERIOD_S = 0.02
 
 
 @dataclass
