@@ -1,5 +1,7 @@
 """ridegym.rl comparison half (issue 9): metrics, held-out episodes, oracle, compare."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -132,6 +134,14 @@ def test_oracle_returns_a_feasible_profile_matching_the_target_traverse_time(tmp
         [(episode, target)], generations=2, popsize=4, seed=0, cache=cache, log=None
     )
     assert again == res
+    # A later solve (another budget) warm-starts exactly at this solution (its plan at its
+    # stored projection time), so it never ends worse (regression: a re-projected start did).
+    assert math.isfinite(res.plan_time_s)
+    (more,) = oracle.solve(
+        [(episode, target)], generations=1, popsize=4, seed=3, cache=cache, log=None
+    )
+    assert more.key != res.key and more.feasible
+    assert more.mean_peak <= res.mean_peak + 1e-12
 
 
 def test_oracle_speed_plan_is_feasible_and_projected_exactly_onto_the_target_time():

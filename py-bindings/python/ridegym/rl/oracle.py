@@ -107,6 +107,10 @@ class OracleResult:
     #: Control period (s) that ``accels`` are held over (0: the episode's own, every row
     #: before ``ORACLE_VERSION`` 5); replay with :meth:`replay_overrides`.
     control_period_s: float = 0.0
+    #: The time (s) the plan was projected onto (T* less the tracker's offset then): with
+    #: ``plan`` and the control period it reproduces the episode, so a later solve's warm
+    #: start begins exactly at this result (NaN before it was stored).
+    plan_time_s: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -464,10 +468,14 @@ def solve(
         best = dict.fromkeys(todo, nobest)
         offset = dict.fromkeys(todo, 0.0)
 
-        def run(jobs: list[tuple[int, np.ndarray]]) -> list[tuple[Any, float]]:
-            """Simulates (problem, z) jobs at the problems' current offsets; keeps the
-            best feasible result of each problem."""
-            aims = [targets[k] - offset[k] for k, _ in jobs]
+        def run(
+            jobs: list[tuple[int, np.ndarray]], fixed: Mapping[int, float] | None = None
+        ) -> list[tuple[Any, float]]:
+            """Simulates (problem, z) jobs at the problems' current offsets (job i at the
+            time ``fixed[i]`` instead when given); keeps the best feasible result of each
+            problem."""
+            fixed = fixed or {}
+            aims = [fixed.get(i, targets[k] - offset[k]) for i, (k, _) in enumerate(jobs)]
             res, planned = _evaluate(
                 [(layouts[k], z, aim) for (k, z), aim in zip(jobs, aims, strict=True)],
                 [problems[k][0] for k, _ in jobs],
@@ -514,6 +522,7 @@ def solve(
             ]
             if prior:
                 priors[k] = min(prior, key=lambda o: o.mean_peak)
+        fixed: dict[int, float] = {}
         if priors:
             pk = list(priors)
             replays = rollout(
@@ -528,10 +537,18 @@ def solve(
                 p = priors[k]
                 if p.oracle_version >= 4 and len(p.plan) == layouts[k].dim:
                     starts.append((k, np.asarray(p.plan, dtype=float)))
+                    if (
+                        p.oracle_version == ORACLE_VERSION
+                        and math.isfinite(p.plan_time_s)
+                        and abs(p.control_period_s - period[k]) < 1e-12
+                    ):
+                        # Exactly as it was solved: the search starts at the prior's value.
+                        fixed[len(starts)] = p.plan_time_s
+                        starts.append((k, np.asarray(p.plan, dtype=float)))
                 if rp.trace:
                     vk = np.interp(layouts[k].knots, rp.trace["x"], rp.trace["v"])
                     starts.append((k, layouts[k].z_of_speeds(vk)))
-        out0 = run(starts)
+        out0 = run(starts, fixed)
         update_offsets(starts, out0)
         # CMA-ES's start: the best start by mean peak (the starts land at about the same
         # time, their offset not yet known), evaluated again at the offset in generation 0.
@@ -620,6 +637,7 @@ def solve(
                 start_traverse_time=sr.traverse_time if sr is not None else math.nan,
                 oracle_version=ORACLE_VERSION,
                 control_period_s=periods[k],
+                plan_time_s=float(best[k][3]) if k in winners else math.nan,
             )
             cached[keys[k]] = out_row.as_dict()
         if cache is not None:
