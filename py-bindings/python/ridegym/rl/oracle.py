@@ -523,6 +523,10 @@ def solve(
             if prior:
                 priors[k] = min(prior, key=lambda o: o.mean_peak)
         fixed: dict[int, float] = {}
+        # Per problem: the cached prior's own profile, replayed open-loop at this solve's
+        # period (mean peak, accels, result) when it meets the target: the result is never
+        # worse than it (an older version's profile, e.g. v4's 0.1 s one, is one of v5's).
+        prior_open: dict[int, tuple[float, list[float], Any]] = {}
         if priors:
             pk = list(priors)
             replays = rollout(
@@ -535,6 +539,14 @@ def solve(
             )
             for k, rp in zip(pk, replays, strict=True):
                 p = priors[k]
+                p_dt = p.control_period_s or control_period_of(problems[k][0].settings, None)
+                if rp.finished and abs(rp.traverse_time - targets[k]) <= tolerance:
+                    try:
+                        fine = resample_profile(p.accels, p_dt, period[k])
+                    except ValueError:  # finer than this solve's period: not one of its profiles
+                        pass
+                    else:
+                        prior_open[k] = (rp.mean_peak, [float(a) for a in fine], rp)
                 if p.oracle_version >= 4 and len(p.plan) == layouts[k].dim:
                     starts.append((k, np.asarray(p.plan, dtype=float)))
                     if (
@@ -551,7 +563,8 @@ def solve(
         out0 = run(starts, fixed)
         update_offsets(starts, out0)
         # CMA-ES's start: the best start by mean peak (the starts land at about the same
-        # time, their offset not yet known), evaluated again at the offset in generation 0.
+        # time, their offset not yet known; those within the tolerance first), evaluated
+        # again at the offset in generation 0.
         start: dict[int, np.ndarray] = {}
         start_res: dict[int, Any] = {}
         for k in todo:
@@ -560,8 +573,10 @@ def solve(
                 for (kk, z), (r, _) in zip(starts, out0, strict=True)
                 if kk == k and r.finished
             ]
-            if mine:
-                _, start[k], start_res[k] = min(mine, key=lambda m: m[0])
+            # Those that meet the target time first (a late start's lower peak is the time's).
+            ok = [m for m in mine if abs(m[2].traverse_time - targets[k]) <= tolerance]
+            if ok or mine:
+                _, start[k], start_res[k] = min(ok or mine, key=lambda m: m[0])
             else:
                 start[k] = np.full(layouts[k].dim, 0.5)
         ess = {
@@ -614,6 +629,21 @@ def solve(
             e, target = problems[k]
             r = by_k.get(k)
             sr = start_res.get(k)
+            accels = list(r.trace["a"]) if r is not None and r.trace else []
+            plan = [float(v) for v in winners[k]] if k in winners else []
+            plan_time = float(best[k][3]) if k in winners else math.nan
+            if k in prior_open and (r is None or prior_open[k][0] < r.mean_peak):
+                # The search found nothing better than the cached profile: keep that.
+                log(
+                    f"oracle: {e.name}@{target:.2f}s keeps its cached profile "
+                    f"({prior_open[k][0]:.3f} against the search's "
+                    f"{r.mean_peak if r is not None else math.nan:.3f})"
+                )
+                _, accels, r = prior_open[k]
+                sr, p = r, priors[k]
+                plan = list(p.plan)
+                same = p.oracle_version == ORACLE_VERSION and p.control_period_s == periods[k]
+                plan_time = p.plan_time_s if same else math.nan
             feasible = r is not None and r.finished and abs(r.traverse_time - target) <= tolerance
             out_row = OracleResult(
                 episode=e.name,
@@ -624,8 +654,8 @@ def solve(
                 mean_peak=r.mean_peak if r is not None else math.nan,
                 traverse_time=r.traverse_time if r is not None else math.nan,
                 peaks=r.peaks if r is not None else [],
-                accels=list(r.trace["a"]) if r is not None and r.trace else [],
-                plan=[float(v) for v in winners[k]] if k in winners else [],
+                accels=accels,
+                plan=plan,
                 evaluations=evals[k],
                 generations=generations,
                 popsize=popsize,
@@ -637,7 +667,7 @@ def solve(
                 start_traverse_time=sr.traverse_time if sr is not None else math.nan,
                 oracle_version=ORACLE_VERSION,
                 control_period_s=periods[k],
-                plan_time_s=float(best[k][3]) if k in winners else math.nan,
+                plan_time_s=plan_time,
             )
             cached[keys[k]] = out_row.as_dict()
         if cache is not None:
