@@ -3,7 +3,15 @@ acceleration profile that minimises the mean peak, found by direct optimisation 
 ``cma`` package) on the real simulator, the candidates of every problem simulated side by side
 in one Rust vector env.
 
-Parametrisation (``ORACLE_VERSION`` 4, :class:`_Layout`): a speed plan over the front-axle
+Resolution (``ORACLE_VERSION`` 5): every candidate is simulated with the episode's
+``control_period_s`` set to :data:`CONTROL_PERIOD_S` (20 ms; the physics and its 1 ms step
+unchanged), so the tracker follows the plan and the profile is held over 20 ms steps instead of
+the policies' 0.1 s. A 0.1 s profile, each command held five 20 ms steps, drives the very same
+physics steps (:func:`resample_profile`; a test pins it bit for bit), so the oracle's set of
+profiles contains every compared policy's and it is still a lower bound for them; each row
+records the period (``control_period_s``) and replays with :meth:`OracleResult.replay_overrides`.
+
+Parametrisation (``ORACLE_VERSION`` 4 and 5, :class:`_Layout`): a speed plan over the front-axle
 position, knot speeds (4 per axle impact, 2 in the run-in: 41 for the paper's five bumps)
 linear in between, made feasible for the acceleration limits by the forward/backward pass of
 time-optimal velocity planning (v dv/dx within ``PLAN_ACCEL_MARGIN`` x v0's [-4, +2] m/s^2,
@@ -21,8 +29,10 @@ open-loop profile: it is what the oracle returns and stores, and replaying it op
 
 Warm start: the best of the bang-bang "sacrifice" patterns (per bump, the impacts crossed
 slowly or as fast as the limits allow, see :func:`_sacrifice_starts`) and the best cached
-solution of the same problem under any budget or parametrisation (its realised speed read at
-the knots), so successive solves refine. Budget: each simulation of the paper's road is about
+solution of the same problem under any budget or parametrisation (its plan, also exactly at its
+stored projection time ``plan_time_s``, and its realised speed read at the knots), so
+successive solves refine; a solve never returns worse than that cached solution's own profile
+(replayed open-loop at the solve's period, it is one of its candidates). Budget: each simulation of the paper's road is about
 0.13 s of CPU, so a solve (popsize x generations simulations) takes minutes; results are cached
 in ``<out>/oracle.json`` keyed by the episode's settings, T*, the budget and the seed, and
 ``ridegym-rl oracle`` computes them. :func:`refine` then searches the open-loop accelerations
