@@ -32,9 +32,10 @@ slowly or as fast as the limits allow, see :func:`_sacrifice_starts`) and the be
 solution of the same problem under any budget or parametrisation (its plan, also exactly at its
 stored projection time ``plan_time_s``, and its realised speed read at the knots), so
 successive solves refine; a solve never returns worse than that cached solution's own profile
-(replayed open-loop at the solve's period, it is one of its candidates). Budget: each simulation of the paper's road is about
-0.13 s of CPU, so a solve (popsize x generations simulations) takes minutes; results are cached
-in ``<out>/oracle.json`` keyed by the episode's settings, T*, the budget and the seed, and
+(replayed open-loop at the solve's period, it is one of its candidates). Budget: each
+simulation of the paper's road is about 0.13 s of CPU (at 20 ms as at 0.1 s), so a solve
+(popsize x generations simulations) takes minutes; results are cached in ``<out>/oracle.json``
+keyed by the episode's settings, T*, the budget, the seed and the control period, and
 ``ridegym-rl oracle`` computes them. :func:`refine` then searches the open-loop accelerations
 themselves, from the best of the solution and the compared methods' own profiles.
 """
