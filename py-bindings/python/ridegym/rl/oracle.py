@@ -82,8 +82,8 @@ ORACLE_VERSION = 5
 #: profile is held over 20 ms steps. Any 0.1 s policy's profile is one of these (each value
 #: held five steps: the same physics steps, bit for bit), so the oracle stays a lower bound
 #: for it. 20 ms, not 10: the same search from the same start went further at 20 ms (14.34
-#: against 14.60 after 60-76 generations on the paper's road at 25 km/h; the 10 ms dead-beat
-#: tracker answers every bump's own deceleration at the limits, which roughens the objective).
+#: against 14.60 after 60-76 generations on the paper's road at 25 km/h; likely, not
+#: isolated: the 10 ms dead-beat tracker answers each bump's own deceleration at the limits).
 CONTROL_PERIOD_S = 0.02
 
 
