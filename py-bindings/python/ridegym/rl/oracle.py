@@ -368,7 +368,16 @@ SIGMA0 = 0.08
 #: Settings keys added after the cache format (ORACLE_VERSION 3) was fixed. At their
 #: defaults they reproduce the episodes cached before them, so they are left out of the key
 #: then and old solutions keep their keys (otherwise every solve is redone).
-_KEYS_ADDED_SINCE_V3 = ("road", "obstacles", "road_toml", "road_seed", "road_length_m")
+#: ``physics_schedule`` (2026-12-25): its default ``"fixed"`` is the schedule before it, bit
+#: for bit.
+_KEYS_ADDED_SINCE_V3 = (
+    "road",
+    "obstacles",
+    "road_toml",
+    "road_seed",
+    "road_length_m",
+    "physics_schedule",
+)
 
 
 def _key_settings(s: dict[str, Any]) -> dict[str, Any]:
