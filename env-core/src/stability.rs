@@ -155,6 +155,16 @@ pub struct StepLimit {
 }
 
 impl StepLimit {
+    /// The limiting mode and the contact state it was found in, for the refusals' messages.
+    fn mode_description(&self) -> String {
+        let contact = if self.airborne {
+            "with the wheels off the ground"
+        } else {
+            "with the tyres in contact"
+        };
+        format!("{} {contact}", self.limiting_mode.describe())
+    }
+
     /// The largest step the check accepts: [`STABLE_STEP_FRACTION`] of the limit, rounded down
     /// to three significant digits so the printed value is itself accepted (s).
     pub fn allowed_step_s(&self) -> f64 {
@@ -378,16 +388,11 @@ pub fn check_physics_step(sim: &Simulation) -> Result<StepLimit, CoreError> {
         h,
         format!(
             "at most {allowed} s for these settings: explicit {} is unstable above {:.3e} s \
-             (the {}{}, eigenvalue {:.0}{:+.0}i 1/s, set by {culprits}{integrator}); physics_step_s may use \
+             (the {}, eigenvalue {:.0}{:+.0}i 1/s, set by {culprits}{integrator}); physics_step_s may use \
              {STABLE_STEP_FRACTION} of that limit. Lower physics_step_s, or soften those settings{}",
             limit.integrator.name(),
             limit.max_stable_step_s,
-            limit.limiting_mode.describe(),
-            if limit.airborne {
-                " with the wheels off the ground"
-            } else {
-                " with the tyres in contact"
-            },
+            limit.mode_description(),
             l.re,
             l.im,
             if limit.integrator == Integrator::Rk4 {
@@ -420,16 +425,11 @@ pub fn check_physics_schedule(sim: &Simulation) -> Result<(), CoreError> {
         "\"obstacle\"",
         format!(
             "\"fixed\" for these settings: the obstacle schedule's double step of {h2} s is above \
-             {allowed} s, {STABLE_STEP_FRACTION} of explicit {}'s stability limit {:.3e} s (the {}{}); \
+             {allowed} s, {STABLE_STEP_FRACTION} of explicit {}'s stability limit {:.3e} s (the {}); \
              \"obstacle\" needs physics_step_s at most {} s here",
             limit.integrator.name(),
             limit.max_stable_step_s,
-            limit.limiting_mode.describe(),
-            if limit.airborne {
-                " with the wheels off the ground"
-            } else {
-                " with the tyres in contact"
-            },
+            limit.mode_description(),
             floor_sig3(0.5 * allowed),
         ),
     ))
