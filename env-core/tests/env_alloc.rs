@@ -94,30 +94,23 @@ fn random_road_with_obstacles_steps_do_not_allocate() {
     for _ in 0..3 {
         env.step(0.0).expect("warm-up");
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
     // 1 s at 40 km/h from x = 3.3 m: over the pothole, the sampled arc and the random road.
-    for _ in 0..10 {
-        env.step(0.0).expect("step");
+    assert_steps_do_not_allocate(&mut env, 0.0, 10, "Env::step on a random road allocated");
+}
+
+/// Steps `env` `steps` times with `action` and asserts that no step allocated.
+fn assert_steps_do_not_allocate(env: &mut Env, action: f32, steps: usize, what: &str) {
+    let before = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..steps {
+        env.step(action).expect("step");
     }
-    assert_eq!(
-        ALLOCS.load(Ordering::Relaxed) - before,
-        0,
-        "Env::step on a random road allocated"
-    );
+    assert_eq!(ALLOCS.load(Ordering::Relaxed) - before, 0, "{what}");
 }
 
 fn env_steps_do_not_allocate() {
     let mut env = Env::new(EpisodeSettings::default(), 0).expect("valid");
     env.step(0.3).expect("warm-up");
-    let before = ALLOCS.load(Ordering::Relaxed);
-    for _ in 0..20 {
-        env.step(0.3).expect("step");
-    }
-    assert_eq!(
-        ALLOCS.load(Ordering::Relaxed) - before,
-        0,
-        "Env::step allocated"
-    );
+    assert_steps_do_not_allocate(&mut env, 0.3, 20, "Env::step allocated");
 }
 
 /// The obstacle schedule's double steps and interpolated grid outputs live in the simulation's
@@ -130,14 +123,11 @@ fn obstacle_schedule_steps_do_not_allocate() {
     };
     let mut env = Env::new(settings, 0).expect("valid");
     env.step(0.3).expect("warm-up");
-    let before = ALLOCS.load(Ordering::Relaxed);
-    for _ in 0..20 {
-        env.step(0.3).expect("step");
-    }
-    assert_eq!(
-        ALLOCS.load(Ordering::Relaxed) - before,
-        0,
-        "Env::step on the obstacle schedule allocated"
+    assert_steps_do_not_allocate(
+        &mut env,
+        0.3,
+        20,
+        "Env::step on the obstacle schedule allocated",
     );
     assert!(
         env.step_info()[1] > 10.5,
